@@ -1,0 +1,433 @@
+"""Frame readers: conversion to grey, round trips through every format, laziness, bad files."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+import imageio.v2 as iio2
+import imageio.v3 as iio
+import numpy as np
+import pytest
+import tifffile
+from hypothesis import given
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+from shearseg.errors import InputError
+from shearseg.imaging.io import (
+    FrameReadError,
+    FrameSource,
+    ImageFolderSource,
+    PimsSource,
+    TiffStackSource,
+    VideoSource,
+    open_frames,
+    to_gray_float,
+    write_frames,
+)
+
+SHAPE = (24, 40)
+
+
+@pytest.fixture
+def stack(rng) -> np.ndarray:
+    """Six random uint16 frames."""
+    return rng.integers(0, 65536, size=(6, *SHAPE), dtype=np.uint16)
+
+
+def write_png_folder(folder: Path, frames: np.ndarray, numbers=None) -> list[Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    numbers = range(len(frames)) if numbers is None else numbers
+    paths = []
+    for n, f in zip(numbers, frames, strict=True):
+        paths.append(folder / f"frame_{n}.png")
+        iio.imwrite(paths[-1], f)
+    return paths
+
+
+# ------------------------------------------------------------------------ to_gray_float
+
+
+class TestToGrayFloat:
+    def test_integer_dtypes_scaled_by_their_max(self):
+        out = to_gray_float(np.array([[0, 51, 255]], dtype=np.uint8))
+        np.testing.assert_allclose(out, [[0.0, 0.2, 1.0]], rtol=1e-7)
+        assert out.dtype == np.float32
+        out16 = to_gray_float(np.array([[0, 65535]], dtype=np.uint16))
+        np.testing.assert_array_equal(out16, [[0.0, 1.0]])
+
+    def test_signed_integers_clipped_at_zero(self):
+        out = to_gray_float(np.array([[-5, 32767]], dtype=np.int16))
+        np.testing.assert_array_equal(out, [[0.0, 1.0]])
+
+    def test_bool_and_float(self):
+        np.testing.assert_array_equal(to_gray_float(np.array([[True, False]])), [[1.0, 0.0]])
+        np.testing.assert_array_equal(to_gray_float(np.array([[0.25]])), [[0.25]])
+
+    def test_rgb_uses_luma_weights(self):
+        rgb = np.zeros((1, 3, 3), dtype=np.uint8)
+        rgb[0, 0, 0] = rgb[0, 1, 1] = rgb[0, 2, 2] = 255
+        np.testing.assert_allclose(to_gray_float(rgb), [[0.299, 0.587, 0.114]], rtol=1e-6)
+
+    def test_rgba_alpha_ignored_and_single_channel(self):
+        rgba = np.full((2, 2, 4), 255, dtype=np.uint8)
+        rgba[..., 3] = 0
+        np.testing.assert_allclose(to_gray_float(rgba), np.ones((2, 2)), rtol=1e-6)
+        np.testing.assert_array_equal(to_gray_float(np.zeros((2, 3, 1))), np.zeros((2, 3)))
+
+    @given(
+        hnp.arrays(
+            dtype=st.sampled_from([np.uint8, np.uint16, np.int16, np.int32, np.bool_]),
+            shape=st.sampled_from([(3, 4), (2, 5, 3), (4, 2, 4), (1, 1, 1)]),
+        )
+    )
+    def test_invariants(self, image):
+        out = to_gray_float(image)
+        assert out.dtype == np.float32 and out.shape == image.shape[:2]
+        assert np.all((out >= 0.0) & (out <= 1.0))
+        if image.ndim == 2 and image.dtype == np.uint8:  # exact for 8-bit grey
+            np.testing.assert_array_equal(np.rint(out * 255).astype(np.uint8), image)
+
+    @pytest.mark.parametrize(
+        "bad, words",
+        [
+            (np.zeros((2, 3, 5)), "shape"),
+            (np.zeros((2, 2, 2, 2)), "shape"),
+            (np.array([[0.5, 1.5]]), "[0, 1]"),
+            (np.array([[np.nan]]), "NaN"),
+            (np.array([["a"]]), "dtype"),
+            (np.zeros((0, 4)), "empty"),
+        ],
+    )
+    def test_bad_images_raise_naming_file_and_frame(self, bad, words):
+        with pytest.raises(FrameReadError) as info:
+            to_gray_float(bad, where="run1/f.png", frame=7)
+        msg = str(info.value)
+        assert "run1/f.png" in msg and "frame 7" in msg and words in msg
+        assert info.value.frame == 7 and isinstance(info.value, InputError)
+
+
+# ------------------------------------------------------------------------ folders
+
+
+class TestImageFolder:
+    def test_png_round_trip_natural_order(self, tmp_path, stack):
+        numbers = [0, 1, 2, 10, 11, 100]  # lexical order would put 10, 100 before 2
+        write_png_folder(tmp_path, stack, numbers)
+        src = open_frames(tmp_path, fps=450.0, px_per_mm=10.0)
+        assert isinstance(src, ImageFolderSource)
+        assert len(src) == 6 and src.shape == SHAPE
+        assert src.frame_index.tolist() == numbers
+        assert src.fps == 450.0 and src.px_per_mm == 10.0
+        for k in range(6):
+            np.testing.assert_array_equal(src[k], (stack[k] / 65535.0).astype(np.float32))
+
+    def test_uint8_rgb_and_hidden_files(self, tmp_path, rng):
+        rgb = rng.integers(0, 256, size=(3, *SHAPE, 3), dtype=np.uint8)
+        write_png_folder(tmp_path, rgb)
+        (tmp_path / ".frame_99.png.part").write_bytes(b"partial")  # skipped: hidden
+        (tmp_path / "notes.txt").write_text("not an image")  # skipped: not an image
+        src = open_frames(tmp_path)
+        assert len(src) == 3
+        expected = (rgb.astype(float) / 255) @ np.array([0.299, 0.587, 0.114])
+        np.testing.assert_allclose(src[1], expected[1], atol=1e-6)
+
+    def test_gap_in_the_numbering_is_reported(self, tmp_path, stack, caplog):
+        write_png_folder(tmp_path, stack[:5], [0, 1, 2, 4, 7])
+        with caplog.at_level("WARNING", logger="shearseg"):
+            src = open_frames(tmp_path)
+        assert src.missing_frames.tolist() == [3, 5, 6]
+        assert "3 frame number(s) missing" in caplog.text
+        assert src.frame_index.tolist() == [0, 1, 2, 4, 7]
+
+    def test_names_without_numbers_use_positions(self, tmp_path, stack):
+        for name, f in zip("bca", stack[:3], strict=True):
+            iio.imwrite(tmp_path / f"{name}.png", f)
+        src = open_frames(tmp_path)
+        assert src.frame_index.tolist() == [0, 1, 2]
+        np.testing.assert_array_equal(src[0], (stack[2] / 65535.0).astype(np.float32))  # a.png
+
+    def test_tiff_files_and_glob(self, tmp_path, stack):
+        for k, f in enumerate(stack):
+            tifffile.imwrite(tmp_path / f"img{k:03d}.tif", f)
+        src = open_frames(tmp_path / "img*.tif")
+        assert len(src) == 6
+        np.testing.assert_array_equal(src[5], (stack[5] / 65535.0).astype(np.float32))
+        with pytest.raises(InputError, match="no file matches"):
+            open_frames(tmp_path / "nothing*.png")
+
+    def test_single_image_file(self, tmp_path, stack):
+        path = write_png_folder(tmp_path, stack[:1])[0]
+        src = open_frames(path)
+        assert len(src) == 1 and src.shape == SHAPE
+
+    def test_corrupt_frame_in_the_middle_names_file_and_frame(self, tmp_path, stack):
+        paths = write_png_folder(tmp_path, stack)
+        paths[3].write_bytes(paths[3].read_bytes()[:40])  # truncated PNG
+        src = open_frames(tmp_path)
+        assert len(src) == 6  # nothing dropped silently
+        np.testing.assert_array_equal(src[4], (stack[4] / 65535.0).astype(np.float32))
+        with pytest.raises(FrameReadError) as info:
+            src[3]
+        assert "frame_3.png" in str(info.value) and "frame 3" in str(info.value)
+        assert info.value.frame == 3 and info.value.path == str(paths[3])
+        # iteration reaches the bad frame and raises there, after the good ones
+        seen = []
+        with pytest.raises(FrameReadError):
+            for frame in src:
+                seen.append(frame)
+        assert len(seen) == 3
+
+    def test_frame_of_another_shape_raises(self, tmp_path, stack):
+        paths = write_png_folder(tmp_path, stack[:3])
+        iio.imwrite(paths[2], np.zeros((5, 5), dtype=np.uint8))
+        src = open_frames(tmp_path)
+        with pytest.raises(FrameReadError, match=r"frame_2\.png: frame 2: frame shape \(5, 5\)"):
+            src[2]
+
+    def test_unreadable_first_frame_fails_at_open(self, tmp_path):
+        (tmp_path / "frame_0.png").write_bytes(b"not a png at all")
+        with pytest.raises(FrameReadError, match=r"frame_0\.png: frame 0"):
+            open_frames(tmp_path)
+
+
+# ------------------------------------------------------------------------ TIFF stacks
+
+
+class TestTiffStack:
+    def test_round_trip_lazy_and_picklable(self, tmp_path, stack):
+        path = tmp_path / "stack.tif"
+        tifffile.imwrite(path, stack)
+        src = open_frames(path, fps=100.0)
+        assert isinstance(src, TiffStackSource)
+        assert len(src) == 6 and src.shape == SHAPE and src.fps == 100.0
+        for k in (0, 5, 2):
+            np.testing.assert_array_equal(src[k], (stack[k] / 65535.0).astype(np.float32))
+        clone = pickle.loads(pickle.dumps(src[1:5]))
+        assert clone.frame_index.tolist() == [1, 2, 3, 4]
+        np.testing.assert_array_equal(clone[2], src[3])
+        src.close()
+        np.testing.assert_array_equal(src[1], clone[0])  # reopened after close
+
+    def test_imagej_stack(self, tmp_path, stack):
+        path = tmp_path / "ij.tif"
+        tifffile.imwrite(path, stack, imagej=True)
+        src = open_frames(path)
+        assert len(src) == 6
+        np.testing.assert_array_equal(src[4], (stack[4] / 65535.0).astype(np.float32))
+
+    @pytest.mark.parametrize("imagej", [False, True])
+    def test_truncated_stack_keeps_its_length_and_names_missing_frames(
+        self, tmp_path, stack, imagej
+    ):
+        path = tmp_path / "cut.tif"
+        tifffile.imwrite(path, stack, imagej=imagej)
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+        src = open_frames(path)
+        assert len(src) == 6  # recorded in the file's metadata
+        good = bad = 0
+        for k in range(6):
+            try:
+                frame = src[k]
+            except FrameReadError as exc:
+                assert "cut.tif" in str(exc) and f"frame {k}" in str(exc)
+                bad += 1
+            else:
+                np.testing.assert_array_equal(frame, (stack[k] / 65535.0).astype(np.float32))
+                good += 1
+        assert bad >= 1 and good >= 1
+
+    def test_truncated_plain_tiff_without_metadata_reports_a_lost_frame(self, tmp_path, stack):
+        path = tmp_path / "plain.tif"
+        with tifffile.TiffWriter(path) as tw:  # no shape metadata: the count is unknown
+            for f in stack:
+                tw.write(f, metadata=None)
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+        src = open_frames(path)
+        assert 1 <= len(src) <= 6
+        with pytest.raises(FrameReadError, match=r"plain\.tif: frame \d+: page missing"):
+            src[len(src) - 1]
+
+    def test_page_data_past_end_of_file(self, tmp_path, stack):
+        path = tmp_path / "one.tif"
+        tifffile.imwrite(path, stack[0])
+        data = path.read_bytes()
+        with tifffile.TiffFile(path) as tif:
+            start = tif.pages[0].dataoffsets[0]
+        # keep the header and IFD (tifffile writes them first) but cut the pixel data
+        path.write_bytes(data[: start + 10])
+        try:
+            src = open_frames(path)
+        except FrameReadError as exc:  # acceptable: the file itself is rejected, named
+            assert "one.tif" in str(exc)
+        else:
+            with pytest.raises(FrameReadError, match=r"one\.tif: frame 0"):
+                src[0]
+
+
+# ------------------------------------------------------------------------ video and pims
+
+
+def _smooth_movie(n: int = 8) -> np.ndarray:
+    """Frames with a smooth gradient (codecs reproduce them well), shifted 4 px per frame."""
+    yy, xx = np.mgrid[0:48, 0:64]
+    base = 128 + 80 * np.sin(2 * np.pi * xx / 64) * np.cos(np.pi * yy / 48)
+    return np.stack([np.roll(base, 4 * k, axis=1) for k in range(n)]).astype(np.uint8)
+
+
+class TestVideo:
+    def test_mp4_round_trip(self, tmp_path):
+        movie = _smooth_movie()
+        path = tmp_path / "m.mp4"
+        with iio2.get_writer(path, fps=25, codec="libx264", quality=10,
+                             macro_block_size=16, ffmpeg_log_level="error") as w:
+            for f in movie:
+                w.append_data(np.repeat(f[..., None], 3, axis=2))
+        src = open_frames(path, px_per_mm=5.0)
+        assert isinstance(src, VideoSource)
+        assert len(src) == 8 and src.shape == (48, 64)
+        assert src.fps == pytest.approx(25.0) and src.px_per_mm == 5.0
+        for k in (0, 5, 2, 7):  # random access, backwards too
+            err = np.abs(src[k].astype(float) * 255 - movie[k]).mean()
+            assert err < 3.0  # grey levels; lossy codec at high quality
+        assert open_frames(path, fps=450.0).fps == 450.0  # the recording rate overrides
+        src.close()
+
+    @pytest.mark.parametrize("name, codec", [("m.avi", "mjpeg"), ("m.mkv", "libx264"),
+                                             ("m.webm", "libvpx"), ("m.mp4", "libx264")])
+    def test_truncated_video_never_loses_frames_silently(self, tmp_path, name, codec):
+        movie = _smooth_movie(30)
+        path = tmp_path / name
+        with iio2.get_writer(path, fps=25, codec=codec, macro_block_size=16,
+                             ffmpeg_log_level="error") as w:
+            for f in movie:
+                w.append_data(f)
+        whole = open_frames(path)
+        assert len(whole) == 30 and sum(1 for _ in whole) == 30  # no false alarm
+        whole.close()
+        data = path.read_bytes()
+        for frac in (0.6, 0.9):
+            cut = tmp_path / f"cut{int(frac * 10)}{path.suffix}"
+            cut.write_bytes(data[: int(len(data) * frac)])
+            try:
+                src = open_frames(cut)
+            except FrameReadError as exc:  # e.g. an MP4 without its index
+                assert cut.name in str(exc)
+                continue
+            assert len(src) >= 30 * 0.97 - 1  # the recorded length is kept
+            with pytest.raises(FrameReadError) as info:
+                for _ in src:
+                    pass
+            assert cut.name in str(info.value) and f"frame {info.value.frame}" in str(info.value)
+            src.close()
+
+    def test_pims_reader_wrapper(self, tmp_path, stack):
+        path = tmp_path / "stack.tif"
+        tifffile.imwrite(path, stack)
+        src = PimsSource(path, fps=30.0)
+        assert len(src) == 6 and src.shape == SHAPE and src.fps == 30.0
+        np.testing.assert_array_equal(src[3], (stack[3] / 65535.0).astype(np.float32))
+        clone = pickle.loads(pickle.dumps(src))
+        np.testing.assert_array_equal(clone[3], src[3])
+
+
+# ------------------------------------------------------------------------ the interface
+
+
+class TestInterface:
+    @pytest.fixture
+    def src(self, tmp_path, stack) -> FrameSource:
+        write_png_folder(tmp_path, stack, [10, 11, 12, 13, 14, 15])
+        return open_frames(tmp_path)
+
+    def test_slices_are_lazy_and_keep_frame_numbers(self, src, monkeypatch):
+        calls = []
+        original = type(src)._read
+
+        def counting(self, k):
+            calls.append(k)
+            return original(self, k)
+
+        monkeypatch.setattr(type(src), "_read", counting)
+        sub = src[1:5][::2]
+        assert calls == []  # nothing read by slicing
+        assert len(sub) == 2 and sub.frame_index.tolist() == [11, 13]
+        assert sub.shape == src.shape and sub.name == src.name
+        np.testing.assert_array_equal(sub[1], src[3])
+        assert calls == [3, 3]
+        assert src[[0, -1]].frame_index.tolist() == [10, 15]
+        assert src[np.array([True, False] * 3)].frame_index.tolist() == [10, 12, 14]
+
+    def test_indexing_errors(self, src):
+        np.testing.assert_array_equal(src[-1], src[5])
+        with pytest.raises(IndexError, match="out of range"):
+            src[6]
+        with pytest.raises(IndexError, match="out of range"):
+            src[[0, 9]]
+        with pytest.raises(TypeError):
+            src[1.5]
+
+    def test_iteration_and_repr(self, src):
+        frames = list(src)
+        assert len(frames) == 6 and all(f.shape == SHAPE and f.dtype == np.float32 for f in frames)
+        assert "frames=6" in repr(src) and "(24, 40)" in repr(src)
+
+    def test_open_existing_source_and_overrides(self, src):
+        assert open_frames(src) is src
+        view = open_frames(src, fps=90.0, px_per_mm=4.0)
+        assert (view.fps, view.px_per_mm, len(view)) == (90.0, 4.0, 6)
+        assert src.fps is None  # the original is untouched
+
+    def test_write_frames_round_trip_and_refuses_to_mix_runs(self, src, tmp_path):
+        out = tmp_path / "copy"
+        files = write_frames(src, out, bit_depth=16, progress=False)
+        assert [f.name for f in files][0] == "frame_000010.png"
+        back = open_frames(out)
+        assert back.frame_index.tolist() == src.frame_index.tolist()
+        np.testing.assert_allclose(back[2], src[2], atol=0.5 / 65535 + 1e-7)
+        with pytest.raises(InputError, match="already holds 6 image file"):
+            write_frames(src[:2], out, progress=False)
+        write_frames(src[:2], out, overwrite=True, progress=False)
+        assert len(open_frames(out)) == 2
+
+
+# ------------------------------------------------------------------------ bad input
+
+
+class TestBadInput:
+    def test_missing_path(self, tmp_path):
+        with pytest.raises(InputError, match=r"nope\.tif: frame source not found"):
+            open_frames(tmp_path / "nope.tif")
+
+    def test_unsupported_suffix(self, tmp_path):
+        path = tmp_path / "frames.xyz"
+        path.write_text("x")
+        with pytest.raises(InputError, match=r"frames\.xyz: unsupported frame source '\.xyz'"):
+            open_frames(path)
+
+    def test_empty_folder(self, tmp_path):
+        with pytest.raises(InputError, match="no image files found"):
+            open_frames(tmp_path)
+
+    @pytest.mark.parametrize("name, value", [("fps", -450.0), ("px_per_mm", 0.0)])
+    def test_bad_scales(self, tmp_path, stack, name, value):
+        write_png_folder(tmp_path, stack[:1])
+        with pytest.raises(InputError, match=f"{name} = {value!r}: must be positive"):
+            open_frames(tmp_path, **{name: value})
+
+    def test_not_a_path(self):
+        with pytest.raises(InputError, match="expected a path or a FrameSource"):
+            open_frames(42)  # type: ignore[arg-type]
+
+    def test_garbage_tiff_and_video(self, tmp_path):
+        for name in ("junk.tif", "junk.avi"):
+            (tmp_path / name).write_bytes(b"\x00garbage" * 10)
+            with pytest.raises(FrameReadError, match=name.replace(".", r"\.")):
+                open_frames(tmp_path / name)
+
+    def test_frame_read_error_pickles(self):
+        err = pickle.loads(pickle.dumps(FrameReadError("a.tif", 3, "broken")))
+        assert (err.path, err.frame, str(err)) == ("a.tif", 3, "a.tif: frame 3: broken")

@@ -1,0 +1,441 @@
+"""Synthetic experiment: renderer, overlap removal, packing, advection, determinism, export."""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing
+import pickle
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+import pandas as pd
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from shearseg.cli import main
+from shearseg.errors import InputError
+from shearseg.imaging._synth_kernels import (
+    push_apart_kernel,
+    push_apart_reference,
+    render_kernel,
+    render_reference,
+)
+from shearseg.imaging.io import FrameSource, open_frames
+from shearseg.imaging.synth import (
+    TRUTH_COLUMNS,
+    BoundaryLayerProfile,
+    Shading,
+    SyntheticExperiment,
+    _light_vectors,
+    export_experiment,
+    render_frame,
+)
+
+#: A small experiment (200 x 400 px at 5 px/mm: a 40 mm bed, beads of 15 and 30 px).
+SMALL = dict(n_frames=30, shape=(200, 400), px_per_mm=5.0, checkpoint_every=8,
+             warmup_frames=20)
+
+
+def pairwise_overlap(x, y, r, period):
+    """Largest overlap r_i + r_j - d over all pairs (x periodic), px: the readable check."""
+    dx = x[:, None] - x[None, :]
+    dx -= period * np.round(dx / period)
+    dy = y[:, None] - y[None, :]
+    over = r[:, None] + r[None, :] - np.hypot(dx, dy)
+    np.fill_diagonal(over, -np.inf)
+    return over.max()
+
+
+def wrapped(dx, period):
+    return dx - period * np.round(dx / period)
+
+
+# ============================================================================ rendering
+
+
+class TestRenderKernel:
+    def test_compiled_kernel_matches_reference(self, rng):
+        n = 40
+        x, y = rng.uniform(-20, 220, n), rng.uniform(-20, 120, n)
+        r, depth = rng.uniform(4, 30, n), rng.normal(0, 5, n)
+        for angle, azimuth in ((0.0, 0.0), (30.0, 135.0), (60.0, -40.0)):
+            light, half = _light_vectors(angle, azimuth)
+            args = (x, y, r, depth, 100, 200, light, half, 0.08, 0.45, 0.45, 30.0, 0.04)
+            np.testing.assert_allclose(render_kernel(*args), render_reference(*args),
+                                       rtol=1e-12, atol=1e-15)
+
+    def test_background_exact_where_no_bead(self):
+        img = render_frame([30.0], [30.0], [10.0], (60, 120), noise=0.0, blur_px=0.0)
+        assert np.all(img[:, 50:] == np.float32(Shading().background))
+        assert np.all(img[30, 22:39] > 0.1)
+
+    def test_covered_area_is_the_disc_area(self):
+        # flat white discs on black: the anti-aliased coverage sums to pi r^2
+        flat = Shading(ambient=1.0, diffuse=0.0, specular=0.0, background=0.0)
+        for r in (7.3, 15.0, 30.0):
+            img = render_frame([60.2], [61.7], [r], (130, 130), noise=0, blur_px=0, shading=flat)
+            assert img.sum() == pytest.approx(math.pi * r**2, rel=2e-3)
+
+    @pytest.mark.parametrize("angle, azimuth", [(30.0, 135.0), (50.0, 90.0), (40.0, -30.0)])
+    def test_highlight_is_offset_towards_the_lamp(self, angle, azimuth):
+        # Blinn-Phong: the specular peak is where the normal is the half-vector, at
+        # r sin(angle / 2) from the centre towards the lamp (y downwards on screen)
+        r, xc, yc = 40.0, 60.0, 60.0
+        spec = Shading(ambient=0.0, diffuse=0.0, specular=1.0, shininess=200.0)
+        img = render_frame([xc], [yc], [r], (121, 121), light_angle_deg=angle,
+                           light_azimuth_deg=azimuth, noise=0, blur_px=0, shading=spec)
+        iy, ix = np.unravel_index(np.argmax(img), img.shape)
+        off = r * math.sin(math.radians(angle) / 2)
+        b = math.radians(azimuth)
+        assert ix == pytest.approx(xc + off * math.cos(b), abs=1.0)  # px
+        assert iy == pytest.approx(yc - off * math.sin(b), abs=1.0)  # px
+
+    def test_occlusion_by_depth_not_drawing_order(self):
+        # the front sphere lies wholly in front of the back one (depths 45 px apart > 2 r)
+        x, y, r, depth = [40.0, 60.0], [40.0, 40.0], [20.0, 20.0], [0.0, 45.0]
+        kw = dict(noise=0.0, blur_px=0.0)
+        a = render_frame(x, y, r, (80, 100), depth_px=depth, **kw)
+        b = render_frame(x[::-1], y[::-1], r, (80, 100), depth_px=depth[::-1], **kw)
+        np.testing.assert_array_equal(a, b)
+        front = render_frame([60.0], [40.0], [20.0], (80, 100), **kw)
+        yy, xx = np.mgrid[0:80, 0:100]
+        inside = np.hypot(xx - 60.0, yy - 40.0) < 19.5  # covered by the front bead
+        np.testing.assert_array_equal(a[inside], front[inside])
+        assert not np.array_equal(a, front)  # the back bead shows elsewhere
+
+    def test_periodic_copy_is_a_roll(self):
+        kw = dict(noise=0.0, blur_px=0.0, period_px=100.0)
+        edge = render_frame([3.0], [30.0], [12.0], (60, 100), **kw)
+        centre = render_frame([53.0], [30.0], [12.0], (60, 100), **kw)
+        np.testing.assert_allclose(edge, np.roll(centre, -50, axis=1), atol=1e-7)
+
+    def test_noise_level_and_determinism(self):
+        kw = dict(blur_px=0.0)
+        clean = render_frame([50.0], [50.0], [45.0], (100, 100), noise=0.0, **kw)
+        noisy = render_frame([50.0], [50.0], [45.0], (100, 100), noise=0.03, rng=5, **kw)
+        again = render_frame([50.0], [50.0], [45.0], (100, 100), noise=0.03, rng=5, **kw)
+        np.testing.assert_array_equal(noisy, again)
+        inside = (clean > 0.15) & (clean < 0.8)  # no clipping there
+        resid = (noisy - clean)[inside].astype(float)
+        assert resid.std() == pytest.approx(0.03, rel=0.05)
+        assert noisy.dtype == np.float32 and noisy.min() >= 0 and noisy.max() <= 1
+
+    @pytest.mark.parametrize(
+        "kwargs, words",
+        [
+            (dict(x_px=[1.0, 2.0], y_px=[1.0]), "y_px has 1 values"),
+            (dict(r_px=[-1.0]), "r_px"),
+            (dict(shape=(0, 10)), "shape"),
+            (dict(shape=(10.5, 10)), "shape"),
+            (dict(light_angle_deg=95.0), "light_angle_deg"),
+            (dict(noise=-0.1), "noise"),
+            (dict(x_px=[np.nan]), "x_px"),
+        ],
+    )
+    def test_bad_input(self, kwargs, words):
+        args = dict(x_px=[5.0], y_px=[5.0], r_px=[3.0], shape=(10, 10)) | kwargs
+        with pytest.raises(InputError, match=words.replace("(", r"\(")):
+            render_frame(args.pop("x_px"), args.pop("y_px"), args.pop("r_px"),
+                         args.pop("shape"), **args)
+
+
+# ============================================================================ overlap removal
+
+
+class TestPushApart:
+    @pytest.fixture
+    def config(self, rng):
+        """A packed state of the small experiment, jostled by 1.5 px."""
+        pos = SyntheticExperiment(**SMALL).positions(0)
+        x, y = pos.x_px[0], pos.y_px[0]
+        x = np.mod(x + rng.normal(0, 1.5, x.size), 400.0)
+        return x, y + rng.normal(0, 1.5, y.size), pos.r_px
+
+    @pytest.mark.parametrize("n_iter", [1, 5, 40])
+    def test_compiled_kernel_matches_reference(self, config, n_iter):
+        x, y, r = config
+        got = push_apart_kernel(x, y, r, 400.0, -0.5, 199.5, n_iter, 0.0)
+        ref = push_apart_reference(x, y, r, 400.0, -0.5, 199.5, n_iter, 0.0)
+        np.testing.assert_allclose(got[0], ref[0], rtol=1e-12)
+        np.testing.assert_allclose(got[1], ref[1], rtol=1e-12)
+        assert got[2] == pytest.approx(ref[2], rel=1e-12)
+
+    def test_all_pairs_branch_matches_reference(self, rng):
+        # a strip narrower than three cells uses the all-pairs loop
+        n = 12
+        x, y, r = rng.uniform(0, 90, n), rng.uniform(0, 60, n), rng.uniform(5, 12, n)
+        got = push_apart_kernel(x, y, r, 90.0, -0.5, 59.5, 8, 0.0)
+        ref = push_apart_reference(x, y, r, 90.0, -0.5, 59.5, 8, 0.0)
+        np.testing.assert_allclose(np.c_[got[0], got[1]], np.c_[ref[0], ref[1]], rtol=1e-12)
+
+    def test_x_momentum_conserved_and_overlaps_removed(self, config):
+        x, y, r = config
+        assert pairwise_overlap(x, y, r, 400.0) > 1.0  # the jostled state overlaps
+        x2, y2, worst = push_apart_kernel(x, y, r, 400.0, -0.5, 199.5, 500, 0.01)
+        m = r**2  # disc areas: each pair's correction conserves sum(m dx)
+        assert abs(np.sum(m * wrapped(x2 - x, 400.0))) < 1e-8 * np.sum(m)
+        assert worst <= 0.01
+        assert pairwise_overlap(x2, y2, r, 400.0) <= 0.01 + 1e-9  # px
+        assert np.all(y2 - r >= -0.5 - 1e-12) and np.all(y2 + r <= 199.5 + 1e-12)
+
+
+    @given(seed=st.integers(0, 2**32 - 1), n=st.integers(2, 30), n_iter=st.integers(1, 30))
+    def test_invariants_for_any_configuration(self, seed, n, n_iter):
+        rng = np.random.default_rng(seed)
+        x, y = rng.uniform(0, 200, n), rng.uniform(0, 100, n)
+        r = rng.choice([6.0, 12.0], n)
+        x2, y2, worst = push_apart_kernel(x, y, r, 200.0, -0.5, 99.5, n_iter, 0.0)
+        m = r**2
+        np.testing.assert_allclose(np.sum(m * wrapped(x2 - x, 200.0)), 0.0,
+                                   atol=1e-9 * np.sum(m) * 200)
+        assert np.all((x2 >= 0) & (x2 < 200.0))
+        assert np.all(y2 - r >= -0.5 - 1e-12) and np.all(y2 + r <= 99.5 + 1e-12)
+        ref = push_apart_reference(x, y, r, 200.0, -0.5, 99.5, n_iter, 0.0)
+        assert worst == pytest.approx(ref[2], rel=1e-6, abs=1e-9)
+
+
+# ============================================================================ the experiment
+
+
+class TestBoundaryLayerProfile:
+    def test_central_region_is_the_papers_fit(self):
+        prof = BoundaryLayerProfile(bed_height_mm=40.0, layer_mm=6.0)
+        z = np.linspace(6.0, 34.0, 9)
+        zeta = (z - 6.0) / 28.0
+        np.testing.assert_allclose(prof(z), 5.5 * (0.866 * np.exp(-zeta / 0.205) + 0.134),
+                                   rtol=1e-12)
+
+    def test_layers_are_linear_and_continuous(self):
+        prof = BoundaryLayerProfile(bed_height_mm=40.0, layer_mm=6.0, u_bottom_mm_s=12.0,
+                                    u_top_mm_s=0.5)
+        assert float(prof(0.0)) == pytest.approx(12.0) and float(prof(40.0)) == pytest.approx(0.5)
+        eps = 1e-9
+        for zb in (6.0, 34.0):
+            assert float(prof(zb - eps)) == pytest.approx(float(prof(zb + eps)), abs=1e-6)
+        assert float(prof(3.0)) == pytest.approx((12.0 + 5.5) / 2)
+
+    def test_bad_layer(self):
+        with pytest.raises(InputError, match="layer_mm = 25.0"):
+            BoundaryLayerProfile(bed_height_mm=40.0, layer_mm=25.0)
+
+
+@pytest.fixture(scope="module")
+def demo():
+    """The default camera (1280 x 400 px, 10 px/mm, 3 and 6 mm beads), 150 frames."""
+    exp = SyntheticExperiment(n_frames=150, seed=0)
+    return exp, exp.positions()
+
+
+class TestSyntheticExperiment:
+    def test_dense_packing(self, demo):
+        exp, pos = demo
+        assert exp.achieved_area_fraction() == pytest.approx(0.78, abs=0.005)
+        n_small = int(np.sum(pos.size == "S"))
+        small_area = n_small * math.pi * (exp.d_small_px / 2) ** 2
+        assert small_area / np.sum(math.pi * pos.r_px**2) == pytest.approx(0.5, abs=0.02)
+
+    def test_packing_stays_physical_over_many_frames(self, demo):
+        exp, pos = demo
+        r = pos.r_px
+        worst = max(pairwise_overlap(pos.x_px[f], pos.y_px[f], r, exp.period_px)
+                    for f in range(pos.frames.size))
+        assert worst < 0.05 * exp.d_small_px / 2  # px: 5 % of the small radius
+        assert np.all(pos.y_px - r >= -0.5 - 1e-9)  # between the plates
+        assert np.all(pos.y_px + r <= exp.bottom_row_px + 1e-9)
+        assert np.all((pos.x_px >= 0) & (pos.x_px < exp.period_px))
+
+    def test_beads_advect_with_the_given_profile(self, demo):
+        exp, _ = demo
+        df = exp.truth().sort_values(["particle", "frame"])
+        g = df.groupby("particle")
+        dx = wrapped(g.x_px.diff().to_numpy(), exp.period_px)
+        y_prev = g.y_px.shift().to_numpy()
+        ok = ~np.isnan(dx)
+        dx, y_prev = dx[ok], y_prev[ok]
+        u = exp.u_px_per_frame(y_prev)
+        z_mm = (exp.bottom_row_px - y_prev) / exp.px_per_mm
+        for lo in range(0, 40, 4):  # 4 mm bins, boundary layers included
+            sel = (z_mm >= lo) & (z_mm < lo + 4)
+            assert sel.sum() > 1000
+            # tolerance: 5 % of the local speed, plus 0.02 px/frame for the slow top layer
+            assert dx[sel].mean() == pytest.approx(u[sel].mean(), rel=0.05, abs=0.02), lo
+        # the profile really is sheared: the bottom moves ten times faster than the top
+        assert dx[z_mm < 4].mean() > 10 * dx[z_mm > 36].mean()
+
+    def test_step_conserves_the_imposed_momentum(self, demo):
+        exp, _ = demo
+        state = exp._checkpoints[0]
+        x, y, drift = state
+        x2, _, _ = exp.step(state)
+        push = exp.u_px_per_frame(y) - np.interp(y, exp._drift_bins(), drift)
+        m = exp.r_px**2
+        dx = wrapped(x2 - x, exp.period_px)
+        assert np.sum(m * dx) == pytest.approx(np.sum(m * push), rel=1e-9)
+
+    def test_uniform_translation_is_exact(self):
+        # a plug flow creates no overlap: every bead moves by exactly u / fps * px_per_mm
+        exp = SyntheticExperiment(**(SMALL | dict(velocity=_plug_flow, warmup_frames=0)))
+        pos = exp.positions(range(6))
+        step = 2.0 * exp.px_per_mm / exp.fps
+        expected = np.mod(pos.x_px[0] + step * 5, exp.period_px)
+        np.testing.assert_allclose(wrapped(pos.x_px[5] - expected, exp.period_px), 0.0,
+                                   atol=1e-9)
+        np.testing.assert_array_equal(pos.y_px[5], pos.y_px[0])
+
+    def test_layered_composition_small_over_large(self):
+        exp = SyntheticExperiment(**(SMALL | dict(composition="layered", warmup_frames=0)))
+        pos = exp.positions(0)
+        y_small = pos.y_px[0][pos.size == "S"]
+        y_large = pos.y_px[0][pos.size == "L"]
+        assert np.median(y_small) < 100 < np.median(y_large)  # y grows downwards
+        assert np.mean(y_small < 100) > 0.9 and np.mean(y_large > 100) > 0.9
+
+    def test_truth_table(self, demo):
+        exp, pos = demo
+        df = exp.truth([0, 7])
+        assert tuple(df.columns) == TRUTH_COLUMNS
+        assert len(df) == 2 * pos.r_px.size
+        assert df["frame"].dtype == np.int64 and df["particle"].dtype == np.int64
+        assert set(df["size"]) == {"S", "L"}
+        meta = df.attrs["shearseg"]
+        assert meta["frame_shape"] == [400, 1280] and meta["d_large_px"] == 60.0
+        np.testing.assert_array_equal(df[df.frame == 7].x_px, pos.x_px[7])
+
+    def test_is_a_frame_source(self, demo):
+        exp, _ = demo
+        assert isinstance(exp, FrameSource) and open_frames(exp) is exp
+        assert len(exp) == 150 and exp.shape == (400, 1280)
+        sub = exp[10:20:5]
+        assert sub.frame_index.tolist() == [10, 15]
+        frame = sub[1]
+        assert frame.dtype == np.float32 and frame.shape == (400, 1280)
+        assert 0.0 <= frame.min() and frame.max() <= 1.0
+        np.testing.assert_array_equal(frame, exp[15])
+        assert "beads: 282 small" in exp.report() and "seed=0" in repr(exp)
+
+    def test_rendered_beads_where_the_truth_says(self, demo):
+        exp, pos = demo
+        img = exp[3]
+        rows, cols = np.rint(pos.y_px[3]).astype(int), np.rint(pos.x_px[3]).astype(int) % 1280
+        centres = img[np.clip(rows, 0, 399), cols]
+        assert np.median(centres) > 0.5 and np.percentile(img, 5) < 0.12
+
+
+def _plug_flow(z_mm):
+    return np.full_like(z_mm, 2.0)
+
+
+def _render_in_child(exp, k):
+    return exp[k]
+
+
+class TestDeterminism:
+    def test_positions_identical_however_requested(self):
+        full = SyntheticExperiment(**SMALL).positions()
+        alone = SyntheticExperiment(**SMALL).positions([29, 3, 17, 3])
+        np.testing.assert_array_equal(alone.x_px, full.x_px[[29, 3, 17, 3]])
+        np.testing.assert_array_equal(alone.y_px, full.y_px[[29, 3, 17, 3]])
+        backwards = SyntheticExperiment(**SMALL)
+        for f in range(29, -1, -1):
+            np.testing.assert_array_equal(backwards.positions(f).x_px[0], full.x_px[f])
+
+    def test_frames_identical_in_order_alone_pickled_and_in_another_process(self):
+        exp = SyntheticExperiment(**SMALL, seed=3)
+        in_order = [exp[k] for k in range(12)]
+        alone = SyntheticExperiment(**SMALL, seed=3)[11]
+        np.testing.assert_array_equal(alone, in_order[11])
+        clone = pickle.loads(pickle.dumps(SyntheticExperiment(**SMALL, seed=3)))
+        np.testing.assert_array_equal(clone[9], in_order[9])
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=1, mp_context=ctx) as pool:
+            child = pool.submit(_render_in_child, SyntheticExperiment(**SMALL, seed=3), 10)
+            np.testing.assert_array_equal(child.result(timeout=120), in_order[10])
+
+    def test_seed_changes_the_experiment(self):
+        a = SyntheticExperiment(**SMALL, seed=1).positions(0)
+        b = SyntheticExperiment(**SMALL, seed=2).positions(0)
+        assert not np.allclose(a.x_px, b.x_px)
+
+
+class TestBadParameters:
+    @pytest.mark.parametrize(
+        "kwargs, words",
+        [
+            (dict(n_frames=0), "n_frames = 0"),
+            (dict(fps=-45.0), "fps = -45.0"),
+            (dict(px_per_mm=0.0), "px_per_mm = 0.0"),
+            (dict(d_small_mm=7.0), "d_large_mm = 6 mm is smaller than d_small_mm"),
+            (dict(d_large_mm=25.0), "d_large_mm = 25 mm is 250 px"),
+            (dict(composition="sorted"), "composition = 'sorted'"),
+            (dict(area_fraction=0.9), "area_fraction = 0.9"),
+            (dict(small_area_share=1.5), "small_area_share = 1.5"),
+            (dict(velocity=3.0), "velocity = 3.0"),
+            (dict(light_angle_deg=90.0), "light_angle_deg = 90.0"),
+            (dict(seed=-1), "seed = -1"),
+            (dict(compensation_limit_px=-0.1), "compensation_limit_px = -0.1"),
+            (dict(warmup_frames=-5), "warmup_frames = -5"),
+            (dict(shape=(400,)), "shape"),
+        ],
+    )
+    def test_bad_parameter_named(self, kwargs, words):
+        with pytest.raises(InputError, match=words.replace("(", r"\(").replace(".", r"\.")):
+            SyntheticExperiment(**kwargs)
+
+    def test_bad_velocity_function(self):
+        exp = SyntheticExperiment(**SMALL, velocity=_bad_velocity)
+        with pytest.raises(InputError, match="velocity"):
+            exp.positions(1)
+
+    def test_negative_frame(self):
+        with pytest.raises(InputError, match="frame -1"):
+            SyntheticExperiment(**SMALL).positions([-1])
+
+
+def _bad_velocity(z_mm):
+    return np.nan * z_mm
+
+
+# ============================================================================ export and CLI
+
+
+class TestExport:
+    def test_export_round_trip(self, tmp_path):
+        exp = SyntheticExperiment(**(SMALL | dict(n_frames=4)), seed=2)
+        res = export_experiment(exp, tmp_path / "out", progress=False)
+        assert "4 frames" in res.report()
+        src = open_frames(tmp_path / "out")
+        assert len(src) == 4 and src.frame_index.tolist() == [0, 1, 2, 3]
+        for k in range(4):  # 8-bit PNG: within half a grey level
+            np.testing.assert_allclose(src[k], exp[k], atol=0.5 / 255 + 1e-6)
+        truth = pd.read_csv(res.truth)
+        pd.testing.assert_frame_equal(truth, exp.truth().reset_index(drop=True),
+                                      check_dtype=False)
+        desc = json.loads(res.description.read_text())
+        assert desc["shearseg"]["d_small_px"] == 15.0 and desc["fps"] == 45.0
+
+    def test_cli_synth_frames(self, tmp_path, capsys):
+        out = tmp_path / "demo"
+        argv = ["-q", "synth", "frames", str(out), "--frames", "3", "--seed", "4",
+                "--width", "400", "--height", "200", "--px-per-mm", "5", "--noise", "0.01",
+                "--light-angle", "40", "--fps", "60"]
+        assert main(argv) == 0
+        summary = json.loads(capsys.readouterr().out)
+        assert summary["frames"] == 3 and summary["beads"] > 50
+        truth = pd.read_csv(out / "truth.csv")
+        assert list(truth.columns) == list(TRUTH_COLUMNS) and truth.frame.max() == 2
+        assert sorted(p.name for p in out.glob("*.png"))[-1] == "frame_000002.png"
+        assert main(argv) == 2  # refuses to mix with the previous run
+        assert "--overwrite" in capsys.readouterr().err
+        assert main(argv + ["--overwrite"]) == 0
+
+    @pytest.mark.parametrize(
+        "extra, words",
+        [(["--frames", "0"], "n_frames = 0"), (["--d-large-mm", "30"], "d_large_mm = 30 mm"),
+         (["--noise", "-1"], "noise")],
+    )
+    def test_cli_bad_input_exit_2(self, tmp_path, capsys, extra, words):
+        assert main(["synth", "frames", str(tmp_path / "x")] + extra) == 2
+        err = capsys.readouterr().err
+        assert "shearseg synth: error:" in err and words in err
