@@ -69,3 +69,13 @@ def test_cli_version_and_help(capsys):
     assert exc.value.code == 0
     assert "shearseg" in capsys.readouterr().out
     assert main([]) == 2
+
+
+def test_check_finite_array_message_is_short():
+    from shearseg.errors import check_finite
+
+    values = np.arange(10_000, dtype=float)
+    values[[7, 42]] = np.nan
+    with pytest.raises(InputError, match=r"u: 2 of 10000 values are not finite \(first at index 7") as exc:
+        check_finite("u", values)
+    assert len(str(exc.value)) < 200

@@ -47,8 +47,17 @@ def check_finite(name: str, value: Any, where: str | None = None) -> Any:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
         raise InputError(f"{_where(where)}{name} = {value!r}: expected a number") from exc
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"{_where(where)}{name} = {value!r}: expected a finite number")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        if arr.ndim == 0:
+            raise InputError(f"{_where(where)}{name} = {value!r}: expected a finite number")
+        # An array can be huge: name how many values are bad and where the first one is.
+        first = np.argwhere(bad)[0]
+        index = int(first[0]) if first.size == 1 else tuple(int(i) for i in first)
+        raise InputError(
+            f"{_where(where)}{name}: {int(bad.sum())} of {arr.size} values are not finite "
+            f"(first at index {index}: {arr[tuple(first)]!r}); expected finite numbers"
+        )
     return value
 
 
