@@ -59,6 +59,7 @@ def test_scales_round_trip():
     np.testing.assert_allclose(sc.z_to_model(sc.z_to_mm(z)), z, rtol=1e-14)
     np.testing.assert_allclose(sc.u_to_model(sc.u_to_mm_s(z)), z, rtol=1e-14)
     assert sc.shear_rate_to_per_s(1.0) == pytest.approx(5.5 / 29.2)
+    np.testing.assert_allclose(sc.shear_rate_to_model(sc.shear_rate_to_per_s(z)), z, rtol=1e-14)
     with pytest.raises(InputError, match="height_mm"):
         Scales(0.0, 0.0, 1.0)
 

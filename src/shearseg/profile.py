@@ -1481,15 +1481,14 @@ def analyze_histograms(
     shear["in_fit"] = fitted[:-1] & fitted[1:]  # both bins of the difference were fitted
     if fit.success and fit.scales is not None:
         sc = fit.scales
-        per_s_of_unit = float(sc.shear_rate_to_per_s(1.0))
         for t in (bins, *by_size.values(), *by_interval):
             t["z"] = sc.z_to_model(t["z_mean_mm"])
             t["u"] = sc.u_to_model(t["u_mm_s"])
             t["u_err"] = sc.u_to_model(t["u_err_mm_s"])
             t["fwhm"] = sc.u_to_model(t["fwhm_mm_s"])
         shear["z"] = sc.z_to_model(shear["z_mm"])
-        shear["shear_rate"] = shear["shear_rate_per_s"] / per_s_of_unit
-        shear["shear_rate_err"] = shear["shear_rate_err_per_s"] / per_s_of_unit
+        shear["shear_rate"] = sc.shear_rate_to_model(shear["shear_rate_per_s"])
+        shear["shear_rate_err"] = sc.shear_rate_to_model(shear["shear_rate_err_per_s"])
         shear["fit_shear_rate_per_s"] = fit.shear_rate_per_s(shear["z_mm"])
     in_central = bins["in_fit"].to_numpy()
     ie = g.interval_edges_s

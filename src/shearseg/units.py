@@ -65,3 +65,7 @@ class Scales:
     def shear_rate_to_per_s(self, gamma: ArrayLike) -> NDArray[np.float64]:
         """Model shear rate ``|du/dz|`` (dimensionless) to physical shear rate, 1/s."""
         return np.asarray(gamma, dtype=float) * self.u_scale_mm_s / self.height_mm
+
+    def shear_rate_to_model(self, gamma_per_s: ArrayLike) -> NDArray[np.float64]:
+        """Physical shear rate (1/s) to model shear rate ``|du/dz|`` (dimensionless)."""
+        return np.asarray(gamma_per_s, dtype=float) * self.height_mm / self.u_scale_mm_s
