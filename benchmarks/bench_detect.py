@@ -1,0 +1,189 @@
+"""Benchmark: shearseg's two-size detector against trackpy.locate, one core, same frames.
+
+Frames: a synthetic experiment (``shearseg.imaging.synth.SyntheticExperiment``) of 1280 x 400 px,
+30 px and 60 px beads, dense sheared packing, default lighting (30 degrees) and noise (0.02),
+200 frames by default (``--frames N``). Frames are rendered before timing; only detection is
+timed, frame by frame, after a warm-up (numba compilation, FFT plans).
+
+trackpy gets the best settings found here for two sizes: ``locate`` once per diameter (31 and
+61 px, odd as trackpy requires), ``separation`` 0.6 d so that touching beads are not merged,
+``minmass`` chosen per size by a grid search that maximises F1 on the first 3 frames (not
+timed), and the same size screening as shearseg (a small detection whose centre lies inside a
+large one is dropped). F1 counts a detection as correct when it lies within 10 px (d_S / 3) of
+a true bead of the same size (one-to-one), over the whole frame and over the interior (true
+centres farther than d_L / 2 from the left and right edges); the RMS centre error of the
+correct ones is printed too.
+
+Threads: NUMBA_NUM_THREADS, OMP/MKL/OpenBLAS threads are set to 1 before numpy is imported, and
+scipy.fft uses ``workers=1``. The machine is small and shared (2 cores, other jobs running):
+read timings as orders of magnitude; the ratio compares the two methods in this process.
+
+Run: ``python benchmarks/bench_detect.py [--frames 200]``.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from shearseg.imaging.detect import Detector, evaluate_detection  # noqa: E402
+from shearseg.imaging.synth import SyntheticExperiment  # noqa: E402
+
+#: A detection is correct within a third of the small diameter (10 px) of a true bead of its
+#: size: wide enough that trackpy's brightness centroid, pulled towards the lamp by the
+#: highlight, still counts as a detection; localisation is reported separately (rms_px).
+MATCH_PX = 10.0
+
+
+def trackpy_two_sizes(frame, number, minmass, d_s, d_l):
+    """trackpy.locate per size, then the same screening as shearseg (small inside large)."""
+    import trackpy as tp
+
+    out = []
+    for size, d in (("L", d_l), ("S", d_s)):
+        diam = int(round(d)) | 1
+        f = tp.locate(frame, diam, minmass=minmass[size], separation=0.6 * d, engine="numba")
+        out.append(pd.DataFrame({"frame": number, "x_px": f["x"].to_numpy(),
+                                 "y_px": f["y"].to_numpy(), "size": size}))
+    large, small = out
+    if len(large) and len(small):
+        d2 = ((small["x_px"].to_numpy()[:, None] - large["x_px"].to_numpy()[None]) ** 2
+              + (small["y_px"].to_numpy()[:, None] - large["y_px"].to_numpy()[None]) ** 2)
+        small = small[d2.min(axis=1) >= (d_l / 2) ** 2]
+    return pd.concat([large, small], ignore_index=True)
+
+
+def score(features, truth, exp):
+    full = evaluate_detection(features, truth, MATCH_PX, period_px=exp.period_px)
+    interior = evaluate_detection(features, truth, MATCH_PX, period_px=exp.period_px,
+                                  margin_px=exp.d_large_px / 2, width_px=exp.shape[1])
+    return full, interior
+
+
+def tune_trackpy(frames, truth, exp):
+    """minmass per size maximising F1 on the calibration frames (grid over mass quantiles).
+
+    trackpy applies ``minmass`` after refinement, so the features found with ``minmass=0`` are
+    located once and thresholded for each trial value.
+    """
+    import trackpy as tp
+
+    raw = {}
+    for size, d in (("L", exp.d_large_px), ("S", exp.d_small_px)):
+        diam = int(round(d)) | 1
+        raw[size] = [tp.locate(f, diam, minmass=0, separation=0.6 * d, engine="numba")
+                     for f in frames]
+
+    def features(minmass):
+        out = []
+        for i in range(len(frames)):
+            large = raw["L"][i][raw["L"][i]["mass"] >= minmass["L"]]
+            small = raw["S"][i][raw["S"][i]["mass"] >= minmass["S"]]
+            lx, ly = large["x"].to_numpy(), large["y"].to_numpy()
+            sx, sy = small["x"].to_numpy(), small["y"].to_numpy()
+            if len(lx) and len(sx):
+                d2 = (sx[:, None] - lx[None]) ** 2 + (sy[:, None] - ly[None]) ** 2
+                keep = d2.min(axis=1) >= (exp.d_large_px / 2) ** 2
+                sx, sy = sx[keep], sy[keep]
+            out.append(pd.DataFrame({"frame": i, "x_px": np.r_[lx, sx], "y_px": np.r_[ly, sy],
+                                     "size": ["L"] * len(lx) + ["S"] * len(sx)}))
+        return pd.concat(out, ignore_index=True)
+
+    grids = {size: np.unique(np.quantile(np.concatenate([r["mass"].to_numpy() for r in raw[size]]),
+                                         np.linspace(0.0, 0.95, 20)))
+             for size in ("L", "S")}
+    best, best_f1 = {"L": 0.0, "S": 0.0}, -1.0
+    for ml in grids["L"]:  # joint grid: false large beads also remove small ones
+        for ms in grids["S"]:
+            f1 = evaluate_detection(features({"L": ml, "S": ms}), truth, MATCH_PX,
+                                    period_px=exp.period_px).f1
+            if f1 > best_f1:
+                best, best_f1 = {"L": float(ml), "S": float(ms)}, f1
+    return best
+
+
+def time_interleaved(fns, frames):
+    """Time each method on each frame, alternating methods frame by frame (same load).
+
+    Records wall time and the CPU time of this thread (``time.thread_time``): on a shared
+    machine the wall time includes waiting for a core, the CPU time much less so.
+    """
+    wall = {k: [] for k in fns}
+    cpu = {k: [] for k in fns}
+    results = {k: [] for k in fns}
+    for i, f in enumerate(frames):
+        for k, fn in fns.items():
+            c0, t0 = time.thread_time(), time.perf_counter()
+            results[k].append(fn(f, i))
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.thread_time() - c0)
+    return wall, cpu, results
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=1)
+    args = ap.parse_args()
+    warnings.simplefilter("ignore")
+    import trackpy as tp
+
+    tp.quiet()
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores (shared, noisy), "
+          f"python {platform.python_version()}, trackpy {tp.__version__}; one thread")
+    exp = SyntheticExperiment(n_frames=args.frames, seed=args.seed)
+    t0 = time.perf_counter()
+    frames = [exp[i] for i in range(args.frames)]
+    truth = exp.truth(range(args.frames))
+    print(f"rendered {args.frames} frames of {exp.shape[1]} x {exp.shape[0]} px "
+          f"(d = {exp.d_small_px:g} / {exp.d_large_px:g} px, "
+          f"{len(truth) / args.frames:.0f} beads per frame) in {time.perf_counter() - t0:.0f} s")
+
+    det = Detector(exp.d_small_px, exp.d_large_px, exp.shape)
+    det.detect(frames[0])  # warm-up: numba compilation (cached), FFT plans
+    t0 = time.perf_counter()
+    minmass = tune_trackpy(frames[:3], truth[truth["frame"] < 3], exp)
+    print(f"trackpy minmass per size (tuned on 3 frames in {time.perf_counter() - t0:.0f} s): "
+          + ", ".join(f"{k} {v:.1f}" for k, v in minmass.items()))
+    trackpy_two_sizes(frames[0], 0, minmass, exp.d_small_px, exp.d_large_px)  # warm-up
+    wall, cpu, results = time_interleaved({
+        "shearseg": lambda f, i: det.detect(f, i),
+        "trackpy": lambda f, i: trackpy_two_sizes(f, i, minmass, exp.d_small_px,
+                                                  exp.d_large_px),
+    }, frames)
+    feats_ss = pd.concat(results["shearseg"], ignore_index=True)
+    feats_tp = pd.concat(results["trackpy"], ignore_index=True)
+
+    rows = {}
+    for name in ("shearseg", "trackpy"):
+        full, inner = score(feats_ss if name == "shearseg" else feats_tp, truth, exp)
+        w, c = statistics.median(wall[name]), statistics.median(cpu[name])
+        rows[name] = (1.0 / w, 1.0 / c, full, inner)
+        print(f"\n== {name}: median {1e3 * w:.1f} ms/frame wall ({1.0 / w:.1f} frames/s), "
+              f"{1e3 * c:.1f} ms/frame CPU ({1.0 / c:.1f} frames/s); "
+              f"total wall {sum(wall[name]):.1f} s for {len(frames)} frames")
+        loose = evaluate_detection(feats_ss if name == "shearseg" else feats_tp, truth,
+                                   exp.d_small_px / 2, period_px=exp.period_px)
+        print(f"F1 whole frame {full.f1:.4f}, interior {inner.f1:.4f} "
+              f"(whole frame with a looser match radius d_S / 2: {loose.f1:.4f})")
+        print(inner.report())
+    ss, tp_ = rows["shearseg"], rows["trackpy"]
+    print(f"\nspeed ratio shearseg / trackpy (goal >= 10x): {ss[1] / tp_[1]:.1f}x in CPU time, "
+          f"{ss[0] / tp_[0]:.1f}x in wall time; F1 {ss[2].f1:.4f} vs {tp_[2].f1:.4f} "
+          f"(whole frame), {ss[3].f1:.4f} vs {tp_[3].f1:.4f} (interior)")
+    print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,94 @@
+"""``shearseg detect``: find the small and large beads in every frame of a movie."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+NAME = "detect"
+HELP = "detect small and large beads in frames (matched filtering) -> features table"
+ORDER = 20
+DESCRIPTION = """\
+Detect the beads of both sizes in every selected frame of SOURCE (a folder of PNG/TIFF frames, a
+TIFF stack, a video, a Phantom .cine file) by matched filtering with one circular edge kernel per
+diameter, screening (a large bead never also counts as a small one; touching beads are both kept;
+one bead is never counted twice) and sub-pixel refinement on the rim, which the specular
+highlight does not bias.
+
+Writes the features table (Parquet or CSV, by the extension of --out): frame, x_px, y_px (centre
+of the top-left pixel at (0, 0), y downwards), size (S/L), score (normalised matched-filter peak,
+higher is better), r_px. Frames are processed one at a time (constant memory) and written in
+chunks to a temporary file renamed onto --out at the end.
+
+A frame that cannot be read, is blank, or has the wrong shape stops the run (--on-error raise,
+the default) or is skipped, logged and listed in the JSON summary and in OUT.skipped.csv
+(--on-error skip). Frames are never dropped silently. Prints a JSON summary on stdout."""
+EXAMPLES = """\
+examples:
+  shearseg detect frames/ --d-small-px 30 --d-large-px 60 --out features.parquet
+  shearseg detect run1.cine --config experiment.toml --frames 0:10000 --out f.parquet
+  shearseg detect movie.tif --d-small-px 30 --d-large-px 60 --on-error skip --out f.csv
+"""
+
+log = logging.getLogger("shearseg")
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("source", metavar="SOURCE", help="frames: folder, glob, TIFF, video, .cine")
+    parser.add_argument("--out", required=True, metavar="FILE",
+                        help="features table, .parquet or .csv")
+    parser.add_argument("--d-small-px", type=float, metavar="DS",
+                        help="small bead diameter, px (default: from --config)")
+    parser.add_argument("--d-large-px", type=float, metavar="DL",
+                        help="large bead diameter, px (default: from --config)")
+    parser.add_argument("--config", metavar="TOML",
+                        help="experiment description: diameters (mm) x px_per_mm, fps")
+    parser.add_argument("--frames", metavar="A:B", help="positions to process (end excluded)")
+    parser.add_argument("--fps", type=float, help="frame rate, 1/s (stored in the metadata)")
+    parser.add_argument("--px-per-mm", type=float, help="image scale, px/mm (metadata)")
+    parser.add_argument("--on-error", choices=("raise", "skip"), default="raise",
+                        help="on a bad frame: stop (raise, default) or skip and report it")
+    parser.add_argument("--min-score", type=float, default=None,
+                        help="smallest accepted score (default: the detector's, 0.25)")
+    parser.add_argument("--chunk-frames", type=int, default=500,
+                        help="frames per written chunk (500)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from .._io import write_table
+    from ..cli import print_json
+    from ..errors import InputError
+    from ..imaging.detect import detect_to_file
+    from ..imaging.io import open_frames
+
+    fps, px_per_mm = args.fps, args.px_per_mm
+    d_s, d_l = args.d_small_px, args.d_large_px
+    if args.config:
+        from ..experiment import load_experiment
+
+        exp = load_experiment(args.config, check_files=False)
+        px_per_mm = px_per_mm or exp.camera.px_per_mm
+        fps = fps or exp.camera.fps
+        d_s = d_s or exp.small.d_mm * px_per_mm
+        d_l = d_l or exp.large.d_mm * px_per_mm
+    if d_s is None or d_l is None:
+        raise InputError("--d-small-px and --d-large-px (px) are required unless --config "
+                         "gives the diameters (mm) and the image scale (px/mm)")
+    if args.chunk_frames < 1:
+        raise InputError(f"--chunk-frames {args.chunk_frames}: expected an int >= 1")
+    src = open_frames(args.source, fps=fps, px_per_mm=px_per_mm)
+    kw = {} if args.min_score is None else {"min_score": args.min_score}
+    res = detect_to_file(
+        src, args.out, d_s, d_l, frames=args.frames, on_error=args.on_error,
+        progress=not (args.no_progress or args.quiet), chunk_frames=args.chunk_frames, **kw,
+    )
+    summary = res.summary()
+    summary["out"] = str(args.out)
+    if len(res.skipped):
+        skipped_path = f"{args.out}.skipped.csv"
+        write_table(res.skipped, skipped_path)
+        summary["skipped_table"] = skipped_path
+        log.warning("%d frame(s) skipped; listed in %s", len(res.skipped), skipped_path)
+    print_json(summary)
+    return 0

@@ -1,0 +1,557 @@
+"""Compiled inner loops of the detector, each beside a readable reference implementation.
+
+Every ``*_numba`` function has a ``*_ref`` twin written with plain numpy/Python; the tests check
+that both give identical results (``tests/test_detect.py``). Units: pixels; arrays are indexed
+``[row, col]`` = ``[y_px, x_px]``.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "local_maxima_numba",
+    "local_maxima_ref",
+    "greedy_nms_numba",
+    "greedy_nms_ref",
+    "patch_ncc_numba",
+    "patch_ncc_ref",
+    "refine_ring_numba",
+    "refine_ring_ref",
+    "refine_table_numba",
+    "ring_weight_table",
+    "snap_to_grid",
+]
+
+
+# --- local maxima --------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def local_maxima_numba(
+    resp: NDArray[np.float32], threshold: float, border: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Rows and columns of the 8-neighbour local maxima of ``resp`` above ``threshold``.
+
+    Plateaus are resolved by a strict comparison with the neighbours above and to the left, and a
+    non-strict one with those below and to the right, so a flat top yields exactly one maximum.
+    Pixels closer than ``border`` to the edge are ignored (``border >= 1``).
+    """
+    rows, cols = resp.shape
+    b = max(border, 1)
+    n = 0
+    cap = 1024
+    out_r = np.empty(cap, np.int64)
+    out_c = np.empty(cap, np.int64)
+    for i in range(b, rows - b):
+        for j in range(b, cols - b):
+            v = resp[i, j]
+            if v <= threshold:
+                continue
+            if not (v > resp[i - 1, j - 1] and v > resp[i - 1, j] and v > resp[i - 1, j + 1]
+                    and v > resp[i, j - 1]):
+                continue
+            if not (v >= resp[i, j + 1] and v >= resp[i + 1, j - 1] and v >= resp[i + 1, j]
+                    and v >= resp[i + 1, j + 1]):
+                continue
+            if n == cap:
+                cap *= 2
+                new_r = np.empty(cap, np.int64)
+                new_c = np.empty(cap, np.int64)
+                new_r[:n] = out_r[:n]
+                new_c[:n] = out_c[:n]
+                out_r, out_c = new_r, new_c
+            out_r[n] = i
+            out_c[n] = j
+            n += 1
+    return out_r[:n].copy(), out_c[:n].copy()
+
+
+def local_maxima_ref(
+    resp: NDArray[np.float32], threshold: float, border: int
+) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Readable reference of :func:`local_maxima_numba` (numpy comparisons of shifted arrays)."""
+    rows, cols = resp.shape
+    b = max(border, 1)
+    c = resp[b:rows - b, b:cols - b]
+    ok = c > threshold
+
+    def nb(di: int, dj: int) -> NDArray[np.float32]:
+        return resp[b + di:rows - b + di, b + dj:cols - b + dj]
+
+    for di, dj in [(-1, -1), (-1, 0), (-1, 1), (0, -1)]:
+        ok &= c > nb(di, dj)
+    for di, dj in [(0, 1), (1, -1), (1, 0), (1, 1)]:
+        ok &= c >= nb(di, dj)
+    r, cc = np.nonzero(ok)
+    return (r + b).astype(np.int64), (cc + b).astype(np.int64)
+
+
+# --- greedy non-maximum suppression -------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def greedy_nms_numba(
+    y: NDArray[np.float64], x: NDArray[np.float64], value: NDArray[np.float64], min_dist: float
+) -> NDArray[np.bool_]:
+    """Keep points in order of decreasing ``value``, dropping any closer than ``min_dist``.
+
+    Returns a boolean mask over the input points. Ties are broken by input order. A uniform grid
+    of cell size ``min_dist`` makes it linear in the number of points.
+    """
+    n = y.shape[0]
+    keep = np.zeros(n, np.bool_)
+    if n == 0:
+        return keep
+    order = np.argsort(-value, kind="mergesort")
+    cell = max(min_dist, 1e-9)
+    y0 = y.min()
+    x0 = x.min()
+    ny = int((y.max() - y0) / cell) + 1
+    nx = int((x.max() - x0) / cell) + 1
+    # linked lists of accepted points per cell
+    head = -np.ones(ny * nx, np.int64)
+    nxt = -np.ones(n, np.int64)
+    d2 = min_dist * min_dist
+    for k in range(n):
+        p = order[k]
+        cy = int((y[p] - y0) / cell)
+        cx = int((x[p] - x0) / cell)
+        ok = True
+        for gy in range(max(cy - 1, 0), min(cy + 2, ny)):
+            for gx in range(max(cx - 1, 0), min(cx + 2, nx)):
+                q = head[gy * nx + gx]
+                while q >= 0:
+                    dy = y[q] - y[p]
+                    dx = x[q] - x[p]
+                    if dy * dy + dx * dx < d2:
+                        ok = False
+                        break
+                    q = nxt[q]
+                if not ok:
+                    break
+            if not ok:
+                break
+        if ok:
+            keep[p] = True
+            g = cy * nx + cx
+            nxt[p] = head[g]
+            head[g] = p
+    return keep
+
+
+def greedy_nms_ref(
+    y: NDArray[np.float64], x: NDArray[np.float64], value: NDArray[np.float64], min_dist: float
+) -> NDArray[np.bool_]:
+    """Readable O(n^2) reference of :func:`greedy_nms_numba`."""
+    keep = np.zeros(len(y), bool)
+    accepted: list[int] = []
+    for p in np.argsort(-np.asarray(value), kind="mergesort"):
+        if all((y[q] - y[p]) ** 2 + (x[q] - x[p]) ** 2 >= min_dist**2 for q in accepted):
+            keep[p] = True
+            accepted.append(int(p))
+    return keep
+
+
+# --- normalised cross-correlation at candidate positions ---------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def patch_ncc_numba(
+    img: NDArray[np.float32],
+    rows: NDArray[np.int64],
+    cols: NDArray[np.int64],
+    dy: NDArray[np.int64],
+    dx: NDArray[np.int64],
+    kval: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Pearson correlation between the kernel and the image patch at each candidate.
+
+    The kernel is given sparsely: offsets ``(dy, dx)`` from the centre and values ``kval``. Kernel
+    pixels falling outside the image are left out, so beads cut by the frame edge are scored on
+    their visible part. Returns values in [-1, 1] (0 where the patch is flat).
+    """
+    h, w = img.shape
+    m = dy.shape[0]
+    out = np.zeros(rows.shape[0], np.float64)
+    for c in range(rows.shape[0]):
+        r0 = rows[c]
+        c0 = cols[c]
+        # two passes (means, then centred sums): no cancellation in the variances
+        n = 0
+        si = 0.0
+        sk = 0.0
+        for t in range(m):
+            r = r0 + dy[t]
+            q = c0 + dx[t]
+            if r < 0 or r >= h or q < 0 or q >= w:
+                continue
+            n += 1
+            si += float(img[r, q])
+            sk += kval[t]
+        if n < 2:
+            continue
+        mi = si / n
+        mk = sk / n
+        cov = 0.0
+        vi = 0.0
+        vk = 0.0
+        for t in range(m):
+            r = r0 + dy[t]
+            q = c0 + dx[t]
+            if r < 0 or r >= h or q < 0 or q >= w:
+                continue
+            a = float(img[r, q]) - mi
+            b = kval[t] - mk
+            cov += a * b
+            vi += a * a
+            vk += b * b
+        if vi > 0.0 and vk > 0.0:
+            out[c] = cov / np.sqrt(vi * vk)
+    return out
+
+
+def patch_ncc_ref(
+    img: NDArray[np.float32],
+    rows: NDArray[np.int64],
+    cols: NDArray[np.int64],
+    dy: NDArray[np.int64],
+    dx: NDArray[np.int64],
+    kval: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Readable reference of :func:`patch_ncc_numba` (``np.corrcoef`` on the visible pixels)."""
+    h, w = img.shape
+    out = np.zeros(len(rows))
+    for c, (r0, c0) in enumerate(zip(rows, cols, strict=True)):
+        r = r0 + dy
+        q = c0 + dx
+        inside = (r >= 0) & (r < h) & (q >= 0) & (q < w)
+        v = img[r[inside], q[inside]].astype(float)
+        k = kval[inside]
+        if v.size < 2 or np.ptp(v) == 0 or np.ptp(k) == 0:
+            continue
+        out[c] = np.corrcoef(v, k)[0, 1]
+    return out
+
+
+# --- sub-pixel refinement on the continuous ring kernel -----------------------------------------
+#
+# The ring kernel, continuous in the offset d = p - c of a pixel p from a trial centre c, is
+#     f(rho) = a(u) r / rho,   a(u) = -u exp(-u^2 / 2),   u = (rho - r) / sigma,   rho = |d|
+# (the factor r / rho makes its integral over the plane exactly zero). The response
+#     R(c) = sum_p (I_p - m) f(|p - c|),   m = mean of I_p over the band |rho - r| <= 4 sigma,
+# is maximised by Newton steps with its exact gradient and Hessian:
+#     dR/dc   = -sum v f'(rho) d / rho
+#     d2R/dc2 =  sum v [f'' d d^T / rho^2 + f' (Id / rho - d d^T / rho^3)],   v = I_p - m.
+# Each pass accumulates sum I w and sum w for every weight w, so that m comes from the same pass.
+
+
+@numba.njit(cache=True, nogil=True)
+def _ring_terms(rho: float, r: float, sigma: float) -> tuple[float, float, float]:
+    u = (rho - r) / sigma
+    e = np.exp(-0.5 * u * u)
+    a = -u * e
+    a1 = (u * u - 1.0) * e
+    a2 = (3.0 * u - u * u * u) * e
+    q = r / rho
+    f = a * q
+    f1 = a1 / sigma * q - a * q / rho
+    f2 = a2 / (sigma * sigma) * q - 2.0 * a1 / sigma * q / rho + 2.0 * a * q / (rho * rho)
+    return f, f1, f2
+
+
+@numba.njit(cache=True, nogil=True)
+def _newton_step(
+    gy: float, gx: float, hyy: float, hxx: float, hxy: float, max_step: float
+) -> tuple[float, float]:
+    det = hyy * hxx - hxy * hxy
+    if hyy < 0.0 and det > 0.0:
+        sy = -(hxx * gy - hxy * gx) / det
+        sx = -(hyy * gx - hxy * gy) / det
+    else:
+        g = np.hypot(gy, gx)
+        if g == 0.0:
+            return 0.0, 0.0
+        sy = 0.25 * gy / g
+        sx = 0.25 * gx / g
+    ln = np.hypot(sy, sx)
+    if ln > max_step:
+        sy *= max_step / ln
+        sx *= max_step / ln
+    return sy, sx
+
+
+@numba.njit(cache=True, nogil=True)
+def refine_ring_numba(
+    img: NDArray[np.float32],
+    cy: NDArray[np.float64],
+    cx: NDArray[np.float64],
+    r: float,
+    sigma: float,
+    n_iter: int,
+    max_step: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Newton refinement of ring centres (radius ``r``, band ``4 sigma``, px); returns ``(y, x)``.
+
+    ``n_iter`` Newton steps, each shortened to ``max_step`` px, and taken along the gradient when
+    the Hessian is not negative definite. Pixels outside the image are left out.
+    """
+    h, w = img.shape
+    n = cy.shape[0]
+    oy = cy.copy()
+    ox = cx.copy()
+    band = 4.0 * sigma
+    reach = band + n_iter * max_step + 0.75
+    hh = int(np.ceil(r + reach))
+    cnt = 0
+    for i in range(-hh, hh + 1):
+        for j in range(-hh, hh + 1):
+            if abs(np.hypot(i, j) - r) <= reach:
+                cnt += 1
+    offy = np.empty(cnt, np.int64)
+    offx = np.empty(cnt, np.int64)
+    cnt = 0
+    for i in range(-hh, hh + 1):
+        for j in range(-hh, hh + 1):
+            if abs(np.hypot(i, j) - r) <= reach:
+                offy[cnt] = i
+                offx[cnt] = j
+                cnt += 1
+    lo2 = max(r - band, 0.0) ** 2
+    hi2 = (r + band) ** 2
+    inv_s = 1.0 / sigma
+    for k in range(n):
+        y = cy[k]
+        x = cx[k]
+        y0 = int(np.floor(y + 0.5))
+        x0 = int(np.floor(x + 0.5))
+        for _it in range(n_iter):
+            c = 0
+            si = 0.0
+            a0 = a1 = a2 = a3 = a4 = 0.0  # sum I w for w = gy, gx, hyy, hxx, hxy
+            w0s = w1s = w2s = w3s = w4s = 0.0  # sum w
+            for t in range(cnt):
+                i = y0 + offy[t]
+                j = x0 + offx[t]
+                if i < 0 or i >= h or j < 0 or j >= w:
+                    continue
+                dy = i - y
+                dx = j - x
+                rho2 = dy * dy + dx * dx
+                if rho2 < lo2 or rho2 > hi2 or rho2 == 0.0:
+                    continue
+                rho = np.sqrt(rho2)
+                inv_rho = 1.0 / rho
+                u = (rho - r) * inv_s
+                e = np.exp(-0.5 * u * u)
+                fa = -u * e
+                fa1 = (u * u - 1.0) * e
+                fa2 = (3.0 * u - u * u * u) * e
+                q = r * inv_rho
+                f1 = fa1 * inv_s * q - fa * q * inv_rho
+                f2 = (fa2 * inv_s * inv_s * q - 2.0 * fa1 * inv_s * q * inv_rho
+                      + 2.0 * fa * q * inv_rho * inv_rho)
+                a = (f2 - f1 * inv_rho) * inv_rho * inv_rho
+                b = f1 * inv_rho
+                w0 = -b * dy
+                w1 = -b * dx
+                w2 = a * dy * dy + b
+                w3 = a * dx * dx + b
+                w4 = a * dx * dy
+                v = float(img[i, j])
+                c += 1
+                si += v
+                a0 += v * w0
+                a1 += v * w1
+                a2 += v * w2
+                a3 += v * w3
+                a4 += v * w4
+                w0s += w0
+                w1s += w1
+                w2s += w2
+                w3s += w3
+                w4s += w4
+            if c == 0:
+                break
+            m = si / c
+            sy, sx = _newton_step(a0 - m * w0s, a1 - m * w1s, a2 - m * w2s, a3 - m * w3s,
+                                  a4 - m * w4s, max_step)
+            y += sy
+            x += sx
+        oy[k] = y
+        ox[k] = x
+    return oy, ox
+
+
+def refine_ring_ref(
+    img: NDArray[np.float32],
+    cy: NDArray[np.float64],
+    cx: NDArray[np.float64],
+    r: float,
+    sigma: float,
+    n_iter: int,
+    max_step: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Readable reference of :func:`refine_ring_numba` (numpy, one bead at a time)."""
+    h, w = img.shape
+    band = 4.0 * sigma
+    oy, ox = np.array(cy, float), np.array(cx, float)
+    rows, cols = np.mgrid[0:h, 0:w]
+    for k in range(len(cy)):
+        y, x = float(cy[k]), float(cx[k])
+        for _ in range(n_iter):
+            dy, dx = rows - y, cols - x
+            rho = np.hypot(dy, dx)
+            sel = (np.abs(rho - r) <= band) & (rho > 0)
+            if not sel.any():
+                break
+            dy, dx, rho = dy[sel], dx[sel], rho[sel]
+            v = img[sel].astype(float)
+            v = v - v.mean()
+            u = (rho - r) / sigma
+            e = np.exp(-0.5 * u**2)
+            a0, a1, a2 = -u * e, (u**2 - 1) * e, (3 * u - u**3) * e
+            q = r / rho
+            f1 = a1 / sigma * q - a0 * q / rho
+            f2 = a2 / sigma**2 * q - 2 * a1 / sigma * q / rho + 2 * a0 * q / rho**2
+            g = -np.array([(v * f1 * dy / rho).sum(), (v * f1 * dx / rho).sum()])
+            A = f2 / rho**2 - f1 / rho**3
+            B = f1 / rho
+            H = np.array([[(v * (A * dy * dy + B)).sum(), (v * A * dx * dy).sum()],
+                          [(v * A * dx * dy).sum(), (v * (A * dx * dx + B)).sum()]])
+            if H[0, 0] < 0 and np.linalg.det(H) > 0:
+                step = -np.linalg.solve(H, g)
+            else:
+                gn = np.hypot(*g)
+                if gn == 0:
+                    break
+                step = 0.25 * g / gn
+            ln = np.hypot(*step)
+            if ln > max_step:
+                step *= max_step / ln
+            y, x = y + step[0], x + step[1]
+        oy[k], ox[k] = y, x
+    return oy, ox
+
+
+# --- the same Newton step from tabulated weights ------------------------------------------------
+#
+# One Newton step needs, at the trial centre c, the weights w_k(p - c) of every band pixel for the
+# gradient (2), the Hessian (3) and the band mean (1). They depend only on the integer offset of
+# the pixel from the rounded centre and on the sub-pixel part of c, so they are tabulated once per
+# detector on a grid of sub-pixel shifts (``ring_weight_table``); the step is then taken from the
+# grid point nearest to c (within half a grid step) with no transcendental function per pixel.
+
+
+def ring_weight_table(
+    r: float, sigma: float, grid_step: float, margin: float = 0.75
+) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """Offsets ``(dy, dx)`` and weights ``W[iy, ix, k, t]`` of the Newton step on a shift grid.
+
+    Shifts are ``-0.5 + grid_step * i`` px along y (``iy``) and x (``ix``); ``k`` indexes the
+    weights ``(band mask, gy, gx, hyy, hxx, hxy)`` and ``t`` the offsets. Pixels outside the band
+    ``|rho - r| <= 4 sigma`` have zero weights.
+    """
+    band = 4.0 * sigma
+    hh = int(np.ceil(r + band + margin))
+    oy, ox = np.mgrid[-hh:hh + 1, -hh:hh + 1]
+    keep = np.abs(np.hypot(oy, ox) - r) <= band + margin
+    offy, offx = oy[keep].astype(np.int64), ox[keep].astype(np.int64)
+    shifts = -0.5 + grid_step * np.arange(int(round(1.0 / grid_step)) + 1)
+    n = len(shifts)
+    W = np.zeros((n, n, 6, offy.size))
+    for a, sy in enumerate(shifts):
+        for b, sx in enumerate(shifts):
+            dy, dx = offy - sy, offx - sx
+            rho = np.hypot(dy, dx)
+            sel = (np.abs(rho - r) <= band) & (rho > 0)
+            dy, dx, rho = dy[sel], dx[sel], rho[sel]
+            u = (rho - r) / sigma
+            e = np.exp(-0.5 * u**2)
+            a0, a1, a2 = -u * e, (u**2 - 1) * e, (3 * u - u**3) * e
+            q = r / rho
+            f1 = a1 / sigma * q - a0 * q / rho
+            f2 = a2 / sigma**2 * q - 2 * a1 / sigma * q / rho + 2 * a0 * q / rho**2
+            A = (f2 - f1 / rho) / rho**2
+            B = f1 / rho
+            W[a, b, 0, sel] = 1.0
+            W[a, b, 1, sel] = -B * dy
+            W[a, b, 2, sel] = -B * dx
+            W[a, b, 3, sel] = A * dy * dy + B
+            W[a, b, 4, sel] = A * dx * dx + B
+            W[a, b, 5, sel] = A * dx * dy
+    return offy, offx, W
+
+
+@numba.njit(cache=True, nogil=True)
+def refine_table_numba(
+    img: NDArray[np.float32],
+    cy: NDArray[np.float64],
+    cx: NDArray[np.float64],
+    offy: NDArray[np.int64],
+    offx: NDArray[np.int64],
+    W: NDArray[np.float64],
+    grid_step: float,
+    max_step: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One Newton step of :func:`refine_ring_numba` from the nearest tabulated shift.
+
+    Equal to ``refine_ring_numba(img, ys, xs, r, sigma, 1, max_step)`` started at the snapped
+    positions ``ys, xs`` (see :func:`snap_to_grid`).
+    """
+    h, w = img.shape
+    n = cy.shape[0]
+    ng = W.shape[0]
+    oy = cy.copy()
+    ox = cx.copy()
+    for k in range(n):
+        y0 = int(np.floor(cy[k] + 0.5))
+        x0 = int(np.floor(cx[k] + 0.5))
+        a = min(max(int(np.floor((cy[k] - y0 + 0.5) / grid_step + 0.5)), 0), ng - 1)
+        b = min(max(int(np.floor((cx[k] - x0 + 0.5) / grid_step + 0.5)), 0), ng - 1)
+        ys = y0 - 0.5 + grid_step * a
+        xs = x0 - 0.5 + grid_step * b
+        c = 0.0
+        si = 0.0
+        s1 = s2 = s3 = s4 = s5 = 0.0
+        w1s = w2s = w3s = w4s = w5s = 0.0
+        for t in range(offy.shape[0]):
+            m = W[a, b, 0, t]
+            if m == 0.0:
+                continue
+            i = y0 + offy[t]
+            j = x0 + offx[t]
+            if i < 0 or i >= h or j < 0 or j >= w:
+                continue
+            v = float(img[i, j])
+            c += 1.0
+            si += v
+            s1 += v * W[a, b, 1, t]
+            s2 += v * W[a, b, 2, t]
+            s3 += v * W[a, b, 3, t]
+            s4 += v * W[a, b, 4, t]
+            s5 += v * W[a, b, 5, t]
+            w1s += W[a, b, 1, t]
+            w2s += W[a, b, 2, t]
+            w3s += W[a, b, 3, t]
+            w4s += W[a, b, 4, t]
+            w5s += W[a, b, 5, t]
+        if c == 0.0:
+            continue
+        mean = si / c
+        sy, sx = _newton_step(s1 - mean * w1s, s2 - mean * w2s, s3 - mean * w3s,
+                              s4 - mean * w4s, s5 - mean * w5s, max_step)
+        oy[k] = ys + sy
+        ox[k] = xs + sx
+    return oy, ox
+
+
+def snap_to_grid(
+    c: NDArray[np.float64], grid_step: float
+) -> NDArray[np.float64]:
+    """Positions rounded to the shift grid used by :func:`refine_table_numba`."""
+    c0 = np.floor(c + 0.5)
+    a = np.clip(np.floor((c - c0 + 0.5) / grid_step + 0.5), 0, round(1.0 / grid_step))
+    return c0 - 0.5 + grid_step * a

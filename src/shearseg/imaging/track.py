@@ -1,0 +1,738 @@
+r"""Trajectories from features: linking per size with a shear-flow predictor, and velocities.
+
+The paper assembles "particle trajectories from the list of particle positions associated with
+each image, considering each of the two sizes separately", and takes "the instantaneous velocity
+of the particle from the slope of a linear fit over a duration appropriate to the average speed of
+the layer". This module does that, in pixels and frames:
+
+1. **Shear profile.** :func:`estimate_shear_profile` measures the mean displacement per frame
+   along x as a function of height (``y_px`` bins) from the features alone, without linking: for
+   consecutive frames it histograms the x displacements to every same-size feature at nearly the
+   same height and takes the mode per bin (the displacement shared by all beads at that height).
+2. **Linking.** :func:`link_tracks` links each size separately with ``trackpy.link`` on
+   ``x_px, y_px`` (``t_column="frame"``), with a :class:`ShearPredictor` that moves every particle
+   by the local ``u(y) dt`` before the search, so the search range only has to cover the
+   fluctuations (by default a quarter of the bead diameter). Particle ids are unique across both
+   sizes (large ids follow the small ones). Trajectories shorter than ``min_length`` frames
+   (stubs) are dropped.
+3. **Velocity.** :func:`track_velocities` fits ``x(t)`` and ``y(t)`` by a straight line over a
+   centred window of an odd number of frames chosen per point from the local speed, so that the
+   displacement over the window is about ``target_disp_px``; the slopes are ``vx_px_fr`` and
+   ``vy_px_fr`` (px/frame). For a trajectory linear in time the slope is exact; for a quadratic
+   one the centred fit returns the exact derivative at the centre.
+
+Input units are pixels and frames.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numba
+import numpy as np
+import pandas as pd
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InputError, check_columns, check_positive
+
+__all__ = [
+    "ShearPredictor",
+    "TrackScore",
+    "TrackSummary",
+    "estimate_shear_profile",
+    "evaluate_tracks",
+    "link_tracks",
+    "summarize_tracks",
+    "track_velocities",
+    "windowed_mean",
+    "windowed_mean_ref",
+    "windowed_slopes",
+    "windowed_slopes_ref",
+]
+
+log = logging.getLogger("shearseg.track")
+
+FEATURE_REQUIRED = ("frame", "x_px", "y_px", "size")
+
+
+# --- the shear profile and the predictor -------------------------------------------------------
+
+
+@dataclass
+class ShearPredictor:
+    """Predicts positions in a flow along x that depends on height: ``x += u(y) dt``.
+
+    Parameters
+    ----------
+    y_px : array_like
+        Bin centres (heights in the image), px, increasing.
+    u_px_fr : array_like
+        Displacement along x per frame at each bin centre, px/frame (linearly interpolated,
+        constant beyond the ends).
+
+    Examples
+    --------
+    >>> p = ShearPredictor([0.0, 100.0], [0.0, 2.0])
+    >>> p.u(np.array([50.0, 200.0])).tolist()
+    [1.0, 2.0]
+    """
+
+    y_px: NDArray[np.float64]
+    u_px_fr: NDArray[np.float64]
+    n_samples: NDArray[np.int64] | None = field(default=None, repr=False)
+
+    def __post_init__(self) -> None:
+        self.y_px = np.asarray(self.y_px, dtype=float)
+        self.u_px_fr = np.asarray(self.u_px_fr, dtype=float)
+        if self.y_px.ndim != 1 or self.y_px.shape != self.u_px_fr.shape or self.y_px.size < 1:
+            raise InputError("ShearPredictor: y_px and u_px_fr must be 1-D of equal length >= 1")
+        if not (np.all(np.isfinite(self.y_px)) and np.all(np.isfinite(self.u_px_fr))):
+            raise InputError("ShearPredictor: y_px and u_px_fr must be finite")
+        if np.any(np.diff(self.y_px) <= 0):
+            raise InputError("ShearPredictor: y_px must be increasing")
+
+    @classmethod
+    def still(cls) -> ShearPredictor:
+        """No motion (plain nearest-neighbour linking)."""
+        return cls(np.array([0.0]), np.array([0.0]))
+
+    def u(self, y_px: ArrayLike) -> NDArray[np.float64]:
+        """Displacement along x per frame at height ``y_px``, px/frame."""
+        return np.interp(np.asarray(y_px, dtype=float), self.y_px, self.u_px_fr)
+
+    def predict(self, t1: float, particles: Any) -> NDArray[np.float64]:
+        """trackpy predictor interface: positions of ``particles`` at frame ``t1``.
+
+        ``particles`` are trackpy points with ``pos`` = ``(x_px, y_px)`` and ``t`` (frame).
+        """
+        pts = list(particles)
+        if not pts:
+            return np.empty((0, 2))
+        pos = np.array([p.pos for p in pts], dtype=float)
+        dt = t1 - np.array([p.t for p in pts], dtype=float)
+        out = pos.copy()
+        out[:, 0] += self.u(pos[:, 1]) * dt
+        return out
+
+    def report(self) -> str:
+        """A readable table of the profile."""
+        lines = ["  y_px   u_px_fr"]
+        for y, u in zip(self.y_px, self.u_px_fr, strict=True):
+            lines.append(f"{y:6.1f}  {u:8.3f}")
+        return "\n".join(lines)
+
+
+def estimate_shear_profile(
+    features: pd.DataFrame,
+    bin_px: float,
+    max_disp_px: float,
+    dy_tol_px: float | None = None,
+    max_pairs: int = 200,
+    hist_step_px: float = 0.25,
+) -> ShearPredictor:
+    """Displacement along x per frame versus height, from unlinked features.
+
+    Parameters
+    ----------
+    features : DataFrame
+        ``frame, x_px, y_px, size``.
+    bin_px : float
+        Height of the bins, px.
+    max_disp_px : float
+        Largest displacement along x between two frames that is looked for, px/frame.
+    dy_tol_px : float, optional
+        Largest change of height between two frames, px (default ``bin_px / 4``).
+    max_pairs : int
+        Largest number of consecutive frame pairs used (evenly spread).
+    hist_step_px : float
+        Resolution of the displacement histograms, px.
+
+    Returns
+    -------
+    ShearPredictor
+        One point per bin, at the mean height of the beads in the bin; bins without a clear
+        peak take the value of the nearest bin with one; all zero when no consecutive frames
+        exist.
+    """
+    from scipy.spatial import cKDTree
+
+    check_positive("bin_px", bin_px)
+    check_positive("max_disp_px", max_disp_px)
+    dy_tol = bin_px / 4 if dy_tol_px is None else check_positive("dy_tol_px", dy_tol_px)
+    frames = np.unique(features["frame"].to_numpy())
+    consecutive = frames[:-1][np.diff(frames) == 1]
+    if consecutive.size == 0:
+        return ShearPredictor.still()
+    if consecutive.size > max_pairs:
+        consecutive = consecutive[np.linspace(0, consecutive.size - 1, max_pairs).astype(int)]
+    y_all = features["y_px"].to_numpy(float)
+    y0, y1 = float(y_all.min()), float(y_all.max())
+    nb = max(int(math.ceil((y1 - y0) / bin_px)), 1)
+    edges = y0 + bin_px * np.arange(nb + 1)
+    nh = int(math.ceil(2 * max_disp_px / hist_step_px)) + 1
+    hist = np.zeros((nb, nh))
+    ysum = np.zeros(nb)
+    ycount = np.zeros(nb)
+    by_frame = dict(tuple(features.groupby("frame", sort=False)))
+    for f in consecutive:
+        a, b = by_frame[f], by_frame[f + 1]
+        for size in ("S", "L"):
+            pa = a.loc[a["size"] == size, ["x_px", "y_px"]].to_numpy(float)
+            pb = b.loc[b["size"] == size, ["x_px", "y_px"]].to_numpy(float)
+            if len(pa) == 0 or len(pb) == 0:
+                continue
+            tree = cKDTree(pb)
+            for i, js in enumerate(tree.query_ball_point(pa, max_disp_px + dy_tol)):
+                if not js:
+                    continue
+                d = pb[js] - pa[i]
+                ok = (np.abs(d[:, 1]) <= dy_tol) & (np.abs(d[:, 0]) <= max_disp_px)
+                if not ok.any():
+                    continue
+                k = min(int((pa[i, 1] - y0) / bin_px), nb - 1)
+                h = np.round((d[ok, 0] + max_disp_px) / hist_step_px).astype(int)
+                np.add.at(hist[k], np.clip(h, 0, nh - 1), 1.0)
+                ysum[k] += pa[i, 1]
+                ycount[k] += 1
+    # mode of each histogram, refined by the mean within +-2 steps of the peak
+    centres = -max_disp_px + hist_step_px * np.arange(nh)
+    counts = hist.sum(axis=1)
+    u = np.full(nb, np.nan)
+    smooth = hist.copy()
+    smooth[:, 1:-1] = hist[:, :-2] + hist[:, 1:-1] + hist[:, 2:]
+    for k in range(nb):
+        if counts[k] < 5:
+            continue
+        j = int(np.argmax(smooth[k]))
+        lo, hi = max(j - 2, 0), min(j + 3, nh)
+        w = hist[k, lo:hi]
+        if w.sum() > 0:
+            u[k] = float((w * centres[lo:hi]).sum() / w.sum())
+    # each bin stands at the mean height of its beads (not at its geometric centre)
+    yc = np.where(ycount > 0, ysum / np.maximum(ycount, 1), 0.5 * (edges[:-1] + edges[1:]))
+    good = np.isfinite(u)
+    if not good.any():
+        return ShearPredictor.still()
+    # fill empty bins from the nearest measured bin
+    idx = np.flatnonzero(good)
+    nearest = idx[np.abs(np.arange(nb)[:, None] - idx[None, :]).argmin(axis=1)]
+    u = u[nearest]
+    yc = np.maximum.accumulate(yc)  # strictly increasing, as bins are disjoint
+    yc = yc + 1e-9 * np.arange(nb)
+    return ShearPredictor(yc, u, counts.astype(np.int64))
+
+
+# --- linking -----------------------------------------------------------------------------------
+
+
+def link_tracks(
+    features: pd.DataFrame,
+    search_range_px: float | None = None,
+    memory: int = 2,
+    min_length: int = 10,
+    predictor: ShearPredictor | str | None = "shear",
+    target_disp_px: float = 3.0,
+    max_window: int = 41,
+    max_disp_px: float | None = None,
+) -> pd.DataFrame:
+    """Link features into trajectories, each size separately, and add velocities.
+
+    Parameters
+    ----------
+    features : DataFrame
+        Features table ``frame, x_px, y_px, size`` (+ any columns, kept).
+    search_range_px : float, optional
+        Largest distance a bead may move between frames *after* the prediction, px. Default a
+        quarter of each size's diameter (from ``features.attrs["shearseg"]``, or from
+        ``r_px``), so neighbours (one diameter apart) are never confused.
+    memory : int
+        Frames a bead may vanish and still keep its identity.
+    min_length : int
+        Trajectories with fewer points are dropped (stubs).
+    predictor : ShearPredictor, "shear", "none" or None
+        ``"shear"`` estimates a :class:`ShearPredictor` from the features
+        (:func:`estimate_shear_profile`); ``"none"``/None links without prediction.
+    target_disp_px, max_window : float, int
+        Passed to :func:`track_velocities`.
+    max_disp_px : float, optional
+        Largest displacement per frame looked for by the shear estimate, px/frame (default
+        the small diameter).
+
+    Returns
+    -------
+    DataFrame
+        Tracks table: the features columns plus ``particle`` (int64, unique across sizes),
+        ``vx_px_fr`` and ``vy_px_fr`` (px/frame, NaN where not computed), sorted by particle and
+        frame; ``attrs["shearseg"]`` gains ``link`` (the settings and the shear profile used).
+
+    Examples
+    --------
+    >>> import pandas as pd
+    >>> f = pd.DataFrame({"frame": np.repeat(np.arange(12), 2),
+    ...                   "x_px": np.ravel([[10 + 1.5 * t, 10.0] for t in range(12)]),
+    ...                   "y_px": np.tile([50.0, 150.0], 12), "size": "S", "r_px": 15.0})
+    >>> t = link_tracks(f, min_length=5)
+    >>> t.groupby("particle").size().tolist()
+    [12, 12]
+    >>> t.groupby("particle").vx_px_fr.median().round(3).tolist()   # NaN at the two ends
+    [1.5, 0.0]
+    """
+    import trackpy as tp
+
+    check_columns(features.columns, FEATURE_REQUIRED, "features")
+    if memory < 0 or int(memory) != memory:
+        raise InputError(f"memory = {memory!r}: expected an int >= 0 (frames)")
+    if min_length < 1 or int(min_length) != min_length:
+        raise InputError(f"min_length = {min_length!r}: expected an int >= 1 (frames)")
+    if search_range_px is not None:
+        check_positive("search_range_px", search_range_px)
+    bad_sizes = set(features["size"].astype(str).unique()) - {"S", "L"}
+    if bad_sizes:
+        raise InputError(f"features: size must be 'S' or 'L', found {sorted(bad_sizes)}")
+    for col in ("x_px", "y_px"):
+        if not np.all(np.isfinite(features[col].to_numpy(float))):
+            raise InputError(f"features: column {col} has NaN or infinite values")
+    attrs = dict(features.attrs.get("shearseg", {}) or {})
+    diam = _diameters(features, attrs, search_range_px)
+    if predictor == "shear":
+        md = max_disp_px if max_disp_px is not None else diam["S"]
+        pred = estimate_shear_profile(features, bin_px=diam["S"], max_disp_px=md)
+    elif predictor in (None, "none"):
+        pred = ShearPredictor.still()
+    elif isinstance(predictor, ShearPredictor):
+        pred = predictor
+    else:
+        raise InputError(f"predictor = {predictor!r}: expected 'shear', 'none' or ShearPredictor")
+
+    tp.quiet()
+    parts = []
+    next_id = 0
+    for size in ("S", "L"):
+        f = features[features["size"] == size]
+        if f.empty:
+            continue
+        sr = search_range_px if search_range_px is not None else 0.25 * diam[size]
+        with warnings.catch_warnings():
+            # trackpy 0.7 calls DataFrame.sort_values(inplace=True), deprecated in pandas 3
+            warnings.filterwarnings("ignore", message=".*inplace keyword.*")
+            linked = tp.link(
+                f.reset_index(drop=True), sr, pos_columns=["x_px", "y_px"], t_column="frame",
+                memory=int(memory), predictor=pred.predict, adaptive_stop=0.1 * sr,
+                adaptive_step=0.9,
+            )
+            linked = tp.filter_stubs(linked, int(min_length)).reset_index(drop=True)
+        if linked.empty:
+            continue
+        ids, inv = np.unique(linked["particle"].to_numpy(), return_inverse=True)
+        linked["particle"] = (inv + next_id).astype(np.int64)
+        next_id += len(ids)
+        parts.append(linked)
+    if parts:
+        tracks = pd.concat(parts, ignore_index=True)
+    else:
+        tracks = features.iloc[:0].copy()
+        tracks["particle"] = np.empty(0, np.int64)
+    tracks = tracks.sort_values(["particle", "frame"], kind="mergesort").reset_index(drop=True)
+    tracks = track_velocities(tracks, target_disp_px=target_disp_px, max_window=max_window)
+    attrs["link"] = {
+        "search_range_px": search_range_px, "memory": int(memory), "min_length": int(min_length),
+        "predictor_y_px": pred.y_px.tolist(), "predictor_u_px_fr": pred.u_px_fr.tolist(),
+        "target_disp_px": float(target_disp_px), "max_window": int(max_window),
+    }
+    tracks.attrs["shearseg"] = attrs
+    return tracks
+
+
+def _diameters(
+    features: pd.DataFrame, attrs: dict[str, Any], search_range_px: float | None = None
+) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for size, key in (("S", "d_small_px"), ("L", "d_large_px")):
+        d = attrs.get(key)
+        if d is None and "r_px" in features.columns:
+            r = features.loc[features["size"] == size, "r_px"]
+            d = 2 * float(r.median()) if len(r) else None
+        out[size] = float(d) if d else math.nan
+    if math.isnan(out["S"]) and math.isnan(out["L"]):
+        if search_range_px is not None:
+            return {"S": 4.0 * search_range_px, "L": 4.0 * search_range_px}
+        raise InputError(
+            "features: bead diameters unknown (no d_small_px/d_large_px in the table metadata "
+            "and no r_px column); give them (shearseg track --d-small-px DS --d-large-px DL) "
+            "or a search range (--search-range-px)"
+        )
+    out["S"] = out["S"] if not math.isnan(out["S"]) else out["L"] / 2
+    out["L"] = out["L"] if not math.isnan(out["L"]) else out["S"] * 2
+    return out
+
+
+# --- velocities --------------------------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True)
+def windowed_slopes(
+    starts: NDArray[np.int64],
+    t: NDArray[np.float64],
+    v: NDArray[np.float64],
+    half: NDArray[np.int64],
+) -> NDArray[np.float64]:
+    """Least-squares slope of ``v`` against ``t`` over ``|t - t_i| <= half_i`` within each track.
+
+    ``starts`` are the first indices of the tracks (plus the total length at the end); ``t``
+    increases within a track. Windows are cut at the ends of the track; the slope is NaN where
+    fewer than 3 points fall in the window.
+    """
+    n = t.shape[0]
+    out = np.full(n, np.nan)
+    for k in range(starts.shape[0] - 1):
+        a = starts[k]
+        b = starts[k + 1]
+        lo = a
+        hi = a
+        for i in range(a, b):
+            while t[lo] < t[i] - half[i]:
+                lo += 1
+            while lo > a and t[lo - 1] >= t[i] - half[i]:
+                lo -= 1
+            if hi < i:
+                hi = i
+            while hi + 1 < b and t[hi + 1] <= t[i] + half[i]:
+                hi += 1
+            while hi > i and t[hi] > t[i] + half[i]:
+                hi -= 1
+            m = hi - lo + 1
+            if m < 3:
+                continue
+            st = 0.0
+            sv = 0.0
+            for j in range(lo, hi + 1):
+                st += t[j] - t[i]
+                sv += v[j]
+            mt = st / m
+            mv = sv / m
+            num = 0.0
+            den = 0.0
+            for j in range(lo, hi + 1):
+                dt = t[j] - t[i] - mt
+                num += dt * (v[j] - mv)
+                den += dt * dt
+            if den > 0.0:
+                out[i] = num / den
+    return out
+
+
+def windowed_slopes_ref(
+    starts: NDArray[np.int64],
+    t: NDArray[np.float64],
+    v: NDArray[np.float64],
+    half: NDArray[np.int64],
+) -> NDArray[np.float64]:
+    """Readable reference of :func:`windowed_slopes` (``np.polyfit`` per point)."""
+    out = np.full(len(t), np.nan)
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
+        for i in range(a, b):
+            sel = np.abs(t[a:b] - t[i]) <= half[i]
+            if sel.sum() >= 3:
+                out[i] = np.polyfit(t[a:b][sel] - t[i], v[a:b][sel], 1)[0]
+    return out
+
+
+def track_velocities(
+    tracks: pd.DataFrame,
+    target_disp_px: float = 3.0,
+    min_window: int = 3,
+    max_window: int = 41,
+    probe_window: int = 5,
+) -> pd.DataFrame:
+    """Add ``vx_px_fr``, ``vy_px_fr`` (px/frame) by windowed linear fits along each trajectory.
+
+    The window of each point is the odd number of frames ``w`` closest to
+    ``1 + target_disp_px / |v|`` within ``[min_window, max_window]``, with ``|v|`` the local speed
+    from a first fit over ``probe_window`` frames (then smoothed over the same window), so the
+    displacement over the window is about ``target_disp_px``.
+
+    Parameters
+    ----------
+    tracks : DataFrame
+        ``particle``, ``frame``, ``x_px``, ``y_px``.
+    target_disp_px : float
+        Displacement over the window, px.
+    min_window, max_window, probe_window : int
+        Odd window lengths, frames.
+
+    Returns
+    -------
+    DataFrame
+        A copy of ``tracks`` sorted by particle and frame, with ``vx_px_fr``, ``vy_px_fr`` and
+        ``window_fr`` (the window used, frames).
+    """
+    check_columns(tracks.columns, ("particle", "frame", "x_px", "y_px"), "tracks")
+    check_positive("target_disp_px", target_disp_px)
+    for name, w in (("min_window", min_window), ("max_window", max_window),
+                    ("probe_window", probe_window)):
+        if int(w) != w or w < 3 or w % 2 == 0:
+            raise InputError(f"{name} = {w!r}: expected an odd number of frames >= 3")
+    if min_window > max_window:
+        raise InputError(f"min_window = {min_window} > max_window = {max_window}")
+    out = tracks.sort_values(["particle", "frame"], kind="mergesort").reset_index(drop=True)
+    n = len(out)
+    if n == 0:
+        for c in ("vx_px_fr", "vy_px_fr"):
+            out[c] = np.empty(0)
+        out["window_fr"] = np.empty(0, np.int64)
+        return out
+    pid = out["particle"].to_numpy()
+    starts = np.flatnonzero(np.r_[True, pid[1:] != pid[:-1], True]).astype(np.int64)
+    starts[-1] = n
+    t = out["frame"].to_numpy(np.float64)
+    x = out["x_px"].to_numpy(np.float64)
+    y = out["y_px"].to_numpy(np.float64)
+    h0 = np.full(n, probe_window // 2, np.int64)
+    speed = np.hypot(windowed_slopes(starts, t, x, h0), windowed_slopes(starts, t, y, h0))
+    # smooth the probe speed along the track (running mean over the probe window, NaN-aware)
+    sm = windowed_mean(starts, t, np.nan_to_num(speed), np.isfinite(speed).astype(float), h0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        width = 1.0 + target_disp_px / sm
+    width = np.where(np.isfinite(width), width, max_window)
+    half = np.clip(np.round((width - 1) / 2), min_window // 2, max_window // 2).astype(np.int64)
+    out["vx_px_fr"] = windowed_slopes(starts, t, x, half)
+    out["vy_px_fr"] = windowed_slopes(starts, t, y, half)
+    out["window_fr"] = (2 * half + 1).astype(np.int64)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def windowed_mean(
+    starts: NDArray[np.int64],
+    t: NDArray[np.float64],
+    v: NDArray[np.float64],
+    weight: NDArray[np.float64],
+    half: NDArray[np.int64],
+) -> NDArray[np.float64]:
+    """Weighted mean of ``v`` over ``|t - t_i| <= half_i`` within each track (NaN if no weight)."""
+    n = t.shape[0]
+    out = np.full(n, np.nan)
+    for k in range(starts.shape[0] - 1):
+        a = starts[k]
+        b = starts[k + 1]
+        for i in range(a, b):
+            s = 0.0
+            ws = 0.0
+            j = i
+            while j >= a and t[j] >= t[i] - half[i]:
+                s += v[j] * weight[j]
+                ws += weight[j]
+                j -= 1
+            j = i + 1
+            while j < b and t[j] <= t[i] + half[i]:
+                s += v[j] * weight[j]
+                ws += weight[j]
+                j += 1
+            if ws > 0.0:
+                out[i] = s / ws
+    return out
+
+
+def windowed_mean_ref(
+    starts: NDArray[np.int64],
+    t: NDArray[np.float64],
+    v: NDArray[np.float64],
+    weight: NDArray[np.float64],
+    half: NDArray[np.int64],
+) -> NDArray[np.float64]:
+    """Readable reference of :func:`windowed_mean`."""
+    out = np.full(len(t), np.nan)
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
+        for i in range(a, b):
+            sel = np.abs(t[a:b] - t[i]) <= half[i]
+            ws = weight[a:b][sel].sum()
+            if ws > 0:
+                out[i] = (v[a:b][sel] * weight[a:b][sel]).sum() / ws
+    return out
+
+
+# --- summaries and scores ----------------------------------------------------------------------
+
+
+@dataclass
+class TrackSummary:
+    """Counts and lengths of trajectories per size.
+
+    Attributes
+    ----------
+    n_tracks : dict
+        Trajectories per size.
+    median_length_fr : dict
+        Median number of points per trajectory, frames.
+    n_points : dict
+        Linked features per size.
+    velocity_fraction : float
+        Fraction of points with a velocity.
+    """
+
+    n_tracks: dict[str, int]
+    median_length_fr: dict[str, float]
+    n_points: dict[str, int]
+    velocity_fraction: float
+
+    def summary(self) -> dict[str, Any]:
+        """A JSON-ready dict (what ``shearseg track`` prints)."""
+        return {"tracks": self.n_tracks, "median_length_fr": self.median_length_fr,
+                "points": self.n_points, "velocity_fraction": self.velocity_fraction}
+
+    def report(self) -> str:
+        """A readable report."""
+        lines = ["size  tracks  points  median_length_fr"]
+        for s in ("S", "L"):
+            lines.append(f"{s:>4}  {self.n_tracks[s]:6d}  {self.n_points[s]:6d}  "
+                         f"{self.median_length_fr[s]:16.1f}")
+        lines.append(f"velocity computed for {100 * self.velocity_fraction:.1f} % of points")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return self.report()
+
+
+def summarize_tracks(tracks: pd.DataFrame) -> TrackSummary:
+    """Counts of trajectories, points and lengths per size."""
+    check_columns(tracks.columns, ("particle", "frame", "size"), "tracks")
+    n_tracks, med, pts = {}, {}, {}
+    for s in ("S", "L"):
+        t = tracks[tracks["size"] == s]
+        lengths = t.groupby("particle").size()
+        n_tracks[s] = int(len(lengths))
+        med[s] = float(lengths.median()) if len(lengths) else math.nan
+        pts[s] = int(len(t))
+    vf = float(np.isfinite(tracks["vx_px_fr"]).mean()) if "vx_px_fr" in tracks and len(tracks) \
+        else 0.0
+    return TrackSummary(n_tracks, med, pts, vf)
+
+
+@dataclass
+class TrackScore:
+    """Trajectories recovered from ground truth.
+
+    Attributes
+    ----------
+    n_true : int
+        True trajectories scored (see :func:`evaluate_tracks`).
+    recovered : int
+        Those followed by one detected trajectory over at least ``coverage`` of their frames,
+        with no other true bead ever assigned to that detected trajectory.
+    swaps : int
+        Detected trajectories that were matched to more than one true bead (identity swaps).
+    velocity_rms_px_fr : float
+        RMS error of ``vx_px_fr`` against the true displacement per frame, px/frame.
+    """
+
+    n_true: int
+    recovered: int
+    swaps: int
+    velocity_rms_px_fr: float
+
+    @property
+    def fraction(self) -> float:
+        """Fraction of true trajectories recovered."""
+        return self.recovered / self.n_true if self.n_true else 1.0
+
+    def report(self) -> str:
+        """A readable report."""
+        return (f"{self.recovered} of {self.n_true} trajectories recovered "
+                f"({100 * self.fraction:.2f} %), {self.swaps} identity swap(s), velocity RMS "
+                f"error {self.velocity_rms_px_fr:.4f} px/frame")
+
+    def __repr__(self) -> str:
+        return self.report()
+
+
+def evaluate_tracks(
+    tracks: pd.DataFrame,
+    truth: pd.DataFrame,
+    max_dist_px: float = 5.0,
+    coverage: float = 0.9,
+    period_px: float | None = None,
+    margin_px: float = 0.0,
+) -> TrackScore:
+    """Score trajectories against ground truth (``frame, x_px, y_px, size, particle``).
+
+    Each detection is matched to the nearest true bead of the same frame within ``max_dist_px``
+    (x modulo ``period_px`` when given). A true trajectory is scored when it stays farther than
+    ``margin_px`` from the left and right frame edges in all its frames (beads that leave the
+    window are not expected to keep their identity); it is *recovered* when a single detected
+    trajectory covers at least ``coverage`` of its frames and that detected trajectory is never
+    matched to another true bead.
+    """
+    from scipy.spatial import cKDTree
+
+    check_columns(tracks.columns, ("frame", "x_px", "y_px", "particle"), "tracks")
+    check_columns(truth.columns, ("frame", "x_px", "y_px", "particle"), "truth")
+    width = period_px
+    if margin_px > 0 and width is None:
+        shape = (tracks.attrs.get("shearseg", {}) or {}).get("frame_shape")
+        width = float(shape[1]) if shape else None
+    rows = []
+    tgroups = dict(tuple(truth.groupby("frame", sort=False)))
+    for frame, d in tracks.groupby("frame", sort=False):
+        t = tgroups.get(frame)
+        if t is None or t.empty:
+            continue
+        tp = np.array(t[["x_px", "y_px"]], dtype=float)
+        dp = np.array(d[["x_px", "y_px"]], dtype=float)
+        if period_px is not None:
+            tp[:, 0] %= period_px
+            dp[:, 0] %= period_px
+            lo = min(tp[:, 1].min(), dp[:, 1].min())
+            tp[:, 1] -= lo
+            dp[:, 1] -= lo
+            span = max(tp[:, 1].max(), dp[:, 1].max()) + 2 * max_dist_px + 1
+            tree = cKDTree(tp, boxsize=[period_px, span])
+        else:
+            tree = cKDTree(tp)
+        dist, j = tree.query(dp, distance_upper_bound=max_dist_px)
+        ok = np.isfinite(dist)
+        rows.append(pd.DataFrame({
+            "frame": frame, "det": d["particle"].to_numpy()[ok],
+            "true": t["particle"].to_numpy()[j[ok]],
+            "vx": d["vx_px_fr"].to_numpy()[ok] if "vx_px_fr" in d else np.nan,
+        }))
+    m = pd.concat(rows, ignore_index=True) if rows else pd.DataFrame(
+        {"frame": [], "det": [], "true": [], "vx": []})
+    # true displacement per frame (centred difference of the truth, x unwrapped)
+    tr = truth.sort_values(["particle", "frame"]).copy()
+    x = tr["x_px"].to_numpy(float)
+    same = tr["particle"].to_numpy()[1:] == tr["particle"].to_numpy()[:-1]
+    dx = np.diff(x)
+    if period_px is not None:
+        dx = (dx + 0.5 * period_px) % period_px - 0.5 * period_px
+    fwd = np.where(same, dx, np.nan)
+    v_true = np.nanmean(np.vstack([np.r_[fwd, np.nan], np.r_[np.nan, fwd]]), axis=0) \
+        if len(x) > 1 else np.full(len(x), np.nan)
+    tr["v_true"] = v_true
+    # which true trajectories are scored
+    if margin_px > 0 and width is not None:
+        xe = truth["x_px"].to_numpy(float)
+        inside = (xe >= margin_px) & (xe <= width - 1 - margin_px)
+        scored = truth.assign(inside=inside).groupby("particle")["inside"].all()
+        scored = set(scored[scored].index)
+    else:
+        scored = set(truth["particle"].unique())
+    n_frames_true = truth.groupby("particle").size()
+    det_owners = m.groupby("det")["true"].nunique()
+    swaps = int((det_owners > 1).sum())
+    recovered = 0
+    for p, g in m[m["true"].isin(scored)].groupby("true"):
+        counts = g["det"].value_counts()
+        best = counts.index[0]
+        if counts.iloc[0] >= coverage * n_frames_true[p] and det_owners[best] == 1:
+            recovered += 1
+    mv = m.merge(tr[["frame", "particle", "v_true"]], left_on=["frame", "true"],
+                 right_on=["frame", "particle"], how="left")
+    err = (mv["vx"] - mv["v_true"]).to_numpy(float)
+    err = err[np.isfinite(err)]
+    vrms = float(np.sqrt(np.mean(err**2))) if err.size else math.nan
+    return TrackScore(n_true=len(scored), recovered=recovered, swaps=swaps,
+                      velocity_rms_px_fr=vrms)

@@ -1,0 +1,220 @@
+"""Tracking: windowed slopes vs reference and exact derivatives, the shear predictor, linking
+per size (unique ids, stubs, no swaps), detect -> track on a synthetic experiment, the command."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from shearseg import InputError
+from shearseg.cli import main
+from shearseg.imaging.detect import detect_frames
+from shearseg.imaging.synth import SyntheticExperiment
+from shearseg.imaging.track import (
+    ShearPredictor,
+    estimate_shear_profile,
+    evaluate_tracks,
+    link_tracks,
+    summarize_tracks,
+    track_velocities,
+    windowed_mean,
+    windowed_mean_ref,
+    windowed_slopes,
+    windowed_slopes_ref,
+)
+
+
+def test_windowed_slopes_match_reference_with_gaps(rng):
+    for _ in range(50):
+        lens = rng.integers(1, 30, size=5)
+        starts = np.r_[0, np.cumsum(lens)].astype(np.int64)
+        t = np.concatenate([np.sort(rng.choice(100, n, replace=False)) for n in lens]) * 1.0
+        v = rng.normal(size=len(t))
+        half = rng.integers(1, 8, size=len(t)).astype(np.int64)
+        np.testing.assert_allclose(windowed_slopes(starts, t, v, half),
+                                   windowed_slopes_ref(starts, t, v, half), rtol=1e-12,
+                                   atol=1e-12)
+
+
+def test_windowed_mean_matches_reference(rng):
+    for _ in range(30):
+        lens = rng.integers(1, 25, size=4)
+        starts = np.r_[0, np.cumsum(lens)].astype(np.int64)
+        t = np.concatenate([np.sort(rng.choice(60, n, replace=False)) for n in lens]) * 1.0
+        v = rng.normal(size=len(t))
+        wt = (rng.random(len(t)) > 0.3).astype(float)
+        half = rng.integers(0, 5, size=len(t)).astype(np.int64)
+        np.testing.assert_allclose(windowed_mean(starts, t, v, wt, half),
+                                   windowed_mean_ref(starts, t, v, wt, half), rtol=1e-12,
+                                   atol=1e-12)
+
+
+def test_slopes_are_exact_for_linear_and_centred_quadratic_motion():
+    t = np.arange(40.0)
+    starts = np.array([0, 40], np.int64)
+    half = np.full(40, 3, np.int64)
+    lin = windowed_slopes(starts, t, 5.0 - 0.37 * t, half)
+    np.testing.assert_allclose(lin, -0.37, rtol=1e-12)
+    quad = windowed_slopes(starts, t, 0.01 * t**2 + 0.2 * t, half)
+    interior = slice(3, 37)  # full centred windows: the slope is the exact derivative
+    np.testing.assert_allclose(quad[interior], (0.02 * t + 0.2)[interior], rtol=1e-12)
+
+
+def tracks_at_speed(v_px_fr, n=60):
+    return pd.DataFrame({"particle": 0, "frame": np.arange(n),
+                         "x_px": 100 + v_px_fr * np.arange(n), "y_px": 50.0})
+
+
+@pytest.mark.parametrize("v", [0.05, 0.3, 1.0, 2.5])
+def test_window_gives_the_target_displacement(v):
+    out = track_velocities(tracks_at_speed(v), target_disp_px=3.0, max_window=41)
+    w = out["window_fr"].to_numpy()
+    expected = np.clip(2 * np.round(3.0 / v / 2) + 1, 3, 41)
+    assert np.all(w[10:-10] == expected)  # odd, from the local speed
+    assert np.all(w % 2 == 1)
+    np.testing.assert_allclose(out["vx_px_fr"].dropna(), v, rtol=1e-10)
+    np.testing.assert_allclose(out["vy_px_fr"].dropna(), 0.0, atol=1e-12)
+
+
+def sheared_lattice(n_frames=30, u_top=0.0, u_bottom=9.0, d=30.0, jitter=0.3, seed=0):
+    """Beads on rows y = d, 2d, ...; row speed linear in y (px/frame); small random jitter."""
+    rng = np.random.default_rng(seed)
+    ys = np.arange(1, 8) * d
+    xs = np.arange(0, 20) * d
+    x0, y0 = np.meshgrid(xs, ys)
+    x0, y0 = x0.ravel(), y0.ravel()
+    u = u_top + (u_bottom - u_top) * (y0 - ys[0]) / (ys[-1] - ys[0])
+    rows = []
+    for f in range(n_frames):
+        rows.append(pd.DataFrame({
+            "frame": f, "x_px": x0 + u * f + rng.normal(0, jitter, x0.size),
+            "y_px": y0 + rng.normal(0, jitter, x0.size),
+            "size": np.where(np.arange(x0.size) % 5 == 0, "L", "S"), "r_px": d / 2,
+            "particle_true": np.arange(x0.size)}))
+    f = pd.concat(rows, ignore_index=True)
+    f.attrs["shearseg"] = {"d_small_px": d, "d_large_px": d}
+    return f, ys, (u_bottom - u_top) / (ys[-1] - ys[0])
+
+
+def test_shear_profile_is_estimated_from_unlinked_features():
+    f, ys, slope = sheared_lattice()
+    pred = estimate_shear_profile(f, bin_px=30.0, max_disp_px=12.0)
+    for y in ys:
+        assert pred.u(y) == pytest.approx(slope * (y - ys[0]), abs=0.1)  # px/frame
+
+
+def purity(tracks):
+    """Number of distinct true beads per detected trajectory."""
+    return tracks.groupby("particle")["particle_true"].nunique()
+
+
+def test_predictor_links_a_fast_shear_that_plain_linking_cannot():
+    f, _, _ = sheared_lattice(u_bottom=12.0)  # 12 px/frame > the d/4 = 7.5 px search range
+    with_pred = link_tracks(f, min_length=5)
+    assert with_pred["particle"].nunique() == f["particle_true"].nunique()
+    assert purity(with_pred).max() == 1  # no identity swaps
+    assert len(with_pred) == len(f)
+    plain = link_tracks(f, min_length=5, predictor="none")
+    assert plain["particle"].nunique() < f["particle_true"].nunique() or len(plain) < len(f)
+    # velocities follow the imposed profile
+    v_true = with_pred.groupby("particle_true")["x_px"].apply(
+        lambda x: np.polyfit(np.arange(len(x)), x, 1)[0])
+    v_fit = with_pred.groupby("particle_true")["vx_px_fr"].median()
+    np.testing.assert_allclose(v_fit, v_true, atol=0.15)  # px/frame
+
+
+def test_ids_unique_across_sizes_and_stubs_dropped():
+    f, _, _ = sheared_lattice(u_bottom=2.0)
+    short = f[~((f["particle_true"] == 3) & (f["frame"] > 4))]  # bead 3 only in frames 0-4
+    tr = link_tracks(short, min_length=8)
+    assert 3 not in set(tr["particle_true"])
+    ids_s = set(tr.loc[tr["size"] == "S", "particle"])
+    ids_l = set(tr.loc[tr["size"] == "L", "particle"])
+    assert ids_s and ids_l and not ids_s & ids_l
+    assert tr["particle"].dtype == np.int64
+    assert {"vx_px_fr", "vy_px_fr", "particle"} <= set(tr.columns)
+    assert tr.groupby("particle")["size"].nunique().max() == 1
+    s = summarize_tracks(tr)
+    assert s.n_tracks["S"] + s.n_tracks["L"] == tr["particle"].nunique()
+    assert "tracks" in s.report()
+
+
+def test_bad_features_are_named():
+    f, _, _ = sheared_lattice(n_frames=3)
+    with pytest.raises(InputError, match="missing column.*size"):
+        link_tracks(f.drop(columns="size"))
+    with pytest.raises(InputError, match="size must be 'S' or 'L'.*'M'"):
+        link_tracks(f.assign(size="M"))
+    g = f.copy()
+    g.loc[0, "x_px"] = np.nan
+    with pytest.raises(InputError, match="x_px has NaN"):
+        link_tracks(g)
+    with pytest.raises(InputError, match="memory = -1"):
+        link_tracks(f, memory=-1)
+    with pytest.raises(InputError, match="search_range_px = 0"):
+        link_tracks(f, search_range_px=0)
+    bare = f.drop(columns="r_px")
+    bare.attrs = {}
+    with pytest.raises(InputError, match="diameters unknown.*--d-small-px"):
+        link_tracks(bare)
+    with pytest.raises(InputError, match="max_window = 40"):
+        track_velocities(tracks_at_speed(1.0), max_window=40)
+    with pytest.raises(InputError, match="increasing"):
+        ShearPredictor([1.0, 0.0], [0.0, 0.0])
+
+
+@pytest.fixture(scope="module")
+def synthetic_run():
+    exp = SyntheticExperiment(n_frames=30, shape=(200, 640), seed=7)
+    res = detect_frames(exp, exp.d_small_px, exp.d_large_px, progress=False)
+    return exp, res.features
+
+
+def test_detect_then_track_recovers_trajectories(synthetic_run):
+    exp, features = synthetic_run
+    tracks = link_tracks(features, min_length=10)
+    score = evaluate_tracks(tracks, exp.truth(range(30)), max_dist_px=5.0,
+                            period_px=exp.period_px, margin_px=exp.d_large_px / 2)
+    assert score.n_true > 50
+    assert score.fraction >= 0.99, score.report()
+    assert score.swaps == 0, score.report()
+    assert score.velocity_rms_px_fr < 0.15, score.report()  # px/frame
+    # the estimated profile follows the true displacements per frame (median per height band)
+    link = tracks.attrs["shearseg"]["link"]
+    y = np.asarray(link["predictor_y_px"])
+    t = exp.truth(range(30)).sort_values(["particle", "frame"])
+    dx = np.diff(t["x_px"].to_numpy())
+    dx = (dx + exp.period_px / 2) % exp.period_px - exp.period_px / 2
+    yt = t["y_px"].to_numpy()[:-1]
+    same = np.diff(t["particle"].to_numpy()) == 0
+    bands = [dx[same & (np.abs(yt - yy) < 15)] for yy in y]
+    true_u = np.array([np.median(b) for b in bands])
+    # within the bulk of the true displacements of each band (which is wide where the band
+    # straddles the edge of the boundary layer)
+    iqr = np.array([np.subtract(*np.percentile(b, [75, 25])) for b in bands])
+    err = np.abs(np.asarray(link["predictor_u_px_fr"]) - true_u)
+    assert np.all(err <= np.maximum(0.3, iqr)), (err, iqr)  # px/frame
+    assert link["predictor_u_px_fr"][-1] > 1.5 > link["predictor_u_px_fr"][0]  # plate fastest
+
+
+def test_track_command(tmp_path, synthetic_run, capsys):
+    _, features = synthetic_run
+    fpath = tmp_path / "f.parquet"
+    features.to_parquet(fpath)
+    out = tmp_path / "t.csv"
+    assert main(["track", str(fpath), "--out", str(out), "--min-length", "10"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    t = pd.read_csv(out)
+    assert summary["tracks"]["S"] + summary["tracks"]["L"] == t["particle"].nunique()
+    assert {"particle", "vx_px_fr", "vy_px_fr"} <= set(t.columns)
+    csv = tmp_path / "f.csv"
+    features.drop(columns="r_px").to_csv(csv, index=False)  # CSV: no metadata
+    assert main(["track", str(csv), "--out", str(out)]) == 2
+    assert "--d-small-px" in capsys.readouterr().err
+    assert main(["track", str(csv), "--out", str(out), "--d-small-px", "30",
+                 "--d-large-px", "60"]) == 0
+    assert main(["track", str(tmp_path / "missing.parquet"), "--out", str(out)]) == 2
+    assert "not found" in capsys.readouterr().err
