@@ -3,13 +3,22 @@
 Problem: the paper's profile (u0 = 0.866, lam = 0.205), z0 = 1/2, s = 1 (dimensionless time),
 run to t = 16.2 (about t_f). L1 errors against the exact cell averages at t = 0.3, 3 and 10.
 
-Prints, for the second-order solver (MUSCL-MC + SSP-RK3, numba) and the plain loop (first-order
-Godunov, forward Euler at CFL 0.9, one NumPy-vectorised update per step in a Python loop):
-CPU seconds (median of repeats, one process, one thread), L1 errors, the observed orders, and
-the speed-up at equal error (the plain loop's cost at the solver's error is interpolated on its
-own measured error/cost power laws, since reaching 1e-4 directly would take many minutes).
+Prints, for the second-order solver (MUSCL-MC + SSP-RK3, numba, JIT warmed before timing) and
+the plain loop (first-order Godunov, forward Euler at CFL 0.9, one NumPy-vectorised update per
+step in a Python loop), both run in this process on one thread: CPU seconds
+(``time.process_time``, median of repeats), L1 errors and the observed orders; then the
+speed-up at equal error, MEASURED: for each plain-loop baseline (N = 800 and 3200) the smallest
+N at which the solver's worst L1 over t = 0.3, 3, 10 is <= the plain loop's worst L1, its CPU
+time and the ratio.
 
-Usage: python benchmarks/bench_model.py [--full]   (--full adds N = 6400 and plain N = 3200)
+The solver's worst L1 is not monotone in N (the t = 10 error swings with the position of the
+shock inside its cell, and on odd N, where z0 = 1/2 is a cell centre rather than a face, the
+t = 0.3 error is ~5x larger), so the search is a scan over every even N (the baselines' grid
+family: z0 on a face), not a bisection, which would land on an arbitrary crossing. Two N are
+reported: "first", the smallest even N that meets the error, and "safe", the smallest even N
+from which every even N' up to 2 N meets it too (the speed-up quoted is the safe one).
+
+Usage: python benchmarks/bench_model.py [--full]   (--full adds the solver at N = 6400)
 """
 
 from __future__ import annotations
@@ -62,54 +71,73 @@ def cpu(fn, repeats: int) -> tuple[float, object]:
 
 def main(full: bool = False) -> None:
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores (shared with other jobs: "
-          f"noisy), Python {platform.python_version()}, NumPy {np.__version__}")
+          f"noisy; CPU times are medians), Python {platform.python_version()}, "
+          f"NumPy {np.__version__}, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
     exact = ExactSolution(PROFILE, s=1.0, z0=0.5, t_unit="1")
     print(f"exact: t0 = {exact.t0:.6f}, t1 = {exact.t1:.6f}, tf = {exact.tf:.6f} (s = 1)")
-    solve_fv(PROFILE, 1.0, times=[0.01], cells=20, t_unit="1")  # compile (cached) outside timing
+    for n in (20, 21):  # warm the numba JIT (cached) outside timing
+        solve_fv(PROFILE, 1.0, times=TIMES, cells=n, t_unit="1")
 
     def l1(phi: np.ndarray, n: int) -> np.ndarray:
         return np.abs(phi - exact.cell_averages(TIMES, n)).mean(axis=1)[CHECK]
 
+    def fv(n: int):
+        return solve_fv(PROFILE, 1.0, times=TIMES, cells=n, t_unit="1")
+
     print("\nsecond-order solver (MUSCL-MC, SSP-RK3, numba), CPU median of repeats")
-    print(f"{'N':>6} {'CPU s':>8} {'steps':>8}  L1 at t = 0.3, 3, 10        tf(fv)    mass err")
+    print(f"{'N':>6} {'reps':>4} {'CPU s':>8} {'steps':>8}  L1 at t = 0.3, 3, 10"
+          "        tf(fv)    mass err")
     fv_rows = []
     for n in [200, 400, 800, 1600, 3200] + ([6400] if full else []):
-        reps = 3 if n <= 800 else 1
-        c, sol = cpu(lambda n=n: solve_fv(PROFILE, 1.0, times=TIMES, cells=n, t_unit="1"), reps)
+        reps = 5 if n <= 800 else 1
+        c, sol = cpu(lambda n=n: fv(n), reps)
         e = l1(sol.phi, n)
         fv_rows.append((n, c, e))
-        print(f"{n:6d} {c:8.3f} {sol.diagnostics['steps']:8d}  "
+        print(f"{n:6d} {reps:4d} {c:8.3f} {sol.diagnostics['steps']:8d}  "
               + " ".join(f"{v:.2e}" for v in e)
               + f"   {sol.events['tf']:.4f}  {sol.diagnostics['mass_error']:.1e}")
     _orders(fv_rows)
 
     print("\nplain first-order NumPy Godunov loop (forward Euler, CFL 0.9), CPU median")
-    print(f"{'N':>6} {'CPU s':>8}  L1 at t = 0.3, 3, 10")
+    print(f"{'N':>6} {'reps':>4} {'CPU s':>8}  L1 at t = 0.3, 3, 10")
     plain_rows = []
-    for n in [200, 400, 800, 1600] + ([3200] if full else []):
-        reps = 3 if n <= 400 else 1
+    for n in [200, 400, 800, 1600, 3200]:
+        reps = 5 if n <= 800 else 3
         c, phi = cpu(lambda n=n: plain_godunov(n, TIMES), reps)
         e = l1(phi, n)
         plain_rows.append((n, c, e))
-        print(f"{n:6d} {c:8.3f}  " + " ".join(f"{v:.2e}" for v in e))
+        print(f"{n:6d} {reps:4d} {c:8.3f}  " + " ".join(f"{v:.2e}" for v in e))
     _orders(plain_rows)
 
-    # equal-error comparison at the solver's N = 800 error (worst of the three times)
     n8, c8, e8 = next(r for r in fv_rows if r[0] == 800)
-    target = float(np.max(e8))
-    ns = np.array([r[0] for r in plain_rows], float)
-    cs = np.array([r[1] for r in plain_rows], float)
-    es = np.array([np.max(r[2]) for r in plain_rows], float)
-    p_err = np.polyfit(np.log(ns[-3:]), np.log(es[-3:]), 1)   # log e = a log N + b
-    p_cpu = np.polyfit(np.log(ns[-3:]), np.log(cs[-3:]), 1)
-    n_eq = float(np.exp((np.log(target) - p_err[1]) / p_err[0]))
-    c_eq = float(np.exp(np.polyval(p_cpu, np.log(n_eq))))
-    print(f"\ngoal at N = 800: CPU {c8:.2f} s (goal < 2 s), worst L1 {target:.2e} (goal <= 1.5e-4)")
-    print(f"plain loop: L1 ~ N^{p_err[0]:.2f}, CPU ~ N^{p_cpu[0]:.2f}; it would need N ~ "
-          f"{n_eq:.0f} and ~{c_eq:.0f} s CPU for L1 = {target:.2e}")
-    print(f"speed-up at equal error: ~{c_eq / c8:.0f}x (goal >= 20x); at equal N = 800: "
-          f"{next(r[1] for r in plain_rows if r[0] == 800) / c8:.2f}x with "
-          f"{np.max(next(r[2] for r in plain_rows if r[0] == 800)) / target:.0f}x larger error")
+    print(f"\ngoal at N = 800: CPU {c8:.2f} s to t = 16.2 (goal < 2 s), worst L1 "
+          f"{np.max(e8):.2e} (goal <= 1.5e-4)")
+
+    # measured equal-error comparison: scan even N for the solver (see the module docstring)
+    print("\nspeed-up at equal error, measured (solver N: smallest even N with worst L1 <= "
+          "the plain loop's;\n'safe': every even N' in [N, 2N] meets it too; solver CPU "
+          "median of 25)")
+    print(f"{'plain N':>7} {'plain CPU':>9} {'plain L1':>9} | {'':5} {'N':>5} {'CPU s':>7} "
+          f"{'L1':>9} {'ratio':>7}")
+    worst: dict[int, float] = {}
+    for nb, cb, eb in (r for r in plain_rows if r[0] in (800, 3200)):
+        target = float(np.max(eb))
+        first, last_fail, n = None, 8, 10
+        while n <= 2 * (last_fail + 2) and n <= 2 * nb:  # cap: never loops forever
+            if n not in worst:
+                worst[n] = float(np.max(l1(fv(n).phi, n)))
+            if worst[n] <= target:
+                first = n if first is None else first
+            else:
+                last_fail = n
+            n += 2
+        safe = last_fail + 2
+        for label, ns in (("first", first), ("safe", safe)):
+            cs, _ = cpu(lambda ns=ns: fv(ns), 25)  # ms-long runs: many repeats
+            print(f"{nb:7d} {cb:9.3f} {target:9.2e} | {label:5} {ns:5d} {cs:7.4f} "
+                  f"{worst[ns]:9.2e} {cb / cs:6.0f}x")
+    print("(goal: >= 20x at equal error; the solver's N = 800 error, "
+          f"{np.max(e8):.1e}, is out of the plain loop's reach in minutes)")
 
 
 def _orders(rows: list[tuple[int, float, np.ndarray]]) -> None:
