@@ -20,7 +20,8 @@ from shearseg.imaging.track import evaluate_tracks, link_tracks, summarize_track
 
 def main() -> None:
     n = 30
-    exp = SyntheticExperiment(n_frames=n, seed=1, noise=0.02, light_angle_deg=30.0)
+    exp = SyntheticExperiment(n_frames=n, seed=1, noise=0.02, light_angle_deg=30.0,
+                              dynamics="push")  # the dense random packing
     truth = exp.truth(range(n))
     res = detect_frames(exp, exp.d_small_px, exp.d_large_px, progress=False)
     print(res.report())

@@ -1,4 +1,4 @@
-"""Synthetic experiment: renderer, overlap removal, packing, advection, determinism, export."""
+"""Synthetic experiment: renderer, overlap removal, packing, both dynamics, determinism, export."""
 
 from __future__ import annotations
 
@@ -33,9 +33,12 @@ from shearseg.imaging.synth import (
     render_frame,
 )
 
-#: A small experiment (200 x 400 px at 5 px/mm: a 40 mm bed, beads of 15 and 30 px).
+#: A small experiment (200 x 400 px at 5 px/mm: a 40 mm bed, beads of 15 and 30 px), with the
+#: push-apart dynamics (dense random packing).
 SMALL = dict(n_frames=30, shape=(200, 400), px_per_mm=5.0, checkpoint_every=8,
-             warmup_frames=20)
+             warmup_frames=20, dynamics="push")
+#: The same view with the default "rows" dynamics.
+SMALL_ROWS = SMALL | dict(dynamics="rows")
 
 
 def pairwise_overlap(x, y, r, period):
@@ -200,6 +203,16 @@ class TestPushApart:
 
 
 class TestBoundaryLayerProfile:
+    def test_default_layers_are_real_shear_jumps(self):
+        # the plate drags the first layer 4x faster than the central scale: the shear rate
+        # jumps at both layer edges (paper, Fig. 4a), by far more than measure_profile's 2x
+        prof = BoundaryLayerProfile(bed_height_mm=40.0, layer_mm=6.0)
+        assert float(prof(0.0)) == pytest.approx(4 * 5.5)
+        def rate(a, b):
+            return abs(float(prof(b)) - float(prof(a))) / (b - a)  # 1/s
+        assert rate(0.0, 6.0) > 3 * rate(6.0, 6.5)  # bottom layer vs the steepest bulk
+        assert rate(34.0, 40.0) > 10 * rate(33.5, 34.0)  # top layer vs the bulk below it
+
     def test_central_region_is_the_papers_fit(self):
         prof = BoundaryLayerProfile(bed_height_mm=40.0, layer_mm=6.0)
         z = np.linspace(6.0, 34.0, 9)
@@ -223,8 +236,8 @@ class TestBoundaryLayerProfile:
 
 @pytest.fixture(scope="module")
 def demo():
-    """The default camera (1280 x 400 px, 10 px/mm, 3 and 6 mm beads), 150 frames."""
-    exp = SyntheticExperiment(n_frames=150, seed=0)
+    """The default camera (1280 x 400 px, 10 px/mm, 3 and 6 mm beads), 150 frames, "push"."""
+    exp = SyntheticExperiment(n_frames=150, seed=0, dynamics="push")
     return exp, exp.positions()
 
 
@@ -321,6 +334,127 @@ class TestSyntheticExperiment:
         rows, cols = np.rint(pos.y_px[3]).astype(int), np.rint(pos.x_px[3]).astype(int) % 1280
         centres = img[np.clip(rows, 0, 399), cols]
         assert np.median(centres) > 0.5 and np.percentile(img, 5) < 0.12
+
+
+# ============================================================================ "rows" dynamics
+
+
+@pytest.fixture(scope="module")
+def rows_demo():
+    """The default camera and the default ("rows") dynamics, 400 frames."""
+    exp = SyntheticExperiment(n_frames=400, seed=0)
+    return exp, exp.positions()
+
+
+def _frame_steps(exp, pos):
+    """Displacement per frame (px), the imposed trapezoidal step and the start height (mm)."""
+    dx = wrapped(np.diff(pos.x_px, axis=0), exp.period_px)
+    u = exp.u_px_per_frame(pos.y_px)
+    z_mm = (exp.bottom_row_px - pos.y_px[:-1]) / exp.px_per_mm
+    return dx, 0.5 * (u[:-1] + u[1:]), z_mm
+
+
+class TestRowsDynamics:
+    def test_is_the_default(self, rows_demo):
+        exp, _ = rows_demo
+        assert exp.dynamics == "rows" and exp.area_fraction == 0.55
+        assert float(exp.velocity(0.0)) == pytest.approx(22.0)  # 4 x the central scale
+        assert "rows" in exp.report()
+
+    def test_beads_never_touch(self, rows_demo):
+        exp, pos = rows_demo
+        r = pos.r_px
+        worst = max(pairwise_overlap(pos.x_px[f], pos.y_px[f], r, exp.period_px)
+                    for f in range(0, pos.frames.size, 3))
+        assert worst < 0  # px: no contact at all, not merely a small overlap
+        assert np.all(pos.y_px - r >= -0.5) and np.all(pos.y_px + r <= exp.bottom_row_px)
+        assert np.all((pos.x_px >= 0) & (pos.x_px < exp.period_px))
+
+    def test_composition_and_area_fraction(self, rows_demo):
+        exp, pos = rows_demo
+        assert exp.achieved_area_fraction() == pytest.approx(0.55, abs=0.01)
+        small = np.sum(np.pi * pos.r_px[pos.size == "S"] ** 2) / np.sum(np.pi * pos.r_px**2)
+        assert small == pytest.approx(0.5, abs=0.06)  # whole rows: 5 small, 3 large here
+        # each row is one size, and the top row is small
+        z = exp.row_heights_px(pos.frames)
+        assert np.all(np.diff(z, axis=1) > 0)  # rows keep their order
+        assert pos.size[np.argmin(pos.y_px[0])] == "S"
+
+    def test_rows_wander_over_the_heights(self, rows_demo):
+        # the gaps between rows breathe, so the bead centres cover the bed, not a few lines:
+        # every 1.33 mm depth bin (30 bins, as measure_profile) from 1.3 to 38.7 mm has beads
+        exp, pos = rows_demo
+        z_mm = (exp.bottom_row_px - pos.y_px) / exp.px_per_mm
+        counts, _ = np.histogram(z_mm, bins=30, range=(0.0, 40.0))
+        assert np.all(counts[1:-1] > 0)
+
+    def test_mean_median_and_mode_follow_the_imposed_profile(self, rows_demo):
+        # each row moves rigidly at u(its height) plus a bounded sum of sinusoids: the
+        # displacement per frame minus the imposed step is symmetric about 0 at every height
+        exp, pos = rows_demo
+        dx, step, z_mm = _frame_steps(exp, pos)
+        resid = dx - step
+        for lo in range(0, 40, 4):
+            sel = (z_mm >= lo) & (z_mm < lo + 4)
+            r, u = resid[sel], step[sel].mean()
+            assert sel.sum() > 3000
+            # 0.5 % of the local speed (0.05 px/frame at the top) : measured <= 0.1 %
+            assert abs(r.mean()) < 0.005 * u, lo
+            assert abs(np.median(r)) < 0.005 * u + 0.001, lo  # px/frame; measured <= 0.003
+            skew = np.mean((r - r.mean()) ** 3) / r.std() ** 3
+            assert abs(skew) < 0.2, lo  # measured <= 0.12 (push dynamics: 0.7-1.4)
+            assert dx[sel].mean() == pytest.approx(u, rel=0.005), lo
+
+    def test_granular_temperature_is_highest_in_the_shear_band(self, rows_demo):
+        exp, pos = rows_demo
+        dx, step, z_mm = _frame_steps(exp, pos)
+        resid = dx - step
+        band = resid[(z_mm > 6) & (z_mm < 12)].std()
+        bulk = resid[(z_mm > 20) & (z_mm < 32)].std()
+        assert band > 2 * bulk  # measured 0.04 against 0.015 px/frame
+
+    def test_plug_flow_without_fluctuations_is_exact(self):
+        exp = SyntheticExperiment(**(SMALL_ROWS | dict(velocity=_plug_flow, fluctuation=0.0,
+                                                       breathing=0.0)))
+        pos = exp.positions(range(6))
+        step = 2.0 * exp.px_per_mm / exp.fps
+        expected = np.mod(pos.x_px[0] + step * 5, exp.period_px)
+        np.testing.assert_allclose(wrapped(pos.x_px[5] - expected, exp.period_px), 0.0,
+                                   atol=1e-9)
+        np.testing.assert_array_equal(pos.y_px[5], pos.y_px[0])
+
+    def test_layered_rows_large_at_the_bottom(self):
+        exp = SyntheticExperiment(**(SMALL_ROWS | dict(composition="layered")))
+        pos = exp.positions(0)
+        y_small = pos.y_px[0][pos.size == "S"]
+        y_large = pos.y_px[0][pos.size == "L"]
+        assert y_small.max() < y_large.min()  # y grows downwards
+
+    def test_positions_identical_however_requested(self):
+        full = SyntheticExperiment(**SMALL_ROWS).positions()
+        alone = SyntheticExperiment(**SMALL_ROWS).positions([29, 3, 17, 3])
+        np.testing.assert_array_equal(alone.x_px, full.x_px[[29, 3, 17, 3]])
+        np.testing.assert_array_equal(alone.y_px, full.y_px[[29, 3, 17, 3]])
+        clone = pickle.loads(pickle.dumps(SyntheticExperiment(**SMALL_ROWS)))
+        np.testing.assert_array_equal(clone.positions(21).x_px[0], full.x_px[21])
+        backwards = SyntheticExperiment(**SMALL_ROWS)
+        for f in range(29, -1, -5):
+            np.testing.assert_array_equal(backwards.positions(f).x_px[0], full.x_px[f])
+
+    @pytest.mark.parametrize(
+        "kwargs, words",
+        [
+            (dict(dynamics="jammed"), "dynamics = 'jammed'"),
+            (dict(area_fraction=0.7), "area_fraction = 0.7: must lie in (0, 0.649]"),
+            (dict(row_gap=0.0), "row_gap = 0.0"),
+            (dict(fluctuation=1.0), "fluctuation = 1.0"),
+            (dict(breathing=-1.0), "breathing = -1.0"),
+        ],
+    )
+    def test_bad_parameter_named(self, kwargs, words):
+        with pytest.raises(InputError, match=words.replace("(", r"\(").replace(".", r"\.")
+                           .replace("]", r"\]")):
+            SyntheticExperiment(**kwargs)
 
 
 def _plug_flow(z_mm):

@@ -168,7 +168,7 @@ def test_bad_features_are_named():
 
 @pytest.fixture(scope="module")
 def synthetic_run():
-    exp = SyntheticExperiment(n_frames=30, shape=(200, 640), seed=7)
+    exp = SyntheticExperiment(n_frames=30, shape=(200, 640), seed=7, dynamics="push")
     res = detect_frames(exp, exp.d_small_px, exp.d_large_px, progress=False)
     return exp, res.features
 

@@ -50,8 +50,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--d-large-mm", type=float, default=6.0, help="large diameter, mm (6)")
     p.add_argument("--composition", choices=("mixed", "layered"), default="mixed",
                    help="random mixture, or small beads above large ones (mixed)")
-    p.add_argument("--area-fraction", type=float, default=0.78,
-                   help="fraction of the image covered by beads (0.78)")
+    p.add_argument("--dynamics", choices=("rows", "push"), default="rows",
+                   help="rigid rows with symmetric fluctuations (exact velocity statistics), or "
+                        "a dense random packing sheared with push-apart (rows)")
+    p.add_argument("--area-fraction", type=float, default=None,
+                   help="fraction of the image covered by beads (0.55 for rows, 0.78 for push)")
     p.add_argument("--noise", type=float, default=0.02,
                    help="standard deviation of the Gaussian noise, brightness units (0.02)")
     p.add_argument("--blur", type=float, default=0.8, metavar="PX",
@@ -78,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
         d_small_mm=args.d_small_mm,
         d_large_mm=args.d_large_mm,
         composition=args.composition,
+        dynamics=args.dynamics,
         area_fraction=args.area_fraction,
         light_angle_deg=args.light_angle,
         light_azimuth_deg=args.light_azimuth,

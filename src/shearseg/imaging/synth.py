@@ -1,4 +1,4 @@
-"""Synthetic experiment: side views of a sheared, dense bidisperse packing of shaded spheres.
+"""Synthetic experiment: side views of a sheared bidisperse packing of shaded spheres.
 
 The camera looks at the beads touching the outer wall of the cell, as in the paper's experiment
 (section "Experiment"). Two layers of function:
@@ -6,9 +6,12 @@ The camera looks at the beads touching the outer wall of the cell, as in the pap
 - :func:`render_frame` draws shaded spheres (Blinn-Phong: diffuse shading plus a specular highlight
   offset towards the lamp) on a dark background, with partial occlusion decided by a depth
   buffer, anti-aliased edges, Gaussian blur and Gaussian noise.
-- :class:`SyntheticExperiment` packs a dense layer of small and large discs between the two plates
-  (periodic in x), advects it with a velocity profile ``u(z)`` frame by frame, removes overlaps so
-  that beads never pass through one another, and renders frame ``i`` on demand. It is a
+- :class:`SyntheticExperiment` arranges small and large discs between the two plates (periodic
+  in x) and shears them with a velocity profile ``u(z)`` so that beads never pass through one
+  another: by default as rigid rows that slide past each other with symmetric, bounded
+  fluctuations (the velocity statistics at every height are known exactly), or as a dense random
+  packing advected frame by frame with overlap removal (``dynamics="push"``); it renders frame
+  ``i`` on demand. It is a
   :class:`~shearseg.imaging.io.FrameSource` and gives the ground truth as a table
   ``frame, x_px, y_px, size, particle``.
 
@@ -272,7 +275,7 @@ class BoundaryLayerProfile:
     --------
     >>> prof = BoundaryLayerProfile(bed_height_mm=40.0, layer_mm=6.0)
     >>> [round(float(v), 3) for v in prof([0.0, 6.0, 34.0, 40.0])]
-    [11.0, 5.5, 0.773, 0.0]
+    [22.0, 5.5, 0.773, 0.0]
     """
 
     bed_height_mm: float = 40.0
@@ -281,7 +284,7 @@ class BoundaryLayerProfile:
     u0: float = 0.866
     lam: float = 0.205
     c: float = 0.134
-    u_bottom_mm_s: float = 11.0
+    u_bottom_mm_s: float = 22.0
     u_top_mm_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -383,19 +386,64 @@ def _check_frames(frames: Any, what: str) -> NDArray[np.int64]:
 
 
 Composition = Literal["mixed", "layered"]
+#: Dynamics of the synthetic packing (see :class:`SyntheticExperiment`).
+Dynamics = Literal["rows", "push"]
+#: Default area fraction of each dynamics (dimensionless).
+DEFAULT_AREA_FRACTION = {"push": 0.78, "rows": 0.55}
 #: State of the dynamics: x_px, y_px (one per bead) and the drift compensation (one per bin).
 _State = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
 
 
+#: Sinusoids in each bead's x fluctuation and in each vertical gap of the "rows" dynamics.
+_ROW_MODES = 6
+_GAP_MODES = 3
+_ROW_OMEGA = (0.04, 0.25)
+_ROW_TEMPERATURE_FLOOR = 0.1
+_GAP_PERIODS = (100.0, 600.0)  # frames
+
+
+@dataclass(eq=False)
+class _Rows:
+    """State of the "rows" dynamics (all lengths px, frequencies rad/frame)."""
+
+    d_row: NDArray[np.float64]  # diameter of the beads of each row, bottom row first
+    gap_total: float  # vertical room shared by the gaps
+    row_of: NDArray[np.int64]  # row of each bead
+    x0: NDArray[np.float64]  # x of each bead at frame 0, before the fluctuation
+    a: NDArray[np.float64]  # (n, modes) amplitudes of the x fluctuation
+    omega: NDArray[np.float64]
+    phase: NDArray[np.float64]
+    b: NDArray[np.float64]  # (rows + 1, gap modes) weights of the gap modulation
+    big_omega: NDArray[np.float64]
+    big_phase: NDArray[np.float64]
+    disp: dict[int, NDArray[np.float64]]  # cached row displacements per block
+
+
 @dataclass(eq=False, repr=False)
 class SyntheticExperiment(FrameSource):
-    """A sheared dense bidisperse packing at the wall, filmed from the side.
+    """A sheared bidisperse packing at the wall, filmed from the side.
 
     The beads are discs in the image plane (they all touch the window), between the bottom plate
     (image bottom edge, moving towards +x) and the top plate (image top edge), periodic in x with
-    the frame width. Frame 0 is a packing made by inflating randomly placed discs while removing
-    overlaps (Jacobi push-apart) until the area fraction ``area_fraction`` is reached with no
-    overlap above ``overlap_tol_px``. Each following frame
+    the frame width. Beads never pass through one another and keep their identity
+    (``particle``). Two dynamics:
+
+    ``dynamics="rows"`` (default): a sheared packing that cannot jam, whose velocity statistics
+    are known exactly. The beads form horizontal rows, each of one size (as many small rows as
+    give the small beads ``small_area_share`` of the area; random order for ``"mixed"`` with a
+    small row at the top plate, large rows at the bottom for ``"layered"``), ``row_gap`` of a
+    diameter apart within a row, stacked so that neighbouring rows never overlap whatever their
+    relative x. Each row moves rigidly along x with ``u`` at its current height, each bead adds a
+    bounded sum of six sinusoids (amplitude below ``fluctuation`` times half the gap, so
+    neighbours never touch; largest where the shear rate is largest, a granular temperature)
+    and the vertical room left between the rows breathes (:meth:`row_heights_px`,
+    ``breathing``), so the rows wander over the whole bed. At every height the displacement per
+    frame is therefore symmetric about ``u(z)``: its mean, median and mode are ``u(z)``. Frames
+    are computed in closed form (the row displacement is a trapezoidal sum over frames).
+
+    ``dynamics="push"``: a dense random packing made by inflating randomly placed discs while
+    removing overlaps (Jacobi push-apart) until ``area_fraction`` is reached with no overlap
+    above ``overlap_tol_px``. Each following frame
 
     1. advects every bead along x by ``u(z) * px_per_mm / fps`` px, with ``z`` the height of its
        centre above the bottom plate, less a compensation of the momentum the contacts carry
@@ -404,13 +452,15 @@ class SyntheticExperiment(FrameSource):
        proportion to the disc areas, so x momentum is conserved), up to ``relax_iterations``
        passes or until no overlap exceeds ``overlap_tol_px``, with hard walls at both plates.
 
-    Beads therefore never pass through one another, rearrange as they shear, and keep their
-    identity. ``warmup_frames`` steps are run before frame 0, so frame 0 is already sheared.
-    The trajectory depends only on the parameters (``seed`` places the initial discs);
-    the state is checkpointed every ``checkpoint_every`` frames so any frame is reproduced
-    exactly whether it is asked for in order, alone, or in another process, with memory that
-    grows only by one checkpoint per ``checkpoint_every`` frames. Frames are rendered on demand
-    by :func:`render_frame` with noise seeded by ``(seed, frame)``.
+    The beads rearrange as they shear, with skewed velocity distributions (a tail of fast
+    jumps: the mean follows ``u(z)``, the most likely velocity lies below it in the shear band).
+    ``warmup_frames`` steps are run before frame 0, so frame 0 is already sheared.
+
+    Either way the trajectory depends only on the parameters (``seed`` places the beads); the
+    state is checkpointed every ``checkpoint_every`` frames so any frame is reproduced exactly
+    whether it is asked for in order, alone, or in another process, with memory that grows only
+    by one checkpoint per ``checkpoint_every`` frames. Frames are rendered on demand by
+    :func:`render_frame` with noise seeded by ``(seed, frame)``.
 
     Parameters
     ----------
@@ -430,12 +480,23 @@ class SyntheticExperiment(FrameSource):
     small_area_share : float
         Share of the bead area taken by small beads, in [0, 1] (0.5: equal volumes, as in the
         paper's 2 kg + 2 kg).
-    area_fraction : float
-        Fraction of the image covered by beads, in (0, 0.82].
+    area_fraction : float, optional
+        Fraction of the image covered by beads: in (0, 0.82] for ``"push"`` (default 0.78), in
+        (0, :attr:`max_row_area_fraction`] for ``"rows"`` (default 0.55).
+    dynamics : {"rows", "push"}
+        The dynamics, see above.
+    row_gap : float
+        ``"rows"``: gap between neighbouring beads of a row, in diameters, in (0, 1].
+    fluctuation : float
+        ``"rows"``: largest x fluctuation of a bead, in half gaps, in [0, 1).
+    breathing : float
+        ``"rows"``: log-amplitude of the modulation of the vertical gaps between rows, in
+        [0, 20]; 0 keeps the rows at fixed heights.
     velocity : callable, optional
         ``u(z_mm) -> u_mm_s``, vectorised over a NumPy array of heights above the bottom plate
         (mm), returning velocities along +x (mm/s). Default: :class:`BoundaryLayerProfile` with
-        the paper's fit, ``bed_height_mm = rows / px_per_mm`` and ``layer_mm = d_large_mm``. Use a
+        the paper's fit, ``bed_height_mm = rows / px_per_mm``, ``layer_mm = d_large_mm`` and the
+        beads at the bottom plate at 22 mm/s (``"rows"``) or 11 mm/s (``"push"``). Use a
         picklable callable (a module-level function or a dataclass, not a lambda) to send the
         experiment to other processes.
     light_angle_deg, light_azimuth_deg, noise, blur_px, shading
@@ -443,7 +504,8 @@ class SyntheticExperiment(FrameSource):
     seed : int
         Seed of the initial packing and of the image noise.
     relax_iterations : int
-        Largest number of push-apart passes per frame.
+        ``"push"``: largest number of push-apart passes per frame (likewise
+        ``overlap_tol_px``, ``warmup_frames``, ``drift_frames``, ``compensation_limit_px``).
     overlap_tol_px : float, optional
         Overlap allowed at the end of a frame, px (default 1 % of the small radius).
     warmup_frames : int
@@ -474,7 +536,11 @@ class SyntheticExperiment(FrameSource):
     d_large_mm: float = 6.0
     composition: Composition = "mixed"
     small_area_share: float = 0.5
-    area_fraction: float = 0.78
+    area_fraction: float | None = None
+    dynamics: Dynamics = "rows"
+    row_gap: float = 0.15
+    fluctuation: float = 0.8
+    breathing: float = 8.0
     velocity: Callable[[NDArray[np.float64]], ArrayLike] | None = None
     light_angle_deg: float = 30.0
     light_azimuth_deg: float = 135.0
@@ -495,6 +561,7 @@ class SyntheticExperiment(FrameSource):
     _chunks: dict[int, tuple[NDArray[np.float64], NDArray[np.float64], list[Any]]] = field(
         init=False, repr=False
     )
+    _rows: _Rows | None = field(init=False, repr=False)
 
     # ---------------------------------------------------------------- validation and set-up
     def __post_init__(self) -> None:
@@ -528,15 +595,41 @@ class SyntheticExperiment(FrameSource):
             raise InputError(
                 f"{where}: small_area_share = {self.small_area_share!r}: must lie in [0, 1]"
             )
+        if self.dynamics not in ("rows", "push"):
+            raise InputError(
+                f"{where}: dynamics = {self.dynamics!r}: expected 'rows' or 'push'"
+            )
+        check_finite("row_gap", self.row_gap, where)
+        if not 0.0 < self.row_gap <= 1.0:
+            raise InputError(f"{where}: row_gap = {self.row_gap!r}: must lie in (0, 1]")
+        check_finite("fluctuation", self.fluctuation, where)
+        if not 0.0 <= self.fluctuation < 1.0:
+            raise InputError(f"{where}: fluctuation = {self.fluctuation!r}: must lie in [0, 1)")
+        check_finite("breathing", self.breathing, where)
+        if not 0.0 <= self.breathing <= 20.0:
+            raise InputError(f"{where}: breathing = {self.breathing!r}: must lie in [0, 20]")
+        if self.area_fraction is None:
+            self.area_fraction = DEFAULT_AREA_FRACTION[self.dynamics]
         check_finite("area_fraction", self.area_fraction, where)
-        if not 0.0 < self.area_fraction <= 0.82:
+        if self.dynamics == "push" and not 0.0 < self.area_fraction <= 0.82:
             raise InputError(
                 f"{where}: area_fraction = {self.area_fraction!r}: must lie in (0, 0.82] "
                 "(denser bidisperse disc packings jam)"
             )
+        rows_max = self.max_row_area_fraction
+        if self.dynamics == "rows" and not 0.0 < self.area_fraction <= rows_max:
+            raise InputError(
+                f"{where}: area_fraction = {self.area_fraction!r}: must lie in "
+                f"(0, {rows_max:.3f}] for dynamics = 'rows' with row_gap = {self.row_gap:g} "
+                "(rows that slide past each other cannot interlock; 5 % of the height is "
+                "kept for the gaps between rows)"
+            )
         if self.velocity is None:
+            # "push" cannot shear a thin strong layer at the plate (it flows like a plug there),
+            # so it keeps the gentler layer it was validated with
             self.velocity = BoundaryLayerProfile(
-                bed_height_mm=rows / self.px_per_mm, layer_mm=self.d_large_mm
+                bed_height_mm=rows / self.px_per_mm, layer_mm=self.d_large_mm,
+                u_bottom_mm_s=22.0 if self.dynamics == "rows" else 11.0,
             )
         elif not callable(self.velocity):
             raise InputError(f"{where}: velocity = {self.velocity!r}: expected u(z_mm) -> mm/s")
@@ -570,6 +663,7 @@ class SyntheticExperiment(FrameSource):
             self.name = f"synthetic(seed={self.seed})"
         self._checkpoints = {}
         self._chunks = {}
+        self._rows = None
         self._r = np.empty(0)
         self._size = np.empty(0, dtype="<U1")
 
@@ -600,6 +694,15 @@ class SyntheticExperiment(FrameSource):
     def bottom_row_px(self) -> float:
         """Position of the bottom plate, px (the bottom edge of the image)."""
         return self.shape[0] - 0.5
+
+    @property
+    def max_row_area_fraction(self) -> float:
+        """Largest ``area_fraction`` of the ``"rows"`` dynamics (dimensionless).
+
+        Discs in a row of pitch ``d (1 + row_gap)`` cover ``pi / (4 (1 + row_gap))`` of the row's
+        band; at most 95 % of the height between the plates is given to the bands.
+        """
+        return 0.95 * math.pi / (4 * (1 + self.row_gap))
 
     @property
     def period_px(self) -> float:
@@ -654,11 +757,15 @@ class SyntheticExperiment(FrameSource):
         return 0.5 * (edges[1:] + edges[:-1])
 
     def _ensure_packed(self) -> None:
+        if self.dynamics == "rows":
+            self._ensure_rows()
+            return
         if 0 in self._checkpoints:
             return
         rows, cols = self.shape
         rng = np.random.default_rng([int(self.seed), 0])
         r_s, r_l = self.d_small_px / 2, self.d_large_px / 2
+        assert self.area_fraction is not None
         area = self.area_fraction * rows * cols
         n_s = int(round(area * self.small_area_share / (math.pi * r_s**2)))
         n_l = int(round(area * (1 - self.small_area_share) / (math.pi * r_l**2)))
@@ -739,6 +846,135 @@ class SyntheticExperiment(FrameSource):
         new_drift[seen] = (1 - beta) * drift[seen] + beta * num[seen] / den[seen]
         return x, y, new_drift
 
+    # ---------------------------------------------------------------- dynamics "rows"
+    def _ensure_rows(self) -> None:
+        """Build the rows of the ``"rows"`` dynamics (sizes, heights, fluctuation modes)."""
+        if self._rows is not None:
+            return
+        rows_px, _ = self.shape
+        rng = np.random.default_rng([int(self.seed), 2])
+        d_s, d_l = self.d_small_px, self.d_large_px
+        height = float(rows_px)  # between the plates, px
+        assert self.area_fraction is not None
+        target = self.area_fraction * (1 + self.row_gap) / (math.pi / 4) * height
+        limit = 0.95 * height
+        share = self.small_area_share
+        # as many rows of each size as give the small beads `share` of the area (a row's area is
+        # about proportional to its height); large rows at the bottom plate for "layered" (the
+        # paper's initial state), in random order for "mixed"
+        n_l = int(round((1 - share) * target / d_l))
+        n_s = int(round((target - n_l * d_l) / d_s))
+        while n_l * d_l + n_s * d_s > limit and n_s > 0:
+            n_s -= 1
+        while n_l * d_l + n_s * d_s > limit and n_l > 0:
+            n_l -= 1
+        d_rows = [d_l] * n_l + [d_s] * n_s
+        if self.composition == "mixed":
+            d_rows = [d_rows[i] for i in rng.permutation(len(d_rows))]
+            if n_s and d_rows[-1] != d_s:
+                # a small row at the top plate (as in the segregated state): a single large
+                # row there would keep every bead centre d_L/2 below the plate, and the top of
+                # the data is where measure_profile places the top plate
+                top = max(i for i, d in enumerate(d_rows) if d == d_s)
+                d_rows[top], d_rows[-1] = d_rows[-1], d_rows[top]
+        if not d_rows:
+            raise InputError(f"{self.name}: area_fraction {self.area_fraction:g} gives no row")
+        d_row = np.array(d_rows)
+        n_rows = d_row.size
+        gap_total = height - float(d_row.sum())  # vertical room shared by the n_rows + 1 gaps
+        per_row = np.maximum(1, np.floor(self.period_px / (d_row * (1 + self.row_gap))))
+        per_row = per_row.astype(np.int64)
+        pitch = self.period_px / per_row
+        x_gap = pitch - d_row
+        if np.any(x_gap <= 0):  # pragma: no cover - a row of one bead wider than the frame
+            raise InputError(f"{self.name}: a bead is wider than the frame")
+        # granular temperature: fluctuations largest where the shear rate is (rows at their mean
+        # heights, equal gaps)
+        z_mean = np.cumsum(d_row) - d_row / 2 + gap_total / (n_rows + 1) * np.arange(1, n_rows + 1)
+        dz = np.minimum(d_row / 2, 0.5 * self.px_per_mm)
+        rate = np.abs(self.u_px_per_frame(self.bottom_row_px - (z_mean + dz))
+                      - self.u_px_per_frame(self.bottom_row_px - (z_mean - dz))) / (2 * dz)
+        floor = _ROW_TEMPERATURE_FLOOR
+        weight = floor + (1 - floor) * (rate / rate.max() if rate.max() > 0 else np.ones(n_rows))
+        amplitude = self.fluctuation * x_gap / 2 * weight  # px; |xi_i - xi_j| < x_gap
+        row_of = np.repeat(np.arange(n_rows), per_row)
+        n = row_of.size
+        offset = rng.uniform(0.0, 1.0, n_rows) * pitch
+        index = np.concatenate([np.arange(k) for k in per_row])
+        x0 = offset[row_of] + index * pitch[row_of]
+        modes = _ROW_MODES
+        a = rng.uniform(0.5, 1.0, (n, modes))
+        a /= a.sum(axis=1, keepdims=True)
+        a *= amplitude[row_of, None]
+        omega = rng.uniform(*_ROW_OMEGA, (n, modes))  # rad/frame
+        phase = rng.uniform(0.0, 2 * math.pi, (n, modes))
+        b = rng.uniform(0.5, 1.0, (n_rows + 1, _GAP_MODES))
+        b /= b.sum(axis=1, keepdims=True)
+        big_omega = 2 * math.pi / rng.uniform(*_GAP_PERIODS, (n_rows + 1, _GAP_MODES))
+        big_phase = rng.uniform(0.0, 2 * math.pi, (n_rows + 1, _GAP_MODES))
+        self._rows = _Rows(
+            d_row=d_row, gap_total=gap_total, row_of=row_of, x0=x0, a=a, omega=omega,
+            phase=phase, b=b, big_omega=big_omega, big_phase=big_phase, disp={},
+        )
+        self._r = d_row[row_of] / 2
+        self._size = np.where(d_row[row_of] == d_s, "S", "L").astype("<U1")
+        if d_s == d_l:
+            self._size[:] = "S"
+
+    def row_heights_px(self, frames: ArrayLike) -> NDArray[np.float64]:
+        """Height of each row's centres above the bottom plate, px, shape (frames, rows).
+
+        ``"rows"`` dynamics only. The vertical room left between the rows (and the plates) is
+        shared by the ``rows + 1`` gaps in proportions ``exp(breathing s_j(t))`` (``s_j`` a sum of
+        slow sinusoids in [-1, 1]), so every gap stays positive: rows never touch, yet each row
+        wanders over a range of heights.
+        """
+        self._ensure_rows()
+        rw = self._rows
+        assert rw is not None
+        f = np.asarray(frames, dtype=float)[:, None, None]
+        s = np.sum(rw.b * np.sin(rw.big_omega * f + rw.big_phase), axis=2)  # (nf, rows + 1)
+        w = np.exp(self.breathing * s)
+        gaps = rw.gap_total * w / w.sum(axis=1, keepdims=True)
+        return np.cumsum(gaps[:, :-1], axis=1) + np.cumsum(rw.d_row) - rw.d_row / 2
+
+    def _row_displacement(self, c: int) -> NDArray[np.float64]:
+        """Rigid x displacement of each row at frames ``c K .. (c + 1) K`` (K+1, rows), px.
+
+        The row moves with ``u`` at its current height; the displacement is the trapezoidal sum
+        of ``u`` over the frames, computed block by block (K = ``checkpoint_every``) from frame
+        0, so it is the same however the frames are asked for.
+        """
+        rw = self._rows
+        assert rw is not None
+        k = int(self.checkpoint_every)
+        if c in rw.disp:
+            return rw.disp[c]
+        start = 0.0 if c == 0 else self._row_displacement(c - 1)[-1]
+        frames = np.arange(c * k, (c + 1) * k + 1)
+        u = self.u_px_per_frame(self.bottom_row_px - self.row_heights_px(frames))
+        steps = 0.5 * (u[:-1] + u[1:])
+        disp = np.concatenate([np.zeros((1, u.shape[1])), np.cumsum(steps, axis=0)]) + start
+        rw.disp[c] = disp
+        return disp
+
+    def _row_positions(
+        self, frames: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        rw = self._rows
+        assert rw is not None
+        k = int(self.checkpoint_every)
+        disp = np.empty((frames.size, rw.d_row.size))
+        for c in np.unique(frames // k):
+            sel = np.flatnonzero(frames // k == c)
+            disp[sel] = self._row_displacement(int(c))[frames[sel] - c * k]
+        f = frames.astype(float)[:, None, None]
+        xi = np.sum(rw.a * np.sin(rw.omega * f + rw.phase), axis=2)  # (nf, n)
+        x = np.mod(rw.x0 + disp[:, rw.row_of] + xi, self.period_px)
+        x[x >= self.period_px] = 0.0
+        z = self.row_heights_px(frames)[:, rw.row_of]
+        return x, self.bottom_row_px - z
+
     def _chunk(self, c: int, upto: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Positions of frames ``c*K .. c*K + upto`` (K = checkpoint_every, upto < K).
 
@@ -787,6 +1023,12 @@ class SyntheticExperiment(FrameSource):
         """
         frames = _check_frames(range(self.n_frames) if frames is None else frames, self.name)
         self._ensure_packed()
+        if self.dynamics == "rows":
+            x, y = self._row_positions(frames)
+            return BeadPositions(
+                frames=frames, x_px=x, y_px=y, r_px=self._r.copy(), size=self._size.copy(),
+                particle=np.arange(self._r.size, dtype=np.int64),
+            )
         n = self._r.size
         x = np.empty((frames.size, n))
         y = np.empty((frames.size, n))
@@ -843,8 +1085,8 @@ class SyntheticExperiment(FrameSource):
                 f"  beads: {n_s} small (d = {self.d_small_mm:g} mm = {self.d_small_px:g} px), "
                 f"{n_l} large (d = {self.d_large_mm:g} mm = {self.d_large_px:g} px), "
                 f"{self.composition}, area fraction {self.achieved_area_fraction():.3f}",
-                f"  advection: {u[0]:.2f} px/frame at the bottom plate, {u[1]:.2f} mid-height, "
-                f"{u[2]:.2f} at the top",
+                f"  dynamics {self.dynamics!r}; advection: {u[0]:.2f} px/frame at the bottom "
+                f"plate, {u[1]:.2f} mid-height, {u[2]:.2f} at the top",
                 f"  lighting: {self.light_angle_deg:g} deg from the camera axis, azimuth "
                 f"{self.light_azimuth_deg:g} deg; noise {self.noise:g}; blur {self.blur_px:g} px",
             ]
@@ -856,7 +1098,7 @@ class SyntheticExperiment(FrameSource):
             f"SyntheticExperiment(n_frames={self.n_frames}, shape=({rows}, {cols}), "
             f"px_per_mm={self.px_per_mm:g}, fps={self.fps:g}, d_small_mm={self.d_small_mm:g}, "
             f"d_large_mm={self.d_large_mm:g}, composition={self.composition!r}, "
-            f"seed={self.seed})"
+            f"dynamics={self.dynamics!r}, seed={self.seed})"
         )
 
 
@@ -953,6 +1195,7 @@ def export_experiment(
         "d_small_mm": exp.d_small_mm,
         "d_large_mm": exp.d_large_mm,
         "composition": exp.composition,
+        "dynamics": exp.dynamics,
         "small_area_share": exp.small_area_share,
         "area_fraction": exp.achieved_area_fraction(),
         "velocity": repr(velocity),
