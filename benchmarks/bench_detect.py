@@ -14,11 +14,18 @@ a true bead of the same size (one-to-one), over the whole frame and over the int
 centres farther than d_L / 2 from the left and right edges); the RMS centre error of the
 correct ones is printed too.
 
+Reading: the same frames are written as 8-bit PNG files (``write_frames``, the form a lab's movie
+takes on disk) and read back through ``open_frames`` (Pillow for grey PNGs, one division to
+float32), interleaved with the generic path the reader used before (imageio's pillow plugin and a
+float64 conversion), so both see the same load. The projection for a 10^6-frame movie adds the
+per-frame CPU times of reading and detection and ``--link-ms`` (linking, from
+``benchmarks/bench_scale.py``) and divides by ``--workers``.
+
 Threads: NUMBA_NUM_THREADS, OMP/MKL/OpenBLAS threads are set to 1 before numpy is imported, and
 scipy.fft uses ``workers=1``. The machine is small and shared (2 cores, other jobs running):
 read timings as orders of magnitude; the ratio compares the two methods in this process.
 
-Run: ``python benchmarks/bench_detect.py [--frames 200]``.
+Run: ``python benchmarks/bench_detect.py [--frames 200] [--link-ms 7] [--workers 2]``.
 """
 
 from __future__ import annotations
@@ -131,18 +138,59 @@ def time_interleaved(fns, frames):
     return wall, cpu, results
 
 
+def read_generic(path):
+    """The reader's previous path for a PNG frame: imageio's pillow plugin, then a float64
+    conversion (divide by the dtype's maximum, clip, cast to float32)."""
+    import imageio.v3 as iio
+
+    arr = iio.imread(path, plugin="pillow")
+    out = arr.astype(np.float64) / float(np.iinfo(arr.dtype).max)
+    return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+def time_reading(exp, n_frames):
+    """CPU ms per frame of reading an 8-bit PNG frame: ``open_frames`` vs the generic path."""
+    import tempfile
+    from pathlib import Path
+
+    from shearseg.imaging.io import open_frames, write_frames
+
+    with tempfile.TemporaryDirectory() as tmp:
+        write_frames(exp[:n_frames], Path(tmp), progress=False)
+        src = open_frames(tmp)
+        files = src.files
+        src[0], read_generic(files[0])  # warm-up
+        cpu = {"open_frames": [], "generic": []}
+        for i in range(len(src)):
+            c0 = time.thread_time()
+            ours = src[i]
+            c1 = time.thread_time()
+            generic = read_generic(files[i])
+            c2 = time.thread_time()
+            cpu["open_frames"].append(c1 - c0)
+            cpu["generic"].append(c2 - c1)
+            assert np.array_equal(ours, generic)
+        size = sum(f.stat().st_size for f in files) / len(files)
+    return {k: 1e3 * statistics.median(v) for k, v in cpu.items()}, size
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--link-ms", type=float, default=7.0,
+                    help="CPU ms per frame of linking, for the projection (bench_scale.py)")
+    ap.add_argument("--workers", type=int, default=2, help="workers for the projection")
+    ap.add_argument("--read-frames", type=int, default=60, help="PNG frames for the read timing")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
     import trackpy as tp
 
     tp.quiet()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores (shared, noisy), "
-          f"python {platform.python_version()}, trackpy {tp.__version__}; one thread")
-    exp = SyntheticExperiment(n_frames=args.frames, seed=args.seed)
+          f"python {platform.python_version()}, trackpy {tp.__version__}; one thread; "
+          f"load average {os.getloadavg()[0]:.1f}")
+    exp = SyntheticExperiment(n_frames=args.frames, seed=args.seed, dynamics="push")
     t0 = time.perf_counter()
     frames = [exp[i] for i in range(args.frames)]
     truth = exp.truth(range(args.frames))
@@ -182,6 +230,16 @@ def main() -> None:
     print(f"\nspeed ratio shearseg / trackpy (goal >= 10x): {ss[1] / tp_[1]:.1f}x in CPU time, "
           f"{ss[0] / tp_[0]:.1f}x in wall time; F1 {ss[2].f1:.4f} vs {tp_[2].f1:.4f} "
           f"(whole frame), {ss[3].f1:.4f} vs {tp_[3].f1:.4f} (interior)")
+    read_ms, png_bytes = time_reading(exp, min(args.read_frames, args.frames))
+    print(f"\nreading an 8-bit PNG frame ({png_bytes / 1e3:.0f} kB), median CPU ms/frame: "
+          f"open_frames {read_ms['open_frames']:.2f}, generic imageio + float64 path "
+          f"{read_ms['generic']:.2f} (x{read_ms['generic'] / read_ms['open_frames']:.2f})")
+    det_ms = 1e3 / ss[1]
+    per_frame = read_ms["open_frames"] + det_ms + args.link_ms
+    hours = 1e6 * per_frame / 1e3 / args.workers / 3600
+    print(f"projection, 10^6 frames on {args.workers} workers: read {read_ms['open_frames']:.1f} + "
+          f"detect {det_ms:.1f} + link {args.link_ms:.1f} ms = {per_frame:.1f} ms per frame and "
+          f"core -> {hours:.1f} h (goal < 2 h: {1e3 * 2 * 3600 * args.workers / 1e6:.1f} ms)")
     print(f"load average during the run: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
 
 

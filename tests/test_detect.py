@@ -100,6 +100,28 @@ def test_patch_ncc_matches_reference_including_frame_edges(rng):
                                atol=1e-12)
 
 
+def test_patch_ncc_interior_fast_path_matches_reference(rng):
+    # the one-pass path for kernels wholly inside the frame (nearly every candidate), on a
+    # dense bead image, a non-contiguous view, a flat patch and a near-flat one
+    xs, ys, rs, shape = isolated_grid(rng)
+    img = render_frame(xs, ys, rs, shape, noise=0.02, rng=rng)
+    img[150:230, 20:100] = 0.5  # a flat region: correlation 0, as in the reference
+    img[150:230, 480:560] = 0.5 + 1e-3 * rng.standard_normal((80, 80)).astype(np.float32)
+    for d in (D_S, D_L):
+        k = ring_kernel(d, 0.5)
+        nz = np.nonzero(k)
+        h = k.shape[0] // 2
+        dy, dx = (nz[0] - h).astype(np.int64), (nz[1] - h).astype(np.int64)
+        kv = k[nz].astype(float)
+        rows = np.r_[rng.integers(h, shape[0] - h, 200), 190, 190].astype(np.int64)
+        cols = np.r_[rng.integers(h, shape[1] - h, 200), 60, 520].astype(np.int64)
+        for im in (img, np.asfortranarray(img), img[:, ::-1].copy()[:, ::-1]):
+            a = K.patch_ncc_numba(im, rows, cols, dy, dx, kv)
+            b = K.patch_ncc_ref(im, rows, cols, dy, dx, kv)
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+        assert a[-2] == 0.0 and abs(a[-1]) < 1.0
+
+
 def test_refine_ring_matches_reference(rng):
     xs, ys, rs, shape = isolated_grid(rng)
     img = render_frame(xs, ys, rs, shape, noise=0.02, rng=rng)
@@ -196,7 +218,7 @@ def test_screening_touching_beads_and_large_never_small():
     dict(seed=14, light_azimuth_deg=45.0, light_angle_deg=20.0),
 ])
 def test_dense_synthetic_packing_meets_issue_targets(kw):
-    exp = SyntheticExperiment(n_frames=2, **kw)
+    exp = SyntheticExperiment(n_frames=2, dynamics="push", **kw)  # the dense random packing
     res = detect_frames(exp, exp.d_small_px, exp.d_large_px, progress=False)
     truth = exp.truth(range(2))
     # beads cut by the left/right edge of the window (centre within d_L / 2) are not scored
@@ -216,7 +238,7 @@ def test_dense_synthetic_packing_meets_issue_targets(kw):
 @pytest.mark.parametrize("seed", range(20, 26))
 @pytest.mark.parametrize("noise", [0.0, 0.02])
 def test_dense_packing_many_seeds(seed, noise):
-    exp = SyntheticExperiment(n_frames=3, seed=seed, noise=noise,
+    exp = SyntheticExperiment(n_frames=3, seed=seed, noise=noise, dynamics="push",
                               light_angle_deg=float(seed % 4) * 10.0)
     res = detect_frames(exp, exp.d_small_px, exp.d_large_px, progress=False)
     sc = evaluate_detection(res.features, exp.truth(range(3)), 5.0, exp.period_px,
@@ -263,7 +285,8 @@ class FlakySource:
 
 @pytest.fixture(scope="module")
 def small_stack():
-    exp = SyntheticExperiment(n_frames=5, shape=(200, 400), px_per_mm=5.0, seed=3)
+    exp = SyntheticExperiment(n_frames=5, shape=(200, 400), px_per_mm=5.0, seed=3,
+                              dynamics="push")
     return exp, np.stack([exp[i] for i in range(5)])
 
 
@@ -380,3 +403,46 @@ def test_detect_command_with_a_corrupt_frame(tmp_path, small_stack, capsys):
     assert sorted(pd.read_parquet(out)["frame"].unique()) == [0, 1, 3, 4]
     assert main(["detect", str(folder), "--d-small-px", "15", "--out", str(out)]) == 2
     assert "--d-large-px" in capsys.readouterr().err
+
+
+# --- frame reading fast paths (shearseg.imaging.io; on the critical path of long movies) -------
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_fast_gray_conversion_equals_the_general_one(dtype, rng):
+    from shearseg.imaging.io import to_gray_float
+
+    top = np.iinfo(dtype).max
+    img = rng.integers(0, top, size=(37, 53), endpoint=True).astype(dtype)
+    img[0, :2] = (0, top)
+    ref = np.clip(img.astype(np.float64) / top, 0.0, 1.0).astype(np.float32)  # the general path
+    for arr, want in ((img, ref), (img[..., None], ref), (img[::2, ::3], ref[::2, ::3])):
+        out = to_gray_float(arr)
+        assert out.dtype == np.float32 and out.shape == want.shape
+        np.testing.assert_array_equal(out, want)
+    every = np.arange(top + 1, dtype=np.int64).astype(dtype)[None, :]  # every level, exactly
+    np.testing.assert_array_equal(to_gray_float(every),
+                                  (every.astype(np.float64) / top).astype(np.float32))
+
+
+@pytest.mark.parametrize("bits", [8, 16])
+def test_png_folder_reads_what_imageio_reads(tmp_path, bits, rng):
+    import imageio.v3 as iio
+
+    from shearseg.imaging.io import open_frames, to_gray_float
+
+    dtype = np.uint8 if bits == 8 else np.uint16
+    imgs = [rng.integers(0, np.iinfo(dtype).max, size=(40, 70), endpoint=True).astype(dtype)
+            for _ in range(3)]
+    imgs.append(np.round(render_frame([30.0], [20.0], [15.0], (40, 70), noise=0.02, rng=rng)
+                         * np.iinfo(dtype).max).astype(dtype))  # smooth: every row filter
+    for i, im in enumerate(imgs):
+        iio.imwrite(tmp_path / f"f_{i:03d}.png", im)
+    rgb = np.stack([imgs[0]] * 3, axis=-1).astype(np.uint8)
+    iio.imwrite(tmp_path / "c.png", rgb)  # colour: still read through imageio
+    src = open_frames(tmp_path / "f_*.png")
+    for i in range(len(imgs)):
+        want = to_gray_float(iio.imread(tmp_path / f"f_{i:03d}.png", plugin="pillow"))
+        np.testing.assert_array_equal(src[i], want)
+    colour = open_frames(tmp_path / "c.png")[0]
+    np.testing.assert_allclose(colour, to_gray_float(rgb), rtol=1e-6)

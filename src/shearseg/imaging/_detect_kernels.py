@@ -176,10 +176,39 @@ def patch_ncc_numba(
     h, w = img.shape
     m = dy.shape[0]
     out = np.zeros(rows.shape[0], np.float64)
+    if m == 0:
+        return out
+    # interior candidates (the whole kernel inside the frame, nearly all of them): one pass over
+    # flat offsets with the kernel's sums precomputed; sums of squares minus squared sums are
+    # safe here (values in [0, 1], <= a few thousand terms: relative error ~1e-13)
+    dy_lo, dy_hi, dx_lo, dx_hi = dy.min(), dy.max(), dx.min(), dx.max()
+    flat = img.ravel()  # a view for C-contiguous frames (a C-order copy otherwise)
+    off = dy * w + dx
+    sk_all = 0.0
+    skk_all = 0.0
+    for t in range(m):
+        sk_all += kval[t]
+        skk_all += kval[t] * kval[t]
+    vk_all = skk_all - sk_all * sk_all / m
     for c in range(rows.shape[0]):
         r0 = rows[c]
         c0 = cols[c]
-        # two passes (means, then centred sums): no cancellation in the variances
+        if r0 + dy_lo >= 0 and r0 + dy_hi < h and c0 + dx_lo >= 0 and c0 + dx_hi < w:
+            base = r0 * w + c0
+            si = 0.0
+            sii = 0.0
+            sik = 0.0
+            for t in range(m):
+                v = np.float64(flat[base + off[t]])  # not float(): keeps float32 in numba
+                si += v
+                sii += v * v
+                sik += v * kval[t]
+            vi = sii - si * si / m
+            cov = sik - si * sk_all / m
+            if vi > 1e-12 * sii and vk_all > 0.0:
+                out[c] = cov / np.sqrt(vi * vk_all)
+            continue
+        # cut by the frame edge: two passes (means, then centred sums) on the visible pixels
         n = 0
         si = 0.0
         sk = 0.0
