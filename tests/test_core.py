@@ -80,3 +80,12 @@ def test_check_finite_array_message_is_short():
     with pytest.raises(InputError, match=r"u: 2 of 10000 values are not finite \(first at index 7") as exc:
         check_finite("u", values)
     assert len(str(exc.value)) < 200
+
+
+def test_top_level_exports_resolve():
+    import shearseg
+
+    for name in shearseg.__all__:
+        assert getattr(shearseg, name) is not None, name
+    with pytest.raises(AttributeError, match="no_such_name"):
+        shearseg.no_such_name  # noqa: B018

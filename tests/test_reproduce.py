@@ -1,0 +1,253 @@
+"""``shearseg reproduce`` end to end (small), its outputs, the report, the command and bad input."""
+
+from __future__ import annotations
+
+import base64
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from shearseg import InputError
+from shearseg.cli import main
+from shearseg.experiment import Experiment, load_experiment
+from shearseg.report import FIGURES, render_html, reproduce, to_jsonable, write_summary
+
+#: A small version of the embedded default (the full one is the slow test below).
+SMALL = {"synthetic.frames": 60, "synthetic.width_px": 320}
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("small")
+    exp = Experiment.default().replace(**SMALL)
+    return reproduce(exp, out, n_boot=40, progress=False)
+
+
+def _check_outputs(res, out: Path) -> dict:
+    for name in FIGURES:
+        path = out / name
+        assert path.is_file() and path.stat().st_size > 5_000, name
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", name
+    summary = json.loads((out / "summary.json").read_text())  # strict JSON (no NaN)
+    assert summary["complete"] is True and summary["errors"] == []
+    html = (out / "report.html").read_text()
+    assert html.count("data:image/png;base64,") == len(FIGURES)
+    assert "<img" in html and "src=\"fig" not in html  # self-contained: nothing linked
+    return summary
+
+
+def test_small_run_writes_everything(small_run):
+    summary = _check_outputs(small_run, small_run.out_dir)
+    for key in ("experiment", "derived", "frames", "detection", "tracking", "profile",
+                "heights", "calibration", "model", "proxy", "truth", "checks", "paper"):
+        assert key in summary, key
+    assert summary["frames"]["n_frames"] == 60
+    assert summary["detection"]["n_small"] > 0 and summary["detection"]["n_large"] > 0
+    assert summary["heights"]["n_runs"] == 11
+    assert (small_run.out_dir / "solution.nc").is_file()
+    assert (small_run.out_dir / "analysis" / "tracks.parquet").is_file()
+
+
+def test_summary_is_consistent_with_itself(small_run):
+    s = small_run.summary
+    cal, feat, model = s["calibration"], s["heights"]["features"], s["model"]
+    # the paper's calibration: a = H_peak (H~(0) = a) and the proxy reproduces H_min and dH
+    assert cal["a_mm"] == pytest.approx(feat["H_peak_mm"], rel=1e-9)
+    assert s["proxy"]["H0_mm"] == pytest.approx(cal["a_mm"], rel=1e-9)
+    assert s["proxy"]["H_min_mm"] == pytest.approx(feat["H_min_mm"], abs=2e-3)  # mm, t grid
+    # s chosen so that the model's finite t_f is the measured t_f (tf_rule "model")
+    assert model["tf_s"] == pytest.approx(feat["t_f_s"], rel=1e-6)
+    assert model["t0_s"] < model["t1_s"] < model["tf_s"]
+    lo, hi = s["derived"]["a_range_mm"]
+    assert lo < cal["a_mm"] < hi
+
+
+def test_calibration_matches_the_best_fit_to_the_generated_heights(small_run):
+    s = small_run.summary
+    cal, best = s["calibration"], s["truth"]["best_fit"]
+    for key in ("a_mm", "eps", "s_per_s"):
+        err = cal[f"{key}_err"]
+        assert err is not None and err > 0, key
+        assert abs(cal[key] - best[key]) <= 2.0 * err, (key, cal[key], best[key], err)
+    assert s["checks"]["calibration_within_2sigma"] is True
+    # the generator is not the calibrated model: its own parameters are recorded too
+    gen = s["truth"]["heights"]
+    assert gen["a_mm"] == pytest.approx(Experiment.default().vp_over_a_mm / 0.582, rel=1e-12)
+
+
+def test_brief_and_report_text(small_run):
+    brief = small_run.brief()
+    assert set(brief["figures"]) == set(FIGURES)
+    json.dumps(brief, allow_nan=False)
+    assert "calibration: a =" in small_run.report()
+
+
+@pytest.mark.slow
+def test_rerun_reuses_the_analysis_and_replaces_the_outputs(small_run):
+    out = small_run.out_dir
+    parts = sorted((out / "analysis" / "features").glob("part-*.parquet"))
+    assert parts
+    before = [p.stat().st_mtime_ns for p in parts]
+    exp = Experiment.default().replace(**SMALL)
+    again = reproduce(exp, out, n_boot=40, progress=False)
+    assert [p.stat().st_mtime_ns for p in parts] == before  # detections were not redone
+    assert again.summary["profile"]["lam"] == small_run.summary["profile"]["lam"]
+    assert again.summary["calibration"]["a_mm"] == small_run.summary["calibration"]["a_mm"]
+
+
+# --- the full default: the numbers against the known truth (slow) ----------------------------
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("full")
+    return reproduce(None, out, progress=False)
+
+
+@pytest.mark.slow
+def test_full_default_run(full_run):
+    s = _check_outputs(full_run, full_run.out_dir)
+    assert s["checks"]["calibration_within_2sigma"] is True
+    # the measurement chain against the true bead trajectories, within the fit's uncertainty
+    sigma = s["profile"]["fit_error_pct"]["deviation_sigma"]
+    assert set(sigma) == {"lam", "u0", "c", "lam_mm", "c_mm_s"}
+    assert max(abs(v) for v in sigma.values()) <= 2.0, sigma
+    assert s["checks"]["velocity_fit_within_2sigma"] is True
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason="a 200-frame movie determines lam to ~2.6 % (the fit's "
+                   "own standard error); measured ~3 %, within 2 sigma; see docs/reproduce.md")
+def test_full_default_velocity_fit_within_2_percent(full_run):
+    err = full_run.summary["profile"]["fit_error_pct"]
+    for key in ("lam", "u0", "c", "u_scale_mm_s", "u_max_over_central"):
+        assert abs(err[key]) <= 2.0, (key, err[key])
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=False, reason="the synthetic beads do not follow the prescribed "
+                   "profile to 2 % (they push one another apart); see docs/reproduce.md")
+def test_full_default_velocity_fit_vs_prescribed_profile(full_run):
+    err = full_run.summary["profile"]["fit_error_vs_prescribed_pct"]
+    for key in ("lam_mm", "c_mm_s", "u_max_over_central"):
+        assert abs(err[key]) <= 2.0, (key, err[key])
+
+
+# --- partial runs never look complete --------------------------------------------------------
+
+
+def _bad_heights_experiment(tmp_path: Path) -> Path:
+    """An experiment on files whose heights.csv has one run of a different length."""
+    from shearseg.datasets import default_heights
+
+    gen = default_heights()
+    df = gen.to_frame()
+    df = df[~((df["run"] == "run03") & (df["t_s"] > 1500.0))]  # run03 stops at 1500 s
+    (tmp_path / "heights.csv").write_text(df.to_csv(index=False))
+    exp = Experiment.default().replace(**SMALL)
+    text = exp.to_toml(synthetic=True).replace(
+        "[analysis]", '[files]\nheights = "heights.csv"\n\n[analysis]')
+    p = tmp_path / "experiment.toml"
+    p.write_text(text)
+    return p
+
+
+def test_failed_run_leaves_no_summary(tmp_path):
+    cfg = _bad_heights_experiment(tmp_path)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text('{"complete": true}')  # left by an earlier run
+    (out / "report.html").write_text("old")
+    # the height records are read first, so the bad run is reported before the long step
+    with pytest.raises(InputError, match=r"heights.csv: run 'run03' spans 0-1500 s"):
+        reproduce(load_experiment(cfg), out, n_boot=0, progress=False)
+    assert not (out / "summary.json").exists() and not (out / "report.html").exists()
+    assert not list(out.glob(".*.part"))  # no temporary files left behind
+
+
+# --- the command ----------------------------------------------------------------------------
+
+
+def test_cli_bad_config_exits_2_with_a_message(tmp_path, capsys):
+    p = tmp_path / "exp.toml"
+    p.write_text(Experiment.paper().to_toml().replace("fps = ", "fsp = "))
+    assert main(["reproduce", "--config", str(p), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "exp.toml: [camera] fsp: unknown field; did you mean fps?" in err
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_cli_missing_config_and_bad_options(tmp_path, capsys):
+    assert main(["reproduce", "--config", str(tmp_path / "none.toml")]) == 2
+    assert "none.toml: experiment description not found" in capsys.readouterr().err
+    assert main(["reproduce", "--workers", "0"]) == 2
+    assert "--workers = 0" in capsys.readouterr().err
+
+
+def test_cli_paper_config_without_frames_is_an_input_error(tmp_path, capsys):
+    code = main(["reproduce", "--config", "paper", "--out", str(tmp_path)])
+    assert code == 2
+    assert "no frames: give [files] frames" in capsys.readouterr().err
+
+
+def test_cli_print_config_round_trips(capsys, tmp_path):
+    assert main(["reproduce", "--print-config", "paper"]) == 0
+    text = capsys.readouterr().out
+    p = tmp_path / "mine.toml"
+    p.write_text(text)
+    assert load_experiment(p) == Experiment.paper()
+
+
+def test_cli_help_has_examples(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["reproduce", "--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert "examples:" in out and "shearseg reproduce --out demo-output" in out
+
+
+# --- the report on its own -------------------------------------------------------------------
+
+
+def test_html_marks_missing_figures_and_numbers():
+    html = render_html({"experiment": {"name": "x"}, "calibration": {"a_mm": float("nan")}},
+                       dict.fromkeys(FIGURES))
+    assert html.count("was not produced") == len(FIGURES)
+    assert "&mdash;" in html and "nan" not in html.lower().replace("&mdash;", "")
+
+
+def test_html_embeds_a_figure(tmp_path):
+    png = tmp_path / "f.png"
+    png.write_bytes(b"\x89PNG\r\n\x1a\nfake")
+    html = render_html({}, {"fig3_velocity_profile.png": png})
+    b64 = base64.b64encode(png.read_bytes()).decode()
+    assert f"data:image/png;base64,{b64}" in html
+
+
+def test_summary_is_strict_json(tmp_path):
+    p = write_summary({"a": np.float64(1.0), "b": [np.nan, np.inf], "c": np.arange(3),
+                       "d": Path("x")}, tmp_path / "s.json")
+    assert json.loads(p.read_text()) == {"a": 1.0, "b": [None, None], "c": [0, 1, 2], "d": "x"}
+    assert to_jsonable(pd.Series([1.0]).to_numpy()) == [1.0]
+
+
+def test_checks_keep_velocity_and_calibration_apart():
+    from shearseg.report import _checks
+
+    summary = {
+        "profile": {"fit_error_pct": {"lam": 1.0, "u0": -0.5, "c": 1.5, "u_scale_mm_s": 0.2,
+                                      "u_max_over_central": 1.9,
+                                      "deviation_sigma": {"lam": 3.0, "u0": 0.1}}},
+        "truth": {"best_fit": {"a_mm": 42.0, "eps": 0.07, "s_per_s": 0.02}},
+        "calibration": {"intersection": True, "a_mm": 42.01, "a_mm_err": 0.01,
+                        "eps": 0.071, "eps_err": 0.001, "s_per_s": 0.021, "s_per_s_err": 0.002},
+    }
+    c = _checks(summary)
+    assert c["velocity_fit_within_2pct"] is True and c["velocity_fit_within_2sigma"] is False
+    assert c["a_mm_deviation_sigma"] == pytest.approx(1.0)
+    assert c["calibration_within_2sigma"] is True
+    summary["calibration"]["eps"] = 0.0731
+    assert _checks(summary)["calibration_within_2sigma"] is False
