@@ -422,7 +422,8 @@ def synthetic_frames(exp: Experiment | None = None, **overrides: Any) -> Any:
     bed_mm = rows / exp.camera.px_per_mm
     velocity = BoundaryLayerProfile(bed_height_mm=bed_mm, layer_mm=exp.large.d_mm,
                                     u_scale_mm_s=syn.u_scale_mm_s, u0=syn.u0, lam=syn.lam,
-                                    c=syn.c, u_bottom_mm_s=2 * syn.u_scale_mm_s)
+                                    c=syn.c,
+                                    u_bottom_mm_s=syn.plate_speed_ratio * syn.u_scale_mm_s)
     kwargs: dict[str, Any] = dict(
         n_frames=syn.frames, shape=(rows, syn.width_px), px_per_mm=exp.camera.px_per_mm,
         fps=exp.camera.fps, d_small_mm=exp.small.d_mm, d_large_mm=exp.large.d_mm,

@@ -437,6 +437,10 @@ class Synthetic(_Section):
         True velocity profile in model units (dimensionless).
     u_scale_mm_s : float
         Velocity at model ``z = 0``, mm/s.
+    plate_speed_ratio : float
+        Speed of the beads touching the bottom plate over ``u_scale_mm_s``: the bottom boundary
+        layer (one large diameter thick) is sheared this much faster than the central region, so
+        the shear rate jumps at its edge as in the paper's Fig. 4.
     composition : {"mixed", "layered"}
         Random mixture of both sizes, or small above large (the paper's initial state).
     heights : SyntheticHeights
@@ -452,6 +456,8 @@ class Synthetic(_Section):
     lam: float = _f(0.205, check=_positive, doc="true decay length (dimensionless)")
     c: float = _f(0.134, check=_nonneg, doc="true solid-body part (dimensionless)")
     u_scale_mm_s: float = _f(5.5, unit="mm/s", check=_positive, doc="velocity at z = 0")
+    plate_speed_ratio: float = _f(4.0, check=_positive,
+                                  doc="bottom-plate bead speed over u_scale_mm_s")
     composition: str = _f("mixed", check=_one_of("mixed", "layered"),
                           doc="bead arrangement: random mixture or small above large")
     heights: SyntheticHeights = field(default_factory=SyntheticHeights)

@@ -75,10 +75,12 @@ def plot_height_records(ensemble: Any, ax: Axes | None = None, highlight: str | 
     Axes
     """
     ax = new_axes(ax)
-    for name, h in zip(ensemble.names, ensemble.H_runs_mm, strict=True):
+    for i, (name, h) in enumerate(zip(ensemble.names, ensemble.H_runs_mm, strict=True)):
         thick = highlight is not None and name == highlight
+        label = (f"run {name}" if thick
+                 else (f"{len(ensemble.names)} runs" if i == 0 else None))
         ax.plot(ensemble.t_s, h, color="0.45" if thick else "0.7", lw=1.6 if thick else 0.7,
-                zorder=2 if thick else 1)
+                zorder=2 if thick else 1, label=label)
     ax.plot(ensemble.t_s, ensemble.mean_mm, color="k", lw=1.8, label=mean_label, zorder=3)
     ax.set_xlabel("t (s)")
     ax.set_ylabel("H (mm)")
@@ -302,7 +304,8 @@ def plot_calibration_contours(maps: Any, ax: Axes | None = None,
     A, E = maps.a_mm, maps.eps
     for field, ls, color in ((maps.d_min_mm, "solid", "C0"), (maps.d_dH_mm, "dashed", "C3")):
         cs = ax.contour(A, E, field, levels=levels, colors=color, linestyles=ls, linewidths=0.6)
-        ax.clabel(cs, fontsize=5, fmt="%.1f")
+        # Labels inside the axes only: near the frame matplotlib would clip them.
+        ax.clabel(cs, fontsize=5, fmt="%.1f mm", inline_spacing=2)
         if field.min() < 0 < field.max():
             ax.contour(A, E, field, levels=[0.0], colors=color, linestyles=ls, linewidths=2.0)
     if point is not None:
@@ -311,7 +314,8 @@ def plot_calibration_contours(maps: Any, ax: Axes | None = None,
     ax.set_ylabel(r"$\Delta\rho/\rho_{min}$")
     ax.plot([], [], color="C0", lw=1, label=r"$H_{min}-\tilde H_{min}$")
     ax.plot([], [], color="C3", lw=1, ls="--", label=r"$\Delta H-\Delta\tilde H$")
-    ax.legend(frameon=True, framealpha=0.9, fontsize=6, loc="upper left")
+    # Above the axes, so the legend never hides a contour.
+    ax.legend(frameon=False, fontsize=6, loc="lower center", bbox_to_anchor=(0.5, 1.0), ncols=2)
     return ax
 
 
