@@ -36,7 +36,8 @@ from pathlib import Path
 
 def _machine() -> str:
     load = os.getloadavg()
-    return (f"{platform.node()}: {os.cpu_count()} CPUs, {platform.processor() or platform.machine()}"
+    cpu = platform.processor() or platform.machine()
+    return (f"{platform.node()}: {os.cpu_count()} CPUs, {cpu}"
             f", Python {platform.python_version()}, load average {load[0]:.2f} {load[1]:.2f} "
             f"{load[2]:.2f}")
 

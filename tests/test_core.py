@@ -77,7 +77,8 @@ def test_check_finite_array_message_is_short():
 
     values = np.arange(10_000, dtype=float)
     values[[7, 42]] = np.nan
-    with pytest.raises(InputError, match=r"u: 2 of 10000 values are not finite \(first at index 7") as exc:
+    pattern = r"u: 2 of 10000 values are not finite \(first at index 7"
+    with pytest.raises(InputError, match=pattern) as exc:
         check_finite("u", values)
     assert len(str(exc.value)) < 200
 
@@ -89,3 +90,16 @@ def test_top_level_exports_resolve():
         assert getattr(shearseg, name) is not None, name
     with pytest.raises(AttributeError, match="no_such_name"):
         shearseg.no_such_name  # noqa: B018
+
+
+def test_atomic_output_has_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    mask = os.umask(0o022)
+    try:
+        with atomic_path(tmp_path / "f.txt") as tmp:
+            tmp.write_text("x")
+    finally:
+        os.umask(mask)
+    assert stat.S_IMODE((tmp_path / "f.txt").stat().st_mode) == 0o644

@@ -41,11 +41,20 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        if tmp_path.exists():
+            # mkstemp makes the file owner-only; give it the permissions of an ordinary new file.
+            tmp_path.chmod(0o666 & ~_umask())
         os.replace(tmp_path, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def write_text(path: str | os.PathLike[str], text: str) -> Path:
@@ -58,7 +67,8 @@ def write_text(path: str | os.PathLike[str], text: str) -> Path:
 def _suffix(path: Path, what: str) -> str:
     suffix = path.suffix.lower()
     if suffix not in TABLE_SUFFIXES:
-        raise InputError(f"{path}: {what} must end in .parquet or .csv (got {suffix or 'no suffix'!r})")
+        got = suffix or "no suffix"
+        raise InputError(f"{path}: {what} must end in .parquet or .csv (got {got!r})")
     return suffix
 
 

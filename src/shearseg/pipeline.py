@@ -163,7 +163,8 @@ def plan_chunks(frame_index: Sequence[int] | np.ndarray | int, chunk_frames: int
         raise InputError(f"frame source: expected at least one frame, got {len(idx)}")
     if np.any(np.diff(idx) <= 0):
         raise InputError("frame source: frame numbers (frame_index) must increase strictly")
-    if isinstance(chunk_frames, bool) or not isinstance(chunk_frames, int | np.integer) or chunk_frames < 1:
+    if (isinstance(chunk_frames, bool) or not isinstance(chunk_frames, int | np.integer)
+            or chunk_frames < 1):
         raise InputError(f"chunk_frames = {chunk_frames!r}: expected an integer >= 1")
     chunks = []
     for i, start in enumerate(range(0, len(idx), int(chunk_frames))):
@@ -1500,7 +1501,8 @@ def analyze(source: Any, out_dir: str | os.PathLike[str], *, d_small_px: float,
     lnk = link or LinkTask(tuple(sorted((link_kwargs or {}).items())), float(d_small_px))
     if overlap_frames is None:
         overlap_frames = int(lnk.overlap_frames()) if hasattr(lnk, "overlap_frames") else 16
-    if isinstance(overlap_frames, bool) or not isinstance(overlap_frames, int) or overlap_frames < 1:
+    if (isinstance(overlap_frames, bool) or not isinstance(overlap_frames, int)
+            or overlap_frames < 1):
         raise InputError(f"overlap_frames = {overlap_frames!r}: expected an integer >= 1")
     out = Path(out_dir)
     chunks = plan_chunks(getattr(src, "frame_index", len(src)), chunk_frames)

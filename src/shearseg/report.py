@@ -641,7 +641,7 @@ def reproduce(experiment: Experiment | None = None,
     errors: list[str] = []
     summary: dict[str, Any] = {
         "version": __version__,
-        "created_utc": datetime.datetime.now(datetime.timezone.utc).strftime(
+        "created_utc": datetime.datetime.now(datetime.UTC).strftime(
             "%Y-%m-%d %H:%M:%S UTC"),
         "complete": False,
         "experiment": exp.to_dict(),
