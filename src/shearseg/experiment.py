@@ -796,7 +796,7 @@ class Experiment:
 
         def apply(obj: Any, path: list[str], value: Any) -> Any:
             head, *rest = path
-            if not dataclasses.is_dataclass(obj) or head not in {
+            if (not dataclasses.is_dataclass(obj) or isinstance(obj, type)) or head not in {
                     f.name for f in dataclasses.fields(obj)}:
                 raise InputError(f"replace: {'.'.join(path)!r}: no such field in "
                                  f"{type(obj).__name__}")

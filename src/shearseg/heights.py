@@ -217,7 +217,7 @@ class HeightRecords:
         n = int(np.floor((t1 - t0) / dt * (1 + 1e-9))) + 1
         if n < 2:
             raise InputError(f"dt_s = {dt:g} s: coarser than the common span {t1 - t0:g} s")
-        t = t0 + dt * np.arange(n)
+        t = (t0 + dt * np.arange(n)).astype(np.float64)
         H = np.vstack([np.interp(t, r.t_s, r.H_mm) for r in self.runs])
         return HeightEnsemble(t_s=t, H_runs_mm=H, names=tuple(self.names),
                               sources=tuple(r.source for r in self.runs))

@@ -223,7 +223,7 @@ class Manifest:
         path = Path(out_dir) / MANIFEST_NAME
         params = _jsonable(dict(params))
         if force or not path.exists():
-            return cls(path, params)
+            return cls(path, dict(params))
         try:
             data = json.loads(path.read_text())
             if data.get("format") != MANIFEST_FORMAT:
@@ -244,7 +244,7 @@ class Manifest:
                 "resume with the same parameters, choose another output folder, or use --force "
                 "(force=True) to start over"
             )
-        return cls(path, params, data.get("stages", {}), data.get("outputs", {}))
+        return cls(path, dict(params), data.get("stages", {}), data.get("outputs", {}))
 
     def save(self) -> None:
         """Write the manifest atomically."""
@@ -1297,7 +1297,8 @@ _PROFILE_COLUMNS = ("frame", "y_px", "vx_px_fr", "size", "t_s")
 
 def _measure_profile(tracks_path: Path, *, n_rows: int, max_rows: int, fps: float,
                      px_per_mm: float, d_large_mm: float, bottom_row_px: float | None, bins: int,
-                     exclude_before_s: float, on_fit_error: str, frame_rows: int,
+                     exclude_before_s: float, on_fit_error: Literal["raise", "report"],
+                     frame_rows: int,
                      source: str = "tracks") -> Any:
     """The velocity profile of ``tracks.parquet``, in memory bounded by ``max_rows`` rows.
 
@@ -1321,7 +1322,7 @@ def _measure_profile(tracks_path: Path, *, n_rows: int, max_rows: int, fps: floa
 
     names = pq.read_schema(tracks_path).names
     wanted = [c for c in _PROFILE_COLUMNS if c in names]
-    kw = dict(fps=fps, px_per_mm=px_per_mm, bottom_row_px=bottom_row_px)
+    kw: dict[str, Any] = dict(fps=fps, px_per_mm=px_per_mm, bottom_row_px=bottom_row_px)
     if n_rows <= max_rows:
         tracks = pd.read_parquet(tracks_path, columns=wanted)  # what the profile uses
         return measure_profile(tracks, d_large_mm=d_large_mm, bins=bins,
@@ -1552,6 +1553,7 @@ def analyze(source: Any, out_dir: str | os.PathLike[str], *, d_small_px: float,
     summary = prof = None
     profile_path = None
     if profile:
+        assert fps is not None and px_per_mm is not None  # checked before the work started
         prof = _measure_profile(tracks_path, n_rows=n_tracks, max_rows=profile_max_rows,
                                 fps=float(fps), px_per_mm=float(px_per_mm),
                                 d_large_mm=float(d_large_px) / float(px_per_mm),

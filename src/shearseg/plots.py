@@ -16,7 +16,7 @@ import matplotlib
 matplotlib.use("Agg", force=False)
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.figure import Figure, SubFigure  # noqa: E402
 
 from ._io import atomic_path  # noqa: E402
 
@@ -45,8 +45,9 @@ def new_axes(ax: Axes | None = None, *, nrows: int = 1, ncols: int = 1, aspect: 
     return axes
 
 
-def save_figure(fig: Figure, path: str | os.PathLike[str], dpi: int = 200) -> Path:
-    """Save ``fig`` as PNG atomically, close it, and return the path."""
+def save_figure(fig: Figure | SubFigure, path: str | os.PathLike[str], dpi: int = 200) -> Path:
+    """Save ``fig`` (or the figure holding a sub-figure) as PNG atomically, close it, return the path."""
+    fig = fig.get_figure(root=True) if isinstance(fig, SubFigure) else fig
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
