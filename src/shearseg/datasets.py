@@ -440,7 +440,8 @@ def truth_tracks(source: Any, frames: Any = None, **velocity_kwargs: Any) -> pd.
     windowed linear fits as real tracks (:func:`shearseg.imaging.track.track_velocities`, on
     the positions unwrapped across the periodic edge). Measuring the velocity profile of this
     table gives what a perfect detection and linking would give; it differs from the prescribed
-    ``u(z)`` where the beads push one another apart.
+    ``u(z)`` by the beads' fluctuations (and, with the ``"push"`` dynamics, where the beads push
+    one another apart).
 
     Parameters
     ----------

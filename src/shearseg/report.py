@@ -283,9 +283,9 @@ def render_html(summary: Mapping[str, Any], figures: Mapping[str, Path | None]) 
             f"u<sub>0</sub>, {_num(errs.get('c'), 2)} % in c, "
             f"{_num(errs.get('u_scale_mm_s'), 2)} % in u(0) and at most "
             f"{_num(errs.get('u_max_over_central'), 2)} % in u(z) over the central region, "
-            f"that is at most {_num(worst_sigma, 2)} standard errors of the fit. The beads "
-            "push one another apart and so do not follow the prescribed profile exactly; the "
-            "fit deviates from the prescribed profile by "
+            f"that is at most {_num(worst_sigma, 2)} standard errors of the fit. Against the "
+            "prescribed profile (the bead velocities also fluctuate about it, and the "
+            "boundary layers are placed from the data) the physical fit deviates by "
             + ", ".join(f"{k} {_num(v, 2)} %" for k, v in perr.items()
                         if isinstance(v, int | float)) + ".</p>")
     parts += [
@@ -493,9 +493,9 @@ def _velocity_truth(exp: Experiment, source: Any, prof: Any) -> dict[str, Any]:
 
     Two truths are recorded: the *prescribed* profile of ``[synthetic]`` and the profile of the
     *ground-truth trajectories* (true bead centres, no detection or linking error) measured
-    with the same settings. The beads push one another apart, so they do not follow the
-    prescribed ``u(z)`` exactly; the second is what a perfect detection and tracking would
-    give and is the one the 2 % check uses. Errors compare the physical fit parameters
+    with the same settings. The beads fluctuate about the prescribed ``u(z)`` (and with the
+    ``"push"`` dynamics push one another apart), so the two differ slightly; the second is what
+    a perfect detection and tracking would give and is the one the 2 % check uses. Errors compare the physical fit parameters
     (``lam_mm``, ``c_mm_s``, independent of where the boundary layers were placed) and
     ``u(z)`` over the central range common to both fits.
     """
