@@ -460,7 +460,42 @@ class _Collect(logging.Handler):
         self.messages.append(record.getMessage())
 
 
-class TiffStackSource(FrameSource):
+class _LazyHandle:
+    """A file handle opened on first use, closed by ``close()`` or ``with``, never pickled.
+
+    A pickled source (a Dask task) carries only its path; each worker opens the file itself.
+    Subclasses implement ``_open_handle()``.
+    """
+
+    _handle: Any = None
+
+    def _open_handle(self) -> Any:  # pragma: no cover - implemented by every subclass
+        raise NotImplementedError
+
+    def _open(self) -> Any:
+        if self._handle is None:
+            self._handle = self._open_handle()
+        return self._handle
+
+    def close(self) -> None:
+        """Close the file (it is reopened if a frame is read again)."""
+        handle, self._handle = self._handle, None
+        if handle is not None and hasattr(handle, "close"):
+            handle.close()
+
+    def __enter__(self) -> Any:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_handle"] = None
+        return state
+
+
+class TiffStackSource(_LazyHandle, FrameSource):
     """A multi-page TIFF stack, one frame per page, read lazily with tifffile.
 
     Parameters
@@ -490,12 +525,11 @@ class TiffStackSource(FrameSource):
         self.name = str(self.path)
         self.fps = _check_scale("fps", fps, self.name)
         self.px_per_mm = _check_scale("px_per_mm", px_per_mm, self.name)
-        self._tif: Any = None
         collect = _Collect()
         logger = logging.getLogger("tifffile")
         logger.addHandler(collect)
         try:
-            tif = self._file()
+            tif = self._open()
             self._readable = len(tif.pages)
             if self._readable == 0:
                 raise FrameReadError(self.path, None, "TIFF file has no pages")
@@ -532,29 +566,10 @@ class TiffStackSource(FrameSource):
                 return int(np.prod(series[:-k], dtype=np.int64))
         return None
 
-    def _file(self) -> Any:
-        if self._tif is None:
-            import tifffile
+    def _open_handle(self) -> Any:
+        import tifffile
 
-            self._tif = tifffile.TiffFile(self.path)
-        return self._tif
-
-    def close(self) -> None:
-        """Close the file (it is reopened if a frame is read again)."""
-        if self._tif is not None:
-            self._tif.close()
-            self._tif = None
-
-    def __enter__(self) -> TiffStackSource:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_tif"] = None
-        return state
+        return tifffile.TiffFile(self.path)
 
     def __len__(self) -> int:
         return self._n
@@ -569,7 +584,7 @@ class TiffStackSource(FrameSource):
         logger = logging.getLogger("tifffile")
         logger.addHandler(collect)
         try:
-            page = self._file().pages[k]
+            page = self._open().pages[k]
             ends = [o + c for o, c in zip(page.dataoffsets, page.databytecounts, strict=True)]
             if ends and max(ends) > self._size:
                 raise FrameReadError(
@@ -611,7 +626,7 @@ def _avi_total_frames(path: Path) -> int:
     return int(np.frombuffer(head, dtype="<u4", count=1, offset=at + 8 + 16)[0])
 
 
-class VideoSource(FrameSource):
+class VideoSource(_LazyHandle, FrameSource):
     """A video file (MP4, AVI, MOV, ...) read through imageio's ffmpeg plugin.
 
     Parameters
@@ -642,7 +657,6 @@ class VideoSource(FrameSource):
         self.path = Path(path)
         self.name = str(self.path)
         self.px_per_mm = _check_scale("px_per_mm", px_per_mm, self.name)
-        self._reader: Any = None
         try:
             import imageio_ffmpeg
 
@@ -675,29 +689,10 @@ class VideoSource(FrameSource):
             self._n = max(self._n, self._readable + 1)
         self.fps = _check_scale("fps", fps if fps is not None else file_fps, self.name)
 
-    def _open(self) -> Any:
-        if self._reader is None:
-            import imageio.v2 as iio2
+    def _open_handle(self) -> Any:
+        import imageio.v2 as iio2
 
-            self._reader = iio2.get_reader(self.path, format="FFMPEG")
-        return self._reader
-
-    def close(self) -> None:
-        """Close the decoder (it is reopened if a frame is read again)."""
-        if self._reader is not None:
-            self._reader.close()
-            self._reader = None
-
-    def __enter__(self) -> VideoSource:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_reader"] = None
-        return state
+        return iio2.get_reader(self.path, format="FFMPEG")
 
     def __len__(self) -> int:
         return self._n
@@ -711,7 +706,7 @@ class VideoSource(FrameSource):
         return self._open().get_data(k)
 
 
-class PimsSource(FrameSource):
+class PimsSource(_LazyHandle, FrameSource):
     """Any file pims can open, in particular Phantom high-speed ``.cine`` files.
 
     Parameters
@@ -736,7 +731,6 @@ class PimsSource(FrameSource):
         self.path = Path(path)
         self.name = str(self.path)
         self.px_per_mm = _check_scale("px_per_mm", px_per_mm, self.name)
-        self._reader: Any = None
         try:
             reader = self._open()
             self._n = len(reader)
@@ -756,23 +750,10 @@ class PimsSource(FrameSource):
                 fps = None
         self.fps = _check_scale("fps", fps, self.name)
 
-    def _open(self) -> Any:
-        if self._reader is None:
-            import pims
+    def _open_handle(self) -> Any:
+        import pims
 
-            self._reader = pims.open(str(self.path))
-        return self._reader
-
-    def close(self) -> None:
-        """Close the reader (it is reopened if a frame is read again)."""
-        if self._reader is not None and hasattr(self._reader, "close"):
-            self._reader.close()
-        self._reader = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_reader"] = None
-        return state
+        return pims.open(str(self.path))
 
     def __len__(self) -> int:
         return self._n
