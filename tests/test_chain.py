@@ -160,7 +160,7 @@ def test_detected_profile_equals_the_truth_tracks_profile(paper_chain):
 
 def test_boundary_layers_found_from_the_shear_rate_jump(paper_chain):
     # both layer edges are found from the jump (not the d_L fallback), within a sixth of d_L;
-    # measured 5.82 and 33.48 mm after 250 frames, 6.00 and 34.31 mm after 1200 frames
+    # measured 5.92 and 33.87 mm after 250 frames, 5.97 and 34.11 mm after 1200 frames
     _, _, res, _, _ = paper_chain
     lay = res.layers
     assert lay.method_bottom == "jump" and lay.method_top == "jump"
@@ -168,22 +168,17 @@ def test_boundary_layers_found_from_the_shear_rate_jump(paper_chain):
     assert lay.z_top_mm == pytest.approx(BED_MM - LAYER_MM, abs=1.0)  # mm
 
 
-SEED2_REASON = (
-    "seed 2: the top layer edge is found 0.9 mm low (33.09 mm), because the two bins above it "
-    "hold ~1100 samples each whose peaks scatter by 0.13 mm/s and the edge search weighs every "
-    "bin alike; lam is then 4.5 % high, within its reported error (0.5 sd), u0 and c within 1 %"
-)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("params, seed", [
     (PAPER, 1), ((0.15, 0.9, 0.1), 1), ((0.3, 0.7, 0.3), 1),
-    pytest.param(PAPER, 2, marks=pytest.mark.xfail(strict=True, reason=SEED2_REASON)),
+    (PAPER, 2),
 ], ids=["paper", "narrow", "wide", "paper-seed2"])
 def test_chain_recovers_the_imposed_profile(params, seed):
-    # measured (seed 1, 1200 frames): lam -1.07 / +0.04 / +0.28 %, u0 -0.02 / +0.05 / +0.14 %,
-    # c +0.11 / -0.44 / -0.32 %, all within 0.7 standard errors; seeds 2 and 3 for all three
-    # profiles in docs/profile.md (7 of the 9 runs meet the target)
+    # measured (seed 1, 1200 frames): lam -0.47 / +1.44 / +0.31 %, u0 +0.06 / +0.17 / +0.32 %,
+    # c -0.42 / -1.49 / -0.75 %, all within 0.9 standard errors; seed 2, paper: lam +1.35 %,
+    # u0 +0.14 %, c -0.92 % (its sparse bins above the top edge once put that edge 0.9 mm low and
+    # lam 4.5 % high: the edge fits now weigh the bins by their errors). All 9 runs of seeds 1-3
+    # and the three profiles meet the target (benchmarks/validate_chain.py, docs/profile.md)
     _, _, res = run_chain(*params, n_frames=1200, seed=seed)
     truth = model_truth(imposed(*params))
     f = res.fit

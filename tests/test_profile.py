@@ -18,6 +18,7 @@ from shearseg.profile import (
     ProfileGrid,
     accumulate,
     analyze_histograms,
+    find_boundary_layers,
     finite_difference_shear,
     fit_exponential,
     measure_profile,
@@ -227,6 +228,68 @@ def test_boundary_layer_fallback_without_jump(rng):
     assert lay.z_bottom_mm == 6.0
     assert lay.z_top_mm == pytest.approx(lay.z_plate_top_mm - 6.0, abs=1e-12)
     assert res.fit.success
+
+
+def _layered_bins(noisy_bin=None, shift_mm_s=0.0, noisy_err_mm_s=0.15):
+    """Binned profile with 6 mm layers (edges 6 and 34 mm, plate at 40 mm), 30 bins."""
+    edges = np.linspace(0.0, 40.0, 31)
+    z = 0.5 * (edges[1:] + edges[:-1])
+
+    def central(x):
+        return 5.5 * (0.866 * np.exp(-(x - 6.0) / (0.205 * 28.0)) + 0.134)
+
+    u = np.where(z < 6, 22.0 + (central(6.0) - 22.0) * z / 6.0,
+                 np.where(z > 34, central(34.0) * (40.0 - z) / 6.0, central(z)))
+    err = np.full(z.size, 0.005)
+    if noisy_bin is not None:
+        u[noisy_bin] += shift_mm_s
+        err[noisy_bin] = noisy_err_mm_s
+    return z, u, err, edges
+
+
+@pytest.mark.parametrize("k", [26, 27])  # the first and second bin above the top edge (34 mm)
+@pytest.mark.parametrize("shift", [-0.15, 0.15])
+def test_layer_edge_search_weighs_bins_by_their_errors(k, shift):
+    """A sparse bin off by its own (large) error does not move the edge (chain, seed 2)."""
+    z, u, err, edges = _layered_bins(k, shift)
+    lay = find_boundary_layers(z, u, edges, 6.0, u_err_mm_s=err, z_plate_top_mm=40.0)
+    assert (lay.method_bottom, lay.method_top) == ("jump", "jump")
+    assert lay.z_top_mm == pytest.approx(34.0, abs=0.1)  # mm; measured 34.03 in all four
+    assert lay.z_bottom_mm == pytest.approx(6.0, abs=0.1)
+    # the same bins weighed alike: the edge follows the noisy bin (by 0.2-1 mm)
+    equal = find_boundary_layers(z, u, edges, 6.0, z_plate_top_mm=40.0)
+    assert abs(equal.z_top_mm - 34.0) > 3 * abs(lay.z_top_mm - 34.0)
+
+
+def test_layer_edge_is_the_breakpoint_of_exact_data():
+    z, u, err, edges = _layered_bins()
+    lay = find_boundary_layers(z, u, edges, 6.0, u_err_mm_s=err, z_plate_top_mm=40.0)
+    # breakpoint grid of 1/20 bin, bulk decay lengths 12 % apart: within 1/20 bin
+    assert lay.z_bottom_mm == pytest.approx(6.0, abs=0.07)
+    assert lay.z_top_mm == pytest.approx(34.0, abs=0.07)
+    # layer / bulk shear rates: top 0.129 / 0.008 mm/s per mm, bottom 2.75 / 0.62 (mean over 3 mm)
+    assert lay.ratio_top > 10 and 3 < lay.ratio_bottom < 6
+    with pytest.raises(InputError, match="u_err_mm_s"):
+        find_boundary_layers(z, u, edges, 6.0, u_err_mm_s=err[:-1])
+
+
+def test_top_plate_from_the_small_particles_and_the_image(rng):
+    """Fallback top layer: d_L below the plate, a small radius above the data, within the image."""
+    z = rng.uniform(1.5, 38.5, 80_000)  # small-particle centres stay 1.5 mm from the plates
+    u = 5.5 * (0.866 * np.exp(-(z - 6.0) / (0.205 * 28.0)) + 0.134)
+    tr = _tracks(z, u + 0.05 * rng.standard_normal(z.size))  # image top at 42 mm
+    tr.attrs["shearseg"]["d_small_px"] = 30.0
+    lay = measure_profile(tr).layers
+    assert lay.method_top == "fallback"
+    assert lay.z_plate_top_mm == pytest.approx(40.0, abs=0.01)  # top of the data + 1.5 mm
+    assert lay.z_top_mm == pytest.approx(34.0, abs=0.01)
+    # the top edge of the image bounds it (42 mm above the bottom row, 420 rows of 0.1 mm)
+    lay = measure_profile(tr, plate_gap_mm=5.0).layers
+    assert lay.z_plate_top_mm == pytest.approx(42.0, abs=1e-9)
+    # an explicit plate wins; without the radius the plate is the top of the data
+    assert measure_profile(tr, z_plate_top_mm=39.5).layers.z_top_mm == pytest.approx(33.5)
+    assert measure_profile(tr, plate_gap_mm=0.0).layers.z_plate_top_mm == pytest.approx(
+        38.5, abs=0.01)
 
 
 def test_exclusion_and_time_independence(paper_tracks, paper_result):

@@ -604,7 +604,8 @@ class BoundaryLayers:
     z_top_mm : float
         Lower edge of the top layer (top of the central region), mm.
     z_plate_top_mm : float
-        Estimated position of the top plate (upper edge of the highest valid bin), mm.
+        Position of the top plate, mm: given, or estimated as the upper edge of the highest
+        valid bin plus the small particles' radius, at most the top edge of the image.
     method_bottom, method_top : str
         ``"jump"`` (found from the shear-rate jump) or ``"fallback"`` (exactly ``d_L``).
     ratio_bottom, ratio_top : float
@@ -644,102 +645,158 @@ class BoundaryLayers:
         }
 
 
-def _line(z: NDArray[np.float64], u: NDArray[np.float64]) -> tuple[float, float]:
-    """Least-squares line ``u = a z + b`` (slope NaN with fewer than 2 distinct heights)."""
-    if z.size < 2 or np.ptp(z) == 0:
-        return float("nan"), float("nan")
-    zc = z - z.mean()
-    a = float(np.dot(zc, u - u.mean()) / np.dot(zc, zc))
-    return a, float(u.mean() - a * z.mean())
+def _layer_errors(u: NDArray[np.float64], err: NDArray[np.float64] | None
+                  ) -> NDArray[np.float64] | None:
+    """Bin errors for the layer fits: the standard errors, at least ``_ERR_FLOOR`` of ``|u|``."""
+    if err is None:
+        return None
+    return np.hypot(err, _ERR_FLOOR * np.abs(u))
 
 
-def _find_jump(z: NDArray[np.float64], u: NDArray[np.float64], candidates: NDArray[np.float64],
-               half_mm: float, layer_below: bool) -> tuple[float, float]:
-    """Boundary with the largest excess of layer over bulk shear rate, refined to the kink.
+def _weights(err: NDArray[np.float64] | None, n: int) -> NDArray[np.float64]:
+    """Inverse-variance weights; equal weights without (finite, positive) errors."""
+    if err is None:
+        return np.ones(n)
+    e = np.asarray(err, dtype=float)
+    ok = np.isfinite(e) & (e > 0)
+    if not ok.any():
+        return np.ones(n)
+    # a bin without a usable error gets the smallest weight of the others (never infinite)
+    floor = float(np.max(e[ok]))
+    return 1.0 / np.where(ok, e, floor) ** 2
 
-    Returns the boundary (mm; NaN when no candidate has 2 bins on either side) and the
-    layer/bulk shear-rate ratio there.
+
+#: Smallest relative error of a bin's velocity in the layer fits (fraction of ``|u|``): the most
+#: likely velocity is not trusted to better than that (de-mixing across a steeply sheared bin,
+#: windowed velocities; in the synthetic chain the lowest bin is 0.4 % high, 8 standard errors).
+_ERR_FLOOR = 0.01
+
+#: Decay lengths tried for the bulk side of the two-segment fit, in units of d_L (log-spaced;
+#: the longest is a straight line for all practical purposes).
+_BULK_DECAY_D = np.geomspace(0.2, 200.0, 61)
+
+
+def _find_jump(z: NDArray[np.float64], u: NDArray[np.float64], err: NDArray[np.float64] | None,
+               lo_mm: float, hi_mm: float, window: tuple[float, float], spacing: float,
+               ratio_mm: float, layer_below: bool) -> tuple[float, float]:
+    """Layer edge as the breakpoint of a weighted two-segment fit of ``u(z)`` near a plate.
+
+    Over the bins in ``window`` (mm) the profile is modelled as a straight line on the layer
+    side of a breakpoint ``e`` and an exponential ``A + B L (1 - exp(-(z - e) / L))`` (the
+    bulk's own form; long ``L`` is a line) on the bulk side, continuous at ``e``. For every
+    ``e`` on a grid of a twentieth of a bin in ``[lo_mm, hi_mm]`` and every ``L`` of
+    :data:`_BULK_DECAY_D` the model is linear in its three amplitudes and is fitted by weighted
+    least squares (weights ``1 / err**2``, so a sparse, noisy bin counts for what it is worth);
+    the breakpoint is the ``e`` of the smallest chi-square. At least 2 bins must lie on the
+    layer side and 3 on the bulk side.
+
+    Returns the breakpoint (mm; NaN when no ``e`` has enough bins) and the ratio of the layer's
+    shear rate (the slope of its line) to the bulk's mean shear rate over ``ratio_mm`` from the
+    breakpoint, both from the fit (inf: the bulk side has no positive shear rate; NaN: the
+    layer side has none).
     """
-    best: tuple[float, float, float] | None = None
-    for e in candidates:
-        lo = (z >= e - half_mm) & (z < e)
-        hi = (z >= e) & (z < e + half_mm)
-        if lo.sum() < 2 or hi.sum() < 2:
+    sel = (z >= window[0]) & (z <= window[1])
+    zs, us = z[sel], u[sel]
+    w = _weights(_layer_errors(us, None if err is None else err[sel]), zs.size)
+    n_steps = max(int(math.ceil((hi_mm - lo_mm) / (spacing / 20))), 1)
+    lengths = _BULK_DECAY_D * (window[1] - window[0]) / 2.5
+    best: tuple[float, float, float, float] | None = None  # chi2, e, layer rate, bulk rate
+    for e in np.linspace(lo_mm, hi_mm, n_steps + 1):
+        layer = zs < e if layer_below else zs >= e
+        if layer.sum() < 2 or (~layer).sum() < 3:
             continue
-        g_lo, g_hi = -_line(z[lo], u[lo])[0], -_line(z[hi], u[hi])[0]
-        g_layer, g_bulk = (g_lo, g_hi) if layer_below else (g_hi, g_lo)
-        if not (g_layer > 0):
+        x = zs - e
+        # u = A + B g(x) on the bulk side, g = L (1 - exp(-x / L)) (slope 1 at the edge; a line
+        # for long L), and A + a x on the layer side: continuous at e; one fit per L
+        g = np.where(layer, 0.0, -lengths[:, None] * np.expm1(-x / lengths[:, None]))
+        basis = np.stack([np.broadcast_to(np.ones_like(x), g.shape), g,
+                          np.broadcast_to(np.where(layer, x, 0.0), g.shape)], axis=-1)
+        normal = np.einsum("lni,n,lnj->lij", basis, w, basis)
+        rhs = np.einsum("lni,n->li", basis, w * us)
+        try:
+            coef = np.linalg.solve(normal, rhs[..., None])[..., 0]
+        except np.linalg.LinAlgError:
             continue
-        gap = g_layer - g_bulk
-        if best is None or gap > best[1]:
-            best = (float(e), gap, g_layer / g_bulk if g_bulk > 0 else float("inf"))
+        chi2 = np.einsum("n,ln->l", w, (np.einsum("lni,li->ln", basis, coef) - us) ** 2)
+        k = int(np.argmin(chi2))
+        if best is None or chi2[k] < best[0]:
+            # bulk: the mean shear rate over ratio_mm from the edge, -B g(s) / s
+            s = ratio_mm if layer_below else -ratio_mm
+            g_s = -lengths[k] * math.expm1(-s / lengths[k])
+            best = (float(chi2[k]), float(e), -float(coef[k, 2]), -float(coef[k, 1]) * g_s / s)
     if best is None:
         return float("nan"), float("nan")
-    e, _, ratio = best
-    # refine to the kink: where the layer's line meets the bulk profile, a parabola over 2 x half
-    # on the bulk side (the bulk is curved; a line there would move the kink into the bulk)
-    layer = ((z >= e - half_mm) & (z < e)) if layer_below else ((z >= e) & (z < e + half_mm))
-    bulk = ((z >= e) & (z < e + 2 * half_mm)) if layer_below else (
-        (z >= e - 2 * half_mm) & (z < e))
-    a1, b1 = _line(z[layer], u[layer])
-    if bulk.sum() >= 3:
-        p2 = np.polyfit(z[bulk] - e, u[bulk], 2)
-    else:
-        a2, b2 = _line(z[bulk], u[bulk])
-        p2 = np.array([0.0, a2, a2 * e + b2])
-    # p2(x) = a1 (x + e) + b1 with x = z - e
-    roots = np.roots(p2 - np.array([0.0, a1, a1 * e + b1]))
-    roots = roots[np.isreal(roots)].real
-    spacing = float(np.min(np.diff(candidates))) if candidates.size > 1 else half_mm
-    roots = roots[np.abs(roots) <= spacing]
-    if roots.size:
-        e = float(e + roots[np.argmin(np.abs(roots))])
-    return e, ratio
+    _, e, g_layer, g_bulk = best
+    if not g_layer > 0:
+        return e, float("nan")
+    return e, g_layer / g_bulk if g_bulk > 0 else float("inf")
 
 
 def find_boundary_layers(z_mm: ArrayLike, u_mm_s: ArrayLike, z_edges_mm: ArrayLike,
                          d_large_mm: float, *, z_plate_top_mm: float | None = None,
-                         jump_ratio: float = JUMP_RATIO) -> BoundaryLayers:
+                         jump_ratio: float = JUMP_RATIO, u_err_mm_s: ArrayLike | None = None,
+                         plate_gap_mm: float = 0.0,
+                         z_plate_max_mm: float | None = None) -> BoundaryLayers:
     """Locate the boundary layers at the plates from the jump in the shear rate.
 
-    The boundary of the bottom layer is searched among the depth-bin edges within
-    ``[d_L / 2, 3 d_L / 2]`` above the bottom plate (``z = 0``), that of the top layer within
-    ``[d_L / 2, 3 d_L / 2]`` below the top plate. At each candidate edge the shear rate
-    ``-du/dz`` is the least-squares slope of the binned profile over ``d_L / 2`` on either side;
-    the chosen edge maximises (layer rate - bulk rate), and is accepted when the layer rate is at
-    least ``jump_ratio`` times the bulk rate. Otherwise the layer is exactly ``d_L`` thick
-    (``method = "fallback"``).
+    Near each plate the binned profile is fitted, weighted by the bins' standard errors, by two
+    segments: a straight line in the layer and an exponential in the bulk, continuous at a
+    breakpoint, the layer edge (:func:`_find_jump`). The breakpoint is searched in
+    ``[d_L / 2, 3 d_L / 2]`` above the bottom plate (``z = 0``) and below the top plate, over
+    the bins within ``5 d_L / 2`` of the plate, and is the one of least chi-square. It is
+    accepted when the layer's shear rate ``-du/dz`` is at least ``jump_ratio`` times the bulk's
+    mean shear rate over ``d_L / 2`` beyond the edge; otherwise the layer is exactly ``d_L``
+    thick (``method = "fallback"``). The bins' errors count at least ``_ERR_FLOOR`` (1 %) of
+    ``|u|``.
 
     Parameters
     ----------
     z_mm, u_mm_s : array_like
         Heights (mm) and most likely velocities (mm/s) of the valid depth bins.
     z_edges_mm : array_like
-        Depth-bin edges, mm (the candidates).
+        Depth-bin edges, mm (their spacing sets the breakpoint grid, a twentieth of a bin).
     d_large_mm : float
         Large-particle diameter, mm.
     z_plate_top_mm : float, optional
-        Top plate position, mm; default the highest bin edge above a valid bin.
+        Top plate position, mm; default the highest bin edge above a valid bin (the top of the
+        data) plus ``plate_gap_mm``, at most ``z_plate_max_mm``.
     jump_ratio : float
         Minimum layer/bulk shear-rate ratio for a jump.
+    u_err_mm_s : array_like, optional
+        Standard errors of ``u_mm_s`` (mm/s): the weights of the two-segment fits (default:
+        equal weights).
+    plate_gap_mm : float
+        Distance from the top of the data to the top plate, mm: particle centres stay a radius
+        below the plate, so the radius of the small particles (``measure_profile`` takes it from
+        the ``d_small_px`` metadata). 0: the plate is the top of the data.
+    z_plate_max_mm : float, optional
+        Upper bound of the default top plate, mm (the top edge of the image).
     """
     d = check_positive("d_large_mm", d_large_mm)
     z = np.asarray(z_mm, dtype=float)
     u = np.asarray(u_mm_s, dtype=float)
+    err = None if u_err_mm_s is None else np.asarray(u_err_mm_s, dtype=float)
+    if err is not None and err.shape != z.shape:
+        raise InputError(f"u_err_mm_s: expected {z.size} standard errors, one per bin, got "
+                         f"{err.size}")
     edges = np.asarray(z_edges_mm, dtype=float)
     if z.size == 0:
         raise FitError("boundary layers: no depth bin has enough data")
     if z_plate_top_mm is None:
         above = edges[edges > z.max()]
-        z_plate_top_mm = float(above[0]) if above.size else float(edges[-1])
+        z_plate_top_mm = (float(above[0]) if above.size else float(edges[-1])) \
+            + max(float(plate_gap_mm), 0.0)
+        if z_plate_max_mm is not None and math.isfinite(z_plate_max_mm):
+            z_plate_top_mm = min(z_plate_top_mm, max(float(z_plate_max_mm), float(z.max())))
     if z_plate_top_mm - 2 * d <= 0:
         raise FitError(f"boundary layers: the data span only {z_plate_top_mm:.3g} mm, less than "
                        f"two layers of d_L = {d:g} mm; nothing is left for the central region")
-    half = d / 2
-    cand_b = edges[(edges >= 0.5 * d) & (edges <= 1.5 * d)]
-    cand_t = edges[(edges >= z_plate_top_mm - 1.5 * d) & (edges <= z_plate_top_mm - 0.5 * d)]
-    zb, rb = _find_jump(z, u, cand_b, half, layer_below=True)
-    zt, rt = _find_jump(z, u, cand_t, half, layer_below=False)
+    spacing = float(np.min(np.diff(edges))) if edges.size > 1 else d / 4
+    top = z_plate_top_mm
+    zb, rb = _find_jump(z, u, err, 0.5 * d, 1.5 * d, (0.0, 2.5 * d), spacing, d / 2,
+                        layer_below=True)
+    zt, rt = _find_jump(z, u, err, top - 1.5 * d, top - 0.5 * d, (top - 2.5 * d, top), spacing,
+                        d / 2, layer_below=False)
     mb = "jump" if math.isfinite(zb) and rb >= jump_ratio else "fallback"
     mt = "jump" if math.isfinite(zt) and rt >= jump_ratio else "fallback"
     if mb == "fallback":
@@ -1275,35 +1332,43 @@ def _refine_layers(z: NDArray[np.float64], u: NDArray[np.float64], err: NDArray[
                    layers: BoundaryLayers, fit: ExponentialFit, spacing: float) -> BoundaryLayers:
     """Move each jump boundary to where the layer's line meets the fitted exponential.
 
-    The layer line is fitted to the bins within ``d_L / 2`` of the boundary whose centres are at
-    least half a bin inside the layer (the bin holding the kink mixes both regimes). The new
-    boundary is kept only within 1.5 bins of the old one; fallback boundaries are not moved. Its
-    standard error is that of the crossing, ``sqrt(var(line) + var(fit)) / |slope difference|``.
+    The layer line is fitted, weighted by the bins' errors (at least ``_ERR_FLOOR`` of ``|u|``),
+    to the bins of the layer (within ``d_L`` of the boundary) whose centres are at least half a
+    bin inside it (the bin holding the kink mixes both regimes). Its crossing with the fit is
+    searched within 1.5 bins of the old boundary; its standard error is that of the crossing of
+    two uncertain curves, ``sqrt(var(line) + var(fit)) / |slope difference|``. Where that error
+    exceeds a bin (a layer of few, sparse bins: the line is too poorly known to move the edge)
+    the boundary of the two-segment fit (:func:`find_boundary_layers`) is kept, with that error.
+    Fallback boundaries are not moved.
     """
     from scipy.optimize import brentq
 
-    half = layers.d_large_mm / 2
+    depth = layers.d_large_mm  # the whole layer (about d_L thick)
+    e_all = np.hypot(err, _ERR_FLOOR * np.abs(u))  # as _layer_errors
+    w_all = _weights(e_all, z.size)
 
     def kink(e: float, below: bool) -> tuple[float, float]:
         if below:
-            sel = (z >= e - 0.5 * spacing - half) & (z < e - 0.5 * spacing)
+            sel = (z >= e - 0.5 * spacing - depth) & (z < e - 0.5 * spacing)
         else:
-            sel = (z > e + 0.5 * spacing) & (z <= e + 0.5 * spacing + half)
-        if sel.sum() < 2:
+            sel = (z > e + 0.5 * spacing) & (z <= e + 0.5 * spacing + depth)
+        if sel.sum() < 2 or np.ptp(z[sel]) == 0:
             return e, 0.0
-        zs, us, es = z[sel], u[sel], err[sel]
-        a, b = _line(zs, us)
+        zs, us, ws, es = z[sel], u[sel], w_all[sel], e_all[sel]
+        zm = float(np.sum(ws * zs) / ws.sum())
+        zc = zs - zm
+        a = float(np.sum(ws * zc * (us - np.sum(ws * us) / ws.sum())) / np.sum(ws * zc * zc))
+        b = float(np.sum(ws * us) / ws.sum()) - a * zm
 
         def gap(x: float) -> float:
             return float(a * x + b - fit.u_mm_s(x))
 
         lo, hi = e - 1.5 * spacing, e + 1.5 * spacing
-        if not np.isfinite(a) or gap(lo) * gap(hi) > 0:
+        if gap(lo) * gap(hi) > 0:
             return e, 0.0
         zk = float(brentq(gap, lo, hi, xtol=1e-6 * spacing))
-        # variance of the line at zk (a linear combination of the bins' velocities)
-        zc = zs - zs.mean()
-        coef = 1 / zs.size + (zk - zs.mean()) * zc / np.dot(zc, zc)
+        # variance of the weighted line at zk (a linear combination of the bins' velocities)
+        coef = ws / ws.sum() + (zk - zm) * ws * zc / np.sum(ws * zc * zc)
         var_line = float(np.sum((coef * es) ** 2))
         # variance of the fitted exponential at zk, from the physical covariance
         x = zk - fit.scales.z_bottom_mm if fit.scales else 0.0
@@ -1311,7 +1376,8 @@ def _refine_layers(z: NDArray[np.float64], u: NDArray[np.float64], err: NDArray[
         grad = np.array([ex, fit.u0_mm_s * x / fit.lam_mm**2 * ex, 1.0])
         var_fit = float(grad @ fit.cov_mm @ grad)
         slope_fit = -fit.u0_mm_s / fit.lam_mm * ex
-        return zk, math.sqrt(var_line + var_fit) / max(abs(a - slope_fit), 1e-300)
+        sigma = math.sqrt(var_line + var_fit) / max(abs(a - slope_fit), 1e-300)
+        return (zk, sigma) if sigma <= spacing else (e, sigma)
 
     zb, sb = (kink(layers.z_bottom_mm, True) if layers.method_bottom == "jump"
               else (layers.z_bottom_mm, 0.0))
@@ -1367,6 +1433,8 @@ def analyze_histograms(
     min_count: int = MIN_COUNT,
     z_plate_top_mm: float | None = None,
     jump_ratio: float = JUMP_RATIO,
+    plate_gap_mm: float = 0.0,
+    z_plate_max_mm: float | None = None,
     n_boot: int = N_BOOT,
     seed: int = 0,
     level: float = PEAK_LEVEL,
@@ -1389,6 +1457,9 @@ def analyze_histograms(
         Top plate position, mm (default: top of the highest valid bin).
     jump_ratio : float
         Shear-rate ratio that counts as a boundary-layer jump.
+    plate_gap_mm, z_plate_max_mm : float
+        Default top plate: the top of the highest valid bin plus ``plate_gap_mm``, at most
+        ``z_plate_max_mm`` (mm; see :func:`find_boundary_layers`).
     n_boot, seed, level
         Peak estimator settings (see :mod:`shearseg._profile_peak`).
     on_fit_error : {"raise", "report"}
@@ -1444,7 +1515,9 @@ def analyze_histograms(
                        f"samples ({hist.n_samples} samples in {g.nz} bins); use fewer bins or "
                        "more data")
     layers = find_boundary_layers(valid["z_mean_mm"], valid["u_mm_s"], g.z_edges_mm, d,
-                                  z_plate_top_mm=z_plate_top_mm, jump_ratio=jump_ratio)
+                                  z_plate_top_mm=z_plate_top_mm, jump_ratio=jump_ratio,
+                                  u_err_mm_s=valid["u_err_mm_s"], plate_gap_mm=plate_gap_mm,
+                                  z_plate_max_mm=z_plate_max_mm)
     tables = (bins, *by_size.values(), *by_interval)
     _mark_regions(tables, layers)
     inflation = _batch_inflation(hist, bins, groups, kw) if check_stderr else 1.0
@@ -1519,6 +1592,7 @@ def measure_profile(
     batches: int = 4,
     min_count: int = MIN_COUNT,
     z_plate_top_mm: float | None = None,
+    plate_gap_mm: float | None = None,
     n_boot: int = N_BOOT,
     seed: int = 0,
     jump_ratio: float = JUMP_RATIO,
@@ -1551,7 +1625,11 @@ def measure_profile(
     min_count : int
         Fewest samples for a depth bin to count.
     z_plate_top_mm : float, optional
-        Top plate position, mm (default: the top of the highest valid bin).
+        Top plate position, mm. Default: the top of the highest valid bin plus
+        ``plate_gap_mm``, but not above the top edge of the image (``frame_shape`` metadata).
+    plate_gap_mm : float, optional
+        How far the top plate lies above the highest particle centres, mm (default: the small
+        particles' radius, ``d_small_px / 2 / px_per_mm`` from the metadata, else 0).
     n_boot, seed : int
         Bootstrap resamples and seed of the per-bin standard errors.
     jump_ratio : float
@@ -1592,6 +1670,13 @@ def measure_profile(
     if below == len(samples):
         raise InputError(f"{where}: every sample lies below the bottom plate (highest z_mm = "
                          f"{samples['z_mm'].max():.4g}); check bottom_row_px / --bottom-row")
+    if plate_gap_mm is None:
+        plate_gap_mm = (float(meta["d_small_px"]) / ppm / 2
+                        if meta.get("d_small_px") is not None else 0.0)
+    if not (math.isfinite(float(plate_gap_mm)) and float(plate_gap_mm) >= 0):
+        raise InputError(f"plate_gap_mm = {plate_gap_mm!r}: expected a distance >= 0 (mm)")
+    row = bottom_row_px if bottom_row_px is not None else float(meta["frame_shape"][0]) - 0.5
+    z_image_top_mm = (float(row) + 0.5) / ppm  # the upper edge of the image's top row
     grid = ProfileGrid.from_samples(samples, bins=int(bins), intervals=intervals,
                                     batches=batches, min_count=int(min_count))
     hist = VelocityHistograms.empty(grid).add(samples)
@@ -1604,6 +1689,7 @@ def measure_profile(
     }
     return analyze_histograms(hist, d_large_mm=float(d_large_mm), min_count=min_count,
                               z_plate_top_mm=z_plate_top_mm, jump_ratio=jump_ratio,
+                              plate_gap_mm=float(plate_gap_mm), z_plate_max_mm=z_image_top_mm,
                               n_boot=n_boot, seed=seed, demix=demix,
                               on_fit_error=on_fit_error, params=params)
 
