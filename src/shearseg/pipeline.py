@@ -1298,7 +1298,7 @@ _PROFILE_COLUMNS = ("frame", "y_px", "vx_px_fr", "size", "t_s")
 def _measure_profile(tracks_path: Path, *, n_rows: int, max_rows: int, fps: float,
                      px_per_mm: float, d_large_mm: float, bottom_row_px: float | None, bins: int,
                      exclude_before_s: float, on_fit_error: Literal["raise", "report"],
-                     frame_rows: int,
+                     frame_rows: int, plate_gap_mm: float = 0.0,
                      source: str = "tracks") -> Any:
     """The velocity profile of ``tracks.parquet``, in memory bounded by ``max_rows`` rows.
 
@@ -1359,7 +1359,11 @@ def _measure_profile(tracks_path: Path, *, n_rows: int, max_rows: int, fps: floa
               "exclude_before_s": exclude_before_s, "n_rows": n_rows, "n_below_plate": below,
               "source": source,
               "grid_from": f"{len(sub)} of {seen} samples (bounded memory, max_rows={max_rows})"}
+    # The same top-plate rule as measure_profile: a small radius above the data, not above the
+    # upper edge of the image.
+    z_image_top_mm = (float(kw["bottom_row_px"]) + 0.5) / px_per_mm
     return analyze_histograms(hist, d_large_mm=d_large_mm, on_fit_error=on_fit_error,
+                              plate_gap_mm=plate_gap_mm, z_plate_max_mm=z_image_top_mm,
                               params=params)
 
 
@@ -1560,6 +1564,7 @@ def analyze(source: Any, out_dir: str | os.PathLike[str], *, d_small_px: float,
                                 bottom_row_px=bottom_row_px, bins=int(bins),
                                 exclude_before_s=float(exclude_before_s),
                                 on_fit_error=on_fit_error, frame_rows=int(attrs["frame_shape"][0]),
+                                plate_gap_mm=float(d_small_px) / float(px_per_mm) / 2,
                                 source=str(attrs["source"]))
         summary = prof.summary()
         from .cli import _clean
