@@ -218,3 +218,118 @@ def test_track_command(tmp_path, synthetic_run, capsys):
                  "--d-large-px", "60"]) == 0
     assert main(["track", str(tmp_path / "missing.parquet"), "--out", str(out)]) == 2
     assert "not found" in capsys.readouterr().err
+
+
+# --- the fast linker against trackpy and the truth ---------------------------------------------
+
+
+def same_partition(a, b):
+    """True when ``a`` and ``b`` hold the same rows grouped into the same trajectories."""
+    key = ["frame", "x_px", "y_px", "size"]
+    m = a[key + ["particle"]].merge(b[key + ["particle"]], on=key, how="outer",
+                                    suffixes=("_a", "_b"), indicator=True)
+    if (m["_merge"] != "both").any():
+        return False
+    return bool((m.groupby("particle_a")["particle_b"].nunique() == 1).all()
+                and (m.groupby("particle_b")["particle_a"].nunique() == 1).all())
+
+
+def truth_features(exp, frames, rng=None, drop=0.0, jitter_px=0.0):
+    """Features from the ground truth, optionally with missed detections and position noise."""
+    t = exp.truth(frames)
+    f = t.drop(columns="particle").copy()
+    if rng is not None:
+        keep = rng.random(len(f)) >= drop
+        f = f[keep].reset_index(drop=True)
+        f["x_px"] += rng.normal(0.0, jitter_px, len(f))
+        f["y_px"] += rng.normal(0.0, jitter_px, len(f))
+    f.attrs["shearseg"] = {"d_small_px": exp.d_small_px, "d_large_px": exp.d_large_px,
+                           "frame_shape": list(exp.shape)}
+    return f, t
+
+
+@pytest.mark.parametrize("dynamics", ["rows", "push"])
+def test_fast_linker_gives_trackpy_trajectories_on_clean_data(dynamics):
+    exp = SyntheticExperiment(n_frames=40, shape=(400, 1280), seed=3, dynamics=dynamics)
+    f, truth = truth_features(exp, range(40))
+    pred = estimate_shear_profile(f, bin_px=exp.d_small_px, max_disp_px=exp.d_small_px)
+    ref = link_tracks(f, predictor=pred, min_length=10)
+    fast = link_tracks(f, predictor=pred, min_length=10, linker="fast")
+    assert same_partition(ref, fast)
+    assert fast.attrs["shearseg"]["link"]["linker"] == "fast"
+    np.testing.assert_array_equal(  # the same velocities, row by row
+        ref.sort_values(["frame", "x_px"])["vx_px_fr"].to_numpy(),
+        fast.sort_values(["frame", "x_px"])["vx_px_fr"].to_numpy())
+    score = evaluate_tracks(fast, truth, max_dist_px=5.0, period_px=exp.period_px,
+                            margin_px=exp.d_large_px / 2)
+    assert score.n_true > 200
+    assert score.fraction >= 0.99 and score.swaps == 0, score.report()
+
+
+@pytest.mark.parametrize("drop, jitter_px, sr_over_d", [(0.05, 0.5, None), (0.1, 1.0, 0.45),
+                                                         (0.02, 2.0, 0.6)])
+def test_fast_linker_solves_trackpys_problem_with_gaps_and_ambiguity(drop, jitter_px, sr_over_d):
+    """Missed detections (memory), noisy positions and search ranges wide enough for several
+    candidates per bead (the global assignment): still trackpy's trajectories."""
+    exp = SyntheticExperiment(n_frames=30, shape=(200, 640), seed=5, dynamics="push")
+    f, _ = truth_features(exp, range(30), np.random.default_rng(1), drop, jitter_px)
+    pred = estimate_shear_profile(f, bin_px=exp.d_small_px, max_disp_px=exp.d_small_px)
+    sr = None if sr_over_d is None else sr_over_d * exp.d_small_px
+    kw = dict(predictor=pred, min_length=1, search_range_px=sr, memory=2)
+    assert same_partition(link_tracks(f, **kw), link_tracks(f, linker="fast", **kw))
+
+
+def test_fast_linker_memory_bridges_gaps_of_at_most_memory_frames():
+    f, _, _ = sheared_lattice(n_frames=20, u_bottom=2.0, jitter=0.1)
+    bead = f["particle_true"] == 7
+    for gap, memory in ((2, 2), (3, 2), (1, 0)):
+        g = f[~(bead & f["frame"].between(5, 4 + gap))]
+        for linker in ("trackpy", "fast"):
+            tr = link_tracks(g, memory=memory, min_length=1, linker=linker)
+            n = tr.loc[tr["particle_true"] == 7, "particle"].nunique()
+            assert n == (1 if gap <= memory else 2), (gap, memory, linker)
+
+
+def test_fast_linker_on_detections_and_fast_shear(synthetic_run):
+    exp, features = synthetic_run
+    ref = link_tracks(features, min_length=10)
+    fast = link_tracks(features, min_length=10, linker="fast")
+    assert same_partition(ref, fast)
+    score = evaluate_tracks(fast, exp.truth(range(30)), max_dist_px=5.0,
+                            period_px=exp.period_px, margin_px=exp.d_large_px / 2)
+    assert score.fraction >= 0.99 and score.swaps == 0, score.report()
+    f, _, _ = sheared_lattice(u_bottom=12.0)  # faster than the search range: the predictor
+    tr = link_tracks(f, min_length=5, linker="fast")
+    assert tr["particle"].nunique() == f["particle_true"].nunique()
+    assert purity(tr).max() == 1 and len(tr) == len(f)
+    with pytest.raises(InputError, match="linker = 'greedy'"):
+        link_tracks(f, linker="greedy")
+
+
+def test_track_command_fast_linker(tmp_path, synthetic_run, capsys):
+    _, features = synthetic_run
+    fpath = tmp_path / "f.parquet"
+    features.to_parquet(fpath)
+    out = {}
+    for linker in ("trackpy", "fast"):
+        out[linker] = tmp_path / f"{linker}.parquet"
+        assert main(["track", str(fpath), "--out", str(out[linker]), "--linker", linker]) == 0
+    capsys.readouterr()
+    assert same_partition(pd.read_parquet(out["trackpy"]), pd.read_parquet(out["fast"]))
+
+
+def test_fast_linker_many_candidates_equals_trackpy(rng):
+    """Every bead within range of every prediction (more candidates than the first KD-tree
+    query takes): the global assignment still finds trackpy's links."""
+    rows = []
+    for frame in range(12):
+        n = 7
+        keep = rng.random(n) > 0.15
+        x = np.arange(n) * 4.0 + 0.3 * frame + rng.normal(0, 1.2, n)
+        y = 50.0 + rng.normal(0, 1.2, n)
+        rows.append(pd.DataFrame({"frame": frame, "x_px": x[keep], "y_px": y[keep], "size": "S"}))
+    f = pd.concat(rows, ignore_index=True)
+    f.attrs["shearseg"] = {"d_small_px": 30.0, "d_large_px": 60.0}
+    for memory in (0, 2):
+        kw = dict(search_range_px=30.0, memory=memory, min_length=1, predictor="none")
+        assert same_partition(link_tracks(f, **kw), link_tracks(f, linker="fast", **kw))

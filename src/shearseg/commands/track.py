@@ -33,6 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="frames a bead may vanish and keep its identity (2)")
     parser.add_argument("--min-length", type=int, default=10,
                         help="shortest kept trajectory, frames (10)")
+    parser.add_argument("--linker", choices=("trackpy", "fast"), default="trackpy",
+                        help="trackpy.link (default, the reference) or the fast linker (same "
+                             "trajectories on clean data, several times faster)")
     parser.add_argument("--no-predictor", action="store_true",
                         help="link without the shear predictor")
     parser.add_argument("--target-disp-px", type=float, default=3.0,
@@ -60,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     tracks = link_tracks(
         features, search_range_px=args.search_range_px, memory=args.memory,
         min_length=args.min_length, predictor="none" if args.no_predictor else "shear",
-        target_disp_px=args.target_disp_px, max_window=args.max_window,
+        target_disp_px=args.target_disp_px, max_window=args.max_window, linker=args.linker,
     )
     write_table(tracks, args.out)
     summary = summarize_tracks(tracks).summary()

@@ -14,7 +14,9 @@ the layer". This module does that, in pixels and frames:
    by the local ``u(y) dt`` before the search, so the search range only has to cover the
    fluctuations (by default a quarter of the bead diameter). Particle ids are unique across both
    sizes (large ids follow the small ones). Trajectories shorter than ``min_length`` frames
-   (stubs) are dropped.
+   (stubs) are dropped. ``linker="fast"`` solves the same linking problem (the same predictor,
+   search range, memory and objective) with a KD-tree per frame and a global assignment for the
+   few ambiguous beads (:func:`_link_fast`): the same trajectories, several times faster.
 3. **Velocity.** :func:`track_velocities` fits ``x(t)`` and ``y(t)`` by a straight line over a
    centred window of an odd number of frames chosen per point from the local speed, so that the
    displacement over the window is about ``target_disp_px``; the slopes are ``vx_px_fr`` and
@@ -238,6 +240,7 @@ def link_tracks(
     target_disp_px: float = 3.0,
     max_window: int = 41,
     max_disp_px: float | None = None,
+    linker: str = "trackpy",
 ) -> pd.DataFrame:
     """Link features into trajectories, each size separately, and add velocities.
 
@@ -261,6 +264,11 @@ def link_tracks(
     max_disp_px : float, optional
         Largest displacement per frame looked for by the shear estimate, px/frame (default
         the small diameter).
+    linker : "trackpy" or "fast"
+        ``"trackpy"`` (default, the reference): ``trackpy.link`` with the predictor and
+        ``filter_stubs``. ``"fast"``: the same linking problem solved by :func:`_link_fast`
+        (KD-tree candidates, unambiguous pairs linked directly, the rest by a global
+        assignment), the same trajectories on clean data at a fraction of the time.
 
     Returns
     -------
@@ -281,9 +289,9 @@ def link_tracks(
     >>> t.groupby("particle").vx_px_fr.median().round(3).tolist()   # NaN at the two ends
     [1.5, 0.0]
     """
-    import trackpy as tp
-
     check_columns(features.columns, FEATURE_REQUIRED, "features")
+    if linker not in ("trackpy", "fast"):
+        raise InputError(f"linker = {linker!r}: expected 'trackpy' or 'fast'")
     if memory < 0 or int(memory) != memory:
         raise InputError(f"memory = {memory!r}: expected an int >= 0 (frames)")
     if min_length < 1 or int(min_length) != min_length:
@@ -308,7 +316,6 @@ def link_tracks(
     else:
         raise InputError(f"predictor = {predictor!r}: expected 'shear', 'none' or ShearPredictor")
 
-    tp.quiet()
     parts = []
     next_id = 0
     for size in ("S", "L"):
@@ -316,6 +323,24 @@ def link_tracks(
         if f.empty:
             continue
         sr = search_range_px if search_range_px is not None else 0.25 * diam[size]
+        if linker == "fast":
+            f = f.sort_values("frame", kind="mergesort").reset_index(drop=True)
+            pid = _link_fast(f["frame"].to_numpy(np.int64),
+                             f[["x_px", "y_px"]].to_numpy(np.float64), sr, int(memory), pred)
+            counts = np.bincount(pid)
+            keep = counts[pid] >= int(min_length)
+            if not keep.any():
+                continue
+            linked = f[keep].reset_index(drop=True)
+            linked["particle"] = pid[keep]
+            ids, inv = np.unique(linked["particle"].to_numpy(), return_inverse=True)
+            linked["particle"] = (inv + next_id).astype(np.int64)
+            next_id += len(ids)
+            parts.append(linked)
+            continue
+        import trackpy as tp
+
+        tp.quiet()
         with warnings.catch_warnings():
             # trackpy 0.7 calls DataFrame.sort_values(inplace=True), deprecated in pandas 3
             warnings.filterwarnings("ignore", message=".*inplace keyword.*")
@@ -342,9 +367,110 @@ def link_tracks(
         "search_range_px": search_range_px, "memory": int(memory), "min_length": int(min_length),
         "predictor_y_px": pred.y_px.tolist(), "predictor_u_px_fr": pred.u_px_fr.tolist(),
         "target_disp_px": float(target_disp_px), "max_window": int(max_window),
+        "linker": linker,
     }
     tracks.attrs["shearseg"] = attrs
     return tracks
+
+
+def _link_fast(
+    frame: NDArray[np.int64],
+    pos: NDArray[np.float64],
+    search_range: float,
+    memory: int,
+    pred: ShearPredictor,
+) -> NDArray[np.int64]:
+    """Track ids of the features of one size, frame by frame (``frame`` sorted, stable).
+
+    The same problem as ``trackpy.link``: at each frame (level), the candidates are the
+    trajectories seen in the last ``memory + 1`` levels, moved to this frame by ``pred``; a
+    candidate may take a feature within ``search_range`` of its prediction, each feature at
+    most one candidate, and the links minimise the sum of squared displacements with a
+    candidate left unlinked costing ``search_range**2`` (trackpy's null link). Unambiguous
+    pairs (a candidate with a single feature in range that no other candidate reaches) are
+    linked directly; what remains is solved by ``scipy.optimize.linear_sum_assignment``.
+    Features that are not taken start new trajectories, numbered in order of appearance.
+    """
+    from scipy.optimize import linear_sum_assignment
+    from scipy.spatial import cKDTree
+
+    n = len(frame)
+    ids = np.empty(n, np.int64)
+    if n == 0:
+        return ids
+    bounds = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1], True])
+    sr = float(search_range) + 1e-7  # trackpy's bound (its KD-tree query is strict)
+    null_cost = float(search_range) ** 2
+    k_query = 4
+    # live trajectories (the sources): last position, last frame, last level, id
+    s_pos = np.empty((0, 2))
+    s_t = np.empty(0)
+    s_lvl = np.empty(0, np.int64)
+    s_id = np.empty(0, np.int64)
+    next_id = 0
+    for lvl in range(len(bounds) - 1):
+        a, b = int(bounds[lvl]), int(bounds[lvl + 1])
+        t = float(frame[a])
+        dest = pos[a:b]
+        nd = b - a
+        take = np.full(nd, -1, np.int64)  # source index linked to each feature
+        ns = len(s_id)
+        if ns:
+            p = s_pos.copy()
+            p[:, 0] += pred.u(p[:, 1]) * (t - s_t)
+            tree = cKDTree(dest)
+            k = min(k_query, nd)
+            dist, j = tree.query(p, k=k, distance_upper_bound=sr)
+            dist = dist.reshape(ns, k)
+            j = j.reshape(ns, k)
+            ok = np.isfinite(dist)
+            ncand = ok.sum(axis=1)
+            full = np.flatnonzero(ncand == k) if k < nd else np.empty(0, np.int64)
+            rows_i = np.repeat(np.arange(ns), ncand)
+            rows_j = j[ok]
+            rows_d = dist[ok]
+            if full.size:  # more candidates than queried: take them all
+                extra = tree.query_ball_point(p[full], sr)
+                keep = ~np.isin(rows_i, full)
+                ei = np.concatenate([np.full(len(e), i) for i, e in zip(full, extra, strict=True)])
+                ej = np.concatenate([np.asarray(e, np.int64) for e in extra])
+                ed = np.hypot(*(dest[ej] - p[ei]).T)
+                rows_i = np.r_[rows_i[keep], ei]
+                rows_j = np.r_[rows_j[keep], ej]
+                rows_d = np.r_[rows_d[keep], ed]
+                ncand = np.bincount(rows_i, minlength=ns)
+            dcount = np.bincount(rows_j, minlength=nd)
+            simple = (ncand[rows_i] == 1) & (dcount[rows_j] == 1)
+            take[rows_j[simple]] = rows_i[simple]
+            amb = ~simple
+            if amb.any():
+                ai, ainv = np.unique(rows_i[amb], return_inverse=True)
+                aj, jinv = np.unique(rows_j[amb], return_inverse=True)
+                cost = np.full((len(ai), len(aj) + len(ai)), 1e18)
+                cost[ainv, jinv] = rows_d[amb] ** 2
+                cost[np.arange(len(ai)), len(aj) + np.arange(len(ai))] = null_cost
+                r, c = linear_sum_assignment(cost)
+                linked = c < len(aj)
+                take[aj[c[linked]]] = ai[r[linked]]
+        fresh = take < 0
+        ids_here = np.empty(nd, np.int64)
+        ids_here[~fresh] = s_id[take[~fresh]]
+        ids_here[fresh] = next_id + np.arange(int(fresh.sum()))
+        next_id += int(fresh.sum())
+        ids[a:b] = ids_here
+        # sources for the next level: this level's features plus the unlinked ones still in
+        # memory (trackpy: a trajectory last seen at level L is a candidate up to L + 1 + memory)
+        if ns:
+            used = np.zeros(ns, bool)
+            used[take[~fresh]] = True
+            alive = ~used & (lvl - s_lvl <= memory)
+        else:
+            alive = np.zeros(0, bool)
+        s_pos = np.concatenate([s_pos[alive], dest])
+        s_t = np.concatenate([s_t[alive], np.full(nd, t)])
+        s_lvl = np.concatenate([s_lvl[alive], np.full(nd, lvl, np.int64)])
+        s_id = np.concatenate([s_id[alive], ids_here])
+    return ids
 
 
 def _diameters(
