@@ -162,7 +162,7 @@ def test_synthetic_frames_follow_the_experiment():
     exp = Experiment.default()
     src = synthetic_frames(exp, n_frames=3)
     assert src.shape == (frame_rows(exp), exp.synthetic.width_px)
-    assert frame_rows(exp) == round(41.2 * 6.0)
+    assert frame_rows(exp) == round(exp.initial.height_mm * exp.camera.px_per_mm)
     assert src.fps == exp.camera.fps and src.px_per_mm == exp.camera.px_per_mm
     again = synthetic_frames(exp, n_frames=3)
     np.testing.assert_array_equal(src[2], again[2])

@@ -119,8 +119,6 @@ def test_full_default_run(full_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="a 200-frame movie determines lam to ~2.6 % (the fit's "
-                   "own standard error); measured ~3 %, within 2 sigma; see docs/reproduce.md")
 def test_full_default_velocity_fit_within_2_percent(full_run):
     err = full_run.summary["profile"]["fit_error_pct"]
     for key in ("lam", "u0", "c", "u_scale_mm_s", "u_max_over_central"):
@@ -128,8 +126,6 @@ def test_full_default_velocity_fit_within_2_percent(full_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="the synthetic beads do not follow the prescribed "
-                   "profile to 2 % (they push one another apart); see docs/reproduce.md")
 def test_full_default_velocity_fit_vs_prescribed_profile(full_run):
     err = full_run.summary["profile"]["fit_error_vs_prescribed_pct"]
     for key in ("lam_mm", "c_mm_s", "u_max_over_central"):
