@@ -10,23 +10,13 @@ from __future__ import annotations
 
 import os
 import platform
-import statistics
-import time
 
 import numpy as np
+from _timing import median_time  # benchmarks/_timing.py
 
 from shearseg.calibrate import ProxyModel, calibrate_paper, contour_maps, fit_heights
 from shearseg.heights import height_features
 from shearseg.packing import triangular_integral
-
-
-def median_time(fn, repeat: int = 5) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
 
 
 def main() -> None:

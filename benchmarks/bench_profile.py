@@ -15,10 +15,9 @@ from __future__ import annotations
 
 import os
 import platform
-import statistics
-import time
 
 import numpy as np
+from _timing import median_time as _median_time  # benchmarks/_timing.py
 
 from shearseg._profile_peak import peak_kernel, peak_reference
 from shearseg.profile import (
@@ -34,12 +33,7 @@ CAMERA = dict(fps=450.0, px_per_mm=10.0, d_large_mm=6.0)
 
 
 def median_time(fn, repeat: int = 3) -> float:
-    times = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return _median_time(fn, repeat)
 
 
 def timings() -> None:
