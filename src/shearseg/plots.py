@@ -111,6 +111,12 @@ def _profile_panels(ax: Any, panel: str) -> tuple[list[Axes], list[str]]:
     return flat, names
 
 
+def _fit_failed(ax: Any, fit: Any) -> None:
+    """Say on the central-region panel that the fit failed, instead of drawing a curve."""
+    ax.text(0.5, 0.5, f"fit failed:\n{fit.message}", ha="center", va="center",
+            transform=ax.transAxes, fontsize="x-small", wrap=True)
+
+
 def plot_velocity_profile(result: Any, ax: Any = None, *, panel: str = "both") -> Any:
     """Fig. 3: most likely velocity per depth bin with FWHM bars.
 
@@ -157,8 +163,7 @@ def plot_velocity_profile(result: Any, ax: Any = None, *, panel: str = "both") -
                 a.set_ylim(0, 1)
                 a.legend(frameon=False, fontsize="x-small", loc="upper right")
             else:
-                a.text(0.5, 0.5, f"fit failed:\n{fit.message}", ha="center", va="center",
-                       transform=a.transAxes, fontsize="x-small", wrap=True)
+                _fit_failed(a, fit)
     return axes[0] if len(axes) == 1 else np.asarray(axes)
 
 
@@ -210,8 +215,7 @@ def plot_shear_rate(result: Any, ax: Any = None, *, panel: str = "both") -> Any:
                 a.set_ylim(0, 1)
                 a.legend(frameon=False, fontsize="x-small", loc="upper right")
             else:
-                a.text(0.5, 0.5, f"fit failed:\n{fit.message}", ha="center", va="center",
-                       transform=a.transAxes, fontsize="x-small", wrap=True)
+                _fit_failed(a, fit)
     return axes[0] if len(axes) == 1 else np.asarray(axes)
 
 
