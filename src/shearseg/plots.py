@@ -46,7 +46,7 @@ def new_axes(ax: Axes | None = None, *, nrows: int = 1, ncols: int = 1, aspect: 
 
 
 def save_figure(fig: Figure | SubFigure, path: str | os.PathLike[str], dpi: int = 200) -> Path:
-    """Save ``fig`` (or the figure holding a sub-figure) as PNG atomically, close it, return the path."""
+    """Save ``fig`` (or the root figure of a sub-figure) as PNG atomically; close it."""
     fig = fig.get_figure(root=True) if isinstance(fig, SubFigure) else fig
     path = Path(path)
     with atomic_path(path) as tmp:

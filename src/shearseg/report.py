@@ -495,8 +495,9 @@ def _velocity_truth(exp: Experiment, source: Any, prof: Any) -> dict[str, Any]:
     *ground-truth trajectories* (true bead centres, no detection or linking error) measured
     with the same settings. The beads fluctuate about the prescribed ``u(z)`` (and with the
     ``"push"`` dynamics push one another apart), so the two differ slightly; the second is what
-    a perfect detection and tracking would give and is the one the 2 % check uses. Errors compare the physical fit parameters
-    (``lam_mm``, ``c_mm_s``, independent of where the boundary layers were placed) and
+    a perfect detection and tracking would give and is the one the 2 % check uses. Errors
+    compare the physical fit parameters (``lam_mm``, ``c_mm_s``, independent of where the
+    boundary layers were placed) and
     ``u(z)`` over the central range common to both fits.
     """
     from .datasets import frame_rows, truth_tracks
