@@ -29,9 +29,10 @@ import pandas as pd
 import pytest
 from scipy.spatial import cKDTree
 
+from shearseg.datasets import truth_tracks
 from shearseg.imaging.detect import detect_frames
 from shearseg.imaging.synth import BoundaryLayerProfile, SyntheticExperiment
-from shearseg.imaging.track import link_tracks, track_velocities
+from shearseg.imaging.track import link_tracks
 from shearseg.profile import fit_exponential, measure_profile
 from shearseg.units import Scales
 
@@ -55,19 +56,6 @@ def model_truth(prof: BoundaryLayerProfile) -> dict[str, float]:
         "c": float(sc.u_to_model(prof.u_scale_mm_s * prof.c)),
     }
 
-
-def truth_tracks(exp: SyntheticExperiment) -> pd.DataFrame:
-    """Tracks from the truth table: true identities, x unwrapped, the same windowed velocities."""
-    pos = exp.positions(range(exp.n_frames))
-    x = np.unwrap(pos.x_px, period=exp.period_px, axis=0)
-    nf, n = x.shape
-    df = pd.DataFrame({
-        "frame": np.repeat(pos.frames, n), "x_px": x.ravel(), "y_px": pos.y_px.ravel(),
-        "size": np.tile(pos.size, nf).astype(object), "particle": np.tile(pos.particle, nf),
-    })
-    tracks = track_velocities(df)
-    tracks.attrs["shearseg"] = exp.metadata()
-    return tracks
 
 
 def velocity_errors(detected: pd.DataFrame, truth: pd.DataFrame, period_px: float,
