@@ -1,5 +1,10 @@
 """Benchmark: shearseg's two-size detector against trackpy.locate, one core, same frames.
 
+shearseg runs twice: with its default binned search (``binning=2``: matched filter on the frame
+averaged over 2 x 2 px, candidates scored and refined at full resolution) and at full resolution
+(``binning=1``), as ``detect_frames`` runs it (``Detector.detect_arrays`` per frame, one
+DataFrame per batch, not timed).
+
 Frames: a synthetic experiment (``shearseg.imaging.synth.SyntheticExperiment``) of 1280 x 400 px,
 30 px and 60 px beads, dense sheared packing, default lighting (30 degrees) and noise (0.02),
 200 frames by default (``--frames N``). Frames are rendered before timing; only detection is
@@ -25,7 +30,7 @@ Threads: NUMBA_NUM_THREADS, OMP/MKL/OpenBLAS threads are set to 1 before numpy i
 scipy.fft uses ``workers=1``. The machine is small and shared (2 cores, other jobs running):
 read timings as orders of magnitude; the ratio compares the two methods in this process.
 
-Run: ``python benchmarks/bench_detect.py [--frames 200] [--link-ms 7] [--workers 2]``.
+Run: ``python benchmarks/bench_detect.py [--frames 200] [--link-ms 0.5] [--workers 2]``.
 """
 
 from __future__ import annotations
@@ -44,7 +49,11 @@ import warnings  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
-from shearseg.imaging.detect import Detector, evaluate_detection  # noqa: E402
+from shearseg.imaging.detect import (  # noqa: E402
+    Detector,
+    _arrays_to_frame,
+    evaluate_detection,
+)
 from shearseg.imaging.synth import SyntheticExperiment  # noqa: E402
 
 #: A detection is correct within a third of the small diameter (10 px) of a true bead of its
@@ -178,8 +187,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--link-ms", type=float, default=7.0,
-                    help="CPU ms per frame of linking, for the projection (bench_scale.py)")
+    ap.add_argument("--link-ms", type=float, default=0.5,
+                    help="CPU ms per frame of linking, for the projection (the fast linker; "
+                         "bench_scale.py)")
     ap.add_argument("--workers", type=int, default=2, help="workers for the projection")
     ap.add_argument("--read-frames", type=int, default=60, help="PNG frames for the read timing")
     args = ap.parse_args()
@@ -198,31 +208,34 @@ def main() -> None:
           f"(d = {exp.d_small_px:g} / {exp.d_large_px:g} px, "
           f"{len(truth) / args.frames:.0f} beads per frame) in {time.perf_counter() - t0:.0f} s")
 
-    det = Detector(exp.d_small_px, exp.d_large_px, exp.shape)
-    det.detect(frames[0])  # warm-up: numba compilation (cached), FFT plans
+    dets = {b: Detector(exp.d_small_px, exp.d_large_px, exp.shape, binning=b) for b in (2, 1)}
+    for det in dets.values():
+        det.detect(frames[0])  # warm-up: numba compilation (cached), FFT plans
     t0 = time.perf_counter()
     minmass = tune_trackpy(frames[:3], truth[truth["frame"] < 3], exp)
     print(f"trackpy minmass per size (tuned on 3 frames in {time.perf_counter() - t0:.0f} s): "
           + ", ".join(f"{k} {v:.1f}" for k, v in minmass.items()))
     trackpy_two_sizes(frames[0], 0, minmass, exp.d_small_px, exp.d_large_px)  # warm-up
+    # shearseg as detect_frames runs it: column arrays per frame, one DataFrame per batch
     wall, cpu, results = time_interleaved({
-        "shearseg": lambda f, i: det.detect(f, i),
+        "shearseg": lambda f, i: dets[2].detect_arrays(f, i),
+        "shearseg, binning=1": lambda f, i: dets[1].detect_arrays(f, i),
         "trackpy": lambda f, i: trackpy_two_sizes(f, i, minmass, exp.d_small_px,
                                                   exp.d_large_px),
     }, frames)
-    feats_ss = pd.concat(results["shearseg"], ignore_index=True)
-    feats_tp = pd.concat(results["trackpy"], ignore_index=True)
+    feats = {k: (_arrays_to_frame(v) if k.startswith("shearseg")
+                 else pd.concat(v, ignore_index=True)) for k, v in results.items()}
 
     rows = {}
-    for name in ("shearseg", "trackpy"):
-        full, inner = score(feats_ss if name == "shearseg" else feats_tp, truth, exp)
+    for name in feats:
+        full, inner = score(feats[name], truth, exp)
         w, c = statistics.median(wall[name]), statistics.median(cpu[name])
         rows[name] = (1.0 / w, 1.0 / c, full, inner)
         print(f"\n== {name}: median {1e3 * w:.1f} ms/frame wall ({1.0 / w:.1f} frames/s), "
               f"{1e3 * c:.1f} ms/frame CPU ({1.0 / c:.1f} frames/s); "
               f"total wall {sum(wall[name]):.1f} s for {len(frames)} frames")
-        loose = evaluate_detection(feats_ss if name == "shearseg" else feats_tp, truth,
-                                   exp.d_small_px / 2, period_px=exp.period_px)
+        loose = evaluate_detection(feats[name], truth, exp.d_small_px / 2,
+                                   period_px=exp.period_px)
         print(f"F1 whole frame {full.f1:.4f}, interior {inner.f1:.4f} "
               f"(whole frame with a looser match radius d_S / 2: {loose.f1:.4f})")
         print(inner.report())
@@ -230,6 +243,10 @@ def main() -> None:
     print(f"\nspeed ratio shearseg / trackpy (goal >= 10x): {ss[1] / tp_[1]:.1f}x in CPU time, "
           f"{ss[0] / tp_[0]:.1f}x in wall time; F1 {ss[2].f1:.4f} vs {tp_[2].f1:.4f} "
           f"(whole frame), {ss[3].f1:.4f} vs {tp_[3].f1:.4f} (interior)")
+    full1 = rows["shearseg, binning=1"]
+    print(f"binned search (default, binning=2) / full resolution (binning=1): "
+          f"x{ss[1] / full1[1]:.2f} in CPU time; F1 {ss[2].f1:.4f} vs {full1[2].f1:.4f} (whole "
+          f"frame), {ss[3].f1:.4f} vs {full1[3].f1:.4f} (interior)")
     read_ms, png_bytes = time_reading(exp, min(args.read_frames, args.frames))
     print(f"\nreading an 8-bit PNG frame ({png_bytes / 1e3:.0f} kB), median CPU ms/frame: "
           f"open_frames {read_ms['open_frames']:.2f}, generic imageio + float64 path "

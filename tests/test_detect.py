@@ -142,13 +142,66 @@ def test_tabulated_newton_step_matches_reference(rng):
         m = rs == r
         y0 = ys[m] + rng.uniform(-0.6, 0.6, m.sum())
         x0 = xs[m] + rng.uniform(-0.6, 0.6, m.sum())
-        offy, offx, W = K.ring_weight_table(r, 0.58, 0.1)
-        a = K.refine_table_numba(img, y0, x0, offy, offx, W, 0.1, 0.5)
+        table = K.compact_weight_table(*K.ring_weight_table(r, 0.58, 0.1), shape[1])
+        a = K.refine_table_numba(img, y0, x0, *table, 0.1, 0.5)
         assert np.all(np.abs(K.snap_to_grid(y0, 0.1) - y0) <= 0.05 + 1e-12)
         b = K.refine_ring_ref(img, K.snap_to_grid(y0, 0.1), K.snap_to_grid(x0, 0.1), r, 0.58,
                               1, 0.5)
         np.testing.assert_allclose(a[0], b[0], rtol=1e-10)
         np.testing.assert_allclose(a[1], b[1], rtol=1e-10)
+
+
+def test_tabulated_newton_step_matches_reference_at_the_frame_edges(rng):
+    # beads cut by every edge and corner: the clipped row runs of the compiled step
+    shape = (120, 200)
+    ys = np.array([3.2, 60.4, 117.1, 1.0, 118.6, 60.0, -4.0])
+    xs = np.array([100.3, 2.7, 150.5, 1.2, 197.9, 198.8, 60.0])
+    rs = np.full(ys.size, D_S / 2)
+    img = render_frame(xs, ys, rs, shape, noise=0.02, rng=rng)
+    table = K.compact_weight_table(*K.ring_weight_table(D_S / 2, 0.58, 0.1), shape[1])
+    y0 = ys + rng.uniform(-0.6, 0.6, ys.size)
+    x0 = xs + rng.uniform(-0.6, 0.6, xs.size)
+    a = K.refine_table_numba(img, y0, x0, *table, 0.1, 0.5)
+    b = K.refine_ring_ref(img, K.snap_to_grid(y0, 0.1), K.snap_to_grid(x0, 0.1), D_S / 2, 0.58,
+                          1, 0.5)
+    np.testing.assert_allclose(a[0], b[0], rtol=1e-10)
+    np.testing.assert_allclose(a[1], b[1], rtol=1e-10)
+
+
+@pytest.mark.parametrize("b, shape", [(2, (40, 61)), (3, (31, 30)), (1, (5, 7))])
+def test_binning_is_the_block_mean(rng, b, shape):
+    from shearseg.imaging.detect import _bin
+
+    img = rng.random(shape).astype(np.float32)
+    rows, cols = shape[0] // b, shape[1] // b
+    ref = img[:rows * b, :cols * b].astype(float).reshape(rows, b, cols, b).mean(axis=(1, 3))
+    np.testing.assert_allclose(_bin(img, b, rows, cols), ref, rtol=1e-6)
+
+
+def test_binned_search_finds_the_full_resolution_beads():
+    # dense packing: the binned search only changes where the Newton refinement on the
+    # full-resolution ring starts. Run to convergence (the default), both land on the same
+    # centres for nearly every bead (a few beads squeezed by neighbours have two nearby optima).
+    exp = SyntheticExperiment(n_frames=1, dynamics="push", seed=17)
+    frame = exp[0]
+    f1 = Detector(exp.d_small_px, exp.d_large_px, exp.shape, binning=1).detect(frame)
+    f2 = Detector(exp.d_small_px, exp.d_large_px, exp.shape, binning=2).detect(frame)
+    assert len(f1) > 300 and abs(len(f1) - len(f2)) <= 3
+    d, j = cKDTree(f2[["x_px", "y_px"]].to_numpy()).query(f1[["x_px", "y_px"]].to_numpy())
+    same = d < 0.01  # px
+    assert same.mean() >= 0.95
+    np.testing.assert_array_equal(f1["size"].to_numpy()[same], f2["size"].to_numpy()[j[same]])
+
+
+def test_refinement_stops_at_convergence():
+    # stopping after a step < 0.02 px (at most 4 steps) gives the centres of many more steps
+    exp = SyntheticExperiment(n_frames=1, dynamics="push", seed=18)
+    frame = exp[0]
+    a = Detector(exp.d_small_px, exp.d_large_px, exp.shape).detect(frame)
+    b = Detector(exp.d_small_px, exp.d_large_px, exp.shape, refine_steps=12).detect(frame)
+    assert len(a) == len(b)
+    d = np.hypot(a.x_px - b.x_px, a.y_px - b.y_px)
+    assert np.quantile(d, 0.99) < 0.03 and np.median(d) < 0.005  # px
 
 
 def test_ring_kernel_is_zero_mean_unit_norm_and_signed():
@@ -164,10 +217,11 @@ def test_ring_kernel_is_zero_mean_unit_norm_and_signed():
 # --- accuracy against exact solutions ----------------------------------------------------------
 
 
-def test_sharp_discs_are_located_to_a_few_hundredths_of_a_pixel(rng):
+@pytest.mark.parametrize("binning", [1, 2])
+def test_sharp_discs_are_located_to_a_few_hundredths_of_a_pixel(rng, binning):
     xs, ys, rs, shape = isolated_grid(rng)
     img = disc_image(shape, xs, ys, rs)
-    f = Detector(D_S, D_L, shape).detect(img)
+    f = Detector(D_S, D_L, shape, binning=binning).detect(img)
     assert len(f) == len(xs)
     d, ex, ey, size = nearest_errors(f, xs, ys)
     np.testing.assert_array_equal(size, np.where(rs > 20, "L", "S"))
@@ -176,17 +230,20 @@ def test_sharp_discs_are_located_to_a_few_hundredths_of_a_pixel(rng):
 
 @pytest.mark.parametrize("angle", [0.0, 20.0, 30.0, 45.0])
 @pytest.mark.parametrize("azimuth", [0.0, 135.0])
-def test_no_lighting_bias_on_shaded_spheres(rng, angle, azimuth):
+@pytest.mark.parametrize("binning", [1, 2])
+def test_no_lighting_bias_on_shaded_spheres(rng, angle, azimuth, binning):
     xs, ys, rs, shape = isolated_grid(rng)
     img = render_frame(xs, ys, rs, shape, light_angle_deg=angle, light_azimuth_deg=azimuth,
                        noise=0.0, blur_px=0.8)
-    f = Detector(D_S, D_L, shape).detect(img)
+    f = Detector(D_S, D_L, shape, binning=binning).detect(img)
     d, ex, ey, size = nearest_errors(f, xs, ys)
     assert len(f) == len(xs)
     np.testing.assert_array_equal(size, np.where(rs > 20, "L", "S"))
     assert d.max() < 0.25  # px
     for m in (rs < 20, rs > 20):
-        assert np.hypot(ex[m].mean(), ey[m].mean()) < 0.15  # px, mean shift per size
+        # over 40 random layouts at lamp angles 20-45 degrees the largest mean shift per size
+        # is 0.18 px with either binning (docs/detection.md); the centroid's is > 1 px
+        assert np.hypot(ex[m].mean(), ey[m].mean()) < 0.2  # px, mean shift per size
     if angle >= 20:
         # the brightness centroid, by contrast, is pulled towards the lamp by pixels
         yy, xx = np.mgrid[0:shape[0], 0:shape[1]]
@@ -197,14 +254,15 @@ def test_no_lighting_bias_on_shaded_spheres(rng, angle, azimuth):
         assert np.hypot(cx - xs[k], cy - ys[k]) > 1.0
 
 
-def test_screening_touching_beads_and_large_never_small():
+@pytest.mark.parametrize("binning", [1, 2])
+def test_screening_touching_beads_and_large_never_small(binning):
     shape = (200, 400)
     # a chain of touching small beads, a large bead touching a small one, a lone large bead
     xs = np.array([40.0, 70.0, 100.0, 190.0, 235.0, 330.0])
     ys = np.array([60.0, 60.0, 60.0, 120.0, 120.0, 100.0])
     rs = np.array([15.0, 15.0, 15.0, 30.0, 15.0, 30.0])
     img = render_frame(xs, ys, rs, shape, noise=0.01, rng=1)
-    f = Detector(D_S, D_L, shape).detect(img)
+    f = Detector(D_S, D_L, shape, binning=binning).detect(img)
     assert len(f) == len(xs)  # touching beads kept, nothing counted twice
     d, _, _, size = nearest_errors(f, xs, ys)
     assert d.max() < 0.5
@@ -217,9 +275,10 @@ def test_screening_touching_beads_and_large_never_small():
     dict(seed=13, light_angle_deg=0.0, noise=0.02),
     dict(seed=14, light_azimuth_deg=45.0, light_angle_deg=20.0),
 ])
-def test_dense_synthetic_packing_meets_issue_targets(kw):
+@pytest.mark.parametrize("binning", [1, 2])
+def test_dense_synthetic_packing_meets_issue_targets(kw, binning):
     exp = SyntheticExperiment(n_frames=2, dynamics="push", **kw)  # the dense random packing
-    res = detect_frames(exp, exp.d_small_px, exp.d_large_px, progress=False)
+    res = detect_frames(exp, exp.d_small_px, exp.d_large_px, progress=False, binning=binning)
     truth = exp.truth(range(2))
     # beads cut by the left/right edge of the window (centre within d_L / 2) are not scored
     sc = evaluate_detection(res.features, truth, max_dist_px=5.0, period_px=exp.period_px,
@@ -324,6 +383,10 @@ def test_blank_nan_and_misshaped_frames_are_named(small_stack):
     (dict(d_small_px=30, d_large_px=30), "small diameter must be smaller"),
     (dict(d_small_px=30, d_large_px=500), "does not fit the frame of 200 x 400"),
     (dict(d_small_px=float("nan"), d_large_px=30), "d_small_px = nan"),
+    (dict(d_small_px=30, d_large_px=60, binning=0), "binning = 0: expected an integer >= 1"),
+    (dict(d_small_px=30, d_large_px=60, binning=1.5), "binning = 1.5: expected an integer"),
+    (dict(d_small_px=30, d_large_px=60, binning=10), "would be 3 px across on the search"),
+    (dict(d_small_px=30, d_large_px=60, refine_steps=0), "refine_steps = 0: expected"),
 ])
 def test_bad_parameters_are_named(kw, message):
     with pytest.raises(InputError, match=message):

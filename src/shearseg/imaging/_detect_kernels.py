@@ -22,6 +22,7 @@ __all__ = [
     "refine_ring_ref",
     "refine_table_numba",
     "ring_weight_table",
+    "compact_weight_table",
     "snap_to_grid",
 ]
 
@@ -158,7 +159,9 @@ def greedy_nms_ref(
 # --- normalised cross-correlation at candidate positions ---------------------------------------
 
 
-@numba.njit(cache=True, nogil=True)
+# fastmath "reassoc" only (sums may be reordered, so the tap loops vectorise; no NaN/inf
+# assumptions: values are finite grey levels); results agree with the references to ~1e-13
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def patch_ncc_numba(
     img: NDArray[np.float32],
     rows: NDArray[np.int64],
@@ -514,27 +517,70 @@ def ring_weight_table(
     return offy, offx, W
 
 
-@numba.njit(cache=True, nogil=True)
+#: ``(dy, dx, flat, w, n, wsum, reach)``: see :func:`compact_weight_table`.
+WeightTable = tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
+                    NDArray[np.int64], NDArray[np.float64], int]
+
+
+def compact_weight_table(
+    offy: NDArray[np.int64], offx: NDArray[np.int64], W: NDArray[np.float64], width: int
+) -> WeightTable:
+    """The table of :func:`ring_weight_table` for :func:`refine_table_numba`, frames ``width`` px
+    wide.
+
+    Per grid shift ``(iy, ix)``, only the band pixels (mask 1, about 2/3 of the offsets): their
+    offsets ``dy[iy, ix, t]``, ``dx[...]`` and flat offsets ``dy * width + dx``, their weights
+    ``w[iy, ix, k, t]`` (``k``: gy, gx, hyy, hxx, hxy), their number ``n[iy, ix]`` and the sums of
+    their weights ``wsum[iy, ix, k]`` (the band mean term of a bead inside the frame), and the
+    reach ``max |dy|, |dx|``. Returns ``(dy, dx, flat, w, n, wsum, reach)``; entries past ``n``
+    are zero.
+    """
+    ng = W.shape[0]
+    mask = W[:, :, 0] != 0.0
+    m = int(mask.sum(axis=-1).max())
+    tdy = np.zeros((ng, ng, m), np.int64)
+    tdx = np.zeros((ng, ng, m), np.int64)
+    tw = np.zeros((ng, ng, 5, m))
+    tn = np.zeros((ng, ng), np.int64)
+    for a in range(ng):
+        for b in range(ng):
+            sel = np.flatnonzero(mask[a, b])
+            tn[a, b] = sel.size
+            tdy[a, b, :sel.size] = offy[sel]
+            tdx[a, b, :sel.size] = offx[sel]
+            tw[a, b, :, :sel.size] = W[a, b, 1:6][:, sel]
+    reach = int(max(np.abs(offy).max(), np.abs(offx).max()))
+    return tdy, tdx, tdy * width + tdx, tw, tn, tw.sum(axis=-1), reach
+
+
+# fastmath "reassoc" (see patch_ncc_numba): the sums over taps vectorise
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def refine_table_numba(
     img: NDArray[np.float32],
     cy: NDArray[np.float64],
     cx: NDArray[np.float64],
-    offy: NDArray[np.int64],
-    offx: NDArray[np.int64],
-    W: NDArray[np.float64],
+    tdy: NDArray[np.int64],
+    tdx: NDArray[np.int64],
+    tflat: NDArray[np.int64],
+    tw: NDArray[np.float64],
+    tn: NDArray[np.int64],
+    wsum: NDArray[np.float64],
+    reach: int,
     grid_step: float,
     max_step: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """One Newton step of :func:`refine_ring_numba` from the nearest tabulated shift.
 
     Equal to ``refine_ring_numba(img, ys, xs, r, sigma, 1, max_step)`` started at the snapped
-    positions ``ys, xs`` (see :func:`snap_to_grid`).
+    positions ``ys, xs`` (see :func:`snap_to_grid`). The table is that of
+    :func:`compact_weight_table` for the width of ``img``.
     """
     h, w = img.shape
     n = cy.shape[0]
-    ng = W.shape[0]
+    ng = tw.shape[0]
     oy = cy.copy()
     ox = cx.copy()
+    flat = img.ravel()
     for k in range(n):
         y0 = int(np.floor(cy[k] + 0.5))
         x0 = int(np.floor(cx[k] + 0.5))
@@ -542,31 +588,51 @@ def refine_table_numba(
         b = min(max(int(np.floor((cx[k] - x0 + 0.5) / grid_step + 0.5)), 0), ng - 1)
         ys = y0 - 0.5 + grid_step * a
         xs = x0 - 0.5 + grid_step * b
-        c = 0.0
+        m = tn[a, b]
+        W1 = tw[a, b, 0]
+        W2 = tw[a, b, 1]
+        W3 = tw[a, b, 2]
+        W4 = tw[a, b, 3]
+        W5 = tw[a, b, 4]
         si = 0.0
         s1 = s2 = s3 = s4 = s5 = 0.0
-        w1s = w2s = w3s = w4s = w5s = 0.0
-        for t in range(offy.shape[0]):
-            m = W[a, b, 0, t]
-            if m == 0.0:
-                continue
-            i = y0 + offy[t]
-            j = x0 + offx[t]
-            if i < 0 or i >= h or j < 0 or j >= w:
-                continue
-            v = float(img[i, j])
-            c += 1.0
-            si += v
-            s1 += v * W[a, b, 1, t]
-            s2 += v * W[a, b, 2, t]
-            s3 += v * W[a, b, 3, t]
-            s4 += v * W[a, b, 4, t]
-            s5 += v * W[a, b, 5, t]
-            w1s += W[a, b, 1, t]
-            w2s += W[a, b, 2, t]
-            w3s += W[a, b, 3, t]
-            w4s += W[a, b, 4, t]
-            w5s += W[a, b, 5, t]
+        if y0 - reach >= 0 and y0 + reach < h and x0 - reach >= 0 and x0 + reach < w:
+            # inside the frame (nearly every bead): flat offsets, the weight sums tabulated
+            base = y0 * w + x0
+            offs = tflat[a, b]
+            for t in range(m):
+                v = np.float64(flat[base + offs[t]])
+                si += v
+                s1 += v * W1[t]
+                s2 += v * W2[t]
+                s3 += v * W3[t]
+                s4 += v * W4[t]
+                s5 += v * W5[t]
+            c = float(m)
+            w1s, w2s, w3s, w4s, w5s = (wsum[a, b, 0], wsum[a, b, 1], wsum[a, b, 2],
+                                       wsum[a, b, 3], wsum[a, b, 4])
+        else:
+            # cut by the frame edge: the visible band pixels only
+            c = 0.0
+            w1s = w2s = w3s = w4s = w5s = 0.0
+            for t in range(m):
+                i = y0 + tdy[a, b, t]
+                j = x0 + tdx[a, b, t]
+                if i < 0 or i >= h or j < 0 or j >= w:
+                    continue
+                v = np.float64(img[i, j])
+                c += 1.0
+                si += v
+                s1 += v * W1[t]
+                s2 += v * W2[t]
+                s3 += v * W3[t]
+                s4 += v * W4[t]
+                s5 += v * W5[t]
+                w1s += W1[t]
+                w2s += W2[t]
+                w3s += W3[t]
+                w4s += W4[t]
+                w5s += W5[t]
         if c == 0.0:
             continue
         mean = si / c

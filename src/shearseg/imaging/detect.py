@@ -16,18 +16,23 @@ double-detections". This module does exactly that, in pixels:
    the face, the off-centre specular highlight and the shading of a sphere do not pull the peak
    (a ring centred on the true rim is a maximum for any distribution of rim contrast). Outside
    the frame the image is padded with its dark gap level, so beads touching an edge keep a rim.
+   By default (``binning=2`` for beads of 16 px and more) this search runs on the frame averaged
+   over 2 x 2 px blocks, with kernels for ``d / 2``: four times fewer pixels to transform and
+   scan. Everything after the search uses the full-resolution frame.
 2. **Peaks.** Local maxima of each response above ``min_contrast`` (in units of the response to
-   an ideal unit-contrast bead); greedy non-maximum suppression at ``nms_factor * d`` per size,
-   so touching beads (centres ``d`` apart) are both kept and one bead never yields two peaks.
+   an ideal unit-contrast bead), at the nearest frame pixel; greedy non-maximum suppression at
+   ``nms_factor * d`` per size, so touching beads (centres ``d`` apart) are both kept and one
+   bead never yields two peaks.
 3. **Screening.** Each candidate is scored by the normalised matched-filter peak: the geometric
    mean of the Pearson correlations (each in [-1, 1], negative ones counted as 0) of the image
    patch with the ring kernel and with a face-versus-surround template. Candidates below
    ``min_score`` are dropped. Large beads are accepted first; a small candidate whose centre lies
    inside an accepted large bead (a highlight or a part of its face) is rejected.
 4. **Sub-pixel centre.** A three-point Gaussian (log-parabola) fit to the response along x and
-   y around the integer peak, then a Newton step on the continuous ring kernel
-   (``_detect_kernels``: exact gradient and Hessian, tabulated on a 0.1 px grid of sub-pixel
-   shifts). Like the response, this looks at the rim only, so it carries no lighting bias.
+   y around the peak, then Newton steps on the continuous ring kernel in the full-resolution
+   frame until a step is shorter than 0.02 px (``_detect_kernels``: exact gradient and Hessian,
+   tabulated on a 0.1 px grid of sub-pixel shifts). Like the response, this looks at the rim
+   only, so it carries no lighting bias.
 
 Pixel convention (scikit-image/trackpy): the centre of the top-left pixel is ``(0, 0)``; ``x_px``
 grows to the right along columns, ``y_px`` downwards along rows. Input units are pixels and
@@ -36,6 +41,7 @@ frames.
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import math
@@ -54,16 +60,19 @@ from numpy.typing import ArrayLike, NDArray
 from .._io import atomic_path
 from ..errors import InputError, check_positive
 from ._detect_kernels import (
+    WeightTable,
+    compact_weight_table,
     greedy_nms_numba,
     local_maxima_numba,
     patch_ncc_numba,
-    refine_ring_numba,
     refine_table_numba,
     ring_weight_table,
 )
 
 #: Sub-pixel grid (px) of the tabulated Newton step (see ``_detect_kernels.ring_weight_table``).
 _GRID_STEP = 0.1
+#: The Newton refinement of a centre stops after a step shorter than this, px.
+_REFINE_TOL_PX = 0.02
 
 __all__ = [
     "FEATURE_COLUMNS",
@@ -159,17 +168,15 @@ def _disc_template(d_px: float, sigma_px: float) -> NDArray[np.float64]:
 class _SizeFilter:
     label: str
     d_px: float
-    spectrum: NDArray[np.complex64]
-    ideal: float  # response of the kernel to an ideal unit-contrast bead
+    spectrum: NDArray[np.float32]  # of the search kernel, on the search grid's FFT shape
+    ideal: float  # response of the search kernel to an ideal unit-contrast bead
     dy: NDArray[np.int64]
     dx: NDArray[np.int64]
     kval: NDArray[np.float64]
     disc_dy: NDArray[np.int64]
     disc_dx: NDArray[np.int64]
     disc_val: NDArray[np.float64]
-    t_dy: NDArray[np.int64]
-    t_dx: NDArray[np.int64]
-    table: NDArray[np.float64]
+    table: WeightTable  # the Newton step's weights
 
 
 class Detector:
@@ -198,10 +205,21 @@ class Detector:
         A small candidate whose centre is closer than ``inside_factor * d_large_px / 2`` to an
         accepted large bead is rejected.
     refine : {"ring", "peak"}
-        Sub-pixel refinement: the Newton step on the ring (default) or only the three-point fit
-        of the response (faster, about 0.05 px worse).
+        Sub-pixel refinement: Newton steps on the ring (default) or only the three-point fit
+        of the response (faster; about 0.05 px worse at ``binning=1``, and ``binning`` times
+        coarser otherwise).
     refine_steps : int
-        Newton steps (the first from the table, the others computed exactly).
+        Most Newton steps on the full-resolution frame, each from the weights tabulated at the
+        nearest 0.1 px shift; a centre stops after a step shorter than 0.02 px (most take two
+        or three steps; default at most 4).
+    binning : int, optional
+        The matched filter and the search for candidates run on the frame averaged over blocks
+        of ``binning x binning`` px (the *search grid*), with kernels for ``d / binning``:
+        ``binning**2`` times fewer pixels to transform and scan. Candidates are then screened,
+        scored and refined on the full-resolution frame, so the centres are as accurate
+        (docs/detection.md compares both). Default 2 when the small beads are at least 16 px
+        across, else 1 (full resolution); the small beads must be at least 4 px across on the
+        search grid.
 
     Examples
     --------
@@ -230,7 +248,8 @@ class Detector:
         nms_factor: float = 0.6,
         inside_factor: float = 1.0,
         refine: Literal["ring", "peak"] = "ring",
-        refine_steps: int = 1,
+        refine_steps: int = 4,
+        binning: int | None = None,
     ) -> None:
         d_s = check_positive("d_small_px", d_small_px)
         d_l = check_positive("d_large_px", d_large_px)
@@ -265,6 +284,22 @@ class Detector:
         if refine not in ("ring", "peak"):
             raise InputError(f"refine = {refine!r}: expected 'ring' or 'peak'")
         self.refine = refine
+        if binning is None:
+            binning = 2 if d_s >= 16 else 1
+        if isinstance(binning, bool) or not isinstance(binning, int | np.integer) \
+                or binning < 1:
+            raise InputError(f"binning = {binning!r}: expected an integer >= 1")
+        if d_s / binning < 4:
+            raise InputError(
+                f"binning = {binning}: the small beads ({d_s:g} px) would be "
+                f"{d_s / binning:g} px across on the search grid; at least 4 px are needed"
+            )
+        if rows < binning or cols < binning:
+            raise InputError(f"binning = {binning}: larger than the frame {rows} x {cols} px")
+        self.binning = int(binning)
+        if isinstance(refine_steps, bool) or not isinstance(refine_steps, int | np.integer) \
+                or refine_steps < 1:
+            raise InputError(f"refine_steps = {refine_steps!r}: expected an integer >= 1")
         self.refine_steps = int(refine_steps)
         self._build()
 
@@ -279,36 +314,46 @@ class Detector:
     @staticmethod
     def _params() -> tuple[str, ...]:
         return ("d_small_px", "d_large_px", "shape", "sigma_px", "min_score", "min_contrast",
-                "nms_factor", "inside_factor", "refine", "refine_steps")
+                "nms_factor", "inside_factor", "refine", "refine_steps", "binning")
 
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={getattr(self, k)!r}" for k in self._params())
         return f"Detector({args})"
 
     def _build(self) -> None:
-        rows, cols = self.shape
+        b = self.binning
         # width of the continuous ring used for refinement: the kernel's band, pixel-averaged
         self._sigma_k = math.sqrt(self.sigma_px**2 + 1.0 / 12.0)
-        kernels = {"S": ring_kernel(self.d_small_px, self.sigma_px),
-                   "L": ring_kernel(self.d_large_px, self.sigma_px)}
+        diam = {"S": self.d_small_px, "L": self.d_large_px}
+        kernels = {s: ring_kernel(d, self.sigma_px) for s, d in diam.items()}
+        search = kernels if b == 1 else {s: ring_kernel(d / b, self.sigma_px)
+                                         for s, d in diam.items()}
+        # the search grid: whole blocks of b x b px (a last partial row/column of blocks is left
+        # out of the search, not of the scoring and refinement)
+        rows, cols = self.shape[0] // b, self.shape[1] // b
+        self.search_shape = (rows, cols)
         # circular correlation: a margin of one kernel radius (shared by both sides) suffices
-        self._pad = max(k.shape[0] // 2 for k in kernels.values()) + 1
+        self._pad = max(k.shape[0] // 2 for k in search.values()) + 1
         P = sfft.next_fast_len(rows + self._pad, real=True)
         Q = sfft.next_fast_len(cols + self._pad, real=True)
         self._fft_shape = (P, Q)
         self._filters: dict[str, _SizeFilter] = {}
         for label, k in kernels.items():
-            h = k.shape[0] // 2
+            d_px = diam[label]
+            ks = search[label]
+            h = ks.shape[0] // 2
             big = np.zeros((P, Q))
-            big[:2 * h + 1, :2 * h + 1] = k
+            big[:2 * h + 1, :2 * h + 1] = ks
             big = np.roll(big, (-h, -h), axis=(0, 1))  # kernel centre at index (0, 0)
-            # correlation = convolution with the flipped kernel = the kernel (it is symmetric)
-            d_px = self.d_small_px if label == "S" else self.d_large_px
-            ideal = float((k * _disc(d_px, h)).sum())
+            # correlation = convolution with the flipped kernel = the kernel (it is symmetric,
+            # so its spectrum is real)
+            ideal = float((ks * _disc(d_px / b, h)).sum())
             # responses come out in units of the ideal bead's response
-            spec = (sfft.rfft2(big, workers=1) / ideal).astype(np.complex64)
+            spec = (sfft.rfft2(big, workers=1).real / ideal).astype(np.float32)
+            h = k.shape[0] // 2
             nz = np.nonzero(k)
-            t_dy, t_dx, table = ring_weight_table(0.5 * d_px, self._sigma_k, _GRID_STEP)
+            table = compact_weight_table(
+                *ring_weight_table(0.5 * d_px, self._sigma_k, _GRID_STEP), self.shape[1])
             disc = _disc_template(d_px, self.sigma_px)
             dz = np.nonzero(disc)
             hd = disc.shape[0] // 2
@@ -318,7 +363,7 @@ class Detector:
                 kval=k[nz].astype(np.float64),
                 disc_dy=(dz[0] - hd).astype(np.int64), disc_dx=(dz[1] - hd).astype(np.int64),
                 disc_val=disc[dz].astype(np.float64),
-                t_dy=t_dy, t_dx=t_dx, table=table,
+                table=table,
             )
 
     # -- public ---------------------------------------------------------------------------------
@@ -329,8 +374,10 @@ class Detector:
         Returns
         -------
         dict
-            ``{"S": R_S, "L": R_L}``, arrays of the frame shape; 1.0 is the response at the
-            centre of an ideal bead of unit contrast (a sharp disc of value 1 on 0).
+            ``{"S": R_S, "L": R_L}``, arrays of the search grid's shape (``search_shape``: the
+            frame shape divided by ``binning``); 1.0 is the response at the centre of an ideal
+            bead of unit contrast (a sharp disc of value 1 on 0). Pixel ``(i, j)`` of the grid
+            is centred on the frame's ``(b i + (b - 1) / 2, b j + (b - 1) / 2)``, ``b = binning``.
         """
         img = self._check_frame(frame, None)
         return self._responses(img)
@@ -402,9 +449,13 @@ class Detector:
         return img
 
     def _responses(self, img: NDArray[np.float32]) -> dict[str, NDArray[np.float32]]:
-        rows, cols = self.shape
+        b = self.binning
+        rows, cols = self.search_shape
+        if b > 1:
+            img = _bin(img, b, rows, cols)
         # outside the frame: the dark gap level, so beads touching the frame edge keep a rim
-        sub = img[::4, ::4].ravel()
+        step = max(4 // b, 1)
+        sub = img[::step, ::step].ravel()
         fill = np.float32(np.partition(sub, sub.size // 20)[sub.size // 20])
         # the kernels have zero sum, so subtracting ``fill`` changes no response and makes the
         # margin zero: the 2-D transforms skip its rows (the margin after the frame wraps
@@ -429,6 +480,16 @@ class Detector:
         empty = np.empty(0)
         if iy.size == 0:
             return empty, empty, empty
+        b = self.binning
+        seed: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        if b > 1:
+            # the peak on the search grid, in frame pixels; scored at the nearest frame pixel
+            sy, sx = _refine(resp, iy, ix)
+            sy = b * sy + 0.5 * (b - 1)
+            sx = b * sx + 0.5 * (b - 1)
+            iy = np.clip(np.floor(sy + 0.5), 0, self.shape[0] - 1).astype(np.int64)
+            ix = np.clip(np.floor(sx + 0.5), 0, self.shape[1] - 1).astype(np.int64)
+            seed = (sy, sx)
         if large is not None and large[0].size:
             # screening: reject small candidates whose centre lies inside an accepted large bead
             lim = (self.inside_factor * 0.5 * self.d_large_px) ** 2
@@ -439,18 +500,25 @@ class Detector:
                       + (iy[j:j + 4096, None] - ly[None, :]) ** 2)
                 keep[j:j + 4096] = d2.min(axis=1) >= lim
             iy, ix = iy[keep], ix[keep]
+            if seed is not None:
+                seed = (seed[0][keep], seed[1][keep])
         score = self._score(img, iy, ix, f, self.min_score)
         ok = score >= self.min_score
-        iy, ix, score = iy[ok], ix[ok], score[ok]
-        keep = greedy_nms_numba(iy.astype(float), ix.astype(float), score,
-                                self.nms_factor * f.d_px)
+        keep = np.flatnonzero(ok)
+        keep = keep[greedy_nms_numba(iy[keep].astype(float), ix[keep].astype(float),
+                                     score[keep], self.nms_factor * f.d_px)]
         iy, ix, score = iy[keep], ix[keep], score[keep]
-        y, x = _refine(resp, iy, ix)
+        y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
         if self.refine == "ring" and y.size:
-            y1, x1 = refine_table_numba(img, y, x, f.t_dy, f.t_dx, f.table, _GRID_STEP, 0.5)
-            if self.refine_steps > 1:
-                y1, x1 = refine_ring_numba(img, y1, x1, 0.5 * f.d_px, self._sigma_k,
-                                           self.refine_steps - 1, 0.5)
+            y1, x1 = y.copy(), x.copy()
+            todo = np.arange(y.size)
+            for _ in range(self.refine_steps):  # until converged: most beads take 2-3 steps
+                ny, nx = refine_table_numba(img, y1[todo], x1[todo], *f.table, _GRID_STEP, 0.5)
+                step = np.hypot(ny - y1[todo], nx - x1[todo])
+                y1[todo], x1[todo] = ny, nx
+                todo = todo[step > _REFINE_TOL_PX]
+                if not todo.size:
+                    break
             moved = np.hypot(y1 - y, x1 - x) <= 1.5  # a wild step keeps the peak estimate
             y = np.where(moved, y1, y)
             x = np.where(moved, x1, x)
@@ -473,6 +541,19 @@ class Detector:
         face[todo] = patch_ncc_numba(img, iy[todo], ix[todo], f.disc_dy, f.disc_dx,
                                      f.disc_val)
         return np.sqrt(ring * np.clip(face, 0.0, None))
+
+
+def _bin(img: NDArray[np.float32], b: int, rows: int, cols: int) -> NDArray[np.float32]:
+    """Mean over blocks of ``b x b`` px of the first ``rows * b`` rows and ``cols * b`` columns.
+
+    A sum of ``b**2`` strided views: several times faster than ``reshape(...).mean(axis)``.
+    """
+    acc = np.zeros((rows, cols), np.float32)
+    for i in range(b):
+        for j in range(b):
+            acc += img[i:rows * b:b, j:cols * b:b]
+    acc *= np.float32(1.0 / (b * b))
+    return acc
 
 
 def _refine(
@@ -689,7 +770,11 @@ def _prepare(
     positions = parse_frames(frames, n)
     if shape is None:
         shape = np.asarray(source[positions[0]]).shape
-    det = Detector(d_small_px, d_large_px, shape, **detector_kw)
+    try:
+        det = _detector(d_small_px, d_large_px, tuple(shape),
+                        tuple(sorted(detector_kw.items())))
+    except TypeError:  # an unhashable setting: built without the cache (or the error again)
+        det = Detector(d_small_px, d_large_px, shape, **detector_kw)
     attrs = {
         "frame_shape": [int(shape[0]), int(shape[1])],
         "fps": getattr(source, "fps", None),
@@ -701,6 +786,15 @@ def _prepare(
                      for k, v in det.__getstate__().items()},
     }
     return det, positions, attrs
+
+
+@functools.lru_cache(maxsize=8)
+def _detector(d_small_px: float, d_large_px: float, shape: Any,
+              kw: tuple[tuple[str, Any], ...]) -> Detector:
+    """One :class:`Detector` per setting and process: a chunked run calls :func:`detect_frames`
+    once per chunk, and building the kernel spectra and tables (~50 ms) each time would cost
+    as much as detecting a few frames. A detector is not modified once built."""
+    return Detector(d_small_px, d_large_px, shape, **dict(kw))
 
 
 def detect_frames(
