@@ -1,36 +1,44 @@
-"""Throughput and scaling of the chunked pipeline (``shearseg.pipeline.analyze``).
+"""Throughput and scaling of the chunked pipeline, projected honestly to 10^6 frames.
 
 Writes a synthetic movie of 1280 x 400 px frames (the paper's window at 10 px/mm, 3 and 6 mm
-beads, i.e. 30 and 60 px) as a folder of 8-bit PNG files, the form a lab's movie takes on disk,
-and the same frames (same uint8 values) as one uncompressed multi-page TIFF (what high-speed
-cameras record: raw frames, no decoding), then
+beads, i.e. 30 and 60 px, the dense ``"push"`` packing, ~350 beads a frame) as one uncompressed
+multi-page 8-bit TIFF (what high-speed cameras record: raw frames, no decoding; rendered by two
+processes), optionally also as a folder of PNG files (``--sources png,tiff``), then
 
-1. runs detect + track through ``shearseg.pipeline.analyze`` on each source
+1. runs the whole of ``shearseg.pipeline.analyze`` -- detect, link, stitch, assemble and the
+   velocity profile -- as a real run does: chunks of 500 frames (``analyze``'s default), the
+   linker of ``--linker`` (default ``fast``, the default of ``shearseg analyze``), the profile on
+   the bounded-memory path it takes for 10^6 frames (``profile_max_rows`` scaled with the
+   movie, so the tracks are subsampled at the same ratio), on a Dask LocalCluster of 1 and of 2
+   worker processes (one thread each) reached through ``scheduler=ADDRESS``. Each run goes into a
+   fresh output folder. Every configuration runs the first ``--frames / 2`` and all ``--frames``
+   frames of the movie, ``--repeat`` times each, after one cold run. The cost *per frame* is
+   the marginal one, (T(n) - T(n/2)) / (n/2) from the medians, so nothing that is paid once per
+   run (connecting, the shear-predictor sample, the profile fit, the assembly's set-up) is
+   spread over the frames of a short movie; those fixed costs are reported on their own:
+   starting the cluster, the extra time of the first (cold) run, and the per-run intercept
+   T(n/2) - n/2 x per-frame. The projected time for 10^6 frames is
+   fixed + 10^6 x per-frame, for 2 workers on this machine.
+2. times the stages on one core in-process (read by offset and page by page, detect, link with
+   ``trackpy`` and ``fast``; CPU ms per frame, medians), and the pipeline machinery alone
+   (trivial detector and linker).
 
-   - in-process (``workers=1``, no cluster),
-   - on a Dask LocalCluster of 1 and of 2 worker processes (one thread each), reached through
-     ``scheduler=ADDRESS`` exactly as an existing cluster would be,
-
-   each ``--repeat`` times into a fresh output folder, with the linker of ``--linker`` (default
-   ``fast``), and prints medians of frames/s per stage and end to end, the scaling ratio
-   (2 workers / 1 worker), peak resident memory per worker process and the projected time for
-   10^6 frames on this machine, and
-2. times the stages on one core in-process (read, detect, link with ``trackpy`` and with the
-   ``fast`` linker, CPU ms per frame, medians).
-
-Timings are medians of repeated runs in one process; the machine may be shared (the load
-average is printed before and after) -- read ratios, not absolute numbers, when it is busy.
+Timings are medians of repeated runs; the machine may be shared (the load average and a probe of
+the parallelism it gives are printed before, between and after) -- read ratios, not absolute
+numbers, when it is busy.
 
 Usage::
 
-    python benchmarks/bench_scale.py                 # 240 frames, chunks of 60, 3 repeats
-    python benchmarks/bench_scale.py --frames 480 --repeat 5
-    python benchmarks/bench_scale.py --linker trackpy --sources png
+    python benchmarks/bench_scale.py                   # 2000 frames, chunks of 500, 3 repeats
+    python benchmarks/bench_scale.py --frames 4000 --repeat 5
+    python benchmarks/bench_scale.py --sources png,tiff --linker trackpy
+    python benchmarks/bench_scale.py --keep /tmp/bench   # keep (and reuse) the movie
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import os
 import platform
 import shutil
@@ -39,13 +47,29 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
+
+#: Frames of the run the projection is for.
+N_PROJECT = 10**6
+#: Tracks rows above which ``analyze`` takes the bounded-memory profile, per 10^6 frames.
+PROFILE_ROWS_PER_FRAME = 20.0  # PROFILE_MAX_ROWS (2 x 10^7) / 10^6 frames
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _machine() -> str:
     load = os.getloadavg()
-    cpu = platform.processor() or platform.machine()
-    return (f"{platform.node()}: {os.cpu_count()} CPUs, {cpu}"
-            f", Python {platform.python_version()}, load average {load[0]:.2f} {load[1]:.2f} "
+    return (f"{platform.node()}: {os.cpu_count()} CPUs, {_cpu_model()}, Python "
+            f"{platform.python_version()}, load average {load[0]:.2f} {load[1]:.2f} "
             f"{load[2]:.2f}")
 
 
@@ -74,69 +98,210 @@ def machine_scaling(n: int = 4_000_000) -> float:
     return 2 * one / two
 
 
-def make_movie(folder: Path, n_frames: int, seed: int, dynamics: str = "push") -> Path:
-    """A synthetic movie of ``n_frames`` 1280 x 400 px frames as PNG files in ``folder``
-    (``dynamics="push"``: the dense random packing, about 350 beads a frame)."""
-    from shearseg.imaging.io import write_frames
+# --------------------------------------------------------------------------------------------
+# the movie
+# --------------------------------------------------------------------------------------------
+
+
+def _experiment(n_frames: int, seed: int, dynamics: str) -> Any:
     from shearseg.imaging.synth import SyntheticExperiment
 
-    exp = SyntheticExperiment(n_frames=n_frames, shape=(400, 1280), px_per_mm=10.0, fps=450.0,
-                              d_small_mm=3.0, d_large_mm=6.0, seed=seed, dynamics=dynamics)
-    write_frames(exp, folder, progress=False)
+    return SyntheticExperiment(n_frames=n_frames, shape=(400, 1280), px_per_mm=10.0, fps=450.0,
+                               d_small_mm=3.0, d_large_mm=6.0, seed=seed, dynamics=dynamics)
+
+
+def _render_range(args: tuple[str, int, int, int, int, str]) -> None:
+    """Render frames ``a .. b - 1`` into the TIFF created by :func:`make_tiff` (8-bit, rounded
+    as ``write_frames`` rounds)."""
+    import numpy as np
+    import tifffile
+
+    path, n_frames, a, b, seed, dynamics = args
+    exp = _experiment(n_frames, seed, dynamics)
+    mm = tifffile.memmap(path, mode="r+")
+    for k in range(a, b):
+        mm[k] = np.rint(exp.read_frame(k) * 255.0).astype(np.uint8)
+    mm.flush()
+    del mm
+
+
+def make_tiff(path: Path, n_frames: int, seed: int, dynamics: str = "push",
+              processes: int = 2) -> Path:
+    """A synthetic movie of ``n_frames`` 1280 x 400 px frames as one uncompressed 8-bit TIFF.
+
+    One page per frame, the pixel data in one block (tifffile "shaped"), rendered by
+    ``processes`` processes (frames are independent: the noise of frame ``k`` is seeded by
+    ``k`` and the packing is simulated from the start in each process). Written to a temporary
+    name and renamed.
+    """
+    import multiprocessing as mp
+
+    import numpy as np
+    import tifffile
+
+    from shearseg._io import atomic_path
+
+    with atomic_path(path) as tmp:
+        mm = tifffile.memmap(tmp, shape=(n_frames, 400, 1280), dtype=np.uint8,
+                             photometric="minisblack")
+        del mm
+        edges = np.linspace(0, n_frames, processes + 1).astype(int)
+        jobs = [(str(tmp), n_frames, int(a), int(b), seed, dynamics)
+                for a, b in zip(edges[:-1], edges[1:], strict=True) if b > a]
+        with mp.get_context("spawn").Pool(len(jobs)) as pool:
+            pool.map(_render_range, jobs)
+    return path
+
+
+def make_png_folder(tiff: Path, folder: Path) -> Path:
+    """The frames of ``tiff`` (same uint8 values) as 8-bit PNG files in ``folder``."""
+    import imageio.v3 as iio
+    import tifffile
+
+    from shearseg._io import atomic_path
+
+    folder.mkdir(parents=True, exist_ok=True)
+    with tifffile.TiffFile(tiff) as tif:
+        for k, page in enumerate(tif.pages):
+            path = folder / f"frame_{k:06d}.png"
+            with atomic_path(path) as tmp:
+                iio.imwrite(tmp, page.asarray(), extension=".png")
     return folder
 
 
-def make_tiff(folder: Path, path: Path) -> Path:
-    """The PNG frames of ``folder`` (same uint8 values) as one uncompressed multi-page TIFF."""
-    import numpy as np
+def movie_is_there(tiff: Path, n_frames: int) -> bool:
+    if not tiff.is_file():
+        return False
     import tifffile
-    from PIL import Image
 
-    files = sorted(folder.glob("*.png"))
-    with tifffile.TiffWriter(path) as tw:
-        for f in files:
-            with Image.open(f) as im:
-                tw.write(np.asarray(im), contiguous=True, photometric="minisblack")
-    return path
+    with tifffile.TiffFile(tiff) as tif:
+        return len(tif.pages) == n_frames
+
+
+# --------------------------------------------------------------------------------------------
+# pipeline runs
+# --------------------------------------------------------------------------------------------
+
+
+def run_once(source: Any, out: Path, *, scheduler: str, chunk_frames: int,
+             linker: str) -> dict[str, float]:
+    """One ``analyze`` run into a fresh ``out``: wall times of the whole call and its stages."""
+    from shearseg.pipeline import analyze
+
+    if out.exists():
+        shutil.rmtree(out)
+    n = len(source)
+    t0 = time.perf_counter()
+    res = analyze(source, out, d_small_px=30.0, d_large_px=60.0, fps=450.0, px_per_mm=10.0,
+                  chunk_frames=chunk_frames, workers=2, scheduler=scheduler, progress=False,
+                  link_kwargs={"linker": linker}, on_fit_error="report",
+                  profile_max_rows=max(1000, int(PROFILE_ROWS_PER_FRAME * n)))
+    wall = time.perf_counter() - t0
+    mem = [*res.detect.peak_rss_mb.values(), *res.link.peak_rss_mb.values()]
+    return {"wall_s": wall, "detect_s": res.detect.elapsed_s, "link_s": res.link.elapsed_s,
+            "rest_s": wall - res.detect.elapsed_s - res.link.elapsed_s,
+            "peak_mb": max(mem), "features_per_frame": res.n_features / n, "frames": n}
+
+
+KEYS = ("wall_s", "detect_s", "link_s", "rest_s")
+
+
+def measure_config(source: Any, base: Path, workers: int, *, chunk_frames: int, linker: str,
+                   repeat: int, label: str) -> dict[str, Any]:
+    """Runs of the first half and of all of ``source`` on a fresh ``local_cluster(workers)``.
+
+    Returns the cluster start-up time, the cold first run, the medians per length and the
+    marginal cost per frame of each part (s/frame of the movie, all workers together).
+    """
+    from distributed import Client
+
+    from shearseg.pipeline import local_cluster
+
+    n2 = len(source)
+    n1 = n2 // 2
+    halves = {n1: source[:n1], n2: source}
+    t0 = time.perf_counter()
+    cluster = local_cluster(workers)
+    client = Client(cluster)
+    client.run(lambda: None)  # every worker process is up and answering
+    start_s = time.perf_counter() - t0
+    runs: dict[int, list[dict[str, float]]] = {n1: [], n2: []}
+    try:
+        kw = dict(scheduler=cluster.scheduler_address, chunk_frames=chunk_frames, linker=linker)
+        cold = run_once(halves[n1], base / "out", **kw)  # imports, numba, first allocations
+        print(f"  {label}: cluster start {start_s:.1f} s, cold run of {n1} frames "
+              f"{cold['wall_s']:.1f} s", flush=True)
+        for i in range(repeat):
+            for n in (n1, n2):
+                r = run_once(halves[n], base / "out", **kw)
+                runs[n].append(r)
+                print(f"  {label}, run {i + 1}, {n} frames: {r['wall_s']:.1f} s (detect "
+                      f"{r['detect_s']:.1f}, link {r['link_s']:.1f}, rest {r['rest_s']:.1f}), "
+                      f"{n / r['wall_s']:.1f} f/s, peak {r['peak_mb']:.0f} MiB, load "
+                      f"{os.getloadavg()[0]:.1f}", flush=True)
+    finally:
+        client.close()
+        cluster.close()
+    med = {n: {k: statistics.median(r[k] for r in runs[n]) for k in KEYS} for n in runs}
+    per_frame = {k: (med[n2][k] - med[n1][k]) / (n2 - n1) for k in KEYS}
+    return {"workers": workers, "start_s": start_s, "cold_extra_s": cold["wall_s"]
+            - med[n1]["wall_s"], "intercept_s": med[n1]["wall_s"] - n1 * per_frame["wall_s"],
+            "per_frame": per_frame, "med": med, "n1": n1, "n2": n2,
+            "peak_mb": max(r["peak_mb"] for rs in runs.values() for r in rs),
+            "features_per_frame": runs[n2][0]["features_per_frame"]}
+
+
+def fixed_s(res: dict[str, Any]) -> float:
+    """What a run pays once: starting the cluster, the cold start, the per-run intercept."""
+    return float(res["start_s"] + max(res["cold_extra_s"], 0.0) + res["intercept_s"])
+
+
+# --------------------------------------------------------------------------------------------
+# one core, in-process
+# --------------------------------------------------------------------------------------------
 
 
 def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
     """CPU ms per frame of each stage on one core, in-process (medians over frames; linking:
-    the whole movie, the shear predictor estimated beforehand, velocities included)."""
-    import numpy as np
+    the whole ``n`` frames, the shear predictor estimated beforehand, velocities included).
+
+    Each frame is read, detected and dropped, as in the pipeline (holding every frame would
+    add the page faults of fresh memory to the reading time).
+    """
+    import pandas as pd
 
     from shearseg.imaging.detect import Detector
     from shearseg.imaging.io import open_frames
     from shearseg.imaging.track import estimate_shear_profile, link_tracks
 
     out: dict[str, float] = {}
-    frames = None
-    for name, path in sources.items():
-        src = open_frames(path)
-        m = min(n, len(src))
-        src[0]
-        ts = []
-        got = []
-        for i in range(m):
+    readers = {name: open_frames(path) for name, path in sources.items()}
+    if "tiff" in readers:
+        paged = open_frames(sources["tiff"])
+        paged._block = None  # the reader of TIFF files without a contiguous block
+        readers["tiff page by page"] = paged
+    first = next(iter(readers.values()))
+    m = min(n, len(first))
+    det = Detector(d_small_px=30.0, d_large_px=60.0, shape=first.shape)
+    det.detect(first[0], frame_number=0)
+    digests: dict[str, list[str]] = {}
+    t_read: dict[str, list[float]] = {name: [] for name in readers}
+    t_det, feats = [], []
+    for i in range(m):
+        for name, src in readers.items():
             t0 = time.process_time()
             fr = src[i]
-            ts.append(time.process_time() - t0)
-            got.append(fr)
-        out[f"read {name}"] = 1e3 * statistics.median(ts)
-        if frames is None:
-            frames = got
-        else:  # the sources hold the same frames
-            assert all(np.array_equal(a, b) for a, b in zip(frames, got, strict=True))
-    det = Detector(d_small_px=30.0, d_large_px=60.0, shape=frames[0].shape)
-    det.detect(frames[0], frame_number=0)
-    ts, feats = [], []
-    for i, fr in enumerate(frames):
+            t_read[name].append(time.process_time() - t0)
+            digests.setdefault(name, []).append(hashlib.sha1(fr.tobytes()).hexdigest())
         t0 = time.process_time()
         feats.append(det.detect(fr, frame_number=i))
-        ts.append(time.process_time() - t0)
-    out["detect"] = 1e3 * statistics.median(ts)
-    import pandas as pd
-
+        t_det.append(time.process_time() - t0)
+        del fr
+    ref = next(iter(digests.values()))
+    assert all(d == ref for d in digests.values()), "the sources hold different frames"
+    for name in readers:
+        out[f"read {name}"] = 1e3 * statistics.median(t_read[name])
+    out["detect"] = 1e3 * statistics.median(t_det)
     features = pd.concat(feats, ignore_index=True)
     features.attrs["shearseg"] = {"d_small_px": 30.0, "d_large_px": 60.0}
     pred = estimate_shear_profile(features, bin_px=30.0, max_disp_px=30.0)
@@ -147,38 +312,13 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
             t0 = time.process_time()
             link_tracks(features, predictor=pred, linker=linker, min_length=1)
             ts.append(time.process_time() - t0)
-        out[f"link {linker}"] = 1e3 * statistics.median(ts) / len(frames)
-    out["features/frame"] = len(features) / len(frames)
+        out[f"link {linker}"] = 1e3 * statistics.median(ts) / m
+    out["features/frame"] = len(features) / m
+    for src in readers.values():
+        close = getattr(src, "close", None)
+        if close is not None:
+            close()
     return out
-
-
-def run_once(movie: Path, out: Path, *, workers: int, scheduler: str | None,
-             chunk_frames: int, linker: str = "fast") -> dict[str, float]:
-    from shearseg.pipeline import analyze
-
-    if out.exists():
-        shutil.rmtree(out)
-    t0 = time.perf_counter()
-    res = analyze(movie, out, d_small_px=30.0, d_large_px=60.0, fps=450.0, px_per_mm=10.0,
-                  chunk_frames=chunk_frames, workers=workers, scheduler=scheduler,
-                  profile=False, progress=False, link_kwargs={"linker": linker})
-    wall = time.perf_counter() - t0
-    mem = [*res.detect.peak_rss_mb.values(), *res.link.peak_rss_mb.values()]
-    n = res.detect.n_frames
-    return {"detect_fps": res.detect.frames_per_s, "link_fps": res.link.frames_per_s,
-            "linked_fps": linked_frames(n, chunk_frames, OVERLAP) / res.link.elapsed_s,
-            "total_fps": n / wall, "wall_s": wall,
-            "peak_mb": max(mem), "features_per_frame": res.n_features / n}
-
-
-#: Overlap of the linking windows with the defaults of link_tracks (frames).
-OVERLAP = 32
-
-
-def linked_frames(n: int, chunk_frames: int, overlap: int) -> int:
-    """Frames the link stage processes: every chunk plus its overlap into both neighbours."""
-    return sum(min(n, a + chunk_frames + overlap) - max(0, a - overlap)
-               for a in range(0, n, chunk_frames))
 
 
 class GridDetect:
@@ -190,7 +330,7 @@ class GridDetect:
     def describe(self) -> str:
         return f"GridDetect({self.per_frame})"
 
-    def __call__(self, frames):
+    def __call__(self, frames: Any) -> Any:
         import numpy as np
         import pandas as pd
 
@@ -207,7 +347,7 @@ class GridLink:
     def describe(self) -> str:
         return "GridLink"
 
-    def __call__(self, features):
+    def __call__(self, features: Any) -> Any:
         import numpy as np
 
         key = np.round(features["y_px"].to_numpy() / 40.0) * 35 + np.round(
@@ -215,11 +355,8 @@ class GridLink:
         return features.assign(particle=key.astype(np.int64), vx_px_fr=0.01, vy_px_fr=0.0)
 
 
-def machinery(base: Path, n_frames: int, chunk_frames: int, repeat: int) -> float:
-    """frames/s of the pipeline itself (parts, manifest, hashes, stitching, assembly).
-
-    Returns the sequential part (stitching and assembly, after both parallel stages), s/frame.
-    """
+def machinery(base: Path, n_frames: int, chunk_frames: int, repeat: int) -> None:
+    """frames/s of the pipeline itself (parts, manifest, hashes, stitching, assembly)."""
     from shearseg._pipeline_fakes import BlobMovie
     from shearseg.pipeline import analyze
 
@@ -236,148 +373,139 @@ def machinery(base: Path, n_frames: int, chunk_frames: int, repeat: int) -> floa
         seq.append((res.elapsed_s - res.detect.elapsed_s - res.link.elapsed_s) / n_frames)
     wall = statistics.median(walls)
     print(f"machinery only (in-process, {n_frames} frames x {res.n_features // n_frames} "
-          f"features, chunks of {chunk_frames}, overlap 32): {n_frames / wall:.0f} frames/s "
-          f"-> {1e6 / (n_frames / wall) / 3600:.2f} h of overhead per 10^6 frames on one core, "
-          f"of which stitching + assembly (sequential) {1e6 * statistics.median(seq) / 3600:.2f} h")
-    return statistics.median(seq)
+          f"features, chunks of {chunk_frames}): {n_frames / wall:.0f} frames/s -> "
+          f"{1e6 / (n_frames / wall) / 3600:.2f} h of overhead per 10^6 frames on one core, of "
+          f"which stitching + assembly (sequential) {1e6 * statistics.median(seq) / 3600:.2f} h")
+
+
+# --------------------------------------------------------------------------------------------
+# main
+# --------------------------------------------------------------------------------------------
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=240, help="frames of the movie")
-    ap.add_argument("--chunk-frames", type=int, default=60, help="frames per chunk")
-    ap.add_argument("--repeat", type=int, default=3, help="runs per configuration")
+    ap.add_argument("--frames", type=int, default=2000,
+                    help="frames of the movie; the runs use the first half and all of it")
+    ap.add_argument("--chunk-frames", type=int, default=500,
+                    help="frames per chunk (default: analyze's, 500)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per length and configuration")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--dynamics", choices=("push", "rows"), default="push",
                     help="synthetic dynamics (push: dense packing, ~350 beads a frame)")
     ap.add_argument("--linker", choices=("fast", "trackpy"), default="fast",
-                    help="linker of the pipeline runs (fast)")
-    ap.add_argument("--sources", default="png,tiff",
-                    help="comma-separated frame sources of the pipeline runs (png,tiff)")
-    ap.add_argument("--configs", default="inproc,1,2",
-                    help="comma-separated: inproc (in-process), 1 and/or 2 (LocalCluster workers)")
+                    help="linker of the pipeline runs (default fast, as shearseg analyze)")
+    ap.add_argument("--sources", default="tiff",
+                    help="comma-separated frame sources of the pipeline runs: tiff, png")
+    ap.add_argument("--workers", default="1,2",
+                    help="comma-separated sizes of the LocalClusters (default 1,2)")
     ap.add_argument("--stage-frames", type=int, default=120,
                     help="frames of the one-core stage timing (0: skip)")
-    ap.add_argument("--keep", metavar="DIR", help="write the movie and outputs here (kept)")
-    ap.add_argument("--machinery-frames", type=int, default=20000,
-                    help="frames of the machinery-only run (no images, trivial detect/link)")
+    ap.add_argument("--machinery-frames", type=int, default=10000,
+                    help="frames of the machinery-only run (0: skip)")
+    ap.add_argument("--keep", metavar="DIR", help="write the movie and outputs here (kept, and "
+                    "the movie reused by the next run with the same --frames)")
     args = ap.parse_args(argv)
+    if args.frames < 4 * args.chunk_frames:
+        print(f"note: {args.frames} frames in chunks of {args.chunk_frames}: a worker of 2 gets "
+              "fewer than one chunk per half-length run; the marginal cost per frame is then "
+              "dominated by chunk granularity", file=sys.stderr)
 
-    from distributed import Client
-
-    from shearseg.pipeline import local_cluster
+    from shearseg.imaging.io import open_frames
 
     print(_machine(), flush=True)
     base = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="bench_scale_"))
-    movie = base / "movie"
-    tiff = base / "movie.tif"
+    base.mkdir(parents=True, exist_ok=True)
+    tiff = base / f"movie-{args.frames}-{args.dynamics}-{args.seed}.tif"
     t0 = time.perf_counter()
-    if not movie.is_dir() or len(list(movie.glob("*.png"))) != args.frames:
-        make_movie(movie, args.frames, args.seed, args.dynamics)
-        if tiff.exists():
-            tiff.unlink()
-    if not tiff.exists():
-        make_tiff(movie, tiff)
-    sources = {"png": movie, "tiff": tiff}
-    print(f"movie: {args.frames} frames of 1280 x 400 px ({args.dynamics}) as 8-bit PNG files "
-          f"in {movie} and as one uncompressed TIFF ({tiff.stat().st_size / 2**20:.0f} MiB) "
-          f"({time.perf_counter() - t0:.1f} s to generate)", flush=True)
+    if not movie_is_there(tiff, args.frames):
+        make_tiff(tiff, args.frames, args.seed, args.dynamics)
+    made_s = time.perf_counter() - t0
+    paths = {"tiff": tiff}
+    names = [s for s in args.sources.split(",") if s]
+    if "png" in names:
+        png = base / f"movie-{args.frames}-{args.dynamics}-{args.seed}"
+        if not png.is_dir() or len(list(png.glob("*.png"))) != args.frames:
+            make_png_folder(tiff, png)
+        paths["png"] = png
+    print(f"movie: {args.frames} frames of 1280 x 400 px ({args.dynamics}), one uncompressed "
+          f"8-bit TIFF of {tiff.stat().st_size / 2**20:.0f} MiB{' + PNG files' * ('png' in names)}"
+          f" ({time.perf_counter() - t0:.1f} s to generate, {made_s:.1f} s of it the TIFF, by 2 "
+          "processes)", flush=True)
 
-    results: dict[str, list[dict[str, float]]] = {}
     probe = [machine_scaling()]
     print(f"machine: 2 processes / 1 process for a parallel pure-Python loop: x{probe[0]:.2f}",
           flush=True)
-    wanted = args.configs.split(",")
-    configs = [("in-process, 1 worker", 1, 0)] if "inproc" in wanted else []
-    configs += [(f"LocalCluster, {w} worker{'s' if w > 1 else ''}", w, w)
-                for w in (1, 2) if str(w) in wanted]
-    names = [s for s in args.sources.split(",") if s]
-    for label0, workers, cluster_workers in configs:
-        for name in names:
-            # a fresh cluster per source: the peak memory of a worker is that of this source
-            cluster = client = None
-            if cluster_workers:
-                cluster = local_cluster(cluster_workers)
-                client = Client(cluster)
-            try:
-                scheduler = cluster.scheduler_address if cluster else None
-                label = f"{name}, {label0}"
-                runs = []
-                # one warm-up run (imports, numba caches, kernel spectra) is not counted
-                run_once(sources[name], base / "out", workers=workers, scheduler=scheduler,
-                         chunk_frames=args.chunk_frames, linker=args.linker)
-                for i in range(args.repeat):
-                    runs.append(run_once(sources[name], base / "out", workers=workers,
-                                         scheduler=scheduler, chunk_frames=args.chunk_frames,
-                                         linker=args.linker))
-                    r = runs[-1]
-                    print(f"  {label}, run {i + 1}: detect {r['detect_fps']:.1f} f/s, link "
-                          f"{r['link_fps']:.1f} f/s, total {r['total_fps']:.1f} f/s, peak "
-                          f"{r['peak_mb']:.0f} MiB, load {os.getloadavg()[0]:.1f}", flush=True)
-                results[label] = runs
-            finally:
-                if client is not None:
-                    client.close()
-                if cluster is not None:
-                    cluster.close()
-        probe.append(machine_scaling())
-        print(f"machine probe: x{probe[-1]:.2f}", flush=True)
+    results: dict[str, dict[str, Any]] = {}
+    for name in names:
+        src = open_frames(paths[name])
+        for w in (int(x) for x in args.workers.split(",") if x):
+            label = f"{name}, {w} worker{'s' * (w > 1)}"
+            results[label] = measure_config(src, base, w, chunk_frames=args.chunk_frames,
+                                            linker=args.linker, repeat=args.repeat,
+                                            label=label)
+            probe.append(machine_scaling())
+            print(f"machine probe: x{probe[-1]:.2f}", flush=True)
 
-    def med(label: str, key: str) -> float:
-        return statistics.median(r[key] for r in results[label])
-
-    def stages(label: str) -> float:  # frames/s of detect + link, without the fixed costs
-        return 1.0 / (1.0 / med(label, "detect_fps") + 1.0 / med(label, "link_fps"))
-
-    print(f"\nlinker {args.linker}, chunks of {args.chunk_frames}, medians of {args.repeat}")
-    print(f"{'source, configuration':32s} {'detect f/s':>10s} {'link f/s':>9s} "
-          f"{'linked f/s':>10s} {'det+link f/s':>12s} {'total f/s':>10s} {'wall s':>7s} "
-          f"{'peak MiB/worker':>16s}")
-    for label in results:
-        print(f"{label:32s} {med(label, 'detect_fps'):10.1f} {med(label, 'link_fps'):9.1f} "
-              f"{med(label, 'linked_fps'):10.1f} {stages(label):12.1f} "
-              f"{med(label, 'total_fps'):10.1f} {med(label, 'wall_s'):7.1f} "
-              + (f"{med(label, 'peak_mb'):16.0f}" if "LocalCluster" in label else
-                 f"{'(bench process)':>16s}"))
-    print("(link f/s: frames of the movie; linked f/s: frames linked including the overlaps; "
-          "det+link: the two stages without the fixed costs of a run; peak: resident memory "
-          "of a worker process over its 1 + repeat runs)")
+    print(f"\nlinker {args.linker}, chunks of {args.chunk_frames}, {args.frames // 2} and "
+          f"{args.frames} frames, medians of {args.repeat}; per frame: marginal cost "
+          "(T(n) - T(n/2)) / (n/2), wall ms per frame of the movie with all workers")
+    print(f"{'source, workers':18s} {'f/s':>6s} {'ms/frame':>8s} {'detect':>7s} {'link':>6s} "
+          f"{'rest':>6s} {'start s':>8s} {'cold +s':>8s} {'run s':>6s} {'peak MiB/worker':>16s}")
+    for label, r in results.items():
+        pf = r["per_frame"]
+        print(f"{label:18s} {1 / pf['wall_s']:6.1f} {1e3 * pf['wall_s']:8.2f} "
+              f"{1e3 * pf['detect_s']:7.2f} {1e3 * pf['link_s']:6.2f} {1e3 * pf['rest_s']:6.2f} "
+              f"{r['start_s']:8.1f} {r['cold_extra_s']:8.1f} {r['intercept_s']:6.1f} "
+              f"{r['peak_mb']:16.0f}")
+    print("(f/s: 1 / ms per frame; rest: predictor sample, stitching, assembly, profile; start: "
+          "cluster start-up; cold +: the first run's extra time; run: the per-run fixed cost, "
+          "T(n/2) - n/2 x per frame; peak: resident memory of a worker process over all its "
+          "runs)")
     mp_ratio = statistics.median(probe)
     print(f"machine meanwhile: x{mp_ratio:.2f} for a perfectly parallel job (median of "
-          f"{len(probe)} probes; x2.00 when idle)")
-    seq_s_per_frame = machinery(base, args.machinery_frames, 500, args.repeat) \
-        if args.machinery_frames else 0.0
-    n6 = 1e6
+          f"{len(probe)} probes: {', '.join(f'x{p:.2f}' for p in probe)}; x2.00 when idle)")
     for name in names:
-        one, two = f"{name}, LocalCluster, 1 worker", f"{name}, LocalCluster, 2 workers"
-        if one in results and two in results:
-            print(f"{name}: scaling 1 -> 2 workers: end to end x"
-                  f"{med(two, 'total_fps') / med(one, 'total_fps'):.2f}, detection x"
-                  f"{med(two, 'detect_fps') / med(one, 'detect_fps'):.2f}, linking x"
-                  f"{med(two, 'link_fps') / med(one, 'link_fps'):.2f}, detect + link x"
-                  f"{stages(two) / stages(one):.2f}")
-        if two in results:
-            # a real run: chunks of 500 frames (link overhead 1 + 2 x 32 / 500), from the
-            # per-frame costs measured on 2 workers; the stitching/assembly part is sequential
-            t_det = n6 / med(two, "detect_fps")
-            t_link = linked_frames(int(n6), 500, OVERLAP) / med(two, "linked_fps")
-            t_seq = n6 * seq_s_per_frame
-            print(f"{name}: projected 10^6 frames, 2 workers, chunks of 500: detect "
-                  f"{t_det / 3600:.2f} h + link {t_link / 3600:.2f} h + stitch/assemble "
-                  f"{t_seq / 3600:.2f} h = {(t_det + t_link + t_seq) / 3600:.2f} h (goal < 2 h)")
+        one, two = results.get(f"{name}, 1 worker"), results.get(f"{name}, 2 workers")
+        if one and two:
+            s = {k: one["per_frame"][k] / two["per_frame"][k] for k in KEYS}
+            n2 = two["n2"]
+            whole = one["med"][n2]["wall_s"] / two["med"][n2]["wall_s"]
+            print(f"{name}: scaling 1 -> 2 workers (per frame): x{s['wall_s']:.2f} (detect "
+                  f"x{s['detect_s']:.2f}, link x{s['link_s']:.2f}); end to end at {n2} frames "
+                  f"x{whole:.2f}")
+        if two:
+            pf, fixed = two["per_frame"], fixed_s(two)
+            total = fixed + N_PROJECT * pf["wall_s"]
+            print(f"{name}: projected {N_PROJECT:.0e} frames, 2 workers, chunks of "
+                  f"{args.chunk_frames}: fixed {fixed:.0f} s (cluster {two['start_s']:.1f} + cold "
+                  f"{max(two['cold_extra_s'], 0.0):.1f} + run {two['intercept_s']:.1f}) + 10^6 x "
+                  f"{1e3 * pf['wall_s']:.2f} ms (detect {N_PROJECT * pf['detect_s'] / 3600:.2f} h"
+                  f" + link {N_PROJECT * pf['link_s'] / 3600:.2f} h + rest "
+                  f"{N_PROJECT * pf['rest_s'] / 3600:.2f} h) = {total / 3600:.2f} h (goal < 2 h)")
+            print(f"{name}: detect stage {2e3 * pf['detect_s']:.2f} ms per frame and worker")
     if args.stage_frames:
         # after the pipeline runs: the frames it holds would count in the workers' peak memory
-        sc = stage_costs(sources, args.stage_frames)
+        sc = stage_costs({"tiff": tiff, **({"png": paths["png"]} if "png" in paths else {})},
+                         args.stage_frames)
         print(f"\none core, in-process, CPU ms per frame (medians; {sc.pop('features/frame'):.0f} "
-              f"features per frame):")
+              "features per frame):")
         for k, v in sc.items():
-            print(f"  {k:14s} {v:6.2f}")
-        for name in sources:
-            for linker in ("trackpy", "fast"):
-                tot = sc[f"read {name}"] + sc["detect"] + sc[f"link {linker}"]
-                print(f"  read {name} + detect + link {linker}: {tot:5.1f} ms -> 10^6 frames on "
-                      f"2 cores: {1e6 * tot / 2e3 / 3600:.2f} h (goal 2 h = 14.4 ms)")
+            print(f"  {k:22s} {v:6.2f}")
+        tot = sc["read tiff"] + sc["detect"] + sc[f"link {args.linker}"]
+        print(f"  read tiff + detect + link {args.linker}: {tot:5.2f} ms -> 10^6 frames on 2 "
+              f"cores: {N_PROJECT * tot / 2e3 / 3600:.2f} h (goal 2 h = 14.4 ms)")
+        two = results.get("tiff, 2 workers")
+        if two:
+            per_worker = 2e3 * two["per_frame"]["detect_s"]
+            alone = sc["read tiff"] + sc["detect"]
+            print(f"  pipeline detect stage on 2 workers: {per_worker:.2f} ms per frame and "
+                  f"worker, against {alone:.2f} ms for read + detect alone: "
+                  f"{per_worker - alone:+.2f} ms (parts, sorting, Parquet, scheduling, and "
+                  "whatever else holds the cores)")
         sys.stdout.flush()
+    if args.machinery_frames:
+        machinery(base, args.machinery_frames, args.chunk_frames, args.repeat)
     print(f"\nafter: {_machine()}")
     if not args.keep:
         shutil.rmtree(base, ignore_errors=True)

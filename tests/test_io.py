@@ -251,6 +251,68 @@ class TestTiffStack:
         with pytest.raises(FrameReadError, match=r"plain\.tif: frame \d+: page missing"):
             src[len(src) - 1]
 
+    @pytest.mark.parametrize("layout", ["shaped", "imagej", "pages", "one", "series", "plain",
+                                        "zlib", "tiled", "big-endian", "rgb"])
+    @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+    def test_contiguous_stacks_read_by_offset_give_tifffiles_values(self, tmp_path, rng,
+                                                                     layout, dtype):
+        """Stacks stored as one block are read by offset, others page by page; the values
+        are tifffile's either way, for every frame, in any order, also after pickling."""
+        info = np.iinfo(dtype)
+        shape = (7, *SHAPE, 3) if layout == "rgb" else (7, *SHAPE)
+        data = rng.integers(0, int(info.max) + 1, size=shape, dtype=dtype)
+        path = tmp_path / f"{layout}.tif"
+        if layout == "pages":  # one write per frame into one series, as a recorder streams
+            with tifffile.TiffWriter(path) as tw:
+                for f in data:
+                    tw.write(f, contiguous=True, photometric="minisblack")
+        elif layout == "plain":  # no shape metadata: the layout is not known without parsing
+            with tifffile.TiffWriter(path) as tw:
+                for f in data:
+                    tw.write(f, metadata=None)
+        elif layout == "series":  # one shaped series per frame, each page's IFD before its data
+            with tifffile.TiffWriter(path) as tw:
+                for f in data:
+                    tw.write(f, contiguous=False)
+        elif layout == "one":  # a single frame
+            data = data[:1]
+            tifffile.imwrite(path, data[0])
+        else:
+            kw = {"shaped": {}, "imagej": {"imagej": True}, "zlib": {"compression": "zlib"},
+                  "tiled": {"tile": (16, 16)}, "big-endian": {"byteorder": ">"},
+                  "rgb": {"photometric": "rgb"}}[layout]
+            tifffile.imwrite(path, data, **kw)
+        src = open_frames(path)
+        # big-endian: byte-swapped on reading, except single bytes
+        by_offset = layout in ("shaped", "imagej", "pages", "one", "rgb") or (
+            layout == "big-endian" and dtype == np.uint8)
+        assert (src._block is not None) == by_offset
+        assert len(src) == len(data)
+        with tifffile.TiffFile(path) as tif:
+            for k in [k for k in (3, 0, 6, 1, 5, 2, 4) if k < len(data)]:  # any order
+                np.testing.assert_array_equal(src[k], to_gray_float(tif.pages[k].asarray()))
+        clone = pickle.loads(pickle.dumps(src[-1:]))
+        np.testing.assert_array_equal(clone[0], src[len(data) - 1])
+        assert (clone.parent._block is not None) == by_offset
+        src.close()
+
+    def test_stack_cut_after_it_was_opened(self, tmp_path, stack):
+        """Frames read by offset from a file that shrank meanwhile: an error naming the file
+        and the frame, never a partial frame."""
+        path = tmp_path / "shrunk.tif"
+        tifffile.imwrite(path, stack)
+        src = open_frames(path)
+        assert src._block is not None
+        np.testing.assert_array_equal(src[5], to_gray_float(stack[5]))
+        offset, stride = src._block[:2]
+        with open(path, "r+b") as fh:
+            fh.truncate(offset + 3 * stride + 10)
+        np.testing.assert_array_equal(src[2], to_gray_float(stack[2]))
+        for k in (3, 5):
+            with pytest.raises(FrameReadError, match=rf"shrunk\.tif: frame {k}: .*truncated"):
+                src[k]
+        src.close()
+
     def test_page_data_past_end_of_file(self, tmp_path, stack):
         path = tmp_path / "one.tif"
         tifffile.imwrite(path, stack[0])
@@ -360,6 +422,34 @@ class TestInterface:
         assert calls == [3, 3]
         assert src[[0, -1]].frame_index.tolist() == [10, 15]
         assert src[np.array([True, False] * 3)].frame_index.tolist() == [10, 12, 14]
+
+    def test_reading_and_slicing_cost_nothing_per_frame_of_the_movie(self):
+        """A frame of a 10^12-frame source with the default numbering is read, and a chunk
+        sliced out of it, without building the frame numbers or positions of the whole movie
+        (np.arange(10^12) would not fit in memory; per frame of a 10^6-frame movie it cost
+        more than reading the frame)."""
+
+        class Huge(FrameSource):
+            shape, fps, px_per_mm, name = SHAPE, None, None, "huge"
+
+            def __len__(self) -> int:
+                return 10**12
+
+            def _read(self, k: int) -> np.ndarray:
+                if k == 7:  # a bad frame: the error still names its number
+                    return np.zeros((3, 3), dtype=np.uint8)
+                return np.full(SHAPE, k % 256, dtype=np.uint8)
+
+        src = Huge()
+        last = 10**12 - 1
+        np.testing.assert_array_equal(src[last], to_gray_float(np.full(SHAPE, last % 256,
+                                                                         dtype=np.uint8)))
+        start = 5 * 10**11
+        chunk = src[start:start + 500]
+        assert len(chunk) == 500 and chunk.frame_index[[0, -1]].tolist() == [start, start + 499]
+        np.testing.assert_array_equal(chunk[3], src[start + 3])
+        with pytest.raises(FrameReadError, match=r"huge: frame 7: frame shape"):
+            src[7]
 
     def test_indexing_errors(self, src):
         np.testing.assert_array_equal(src[-1], src[5])

@@ -122,6 +122,30 @@ def test_sort_features_equals_pandas_sort(rng):
     pd.testing.assert_frame_equal(sort_features(odd), ref.reset_index(drop=True))
 
 
+def test_sort_features_without_ties_in_frame_and_x(rng):
+    """Detections: (frame, x_px) decides the order (the fast path), except for the odd tie,
+    NaN, or frame numbers spanning more than 65 535 (the four-key sort)."""
+    from shearseg.pipeline import _frame_x_order
+
+    n = 3000
+    keys = ["frame", "x_px", "y_px", "size"]
+    df = pd.DataFrame({"frame": np.sort(rng.integers(7, 40, n)), "x_px": rng.random(n) * 1280,
+                       "y_px": rng.random(n) * 400, "size": rng.choice(["S", "L"], n),
+                       "row": np.arange(n)})
+    assert _frame_x_order(df["frame"].to_numpy(), df["x_px"].to_numpy()) is not None
+    cases = {"detections": df, "shuffled": df.sample(frac=1.0, random_state=1),
+             "tie": df.assign(x_px=np.where(df["row"] == 5, df["x_px"].iloc[6], df["x_px"]),
+                              frame=np.where(df["row"] == 5, df["frame"].iloc[6], df["frame"])),
+             "nan": df.assign(x_px=np.where(df["row"] % 50 == 0, np.nan, df["x_px"])),
+             "wide": df.assign(frame=df["frame"] * 10_000)}
+    for name, d in cases.items():
+        ref = d.sort_values(keys, kind="mergesort").reset_index(drop=True)
+        pd.testing.assert_frame_equal(sort_features(d), ref, obj=name)
+    for name in ("tie", "nan", "wide"):
+        d = cases[name]
+        assert _frame_x_order(d["frame"].to_numpy(), d["x_px"].to_numpy()) is None, name
+
+
 def test_profile_settings_checked_before_any_work(tmp_path):
     src = BlobMovie(20)
     src.fps = None  # a movie that does not know its frame rate
@@ -236,6 +260,40 @@ def test_resume_processes_only_missing_or_corrupt_chunks(tmp_path, reference):
     assert res.detect.processed == 3 and res.detect.reused == 3
     assert not list((out / "features").glob(".*.part"))
     _same_outputs(out, reference.out_dir)
+
+
+def test_manifest_file_is_the_manifest_one_line_per_chunk(tmp_path):
+    """The manifest serializes each entry once; the file always holds exactly the object's
+    content (entries replaced by record, entries loaded from an older file, outputs)."""
+    from shearseg.pipeline import MANIFEST_FORMAT, Manifest
+
+    chunks = plan_chunks(50, 10)
+    man = Manifest.open(tmp_path, {"source": {"name": "m"}, "chunk_frames": 10})
+
+    def rec(c, rows):
+        return {"rows": rows, "files": {c.name: {"bytes": rows, "sha256": "ab" * 32}},
+                "skipped": [(c.first_frame, "bad")] if rows == 0 else []}
+
+    def content(m):
+        return {"format": MANIFEST_FORMAT, "params": m.params, "stages": m.stages,
+                "outputs": m.outputs}
+
+    for c in chunks[:3]:
+        man.record("detect", c, rec(c, 7))
+    man.record("link", chunks[0], {**rec(chunks[0], 3), "inputs": {"a": "b"}})
+    man.record("detect", chunks[1], rec(chunks[1], 0))  # redone: replaced
+    assert json.loads(man.path.read_text()) == content(man)
+    again = Manifest.open(tmp_path, man.params)
+    assert content(again) == content(man)
+    again.record("detect", chunks[4], rec(chunks[4], 9))
+    again.outputs = {"features.parquet": 25}
+    again.save()
+    text = again.path.read_text()
+    assert json.loads(text) == content(again) and len(again.stages["detect"]) == 4
+    assert len(text.splitlines()) == 1 + (2 + 4) + (2 + 1) + 1  # head, 2 stages, end
+    empty = Manifest.open(tmp_path / "new", {"x": 1})
+    empty.save()
+    assert json.loads(empty.path.read_text()) == content(empty)
 
 
 def test_resume_with_other_parameters_is_refused(tmp_path):
@@ -492,6 +550,27 @@ def _cli(*argv: str) -> int:
     return main(["analyze", *argv])
 
 
+def test_cli_links_with_the_fast_linker_by_default(movie, cli_reference, tmp_path, capsys):
+    """``analyze`` links with ``fast`` unless told otherwise; ``--linker trackpy`` gives the
+    same tracks (the fast linker solves trackpy's problem) and records the parameters of a
+    run made when trackpy was the default, so such a run resumes with ``--linker trackpy``."""
+    params = json.loads((cli_reference / MANIFEST_NAME).read_text())["params"]
+    assert params["link"] == "LinkTask(link_kwargs=(('linker', 'fast'),))"
+    out = tmp_path / "tp"
+    assert _cli(*_cli_args(movie, out), "--linker", "trackpy", "--no-profile") == 0
+    man = json.loads((out / MANIFEST_NAME).read_text())
+    assert man["params"]["link"] == "LinkTask(link_kwargs=())"  # as before fast was the default
+    pd.testing.assert_frame_equal(pd.read_parquet(out / "tracks.parquet"),
+                                  pd.read_parquet(cli_reference / "tracks.parquet"))
+    assert _sha(out / "features.parquet") == _sha(cli_reference / "features.parquet")
+    capsys.readouterr()
+    assert _cli(*_cli_args(movie, out), "--no-profile") == 2  # the default now is fast
+    assert "link: 'LinkTask(link_kwargs=())' -> \"LinkTask(link_kwargs=(('linker', 'fast'),))\"" \
+        in capsys.readouterr().err
+    assert _cli(*_cli_args(movie, out), "--linker", "trackpy", "--no-profile") == 0
+    assert json.loads(capsys.readouterr().out)["chunks_processed"] == {"detect": 0, "link": 0}
+
+
 def test_cli_needs_sizes_and_names_the_flag(movie, tmp_path, capsys):
     assert _cli(str(movie), "--out", str(tmp_path / "o"), "--no-progress") == 2
     assert "--d-small-px: particle diameter in px is needed" in capsys.readouterr().err
@@ -591,6 +670,32 @@ def test_cli_killed_by_ctrl_c_resumes_to_identical_outputs(movie, cli_reference,
     assert main(["analyze", *_cli_args(movie, out)]) == 0
     for name in ("features.parquet", "tracks.parquet", "profile.json"):
         assert _sha(out / name) == _sha(cli_reference / name), name
+
+
+def test_cli_ctrl_c_inside_compiled_code_is_an_interruption(monkeypatch, capsys):
+    """Ctrl-C while a numba function runs reaches Python as a SystemError caused by the
+    KeyboardInterrupt (seen in the test above, now and then): exit 130, not a crash; any other
+    SystemError is raised."""
+    from shearseg import cli
+    from shearseg.commands import analyze as command
+
+    def interrupted(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise SystemError("CPUDispatcher(...) returned a result with an exception set") \
+                from exc
+
+    monkeypatch.setattr(command, "run", interrupted)
+    assert cli.main(["analyze", "x", "--out", "o"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+
+    def broken(args):
+        raise SystemError("something else")
+
+    monkeypatch.setattr(command, "run", broken)
+    with pytest.raises(SystemError, match="something else"):
+        cli.main(["analyze", "x", "--out", "o"])
 
 
 def test_cli_config_gives_the_same_run_as_the_flags(movie, cli_reference, tmp_path, capsys):

@@ -106,6 +106,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"shearseg {args.command}: interrupted", file=sys.stderr)
         return 130
+    except SystemError as exc:
+        # Ctrl-C while a compiled function runs (a numba dispatcher loading its cache) comes out
+        # as "SystemError: ... returned a result with an exception set", caused by the
+        # KeyboardInterrupt: still an interruption (exit 130), not a crash
+        if not _caused_by_interrupt(exc):
+            raise
+        print(f"shearseg {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """True when a KeyboardInterrupt is among the causes or contexts of ``exc``."""
+    seen: set[int] = set()
+    cur: BaseException | None = exc
+    while cur is not None and id(cur) not in seen:
+        if isinstance(cur, KeyboardInterrupt):
+            return True
+        seen.add(id(cur))
+        cur = cur.__cause__ or cur.__context__
+    return False
 
 
 if __name__ == "__main__":  # pragma: no cover

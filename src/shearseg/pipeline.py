@@ -70,6 +70,7 @@ __all__ = [
     "MANIFEST_NAME",
     "PROFILE_MAX_ROWS",
     "FEATURE_SORT",
+    "ANALYZE_LINKER",
     "sort_features",
 ]
 
@@ -208,6 +209,9 @@ class Manifest:
     params: dict[str, Any]
     stages: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     outputs: dict[str, Any] = field(default_factory=dict)
+    #: stage -> part name -> (entry, its line in the file): each entry is serialized once
+    _lines: dict[str, dict[str, tuple[Any, str]]] = field(default_factory=dict, init=False,
+                                                          repr=False, compare=False)
 
     @classmethod
     def open(cls, out_dir: str | os.PathLike[str], params: Mapping[str, Any], *,
@@ -247,10 +251,29 @@ class Manifest:
         return cls(path, dict(params), data.get("stages", {}), data.get("outputs", {}))
 
     def save(self) -> None:
-        """Write the manifest atomically."""
-        data = {"format": MANIFEST_FORMAT, "params": self.params, "stages": self.stages,
-                "outputs": self.outputs}
-        write_text(self.path, json.dumps(data, indent=1, sort_keys=True) + "\n")
+        """Write the manifest atomically: JSON, keys sorted, one line per chunk.
+
+        The manifest is rewritten after every chunk, so the cost of a save must not grow with
+        the run: an indented ``json.dumps`` of the whole manifest (json's pure-Python encoder)
+        took 73 ms a save at the end of a 10^6-frame run in chunks of 500 (2000 chunks in each
+        stage), 2 min of the driver's core in all (now 4 ms and 6 s). Each entry is serialized
+        once, when first saved (json's C encoder), and an entry replaced by :meth:`record` is
+        serialized again; entries are replaced, never changed in place.
+        """
+        head = json.dumps({"format": MANIFEST_FORMAT, "outputs": self.outputs,
+                           "params": self.params}, sort_keys=True)
+        blocks = []
+        for stage in sorted(self.stages):  # "stages" sorts after the keys of head
+            entries, cache = self.stages[stage], self._lines.setdefault(stage, {})
+            lines = []
+            for name in sorted(entries):
+                hit = cache.get(name)
+                if hit is None or hit[0] is not entries[name]:
+                    hit = cache[name] = (entries[name], f"  {json.dumps(name)}: "
+                                         f"{json.dumps(entries[name], sort_keys=True)}")
+                lines.append(hit[1])
+            blocks.append(f"\n {json.dumps(stage)}: {{\n" + ",\n".join(lines) + "\n }")
+        write_text(self.path, head[:-1] + ', "stages": {' + ",".join(blocks) + "\n}}\n")
 
     def complete(self, stage: str, chunk: Chunk, folder: Path, verify: bool = True,
                  inputs: Mapping[str, str] | None = None) -> bool:
@@ -478,6 +501,9 @@ def sort_features(df: pd.DataFrame) -> pd.DataFrame:
     keys = [k for k in FEATURE_SORT if k in df.columns]
     if keys != list(FEATURE_SORT) or not len(df):
         return df.sort_values(keys, kind="mergesort").reset_index(drop=True)
+    order = _frame_x_order(df["frame"].to_numpy(), df["x_px"].to_numpy())
+    if order is not None:
+        return df.take(order).reset_index(drop=True)
     size = df["size"].to_numpy()
     is_s = size == "S"
     if not np.all(is_s | (size == "L")):  # other labels: the general (slower) sort
@@ -488,13 +514,48 @@ def sort_features(df: pd.DataFrame) -> pd.DataFrame:
     return df.iloc[order].reset_index(drop=True)
 
 
+def _frame_x_order(frame: np.ndarray, x: np.ndarray) -> np.ndarray | None:
+    """The stable (frame, x_px, ...) order when (frame, x_px) alone decides it, else None.
+
+    Detections of one frame practically never share an ``x_px``, and then the order by
+    (frame, x_px) is strict, so any sort gives it: an introsort of ``x_px`` and a stable radix
+    sort of the frame offsets (uint16) take 6 ms for 175 000 rows where the four-key
+    ``np.lexsort`` takes 34 ms. With a tie (or NaN, or frames spanning 65 536 numbers and more)
+    None: the caller sorts by every key.
+    """
+    if not (np.issubdtype(frame.dtype, np.integer) and np.issubdtype(x.dtype, np.floating)):
+        return None
+    lo, hi = int(frame.min()), int(frame.max())
+    if hi - lo > np.iinfo(np.uint16).max or np.isnan(x).any():
+        return None
+    order = np.argsort(x)
+    order = order[np.argsort((frame[order] - lo).astype(np.uint16), kind="stable")]
+    fs, xs = frame[order], x[order]
+    if np.any((fs[1:] == fs[:-1]) & (xs[1:] == xs[:-1])):
+        return None
+    return order
+
+
 def _file_digest(path: Path) -> dict[str, Any]:
     return {"bytes": path.stat().st_size, "sha256": _sha256(path)}
 
 
+#: Columns of the pipeline's tables that Parquet stores dictionary-encoded. Only these: the
+#: float columns (positions, scores, velocities) are nearly all distinct, so pyarrow's default
+#: (try a dictionary for every column, give up when it grows past a page) spent two thirds of
+#: the write of a detect part on them (58 -> 20 ms for 175 000 rows) and made it larger
+#: (5.0 -> 4.4 MB). The values read back are the same.
+_DICTIONARY_COLUMNS = ("frame", "size", "particle")
+
+
+def _parquet_options(columns: Iterable[str]) -> dict[str, Any]:
+    """Keyword arguments of pyarrow's Parquet writers for a table with ``columns``."""
+    return {"use_dictionary": [c for c in _DICTIONARY_COLUMNS if c in set(columns)]}
+
+
 def _write_part(df: pd.DataFrame, path: Path) -> dict[str, Any]:
     with atomic_path(path) as tmp:
-        df.to_parquet(tmp, index=False)
+        df.to_parquet(tmp, index=False, **_parquet_options(df.columns))
     return _file_digest(path)
 
 
@@ -1258,7 +1319,7 @@ def _assemble(paths: Iterable[tuple[Path, Callable[[pd.DataFrame], pd.DataFrame]
                 table = pa.Table.from_pandas(df, preserve_index=False)
                 if writer is None:
                     schema = table.schema
-                    writer = pq.ParquetWriter(tmp, schema)
+                    writer = pq.ParquetWriter(tmp, schema, **_parquet_options(schema.names))
                 else:
                     table = table.cast(schema)
                 writer.write_table(table)
@@ -1266,7 +1327,7 @@ def _assemble(paths: Iterable[tuple[Path, Callable[[pd.DataFrame], pd.DataFrame]
             if writer is None:
                 e = empty.copy()
                 e.attrs = {"shearseg": dict(attrs)}
-                e.to_parquet(tmp, index=False)
+                e.to_parquet(tmp, index=False, **_parquet_options(e.columns))
         finally:
             if writer is not None:
                 writer.close()
@@ -1367,6 +1428,28 @@ def _measure_profile(tracks_path: Path, *, n_rows: int, max_rows: int, fps: floa
                               params=params)
 
 
+#: Linker of :func:`analyze` when ``link_kwargs`` names none. The fast linker solves trackpy's
+#: problem (the same predictor, search range, memory and objective; tested identical to
+#: ``trackpy.link``, tests/test_track.py) 4-6 times faster (0.43-0.46 against 1.9-2.75 ms a frame
+#: of 350 beads on one core, benchmarks/bench_scale.py), so a 10^6-frame run on 2 cores links in
+#: minutes, not in most of an hour.
+ANALYZE_LINKER = "fast"
+
+
+def _analyze_link_kwargs(link_kwargs: Mapping[str, Any] | None) -> dict[str, Any]:
+    """``link_kwargs`` of :func:`analyze` with its default linker.
+
+    ``linker="trackpy"`` is ``link_tracks``' own default and is left out, so the recorded
+    parameters of a trackpy run are those of runs made before the default changed: such a run
+    resumes with ``linker="trackpy"`` (``--linker trackpy``).
+    """
+    kw = dict(link_kwargs or {})
+    kw.setdefault("linker", ANALYZE_LINKER)
+    if kw["linker"] == "trackpy":
+        del kw["linker"]
+    return kw
+
+
 def _open_source(source: Any, fps: float | None, px_per_mm: float | None) -> Any:
     if isinstance(source, str | os.PathLike):
         from .imaging.io import open_frames
@@ -1429,7 +1512,9 @@ def analyze(source: Any, out_dir: str | os.PathLike[str], *, d_small_px: float,
         half the velocity-fit window so that tracks do not depend on the chunking (default:
         ``link.overlap_frames()``, 32 frames for the defaults of ``link_tracks``, else 16).
     link_kwargs, detector_kwargs : mapping, optional
-        Passed to ``link_tracks`` and ``detect_frames``.
+        Passed to ``link_tracks`` and ``detect_frames``. Without ``"linker"`` in
+        ``link_kwargs`` the run links with ``linker="fast"`` (:data:`ANALYZE_LINKER`), not with
+        ``link_tracks``' default ``"trackpy"``; ``{"linker": "trackpy"}`` links with trackpy.
     detect, link : callable, optional
         Replace the detection/linking functions (picklable; for tests and other detectors).
     min_length : int
@@ -1503,7 +1588,8 @@ def analyze(source: Any, out_dir: str | os.PathLike[str], *, d_small_px: float,
             raise InputError(f"profile_max_rows = {profile_max_rows!r}: expected an integer >= 1")
     det = detect or DetectTask(float(d_small_px), float(d_large_px), on_error,
                                tuple(sorted((detector_kwargs or {}).items())))
-    lnk = link or LinkTask(tuple(sorted((link_kwargs or {}).items())), float(d_small_px))
+    lnk = link or LinkTask(tuple(sorted(_analyze_link_kwargs(link_kwargs).items())),
+                           float(d_small_px))
     if overlap_frames is None:
         overlap_frames = int(lnk.overlap_frames()) if hasattr(lnk, "overlap_frames") else 16
     if (isinstance(overlap_frames, bool) or not isinstance(overlap_frames, int)

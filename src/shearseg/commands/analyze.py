@@ -54,8 +54,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="largest displacement between frames, px (default: the linker's)")
     g.add_argument("--memory", type=int, metavar="FRAMES", default=None,
                    help="frames a particle may vanish and keep its id (default: the linker's)")
-    g.add_argument("--linker", choices=("trackpy", "fast"), default=None,
-                   help="trackpy.link (default, the reference) or the fast linker")
+    g.add_argument("--linker", choices=("fast", "trackpy"), default=None,
+                   help="the fast linker (default: trackpy's linking problem solved 4-6x faster, "
+                        "tested identical) or trackpy.link (the reference; resumes runs made "
+                        "before fast became the default)")
     g.add_argument("--min-length", type=int, metavar="FRAMES", default=10,
                    help="shortest trajectory kept, frames (default: %(default)s)")
     g.add_argument("--overlap-frames", type=int, metavar="FRAMES", default=None,
@@ -135,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
         link_kwargs["search_range_px"] = args.search_range_px
     if args.memory is not None:
         link_kwargs["memory"] = args.memory
-    if args.linker not in (None, "trackpy"):  # the default is not recorded (older runs resume)
+    if args.linker is not None:  # else analyze's default, the fast linker
         link_kwargs["linker"] = args.linker
     res = analyze(
         s["source"], args.out, d_small_px=s["d_small_px"], d_large_px=s["d_large_px"],

@@ -164,7 +164,9 @@ def _reason(exc: BaseException, limit: int = 300) -> str:
 def _positions(index: Any, n: int, what: str) -> NDArray[np.int64]:
     """Positions selected by a slice or a sequence of ints (negative counted from the end)."""
     if isinstance(index, slice):
-        return np.arange(n, dtype=np.int64)[index]
+        # the range of the slice only: np.arange(n)[index] would build all n positions, 8 MB per
+        # chunk of a 10^6-frame movie
+        return np.arange(*index.indices(n), dtype=np.int64)
     pos = np.asarray(index)
     if pos.dtype == np.bool_:
         if pos.shape != (n,):
@@ -209,9 +211,21 @@ class FrameSource(abc.ABC):
     def _where(self, k: int) -> str:
         return self.name
 
+    def _numbered_by_position(self) -> bool:
+        """True when ``frame_index`` is the default, ``0 .. len - 1``."""
+        return type(self).frame_index is FrameSource.frame_index
+
+    def _frame_number(self, k: int) -> int:
+        """Original frame number of position ``k``."""
+        if self._numbered_by_position():
+            # without building frame_index: np.arange(len) per frame cost 0.33 ms a frame for a
+            # 10^6-frame movie (more than reading a TIFF page)
+            return int(k)
+        return int(self.frame_index[k])
+
     def read_frame(self, k: int) -> Frame:
         """Frame at position ``k`` as float32 grayscale in [0, 1] (see :meth:`__getitem__`)."""
-        number = int(self.frame_index[k])
+        number = self._frame_number(k)
         try:
             raw = self._read(k)
         except FrameReadError:
@@ -281,6 +295,8 @@ class FrameSubset(FrameSource):
 
     @property
     def frame_index(self) -> NDArray[np.int64]:
+        if self.parent._numbered_by_position():  # not all numbers of the movie for a chunk
+            return self._pos.copy()
         return self.parent.frame_index[self._pos]
 
     def read_frame(self, k: int) -> Frame:
@@ -515,6 +531,13 @@ class TiffStackSource(_LazyHandle, FrameSource):
     reading a missing frame raises :class:`FrameReadError`. A page whose pixel data extends past
     the end of the file raises too. The file stays open while the source is used
     (:meth:`close` or ``with`` closes it); a pickled source reopens it on first use.
+
+    A stack whose pixel data is one uncompressed block in page order (what tifffile writes,
+    "shaped", and ImageJ stacks; see :meth:`_contiguous_block`) is read by offset: frame ``k``
+    is the ``k``-th page-sized run of bytes after the first page's data, read with one
+    ``os.pread``, without parsing its page (0.23 instead of 0.34 ms for a 1280 x 400 px uint8
+    frame, conversion to float32 included). The values are those tifffile decodes. Other files
+    (compressed, tiled, byte-swapped, or without such metadata) are read page by page.
     """
 
     def __init__(
@@ -552,6 +575,52 @@ class TiffStackSource(_LazyHandle, FrameSource):
             self._n = self._readable
         self.shape = _image_shape(shape, self.name, 0)
         self._size = self.path.stat().st_size
+        self._block = self._contiguous_block()
+
+    def _contiguous_block(self) -> tuple[int, int, str, tuple[int, ...]] | None:
+        """``(offset, bytes per frame, dtype, page shape)`` of a stack stored as one block.
+
+        Only for a file read without any problem, written as a stack (tifffile "shaped" or
+        ImageJ metadata), whose first page is uncompressed, untiled and in native byte order
+        (``TiffPage.is_memmappable``), and whose pages' data follow each other from the first
+        page's on, the last ending inside the file. Like tifffile's own reading of such series
+        (and ``tifffile.memmap``), the layout is not checked page by page -- that would parse
+        every page of a 10^6-frame file -- but on 9 pages spread over the file, including the
+        second and the last: same shape, dtype and compression, data at
+        ``offset + k * bytes per frame``. Otherwise None: frames are read page by page.
+        """
+        if self._problem or self._n != self._readable or not hasattr(os, "pread"):
+            return None
+        collect = _Collect()
+        logger = logging.getLogger("tifffile")
+        logger.addHandler(collect)
+        try:
+            tif = self._open()
+            if not (tif.is_shaped or tif.is_imagej):
+                return None
+            page = tif.pages[0]
+            if not page.is_memmappable or page.dtype is None:
+                return None
+            dtype = np.dtype(tif.byteorder + page.dtype.char)
+            offset, stride, n = int(page.dataoffsets[0]), int(page.nbytes), self._readable
+            if not dtype.isnative or stride != int(np.prod(page.shape)) * dtype.itemsize \
+                    or offset + n * stride > self._size:
+                return None
+            for k in sorted({1, n - 1, *np.linspace(0, n - 1, 8).astype(int).tolist()}):
+                if not 0 < k < n:
+                    continue
+                other = tif.pages[k]
+                if tuple(other.shape) != tuple(page.shape) or other.dtype != page.dtype \
+                        or other.compression != page.compression \
+                        or tuple(other.dataoffsets)[:1] != (offset + k * stride,):
+                    return None
+        except Exception:  # anything unexpected: the page-by-page reader reports it per frame
+            return None
+        finally:
+            logger.removeHandler(collect)
+        if collect.messages:
+            return None
+        return offset, stride, dtype.str, tuple(int(s) for s in page.shape)
 
     @staticmethod
     def _expected_frames(tif: Any, page_shape: tuple[int, ...]) -> int | None:
@@ -580,6 +649,18 @@ class TiffStackSource(_LazyHandle, FrameSource):
                 self.path, k, f"page missing: the TIFF is truncated or corrupt after "
                 f"{self._readable} readable pages ({self._problem})"
             )
+        if self._block is not None:
+            offset, stride, dtype, shape = self._block
+            start = offset + k * stride
+            # pread: no seek, so tifffile's own use of the handle is undisturbed; a short read
+            # (the file shrank since it was opened) is an error, never a partial frame
+            data = os.pread(self._open().filehandle.fileno(), stride, start)
+            if len(data) != stride:
+                raise FrameReadError(
+                    self.path, k, f"page data ends at byte {start + stride} but the file has "
+                    f"{start + len(data)} bytes: the TIFF is truncated"
+                )
+            return np.frombuffer(data, dtype=dtype).reshape(shape)
         collect = _Collect()
         logger = logging.getLogger("tifffile")
         logger.addHandler(collect)
