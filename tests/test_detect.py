@@ -122,19 +122,6 @@ def test_patch_ncc_interior_fast_path_matches_reference(rng):
         assert a[-2] == 0.0 and abs(a[-1]) < 1.0
 
 
-def test_refine_ring_matches_reference(rng):
-    xs, ys, rs, shape = isolated_grid(rng)
-    img = render_frame(xs, ys, rs, shape, noise=0.02, rng=rng)
-    m = rs == D_S / 2
-    y0 = ys[m] + rng.uniform(-0.6, 0.6, m.sum())
-    x0 = xs[m] + rng.uniform(-0.6, 0.6, m.sum())
-    for n_iter in (1, 3):
-        a = K.refine_ring_numba(img, y0, x0, D_S / 2, 0.6, n_iter, 0.5)
-        b = K.refine_ring_ref(img, y0, x0, D_S / 2, 0.6, n_iter, 0.5)
-        np.testing.assert_allclose(a[0], b[0], rtol=1e-10)
-        np.testing.assert_allclose(a[1], b[1], rtol=1e-10)
-
-
 def test_tabulated_newton_step_matches_reference(rng):
     xs, ys, rs, shape = isolated_grid(rng)
     img = render_frame(xs, ys, rs, shape, noise=0.02, rng=rng)

@@ -18,7 +18,6 @@ __all__ = [
     "greedy_nms_ref",
     "patch_ncc_numba",
     "patch_ncc_ref",
-    "refine_ring_numba",
     "refine_ring_ref",
     "refine_table_numba",
     "ring_weight_table",
@@ -281,20 +280,6 @@ def patch_ncc_ref(
 
 
 @numba.njit(cache=True, nogil=True)
-def _ring_terms(rho: float, r: float, sigma: float) -> tuple[float, float, float]:
-    u = (rho - r) / sigma
-    e = np.exp(-0.5 * u * u)
-    a = -u * e
-    a1 = (u * u - 1.0) * e
-    a2 = (3.0 * u - u * u * u) * e
-    q = r / rho
-    f = a * q
-    f1 = a1 / sigma * q - a * q / rho
-    f2 = a2 / (sigma * sigma) * q - 2.0 * a1 / sigma * q / rho + 2.0 * a * q / (rho * rho)
-    return f, f1, f2
-
-
-@numba.njit(cache=True, nogil=True)
 def _newton_step(
     gy: float, gx: float, hyy: float, hxx: float, hxy: float, max_step: float
 ) -> tuple[float, float]:
@@ -315,108 +300,6 @@ def _newton_step(
     return sy, sx
 
 
-@numba.njit(cache=True, nogil=True)
-def refine_ring_numba(
-    img: NDArray[np.float32],
-    cy: NDArray[np.float64],
-    cx: NDArray[np.float64],
-    r: float,
-    sigma: float,
-    n_iter: int,
-    max_step: float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Newton refinement of ring centres (radius ``r``, band ``4 sigma``, px); returns ``(y, x)``.
-
-    ``n_iter`` Newton steps, each shortened to ``max_step`` px, and taken along the gradient when
-    the Hessian is not negative definite. Pixels outside the image are left out.
-    """
-    h, w = img.shape
-    n = cy.shape[0]
-    oy = cy.copy()
-    ox = cx.copy()
-    band = 4.0 * sigma
-    reach = band + n_iter * max_step + 0.75
-    hh = int(np.ceil(r + reach))
-    cnt = 0
-    for i in range(-hh, hh + 1):
-        for j in range(-hh, hh + 1):
-            if abs(np.hypot(i, j) - r) <= reach:
-                cnt += 1
-    offy = np.empty(cnt, np.int64)
-    offx = np.empty(cnt, np.int64)
-    cnt = 0
-    for i in range(-hh, hh + 1):
-        for j in range(-hh, hh + 1):
-            if abs(np.hypot(i, j) - r) <= reach:
-                offy[cnt] = i
-                offx[cnt] = j
-                cnt += 1
-    lo2 = max(r - band, 0.0) ** 2
-    hi2 = (r + band) ** 2
-    inv_s = 1.0 / sigma
-    for k in range(n):
-        y = cy[k]
-        x = cx[k]
-        y0 = int(np.floor(y + 0.5))
-        x0 = int(np.floor(x + 0.5))
-        for _it in range(n_iter):
-            c = 0
-            si = 0.0
-            a0 = a1 = a2 = a3 = a4 = 0.0  # sum I w for w = gy, gx, hyy, hxx, hxy
-            w0s = w1s = w2s = w3s = w4s = 0.0  # sum w
-            for t in range(cnt):
-                i = y0 + offy[t]
-                j = x0 + offx[t]
-                if i < 0 or i >= h or j < 0 or j >= w:
-                    continue
-                dy = i - y
-                dx = j - x
-                rho2 = dy * dy + dx * dx
-                if rho2 < lo2 or rho2 > hi2 or rho2 == 0.0:
-                    continue
-                rho = np.sqrt(rho2)
-                inv_rho = 1.0 / rho
-                u = (rho - r) * inv_s
-                e = np.exp(-0.5 * u * u)
-                fa = -u * e
-                fa1 = (u * u - 1.0) * e
-                fa2 = (3.0 * u - u * u * u) * e
-                q = r * inv_rho
-                f1 = fa1 * inv_s * q - fa * q * inv_rho
-                f2 = (fa2 * inv_s * inv_s * q - 2.0 * fa1 * inv_s * q * inv_rho
-                      + 2.0 * fa * q * inv_rho * inv_rho)
-                a = (f2 - f1 * inv_rho) * inv_rho * inv_rho
-                b = f1 * inv_rho
-                w0 = -b * dy
-                w1 = -b * dx
-                w2 = a * dy * dy + b
-                w3 = a * dx * dx + b
-                w4 = a * dx * dy
-                v = float(img[i, j])
-                c += 1
-                si += v
-                a0 += v * w0
-                a1 += v * w1
-                a2 += v * w2
-                a3 += v * w3
-                a4 += v * w4
-                w0s += w0
-                w1s += w1
-                w2s += w2
-                w3s += w3
-                w4s += w4
-            if c == 0:
-                break
-            m = si / c
-            sy, sx = _newton_step(a0 - m * w0s, a1 - m * w1s, a2 - m * w2s, a3 - m * w3s,
-                                  a4 - m * w4s, max_step)
-            y += sy
-            x += sx
-        oy[k] = y
-        ox[k] = x
-    return oy, ox
-
-
 def refine_ring_ref(
     img: NDArray[np.float32],
     cy: NDArray[np.float64],
@@ -426,7 +309,12 @@ def refine_ring_ref(
     n_iter: int,
     max_step: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Readable reference of :func:`refine_ring_numba` (numpy, one bead at a time)."""
+    """Exact Newton steps on the continuous ring, ``n_iter`` per centre (numpy, one bead at a
+    time); the readable reference of :func:`refine_table_numba`. Returns ``(y, x)``, px.
+
+    Each step is shortened to ``max_step`` px and taken along the gradient when the Hessian is
+    not negative definite; pixels outside the image are left out.
+    """
     h, w = img.shape
     band = 4.0 * sigma
     oy, ox = np.array(cy, float), np.array(cx, float)
@@ -569,9 +457,9 @@ def refine_table_numba(
     grid_step: float,
     max_step: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """One Newton step of :func:`refine_ring_numba` from the nearest tabulated shift.
+    """One Newton step of :func:`refine_ring_ref` from the nearest tabulated shift.
 
-    Equal to ``refine_ring_numba(img, ys, xs, r, sigma, 1, max_step)`` started at the snapped
+    Equal to ``refine_ring_ref(img, ys, xs, r, sigma, 1, max_step)`` started at the snapped
     positions ``ys, xs`` (see :func:`snap_to_grid`). The table is that of
     :func:`compact_weight_table` for the width of ``img``.
     """
