@@ -550,6 +550,20 @@ def _cli(*argv: str) -> int:
     return main(["analyze", *argv])
 
 
+@pytest.mark.parametrize("skip", [False, True])
+def test_cli_detector_settings_refused_before_any_chunk(movie, tmp_path, capsys, skip):
+    # diameters given in mm instead of px: an input error naming the parameter (exit 2) before
+    # any chunk runs; with --skip-bad-frames too (not every frame recorded as unreadable)
+    out = tmp_path / "mm"
+    args = _cli_args(movie, out)
+    args[args.index("--d-small-px") + 1], args[args.index("--d-large-px") + 1] = "3", "6"
+    assert _cli(*args, *(["--skip-bad-frames"] if skip else [])) == 2
+    err = capsys.readouterr().err
+    assert "d_small_px = 3: beads must be at least 4 px across" in err
+    assert "chunk" not in err
+    assert not (out / "features").exists() and not (out / MANIFEST_NAME).exists()
+
+
 def test_cli_links_with_the_fast_linker_by_default(movie, cli_reference, tmp_path, capsys):
     """``analyze`` links with ``fast`` unless told otherwise; ``--linker trackpy`` gives the
     same tracks (the fast linker solves trackpy's problem) and records the parameters of a

@@ -592,6 +592,23 @@ class DetectTask:
         return res.features, res.skipped
 
 
+def _detect_task(src: Any, d_small_px: float, d_large_px: float, on_error: OnError,
+                 detector_kwargs: Mapping[str, Any] | None) -> DetectTask:
+    """The default detect task, its settings checked against the frame shape here, once.
+
+    A setting the detector refuses (a diameter given in mm, a bad keyword) is then an
+    InputError before any chunk runs, not a failure of every chunk (which ``on_error="skip"``
+    would record as unreadable frames).
+    """
+    from .imaging.detect import Detector
+
+    kw = dict(detector_kwargs or {})
+    shape = getattr(src, "shape", None)
+    if shape is not None and len(shape) == 2:
+        Detector(float(d_small_px), float(d_large_px), (int(shape[0]), int(shape[1])), **kw)
+    return DetectTask(float(d_small_px), float(d_large_px), on_error, tuple(sorted(kw.items())))
+
+
 @dataclass(frozen=True)
 class LinkTask:
     """Link the features of one chunk window with :func:`shearseg.imaging.track.link_tracks`.
@@ -1115,8 +1132,7 @@ def detect_chunked(source: Any, out: str | os.PathLike[str], *, d_small_px: floa
     check_positive("d_large_px", d_large_px)
     src = _open_source(source, None, None)
     work = Path(work_dir) if work_dir is not None else out.with_name(out.name + ".parts")
-    det = detect or DetectTask(float(d_small_px), float(d_large_px), on_error,
-                               tuple(sorted((detector_kwargs or {}).items())))
+    det = detect or _detect_task(src, d_small_px, d_large_px, on_error, detector_kwargs)
     res = run_chunks(src, det, work, chunk_frames=chunk_frames, workers=workers,
                      scheduler=scheduler, on_error=on_error, force=force, progress=progress,
                      params={"d_small_px": float(d_small_px), "d_large_px": float(d_large_px)})
@@ -1586,8 +1602,7 @@ def analyze(source: Any, out_dir: str | os.PathLike[str], *, d_small_px: float,
         if isinstance(profile_max_rows, bool) or not isinstance(profile_max_rows, int) \
                 or profile_max_rows < 1:
             raise InputError(f"profile_max_rows = {profile_max_rows!r}: expected an integer >= 1")
-    det = detect or DetectTask(float(d_small_px), float(d_large_px), on_error,
-                               tuple(sorted((detector_kwargs or {}).items())))
+    det = detect or _detect_task(src, d_small_px, d_large_px, on_error, detector_kwargs)
     lnk = link or LinkTask(tuple(sorted(_analyze_link_kwargs(link_kwargs).items())),
                            float(d_small_px))
     if overlap_frames is None:
