@@ -21,6 +21,8 @@ __all__ = [
     "patch_ncc_py",
     "refine_ring_py",
     "refine_table",
+    "refine_table_steps",
+    "refine_table_steps_py",
     "ring_weight_table",
     "compact_weight_table",
     "snap_to_grid",
@@ -40,24 +42,38 @@ def local_maxima(
 
     Plateaus are resolved by a strict comparison with the neighbours above and to the left, and a
     non-strict one with those below and to the right, so a flat top yields exactly one maximum.
-    Pixels closer than ``border`` to the edge are ignored (``border >= 1``).
+    Pixels closer than ``border`` to the edge are ignored (``border >= 1``). Row-major order.
     """
     rows, cols = resp.shape
+    # a response cropped from a padded transform is strided: one copy (~0.02 ms a frame) makes
+    # the rows contiguous, so the first pass below vectorises
+    r = np.ascontiguousarray(resp)
     b = max(border, 1)
     n = 0
     cap = 1024
     out_r = np.empty(cap, np.int64)
     out_c = np.empty(cap, np.int64)
+    w = max(cols - 2 * b, 0)
+    row_ok = np.empty(w, np.uint8)
     for i in range(b, rows - b):
-        for j in range(b, cols - b):
-            v = resp[i, j]
-            if v <= threshold:
+        up = r[i - 1]
+        mid = r[i]
+        down = r[i + 1]
+        # first, branch-free (so it vectorises): above the threshold and a maximum of its row;
+        # few pixels pass, and only those are compared with the rows above and below
+        for u in range(w):
+            j = u + b
+            v = mid[j]
+            row_ok[u] = (np.uint8(v > threshold) & np.uint8(v > mid[j - 1])
+                         & np.uint8(v >= mid[j + 1]))
+        for u in range(w):
+            if row_ok[u] == 0:
                 continue
-            if not (v > resp[i - 1, j - 1] and v > resp[i - 1, j] and v > resp[i - 1, j + 1]
-                    and v > resp[i, j - 1]):
+            j = u + b
+            v = mid[j]
+            if not (v > up[j - 1] and v > up[j] and v > up[j + 1]):
                 continue
-            if not (v >= resp[i, j + 1] and v >= resp[i + 1, j - 1] and v >= resp[i + 1, j]
-                    and v >= resp[i + 1, j + 1]):
+            if not (v >= down[j - 1] and v >= down[j] and v >= down[j + 1]):
                 continue
             if n == cap:
                 cap *= 2
@@ -188,7 +204,17 @@ def patch_ncc(
     # safe here (values in [0, 1], <= a few thousand terms: relative error ~1e-13)
     dy_lo, dy_hi, dx_lo, dx_hi = dy.min(), dy.max(), dx.min(), dx.max()
     flat = img.ravel()  # a view for C-contiguous frames (a C-order copy otherwise)
-    off = dy * w + dx
+    # the taps as runs of consecutive pixels of one row (a disc's taps in row-major order: one
+    # run per row), so the inner loop reads contiguous memory and vectorises
+    run_t = np.empty(m + 1, np.int64)
+    run_off = np.empty(m, np.int64)
+    n_runs = 0
+    for t in range(m):
+        if t == 0 or dy[t] != dy[t - 1] or dx[t] != dx[t - 1] + 1:
+            run_t[n_runs] = t
+            run_off[n_runs] = dy[t] * w + dx[t]
+            n_runs += 1
+    run_t[n_runs] = m
     sk_all = 0.0
     skk_all = 0.0
     for t in range(m):
@@ -203,11 +229,18 @@ def patch_ncc(
             si = 0.0
             sii = 0.0
             sik = 0.0
-            for t in range(m):
-                v = np.float64(flat[base + off[t]])  # not float(): keeps float32 in numba
-                si += v
-                sii += v * v
-                sik += v * kval[t]
+            for q in range(n_runs):
+                t0 = run_t[q]
+                ln = run_t[q + 1] - t0
+                p0 = base + run_off[q]
+                # slices: indices from 0 up, so no negative-index wrap-around blocks the vectors
+                seg = flat[p0:p0 + ln]
+                kseg = kval[t0:t0 + ln]
+                for u in range(ln):
+                    v = np.float64(seg[u])  # not float(): keeps float32 in numba
+                    si += v
+                    sii += v * v
+                    sik += v * kseg[u]
             vi = sii - si * si / m
             cov = sik - si * sk_all / m
             if vi > 1e-12 * sii and vk_all > 0.0:
@@ -444,7 +477,96 @@ def compact_weight_table(
     return tdy, tdx, tdy * width + tdx, tw, tn, tw.sum(axis=-1), reach
 
 
-# fastmath "reassoc" (see patch_ncc): the sums over taps vectorise
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"}, inline="always")
+def _band_sums(
+    flat: NDArray[np.float32], base: int, offs: NDArray[np.int64], W1: NDArray[np.float64],
+    W2: NDArray[np.float64], W3: NDArray[np.float64], W4: NDArray[np.float64],
+    W5: NDArray[np.float64], m: int,
+) -> tuple[float, float, float, float, float, float]:
+    """Sums of the band pixels and of their products with the five weights (a bead inside the
+    frame). A function of its own: fresh accumulators let the tap loop vectorise."""
+    si = 0.0
+    s1 = s2 = s3 = s4 = s5 = 0.0
+    for t in range(m):
+        v = np.float64(flat[base + offs[t]])
+        si += v
+        s1 += v * W1[t]
+        s2 += v * W2[t]
+        s3 += v * W3[t]
+        s4 += v * W4[t]
+        s5 += v * W5[t]
+    return si, s1, s2, s3, s4, s5
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"}, inline="always")
+def _table_step(
+    img: NDArray[np.float32],
+    flat: NDArray[np.float32],
+    y: float,
+    x: float,
+    tdy: NDArray[np.int64],
+    tdx: NDArray[np.int64],
+    tflat: NDArray[np.int64],
+    tw: NDArray[np.float64],
+    tn: NDArray[np.int64],
+    wsum: NDArray[np.float64],
+    reach: int,
+    grid_step: float,
+    max_step: float,
+) -> tuple[float, float]:
+    """One Newton step of one centre ``(y, x)`` (see :func:`refine_table`)."""
+    h, w = img.shape
+    ng = tw.shape[0]
+    y0 = int(np.floor(y + 0.5))
+    x0 = int(np.floor(x + 0.5))
+    a = min(max(int(np.floor((y - y0 + 0.5) / grid_step + 0.5)), 0), ng - 1)
+    b = min(max(int(np.floor((x - x0 + 0.5) / grid_step + 0.5)), 0), ng - 1)
+    ys = y0 - 0.5 + grid_step * a
+    xs = x0 - 0.5 + grid_step * b
+    m = tn[a, b]
+    W1 = tw[a, b, 0]
+    W2 = tw[a, b, 1]
+    W3 = tw[a, b, 2]
+    W4 = tw[a, b, 3]
+    W5 = tw[a, b, 4]
+    if y0 - reach >= 0 and y0 + reach < h and x0 - reach >= 0 and x0 + reach < w:
+        # inside the frame (nearly every bead): flat offsets, the weight sums tabulated
+        si, s1, s2, s3, s4, s5 = _band_sums(flat, y0 * w + x0, tflat[a, b], W1, W2, W3, W4,
+                                            W5, m)
+        c = float(m)
+        w1s, w2s, w3s, w4s, w5s = (wsum[a, b, 0], wsum[a, b, 1], wsum[a, b, 2],
+                                   wsum[a, b, 3], wsum[a, b, 4])
+    else:
+        # cut by the frame edge: the visible band pixels only
+        c = 0.0
+        si = s1 = s2 = s3 = s4 = s5 = 0.0
+        w1s = w2s = w3s = w4s = w5s = 0.0
+        for t in range(m):
+            i = y0 + tdy[a, b, t]
+            j = x0 + tdx[a, b, t]
+            if i < 0 or i >= h or j < 0 or j >= w:
+                continue
+            v = np.float64(img[i, j])
+            c += 1.0
+            si += v
+            s1 += v * W1[t]
+            s2 += v * W2[t]
+            s3 += v * W3[t]
+            s4 += v * W4[t]
+            s5 += v * W5[t]
+            w1s += W1[t]
+            w2s += W2[t]
+            w3s += W3[t]
+            w4s += W4[t]
+            w5s += W5[t]
+    if c == 0.0:
+        return y, x
+    mean = si / c
+    sy, sx = _newton_step(s1 - mean * w1s, s2 - mean * w2s, s3 - mean * w3s,
+                          s4 - mean * w4s, s5 - mean * w5s, max_step)
+    return ys + sy, xs + sx
+
+
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def refine_table(
     img: NDArray[np.float32],
@@ -466,72 +588,89 @@ def refine_table(
     positions ``ys, xs`` (see :func:`snap_to_grid`). The table is that of
     :func:`compact_weight_table` for the width of ``img``.
     """
-    h, w = img.shape
     n = cy.shape[0]
-    ng = tw.shape[0]
     oy = cy.copy()
     ox = cx.copy()
     flat = img.ravel()
     for k in range(n):
-        y0 = int(np.floor(cy[k] + 0.5))
-        x0 = int(np.floor(cx[k] + 0.5))
-        a = min(max(int(np.floor((cy[k] - y0 + 0.5) / grid_step + 0.5)), 0), ng - 1)
-        b = min(max(int(np.floor((cx[k] - x0 + 0.5) / grid_step + 0.5)), 0), ng - 1)
-        ys = y0 - 0.5 + grid_step * a
-        xs = x0 - 0.5 + grid_step * b
-        m = tn[a, b]
-        W1 = tw[a, b, 0]
-        W2 = tw[a, b, 1]
-        W3 = tw[a, b, 2]
-        W4 = tw[a, b, 3]
-        W5 = tw[a, b, 4]
-        si = 0.0
-        s1 = s2 = s3 = s4 = s5 = 0.0
-        if y0 - reach >= 0 and y0 + reach < h and x0 - reach >= 0 and x0 + reach < w:
-            # inside the frame (nearly every bead): flat offsets, the weight sums tabulated
-            base = y0 * w + x0
-            offs = tflat[a, b]
-            for t in range(m):
-                v = np.float64(flat[base + offs[t]])
-                si += v
-                s1 += v * W1[t]
-                s2 += v * W2[t]
-                s3 += v * W3[t]
-                s4 += v * W4[t]
-                s5 += v * W5[t]
-            c = float(m)
-            w1s, w2s, w3s, w4s, w5s = (wsum[a, b, 0], wsum[a, b, 1], wsum[a, b, 2],
-                                       wsum[a, b, 3], wsum[a, b, 4])
-        else:
-            # cut by the frame edge: the visible band pixels only
-            c = 0.0
-            w1s = w2s = w3s = w4s = w5s = 0.0
-            for t in range(m):
-                i = y0 + tdy[a, b, t]
-                j = x0 + tdx[a, b, t]
-                if i < 0 or i >= h or j < 0 or j >= w:
-                    continue
-                v = np.float64(img[i, j])
-                c += 1.0
-                si += v
-                s1 += v * W1[t]
-                s2 += v * W2[t]
-                s3 += v * W3[t]
-                s4 += v * W4[t]
-                s5 += v * W5[t]
-                w1s += W1[t]
-                w2s += W2[t]
-                w3s += W3[t]
-                w4s += W4[t]
-                w5s += W5[t]
-        if c == 0.0:
-            continue
-        mean = si / c
-        sy, sx = _newton_step(s1 - mean * w1s, s2 - mean * w2s, s3 - mean * w3s,
-                              s4 - mean * w4s, s5 - mean * w5s, max_step)
-        oy[k] = ys + sy
-        ox[k] = xs + sx
+        oy[k], ox[k] = _table_step(img, flat, cy[k], cx[k], tdy, tdx, tflat, tw, tn, wsum,
+                                   reach, grid_step, max_step)
     return oy, ox
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def refine_table_steps(
+    img: NDArray[np.float32],
+    cy: NDArray[np.float64],
+    cx: NDArray[np.float64],
+    tdy: NDArray[np.int64],
+    tdx: NDArray[np.int64],
+    tflat: NDArray[np.int64],
+    tw: NDArray[np.float64],
+    tn: NDArray[np.int64],
+    wsum: NDArray[np.float64],
+    reach: int,
+    grid_step: float,
+    max_step: float,
+    n_steps: int,
+    tol: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Newton steps of :func:`refine_table` on each centre until one is shorter than ``tol``
+    px, at most ``n_steps``; the readable reference is :func:`refine_table_steps_py`.
+
+    One call for all the steps of all the centres, instead of one call and a selection of the
+    unconverged centres per step. The same arithmetic as :func:`refine_table`, so the same
+    centres.
+    """
+    n = cy.shape[0]
+    oy = cy.copy()
+    ox = cx.copy()
+    flat = img.ravel()
+    for k in range(n):
+        y = cy[k]
+        x = cx[k]
+        for _ in range(n_steps):
+            ny, nx = _table_step(img, flat, y, x, tdy, tdx, tflat, tw, tn, wsum, reach,
+                                 grid_step, max_step)
+            step = np.hypot(ny - y, nx - x)
+            y = ny
+            x = nx
+            if not step > tol:
+                break
+        oy[k] = y
+        ox[k] = x
+    return oy, ox
+
+
+def refine_table_steps_py(
+    img: NDArray[np.float32],
+    cy: NDArray[np.float64],
+    cx: NDArray[np.float64],
+    tdy: NDArray[np.int64],
+    tdx: NDArray[np.int64],
+    tflat: NDArray[np.int64],
+    tw: NDArray[np.float64],
+    tn: NDArray[np.int64],
+    wsum: NDArray[np.float64],
+    reach: int,
+    grid_step: float,
+    max_step: float,
+    n_steps: int,
+    tol: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Readable reference of :func:`refine_table_steps`: :func:`refine_table` once per step
+    on the centres whose last step was longer than ``tol`` px."""
+    table = (tdy, tdx, tflat, tw, tn, wsum, reach)
+    y, x = np.array(cy, float), np.array(cx, float)
+    todo = np.arange(y.size)
+    for _ in range(n_steps):
+        if not todo.size:
+            break
+        ny, nx = refine_table(img, y[todo], x[todo], *table, grid_step, max_step)
+        step = np.hypot(ny - y[todo], nx - x[todo])
+        y[todo], x[todo] = ny, nx
+        todo = todo[step > tol]
+    return y, x
 
 
 def snap_to_grid(
@@ -636,3 +775,4 @@ def bead_patches_py(
             v[(d_j < d_self) & (d_j < 1.5)] = np.nan
         out[k] = v
     return out
+

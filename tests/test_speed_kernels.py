@@ -1,0 +1,125 @@
+"""The detector's faster kernels against their readable references: local maxima of strided
+responses, correlations over row runs of a disc, the Newton steps to convergence in one call, the
+alignment to a template, the block mean (``shearseg.imaging.detect._kernels``,
+``_frame_kernels``)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import special
+
+from shearseg.imaging.detect import _frame_kernels as F
+from shearseg.imaging.detect import _kernels as K
+
+D_S = 30.0
+
+
+def beads(rng, shape=(200, 320), n=12, r=D_S / 2, blur_px=0.8):
+    """Isolated uniform bright discs of radius ``r`` (edges blurred by ``blur_px``, px) at
+    random sub-pixel positions on a grid, with noise: ``(img, ys, xs)``."""
+    gy, gx = np.mgrid[0:2, 0:n // 2]
+    ys = 55.0 + 90.0 * gy.ravel() + rng.uniform(-0.5, 0.5, n)
+    xs = 40.0 + 48.0 * gx.ravel() + rng.uniform(-0.5, 0.5, n)
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    rho = np.min([np.hypot(yy - y, xx - x) for y, x in zip(ys, xs, strict=True)], axis=0)
+    u = np.clip((rho - r) / (np.sqrt(2.0) * blur_px), -8.0, 8.0)  # (no underflow)
+    img = 0.1 + 0.35 * special.erfc(u)
+    img += 0.01 * rng.standard_normal(shape)
+    return img.astype(np.float32), ys, xs
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_local_maxima_of_a_strided_response_match_the_reference(rng, dtype):
+    # the detector's responses are cropped from padded transforms: not contiguous; plateaus
+    # (small integers) test the strict / non-strict comparisons
+    big = rng.integers(0, 5, (70, 111)).astype(dtype)
+    for resp in (big[:60, :100], big, np.asfortranarray(big)):
+        for threshold, border in ((1.5, 1), (-1.0, 3), (4.0, 2)):
+            a = K.local_maxima(resp, threshold, border)
+            b = K.local_maxima_py(resp, threshold, border)
+            np.testing.assert_array_equal(a[0], b[0])
+            np.testing.assert_array_equal(a[1], b[1])
+    assert K.local_maxima(big[:2, :2], 0.0, 1)[0].size == 0  # no interior pixel
+
+
+def test_patch_ncc_over_row_runs_of_a_disc_matches_the_reference(rng):
+    # a full disc (one run per row) and the same taps shuffled (one run per tap)
+    img, ys, xs = beads(rng)
+    yy, xx = np.mgrid[-18:19, -18:19]
+    inside = np.hypot(yy, xx) <= 17.5
+    dy, dx = yy[inside].astype(np.int64), xx[inside].astype(np.int64)
+    kv = np.cos(0.2 * np.hypot(dy, dx))
+    rows = np.r_[np.round(ys), rng.integers(0, 200, 20)].astype(np.int64)  # edges too
+    cols = np.r_[np.round(xs), rng.integers(0, 320, 20)].astype(np.int64)
+    perm = rng.permutation(dy.size)
+    for o in (np.arange(dy.size), perm):
+        a = K.patch_ncc(img, rows, cols, dy[o], dx[o], kv[o])
+        b = K.patch_ncc_py(img, rows, cols, dy[o], dx[o], kv[o])
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+    assert np.all(a[:ys.size] > 0.5)  # the beads correlate with a bright disc
+
+
+def test_newton_steps_to_convergence_in_one_call_match_the_stepwise_reference(rng):
+    img, ys, xs = beads(rng)
+    table = K.compact_weight_table(*K.ring_weight_table(D_S / 2, 0.58, 0.1), img.shape[1])
+    y0 = np.r_[ys + rng.uniform(-1.0, 1.0, ys.size), 2.0]  # and one cut by the frame edge
+    x0 = np.r_[xs + rng.uniform(-1.0, 1.0, xs.size), 100.0]
+    for steps, tol in ((1, 0.02), (4, 0.02), (8, 0.0)):
+        a = K.refine_table_steps(img, y0, x0, *table, 0.1, 0.5, steps, tol)
+        b = K.refine_table_steps_py(img, y0, x0, *table, 0.1, 0.5, steps, tol)
+        np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-9)
+    # converged on the true centres from up to 1.4 px off: within 0.1 px (the steps start from
+    # the tabulated shifts, 0.1 px apart)
+    assert np.hypot(a[0][:-1] - ys, a[1][:-1] - xs).max() < 0.1
+
+
+def _template_samples(r_px=D_S / 2, h=22, n_max=300):
+    """Sample pixels of a smooth bright disc template: the arguments of template_align."""
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+    t = 1.0 / (1.0 + np.exp((np.hypot(yy, xx) - r_px) / 0.8))
+    gyy, gxx = np.gradient(t)
+    sel = np.flatnonzero((np.hypot(yy, xx) <= r_px + 2).ravel())
+    sel = sel[np.argsort(-(gyy.ravel()[sel] ** 2 + gxx.ravel()[sel] ** 2))[:n_max]]
+    tc = t.ravel()[sel] - t.ravel()[sel].mean()
+    stt = float(tc @ tc)
+    gy = gyy.ravel()[sel] - gyy.ravel()[sel].mean()
+    gx = gxx.ravel()[sel] - gxx.ravel()[sel].mean()
+    gy, gx = gy - tc * (gy @ tc) / stt, gx - tc * (gx @ tc) / stt
+    minv = np.linalg.inv(np.array([[gy @ gy, gy @ gx], [gx @ gy, gx @ gx]]))
+    dy = yy.ravel()[sel].astype(np.int64)
+    dx = xx.ravel()[sel].astype(np.int64)
+    reach = int(max(np.abs(dy).max(), np.abs(dx).max())) + 2
+    return dy, dx, tc, gy, gx, minv, stt, reach
+
+
+def test_template_alignment_matches_the_reference_and_finds_the_centres(rng):
+    img, ys, xs = beads(rng)
+    sam = _template_samples()
+    y0 = np.r_[ys + rng.uniform(-1.5, 1.5, ys.size), 5.0]  # the last leaves the frame
+    x0 = np.r_[xs + rng.uniform(-1.5, 1.5, xs.size), 160.0]
+    neg = np.negative(img)
+    for im, steps, tol in ((img, 6, 0.01), (img, 2, 0.01), (img, 10, 0.0), (neg, 6, 0.01)):
+        a = F.template_align(im, y0, x0, *sam, steps, tol, 1.0)
+        b = F.template_align_py(im, y0, x0, *sam, steps, tol, 1.0)
+        np.testing.assert_array_equal(a[2], b[2])
+        np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-9)
+        if im is img and steps == 6:
+            ok = a[2]
+            assert ok[:-1].all() and not ok[-1] and a[0][-1] == 5.0
+            # a symmetric template on symmetric beads: the centre within 0.05 px
+            assert np.hypot(a[0][:-1] - ys, a[1][:-1] - xs).max() < 0.05
+    assert not F.template_align(neg, y0, x0, *sam, 6, 0.01, 1.0)[2].any()  # gain < 0
+
+
+@pytest.mark.parametrize("b, shape", [(2, (40, 61)), (3, (31, 30)), (1, (5, 7))])
+def test_bin_mean_is_the_block_mean(rng, b, shape):
+    img = rng.random(shape).astype(np.float32)
+    rows, cols = shape[0] // b, shape[1] // b
+    ref = img[:rows * b, :cols * b].reshape(rows, b, cols, b).astype(float).mean(axis=(1, 3))
+    out = F.bin_mean(img, b, rows, cols)
+    assert out.dtype == np.float32 and out.shape == (rows, cols)
+    np.testing.assert_allclose(out, ref, rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(out, F.bin_mean_py(img, b, rows, cols))
