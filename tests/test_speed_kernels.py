@@ -116,10 +116,30 @@ def test_template_alignment_matches_the_reference_and_finds_the_centres(rng):
 
 @pytest.mark.parametrize("b, shape", [(2, (40, 61)), (3, (31, 30)), (1, (5, 7))])
 def test_bin_mean_is_the_block_mean(rng, b, shape):
-    img = rng.random(shape).astype(np.float32)
     rows, cols = shape[0] // b, shape[1] // b
-    ref = img[:rows * b, :cols * b].reshape(rows, b, cols, b).astype(float).mean(axis=(1, 3))
-    out = F.bin_mean(img, b, rows, cols)
-    assert out.dtype == np.float32 and out.shape == (rows, cols)
-    np.testing.assert_allclose(out, ref, rtol=1e-6, atol=1e-7)
-    np.testing.assert_array_equal(out, F.bin_mean_py(img, b, rows, cols))
+    for dtype in (np.float32, np.float64):
+        img = rng.random(shape).astype(dtype)
+        ref = img[:rows * b, :cols * b].reshape(rows, b, cols, b).astype(float).mean(axis=(1, 3))
+        out = F.bin_mean(img, b, rows, cols)
+        assert out.dtype == np.float32 and out.shape == (rows, cols)
+        np.testing.assert_allclose(out, ref, rtol=1e-6, atol=1e-7)
+        # bit for bit the float32 sums of the reference, for either input type
+        np.testing.assert_array_equal(out, F.bin_mean_py(img, b, rows, cols))
+        np.testing.assert_array_equal(F.bin_mean(img[:, ::-1], b, rows, cols),
+                                      F.bin_mean_py(img[:, ::-1], b, rows, cols))
+
+
+def test_peak_subpixel_matches_the_reference_and_is_exact_on_a_gaussian(rng):
+    resp = rng.normal(0.2, 0.5, (50, 70)).astype(np.float32)  # many samples <= 0: parabolas
+    iy = np.r_[rng.integers(0, 50, 200), 0, 49, 10].astype(np.int64)  # border peaks move in
+    ix = np.r_[rng.integers(0, 70, 200), 0, 69, 0].astype(np.int64)
+    a = F.peak_subpixel(resp, iy, ix)
+    b = F.peak_subpixel_py(resp, iy, ix)
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-12)
+    assert np.all(np.abs(a[0] - np.clip(iy, 1, 48)) <= 1.0)
+    # a sampled Gaussian peak: the log-parabola through three samples is exact
+    yy, xx = np.mgrid[0:30, 0:40]
+    g = np.exp(-((yy - 12.3) ** 2 + (xx - 20.8) ** 2) / (2 * 2.5**2))
+    y, x = F.peak_subpixel(g.astype(np.float64), np.array([12]), np.array([21]))
+    assert abs(y[0] - 12.3) < 1e-9 and abs(x[0] - 20.8) < 1e-9

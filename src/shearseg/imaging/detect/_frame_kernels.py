@@ -1,5 +1,6 @@
-"""Compiled kernels that read the whole frame or a bead's box: the block mean of the search grid
-and the alignment of a bead to its learned template, each beside a readable reference.
+"""Compiled kernels of the detector's per-frame steps: the block mean of the search grid, the
+sub-pixel peaks of a response, and the alignment of a bead to its learned template, each beside a
+readable reference.
 
 Like :mod:`~shearseg.imaging.detect._kernels` (the same conventions): every compiled ``foo`` has
 a readable twin ``foo_py``, and ``tests/test_speed_kernels.py`` checks that both agree. Units:
@@ -12,7 +13,14 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["bin_mean", "bin_mean_py", "template_align", "template_align_py"]
+__all__ = [
+    "bin_mean",
+    "bin_mean_py",
+    "peak_subpixel",
+    "peak_subpixel_py",
+    "template_align",
+    "template_align_py",
+]
 
 
 # --- alignment of a bead to its learned template (translation, Gauss-Newton) ------------------
@@ -161,31 +169,39 @@ def template_align_py(
 # --- block mean (the search grid) ---------------------------------------------------------------
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _acc32(s: np.float32, v: float) -> np.float32:
+    """``s + v`` rounded to float32 as numpy's ``acc += view`` on a float32 ``acc`` does (the
+    sum in float64, then rounded: for a float32 ``v`` exactly the float32 sum)."""
+    return np.float32(np.float64(s) + np.float64(v))
+
+
 @numba.njit(cache=True, nogil=True)
 def bin_mean(
-    img: NDArray[np.float32], b: int, rows: int, cols: int
+    img: NDArray[np.floating], b: int, rows: int, cols: int
 ) -> NDArray[np.float32]:
-    """Mean over blocks of ``b x b`` px of the first ``rows * b`` rows and ``cols * b`` columns
-    (float32; the same float32 sums, in the same order, as :func:`bin_mean_py`)."""
+    """Mean over blocks of ``b x b`` px of the first ``rows * b`` rows and ``cols * b`` columns,
+    float32: bit-for-bit :func:`bin_mean_py` (the same float32 sums in the same order)."""
     out = np.empty((rows, cols), np.float32)
     scale = np.float32(1.0 / (b * b))
-    if b == 2:  # the default: one pass per row pair, which vectorises
+    if b == 2:  # the default: one pass over each row pair, which vectorises
         for i in range(rows):
             r0 = img[2 * i]
             r1 = img[2 * i + 1]
             o = out[i]
             for j in range(cols):
-                s = np.float32(r0[2 * j]) + np.float32(r0[2 * j + 1])
-                s += np.float32(r1[2 * j])
-                s += np.float32(r1[2 * j + 1])
+                s = _acc32(np.float32(r0[2 * j]), r0[2 * j + 1])
+                s = _acc32(s, r1[2 * j])
+                s = _acc32(s, r1[2 * j + 1])
                 o[j] = s * scale
         return out
     for i in range(rows):
         for j in range(cols):
-            s = np.float32(0.0)
+            s = np.float32(img[i * b, j * b])
             for di in range(b):
                 for dj in range(b):
-                    s += np.float32(img[i * b + di, j * b + dj])
+                    if di or dj:
+                        s = _acc32(s, img[i * b + di, j * b + dj])
             out[i, j] = s * scale
     return out
 
@@ -200,3 +216,71 @@ def bin_mean_py(
             acc += img[i:rows * b:b, j:cols * b:b]
     acc *= np.float32(1.0 / (b * b))
     return acc
+
+
+# --- sub-pixel peaks of a response --------------------------------------------------------------
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _peak_offset(m: float, c: float, p: float) -> float:
+    """Offset of the peak from the middle sample ``c`` between ``m`` (before) and ``p``."""
+    if m > 0.0 and c > 0.0 and p > 0.0:
+        lm = np.log(m)
+        lc = np.log(c)
+        lp = np.log(p)
+        den = lm - 2.0 * lc + lp
+        off = 0.5 * (lm - lp) / (den if den < 0.0 else -1.0)
+    else:
+        den = m - 2.0 * c + p
+        off = 0.5 * (m - p) / (den if den < 0.0 else -1.0)
+    if np.isnan(off):
+        return 0.0
+    return min(max(off, -1.0), 1.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def peak_subpixel(
+    resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Sub-pixel positions ``(y, x)`` of the peaks of ``resp`` at ``(iy, ix)`` (px): a
+    three-point Gaussian (log-parabola) fit along each axis, a parabola where a sample is not
+    positive, the offset clipped to one pixel; peaks on the border are moved one pixel in.
+    Readable reference: :func:`peak_subpixel_py`."""
+    rows, cols = resp.shape
+    n = iy.shape[0]
+    y = np.empty(n)
+    x = np.empty(n)
+    for k in range(n):
+        i = min(max(iy[k], 1), rows - 2)
+        j = min(max(ix[k], 1), cols - 2)
+        c = np.float64(resp[i, j])
+        y[k] = i + _peak_offset(np.float64(resp[i - 1, j]), c, np.float64(resp[i + 1, j]))
+        x[k] = j + _peak_offset(np.float64(resp[i, j - 1]), c, np.float64(resp[i, j + 1]))
+    return y, x
+
+
+def peak_subpixel_py(
+    resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Readable reference of :func:`peak_subpixel` (numpy, all peaks at once)."""
+    rows, cols = resp.shape
+    iy_c = np.clip(iy, 1, rows - 2)
+    ix_c = np.clip(ix, 1, cols - 2)
+    c = resp[iy_c, ix_c].astype(float)
+
+    def offset(m: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            pos = (m > 0) & (c > 0) & (p > 0)
+            lm = np.log(np.where(pos, m, 1.0))
+            lc = np.log(np.where(pos, c, 1.0))
+            lp = np.log(np.where(pos, p, 1.0))
+            den_g = lm - 2 * lc + lp
+            den_p = m - 2 * c + p
+            off = np.where(pos, 0.5 * (lm - lp) / np.where(den_g < 0, den_g, -1.0),
+                           0.5 * (m - p) / np.where(den_p < 0, den_p, -1.0))
+        return np.clip(np.nan_to_num(off), -1.0, 1.0)
+
+    oy = offset(resp[iy_c - 1, ix_c].astype(float), resp[iy_c + 1, ix_c].astype(float))
+    ox = offset(resp[iy_c, ix_c - 1].astype(float), resp[iy_c, ix_c + 1].astype(float))
+    return iy_c + oy, ix_c + ox
+
