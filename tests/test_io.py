@@ -26,6 +26,7 @@ from shearseg.imaging.io import (
     to_gray_float,
     write_frames,
 )
+from shearseg.imaging.io.folder import _plain_grey_png
 
 SHAPE = (24, 40)
 
@@ -190,6 +191,77 @@ class TestImageFolder:
         (tmp_path / "frame_0.png").write_bytes(b"not a png at all")
         with pytest.raises(FrameReadError, match=r"frame_0\.png: frame 0"):
             open_frames(tmp_path)
+
+
+# ------------------------------------------------------------------------ PNG decoding
+
+
+class TestPngDecoder:
+    """Grey 8/16-bit PNGs go through imagecodecs' decoder; every other PNG through Pillow."""
+
+    @staticmethod
+    def _pillow(path):
+        from PIL import Image
+
+        with Image.open(path) as im:
+            im.load()
+            return np.asarray(im)
+
+    @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+    def test_grey_pngs_decode_bit_identical_to_pillow(self, tmp_path, rng, dtype):
+        from PIL import Image
+
+        hi = np.iinfo(dtype).max
+        frames = [rng.integers(0, hi + 1, (37, 53), dtype=dtype),  # noise (filter: none/sub)
+                  np.add.outer(np.arange(37), 3 * np.arange(53)).astype(dtype),  # ramps (Paeth)
+                  np.full((37, 53), hi, dtype), np.zeros((1, 1), dtype)]
+        paths = []
+        for i, f in enumerate(frames):
+            paths.append(tmp_path / f"frame_{i}.png")
+            iio.imwrite(paths[-1], f)
+        for level in (0, 9):  # stored and best-compressed
+            paths.append(tmp_path / f"frame_{len(paths)}.png")
+            Image.fromarray(frames[0]).save(paths[-1], compress_level=level)
+        for path in paths:
+            data = path.read_bytes()
+            assert _plain_grey_png(data)
+            src = ImageFolderSource([path])
+            raw = src._read(0)
+            ref = self._pillow(path)
+            assert raw.dtype == ref.dtype == dtype and raw.shape == ref.shape
+            np.testing.assert_array_equal(raw, ref)
+            np.testing.assert_array_equal(src[0], to_gray_float(ref))
+
+    def test_only_plain_grey_pngs_take_the_fast_decoder(self, tmp_path, rng):
+        from PIL import Image
+
+        grey = rng.integers(0, 256, (8, 9), dtype=np.uint8)
+        cases = {
+            "grey8": (Image.fromarray(grey), {}, True),
+            "grey16": (Image.fromarray(grey.astype(np.uint16) * 257), {}, True),
+            "rgb": (Image.fromarray(np.dstack([grey] * 3)), {}, False),
+            "palette": (Image.fromarray(grey).convert("P"), {}, False),
+            "bilevel": (Image.fromarray(grey > 128), {}, False),
+            "transparent": (Image.fromarray(grey), {"transparency": 7}, False),
+        }
+        for name, (im, kw, fast) in cases.items():
+            path = tmp_path / f"{name}.png"
+            im.save(path, **kw)
+            assert _plain_grey_png(path.read_bytes()) is fast, name
+            # either way the frame is what the general reader gives
+            np.testing.assert_array_equal(ImageFolderSource([path])[0],
+                                          to_gray_float(iio.imread(path, plugin="pillow")))
+        assert not _plain_grey_png(b"")
+        assert not _plain_grey_png(b"not a png at all, but long enough to have a header")
+
+    def test_png_cut_in_its_image_data_names_file_and_frame(self, tmp_path, rng):
+        paths = write_png_folder(tmp_path, rng.integers(0, 256, (2, 40, 60), dtype=np.uint8))
+        data = paths[1].read_bytes()
+        paths[1].write_bytes(data[:len(data) * 2 // 3])  # IDAT cut: the fast decoder's error
+        assert _plain_grey_png(paths[1].read_bytes())
+        src = open_frames(tmp_path)
+        with pytest.raises(FrameReadError, match=r"frame_1\.png: frame 1: cannot read frame"):
+            src[1]
 
 
 # ------------------------------------------------------------------------ TIFF stacks

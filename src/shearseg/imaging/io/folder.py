@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import logging
 import os
 import re
@@ -217,15 +218,49 @@ class ImageFolderSource(FrameSource):
 
             return tifffile.imread(f, key=0)
         if f.suffix.lower() == ".png":
-            # grey PNGs (8/16-bit, the usual camera frames) straight from Pillow: the array
-            # imageio's pillow plugin returns for these modes, without its per-call overhead
-            # (~0.7 ms of ~5.5 ms for 1280 x 400 px; zlib inflation is most of the rest)
+            data = f.read_bytes()
+            if _plain_grey_png(data):
+                # grey PNGs (8/16-bit, the usual camera frames): imagecodecs' libpng decoder,
+                # bit-identical to Pillow (tested) and ~15 % faster for 1280 x 400 px (5.5
+                # against 6.4 ms, benchmarks/bench_detect.py; inflation and the Paeth filter
+                # are most of it)
+                import imagecodecs
+
+                return imagecodecs.png_decode(data)
+            # colour, palette, 1/2/4-bit or transparent PNGs: Pillow, as imageio returns them
             from PIL import Image
 
-            with Image.open(f) as im:
+            with Image.open(io.BytesIO(data)) as im:
+                im.load()
                 if im.mode in ("L", "I;16") and "transparency" not in im.info:
-                    im.load()
                     return np.asarray(im)
         import imageio.v3 as iio
 
         return iio.imread(f, plugin="pillow")
+
+
+#: The PNG signature (the first 8 bytes of every PNG file).
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _plain_grey_png(data: bytes) -> bool:
+    """True for a PNG of grey samples of 8 or 16 bits without a transparency chunk (``tRNS``).
+
+    Reads the header (``IHDR``, colour type 0, bit depth 8 or 16) and the chunks before the
+    image data; anything else, a damaged file included, is False (the general reader then
+    reports it).
+    """
+    if len(data) < 33 or data[:8] != _PNG_SIGNATURE or data[12:16] != b"IHDR":
+        return False
+    if data[25] != 0 or data[24] not in (8, 16):  # colour type 0: grey; bit depth
+        return False
+    pos = 8
+    while pos + 8 <= len(data):
+        n = int.from_bytes(data[pos:pos + 4], "big")
+        kind = data[pos + 4:pos + 8]
+        if kind == b"IDAT":
+            return True
+        if kind == b"tRNS":
+            return False
+        pos += 12 + n  # length, type, data, CRC
+    return False
