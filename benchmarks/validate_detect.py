@@ -6,7 +6,8 @@ Image families
   behind a window, ray-cast; see ``render3d.FAMILIES``), truth = the projected centres of the
   visible front-layer spheres;
 * ``hydrogel``: three frames of a real backlit movie with a curated truth
-  (``tests/data/hydrogel/``, made by ``scripts/curate_hydrogel.py``), one size, labelled "L";
+  (``tests/data/hydrogel/``, made by ``scripts/curate_hydrogel.py``), one size, given as the
+  small one (``d_S`` = 29 px, ``d_L`` = 58 px): no large detection is allowed;
 * optionally ``synth`` (``--with-synth``): the project's own renderer, for reference.
 
 Detectors, side by side in one run on the same frames
@@ -279,11 +280,13 @@ def _edge_flags(truth: pd.DataFrame, shape: tuple[int, int], r_px: np.ndarray) -
 
 
 def hydrogel_case() -> Case:
-    """The curated real frames, run with d_large = 29 px and d_small = 14.5 px."""
+    """The curated real frames, run as the issue asks: the beads (29 px) given as the small
+    size, twice that as the large one; a large detection is a false one."""
     data = load_hydrogel()
-    return Case("hydrogel", [img for _f, img, _t in data], [t for _f, _i, t in data],
-                HYDROGEL_D_PX / 2, HYDROGEL_D_PX,
-                "real backlit hydrogel spheres, one size (L), curated truth")
+    return Case("hydrogel", [img for _f, img, _t in data],
+                [t.assign(size="S") for _f, _i, t in data], HYDROGEL_D_PX, 2 * HYDROGEL_D_PX,
+                "real backlit hydrogel spheres, one size (given as S, d_L = 2 d_S), "
+                "curated truth")
 
 
 def render3d_case(name: str, n_frames: int) -> Case:

@@ -216,60 +216,63 @@ def _hydrogel():
     return frames, imgs, truth
 
 
+def _hydrogel_detect():
+    # the issue's setting: the beads given as the small size, 2x that as the large one; the
+    # movie holds one size, so "the large size is almost never found" is warned
+    frames, imgs, truth = _hydrogel()
+    with pytest.warns(UserWarning, match="d_large_px = 58: beads of this size were almost"):
+        res = detect_frames(imgs, 29.0, 58.0, progress=False)
+    return frames, truth, res
+
+
+def _match(t: pd.DataFrame, det: pd.DataFrame, tol_px: float):
+    from scipy.optimize import linear_sum_assignment
+
+    tp, fp = t[["x_px", "y_px"]].to_numpy(), det[["x_px", "y_px"]].to_numpy()
+    dist = np.hypot(tp[:, None, 0] - fp[None, :, 0], tp[:, None, 1] - fp[None, :, 1])
+    a, b = linear_sum_assignment(np.where(dist < tol_px, dist, 1e6))
+    ok = dist[a, b] < tol_px
+    return a[ok], b[ok], tp, fp
+
+
 def test_hydrogel_frames_meet_the_issue_targets():
-    from scipy.optimize import linear_sum_assignment
+    import sys
 
-    frames, imgs, truth = _hydrogel()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # "d_small_px: almost never found"
-        res = detect_frames(imgs, 14.5, 29.0, progress=False)  # one size, given as large
-    assert res.appearance.polarity["L"] == -1  # dark beads, learned
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    import validate_detect as vd  # the benchmark's scoring: optional beads, frame border
+
+    frames, truth, res = _hydrogel_detect()
+    assert res.appearance.polarity["S"] == -1  # dark beads, learned
+    assert res.appearance.method == {"S": "learned", "L": "scaled"}
+    assert (res.features["size"] == "L").sum() == 0  # the issue: no large-size detections
     for k, f in enumerate(frames):
-        t = truth[truth.frame == f]
+        t = truth[truth.frame == f].assign(size="S")
         det = res.features[res.features.frame == k]
-        large = det[det["size"] == "L"]
-        tp, fp = t[["x_px", "y_px"]].to_numpy(), large[["x_px", "y_px"]].to_numpy()
-        required = ~(t["edge"].astype(bool) | t["faint"].astype(bool)).to_numpy()
-        dist = np.hypot(tp[:, None, 0] - fp[None, :, 0], tp[:, None, 1] - fp[None, :, 1])
-        cost = np.where(dist < 0.3 * 14.5, dist, 1e6)
-        a, b = linear_sum_assignment(cost)
-        ok = cost[a, b] < 1e6
-        recall = required[a[ok]].sum() / required.sum()
-        precision = ok.sum() / len(fp)  # an optional (edge, faint) bead found is no error
-        # the issue asks 0.99 for both; measured recall 0.994-0.998, precision 0.989-0.995
+        c = vd.score_frame(t, det, tol_px=0.3 * 29.0, shape=(720, 1280),
+                           edge_margin_px=14.5).sizes["S"]
+        # the issue asks 0.99 for both; measured recall 0.998-1.000, precision 0.991-0.995
         # (frame 49: beads along the right wall and a pin that the curated truth leaves out)
-        assert recall >= 0.99 and precision >= 0.985, (f, recall, precision)
-        assert (det["size"] == "S").sum() <= 0.01 * len(det)  # nearly no small detections
+        assert c.recall >= 0.99 and c.precision >= 0.99, (f, c)
 
 
-def test_hydrogel_centres_scatter_alike_in_x_and_y():
-    # before: bias -0.17 / 0.00 px, scatter 1.09 / 0.51 px in x / y (a narrow ring at d / 2,
-    # 1 px outside these beads' outline, samples only the skirt of the edge: flat along the
-    # rows of touching beads, which run along x). The learned appearance now widens the ring
-    # (outline 7 % inside d, symmetric face): measured -0.09 / -0.01 px, 0.63 / 0.40 px;
-    # trackpy on the same frames: -0.05 / -0.02 px, 0.51 / 0.32 px
-    from scipy.optimize import linear_sum_assignment
-
-    frames, imgs, truth = _hydrogel()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        res = detect_frames(imgs, 14.5, 29.0, progress=False)
-    assert res.appearance.ring_sigma_px and "L" in res.appearance.ring_sigma_px
+def test_hydrogel_centres_are_within_half_a_pixel():
+    # each bead aligned to the learned template (Lucas-Kanade): measured bias -0.22 / +0.08
+    # px, scatter 0.32 / 0.13 px in x / y, RMS 0.42 px. Before, on the ring of the given
+    # radius: scatter 0.63 / 0.40 px and RMS 0.77 px (the ring sees only the skirt of the
+    # edge, flat along the rows of touching beads, which run along x); trackpy on the same
+    # frames: 0.51 / 0.32 px. The truth's own centres carry ~0.1-0.2 px (sigma_xy_px).
+    frames, truth, res = _hydrogel_detect()
     ex, ey = [], []
     for k, f in enumerate(frames):
         t = truth[(truth.frame == f) & ~truth.edge & ~truth.faint]
-        det = res.features[(res.features.frame == k) & (res.features["size"] == "L")]
-        tp, fp = t[["x_px", "y_px"]].to_numpy(), det[["x_px", "y_px"]].to_numpy()
-        dist = np.hypot(tp[:, None, 0] - fp[None, :, 0], tp[:, None, 1] - fp[None, :, 1])
-        a, b = linear_sum_assignment(np.where(dist < 0.3 * 14.5, dist, 1e6))
-        ok = dist[a, b] < 0.3 * 14.5
-        ex.append(fp[b[ok], 0] - tp[a[ok], 0])
-        ey.append(fp[b[ok], 1] - tp[a[ok], 1])
+        det = res.features[(res.features.frame == k) & (res.features["size"] == "S")]
+        a, b, tp, fp = _match(t, det, 0.3 * 29.0)
+        ex.append(fp[b, 0] - tp[a, 0])
+        ey.append(fp[b, 1] - tp[a, 1])
     ex, ey = np.concatenate(ex), np.concatenate(ey)
-    assert abs(ex.mean()) < 0.2 and abs(ey.mean()) < 0.2  # px
-    assert ex.std() < 0.75 and ey.std() < 0.5  # px
-    assert ex.std() < 1.8 * ey.std()  # was 2.15
-    assert np.sqrt(np.mean(ex**2 + ey**2)) < 0.85  # px; measured 0.77
+    assert abs(ex.mean()) < 0.3 and abs(ey.mean()) < 0.15  # px
+    assert ex.std() < 0.45 and ey.std() < 0.25  # px
+    assert np.sqrt(np.mean(ex**2 + ey**2)) < 0.5  # px
 
 
 # --- overlays and the command --------------------------------------------------------------
@@ -325,3 +328,77 @@ def test_detect_to_file_refuses_to_overwrite(tmp_path, dense):
     with pytest.raises(InputError, match="exists; not overwritten"):
         detect_to_file(frames, out, exp.d_small_px, exp.d_large_px, overwrite=False,
                        progress=False)
+
+
+# --- alignment to the learned template (imaging/detect/_align_kernels) -------------------
+
+
+def _lit_bead(yy, xx, y0, x0, r=15.0):
+    """A bead lit from one side: a disc with a shaded face and an off-centre highlight,
+    averaged over 4 x 4 sub-pixels (no symmetry the alignment could lean on)."""
+    out = np.zeros(yy.shape)
+    for sy in (np.arange(4) + 0.5) / 4 - 0.5:
+        for sx in (np.arange(4) + 0.5) / 4 - 0.5:
+            dy, dx = yy + sy - y0, xx + sx - x0
+            rho = np.hypot(dy, dx) / r
+            face = (rho < 1) * (0.3 + 0.3 * dx / r + 0.2 * dy / r)
+            q = ((dx - 0.4 * r) ** 2 + (dy - 0.3 * r) ** 2) / (2 * (0.2 * r) ** 2)
+            hi = 0.6 * np.exp(-np.minimum(q, 50.0))
+            out += face + (rho < 1) * hi
+    return out / 16 + 0.05
+
+
+def test_alignment_recovers_known_shifts_of_a_one_sided_bead():
+    from shearseg.imaging.detect._align_kernels import align_centres, align_table
+
+    h = 19
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+    from scipy.ndimage import gaussian_filter
+
+    # the camera's blur (1 px): bilinear resampling of an unblurred pixel-sharp outline would
+    # itself move the centre by ~0.1 px with the sub-pixel phase
+    tab = align_table(gaussian_filter(_lit_bead(yy, xx, 0.0, 0.0), 1.0), 15.0)
+    rng = np.random.default_rng(3)
+    ys = 40.0 + 80.0 * np.arange(4) + rng.uniform(-0.5, 0.5, 4)
+    xs = 40.0 + 80.0 * np.arange(5) + rng.uniform(-0.5, 0.5, 5)
+    Y, X = np.meshgrid(ys, xs, indexing="ij")
+    Y, X = Y.ravel(), X.ravel()
+    fy, fx = np.mgrid[0:320, 0:400].astype(float)
+    img = 0.05 + sum(_lit_bead(fy, fx, y, x) - 0.05 for y, x in zip(Y, X, strict=True))
+    img = gaussian_filter(img, 1.0) * (1.3 + 0.0002 * fx)  # and a gain varying over the frame
+    start_y = Y + rng.uniform(-1, 1, Y.size)
+    start_x = X + rng.uniform(-1, 1, X.size)
+    y, x, ok = align_centres(img.astype(np.float32), start_y, start_x, tab)
+    assert ok.all()
+    err = np.hypot(y - Y, x - X)
+    assert err.max() < 0.05, err  # px; measured 0.037 from starts up to 1.4 px off
+    # a bead whose template box leaves the frame keeps its start and is flagged
+    y2, x2, ok2 = align_centres(img, np.array([5.0]), np.array([200.0]), tab)
+    assert not ok2[0] and y2[0] == 5.0 and x2[0] == 200.0
+
+
+def test_alignment_kernel_matches_its_reference_and_a_flat_template_is_refused():
+    from shearseg.imaging.detect._align_kernels import (
+        align_centres,
+        align_centres_py,
+        align_table,
+    )
+
+    rng = np.random.default_rng(8)
+    h = 12
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+    t = _lit_bead(yy, xx, 0.0, 0.0, r=9.0)
+    t[:3, :5] = np.nan  # a masked neighbour
+    tab = align_table(t, 9.0, n_max=150)
+    assert tab is not None and tab.dy.size == 150
+    img = rng.uniform(0, 1, (90, 120)).astype(np.float32)
+    img[20:60, 30:80] += 0.5 * _lit_bead(*np.mgrid[0:40, 0:50].astype(float), 19.6, 25.3, 9.0)
+    y0 = rng.uniform(5, 85, 30)
+    x0 = rng.uniform(5, 115, 30)
+    y0[0], x0[0] = 39.6, 55.3
+    a = align_centres(img, y0, x0, tab)
+    b = align_centres_py(img, y0, x0, tab)
+    for u, v in zip(a, b, strict=True):
+        np.testing.assert_allclose(u, v, rtol=0, atol=1e-9)
+    assert a[2].any() and not a[2].all()  # some beads near the border are flagged
+    assert align_table(np.full((25, 25), 0.4), 9.0) is None  # no position information

@@ -55,6 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from ...errors import InputError, check_positive
+from ._align_kernels import AlignTable, align_centres, align_table
 from ._kernels import (
     WeightTable,
     compact_weight_table,
@@ -176,6 +177,7 @@ class _SizeFilter:
     polarity: int  # +1: brighter than the surround inside the outline (refined on img), -1
     scaled: bool = False  # the template is the other size's, rescaled (never seen)
     learned: bool = False  # scored by the learned template alone
+    align: AlignTable | None = None  # the learned template's alignment (refine "template")
 
 
 class Detector:
@@ -204,10 +206,15 @@ class Detector:
     inside_factor : float
         A small candidate whose centre is closer than ``inside_factor * d_large_px / 2`` to an
         accepted large bead is rejected.
-    refine : {"ring", "peak"}
-        Sub-pixel refinement: Newton steps on the ring (default) or only the three-point fit
-        of the response (faster; about 0.05 px worse at ``binning=1``, and ``binning`` times
-        coarser otherwise).
+    refine : {"auto", "template", "ring", "peak"}
+        Sub-pixel refinement. ``"template"``: each bead is aligned to its size's learned
+        template (Lucas-Kanade: the whole mean bead, highlight and shading included, is matched
+        to sub-pixel accuracy; :mod:`~shearseg.imaging.detect._align_kernels`), so the centre is
+        the template's outline centre whatever the lighting; beads too close to the frame edge
+        for the template fall back to the ring. ``"ring"``: Newton steps on the ring of the
+        given radius. ``"peak"``: only the three-point fit of the response (faster; about 0.05
+        px worse at ``binning=1``, and ``binning`` times coarser otherwise). ``"auto"``
+        (default): ``"template"`` with a learned ``appearance``, else ``"ring"``.
     refine_steps : int
         Most Newton steps on the full-resolution frame, each from the weights tabulated at the
         nearest 0.1 px shift; a centre stops after a step shorter than 0.02 px (most take two
@@ -254,7 +261,7 @@ class Detector:
         min_contrast: float | None = None,
         nms_factor: float = 0.6,
         inside_factor: float = 1.0,
-        refine: Literal["ring", "peak"] = "ring",
+        refine: Literal["auto", "template", "ring", "peak"] = "auto",
         refine_steps: int = 4,
         binning: int | None = None,
         appearance: Appearance | None = None,
@@ -302,8 +309,9 @@ class Detector:
         self.min_contrast = check_positive("min_contrast", min_contrast)
         self.nms_factor = check_positive("nms_factor", nms_factor)
         self.inside_factor = check_positive("inside_factor", inside_factor)
-        if refine not in ("ring", "peak"):
-            raise InputError(f"refine = {refine!r}: expected 'ring' or 'peak'")
+        if refine not in ("auto", "template", "ring", "peak"):
+            raise InputError(f"refine = {refine!r}: expected 'auto', 'template', 'ring' or "
+                             "'peak'")
         self.refine = refine
         if binning is None:
             binning = 2 if d_s >= 16 else 1
@@ -410,6 +418,8 @@ class Detector:
                 table=table, polarity=polarity,
                 scaled=app is not None and app.method[label] == "scaled",
                 learned=app is not None and app.method[label] == "learned",
+                align=(align_table(app.templates[label], 0.5 * d_px)
+                       if app is not None and self.refine in ("auto", "template") else None),
             )
 
     def _ring_sigma(self, label: str) -> float:
@@ -584,9 +594,15 @@ class Detector:
                                self.nms_factor * f.d_px)]
         iy, ix, score = iy[keep], ix[keep], score[keep]
         y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
-        if self.refine == "ring" and y.size:
+        todo = np.arange(y.size)
+        if f.align is not None and y.size:
+            ya, xa, ok = align_centres(img, y, x, f.align)
+            # a wild step keeps the peak estimate (and goes to the ring)
+            ok &= np.hypot(ya - y, xa - x) <= max(1.5, 0.1 * f.d_px)
+            y, x = np.where(ok, ya, y), np.where(ok, xa, x)
+            todo = np.flatnonzero(~ok)
+        if self.refine != "peak" and todo.size:
             y1, x1 = y.copy(), x.copy()
-            todo = np.arange(y.size)
             # the outline of a bead darker than its surround is the maximum on the negative
             rimg = img if f.polarity > 0 else np.negative(img)
             for _ in range(self.refine_steps):  # until converged: most beads take 2-3 steps

@@ -79,7 +79,10 @@ _OUTLINE_END = 0.1
 #: A bootstrap bead's outline radius is within this log-distance of its size's radius.
 _OUTLINE_TOL = math.log(1.3)
 #: A template's centre on the ring is kept where it is this close to the rays' centre, px.
-_RING_AGREE = 0.5
+#: (Since the detector aligns every bead to its template, the template's centre is every
+#: bead's: on a disc lit from 30 deg the ring's centre, 0.5 px from the rays', is the truer
+#: one; on front-lit glass the two are 2.5-3.5 px apart and the rays' stands.)
+_RING_AGREE = 0.75
 #: A size is learned only when found at least this often relative to the other size.
 _MIN_FRACTION = {"S": 0.1, "L": 0.02}
 #: Most neighbours masked in each patch.
