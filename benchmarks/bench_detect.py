@@ -22,9 +22,10 @@ centres farther than d_L / 2 from the left and right edges); the RMS centre erro
 correct ones is printed too.
 
 Reading: the same frames are written as 8-bit PNG files (``write_frames``, the form a lab's movie
-takes on disk) and read back through ``open_frames`` (Pillow for grey PNGs, one division to
-float32), interleaved with the generic path the reader used before (imageio's pillow plugin and a
-float64 conversion), so both see the same load. The projection for a 10^6-frame movie adds the
+takes on disk) and read back through ``open_frames`` (imagecodecs' libpng decoder for grey PNGs,
+one division to float32), interleaved with Pillow (the reader before it) and the generic path
+the reader used first (imageio's pillow plugin and a float64 conversion), so all see the same
+load; all three must give the same pixels. The projection for a 10^6-frame movie adds the
 per-frame CPU times of reading and detection and ``--link-ms`` (linking, from
 ``benchmarks/bench_scale.py``) and divides by ``--workers``.
 
@@ -47,6 +48,7 @@ import platform  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
@@ -151,7 +153,7 @@ def time_interleaved(fns, frames):
 
 
 def read_generic(path):
-    """The reader's previous path for a PNG frame: imageio's pillow plugin, then a float64
+    """The reader's first path for a PNG frame: imageio's pillow plugin, then a float64
     conversion (divide by the dtype's maximum, clip, cast to float32)."""
     import imageio.v3 as iio
 
@@ -160,8 +162,21 @@ def read_generic(path):
     return np.clip(out, 0.0, 1.0).astype(np.float32)
 
 
+def read_pillow(path):
+    """The reader's previous path for a grey PNG frame: Pillow, one float32 division."""
+    from PIL import Image
+
+    from shearseg.imaging.io import to_gray_float
+
+    with Image.open(path) as im:
+        im.load()
+        return to_gray_float(np.asarray(im))
+
+
 def time_reading(exp, n_frames):
-    """CPU ms per frame of reading an 8-bit PNG frame: ``open_frames`` vs the generic path."""
+    """CPU ms per frame of reading an 8-bit PNG frame: ``open_frames`` (imagecodecs' decoder)
+    against Pillow and the generic imageio + float64 path, interleaved frame by frame; all three
+    must give the same pixels."""
     import tempfile
     from pathlib import Path
 
@@ -171,19 +186,50 @@ def time_reading(exp, n_frames):
         write_frames(exp[:n_frames], Path(tmp), progress=False)
         src = open_frames(tmp)
         files = src.files
-        src[0], read_generic(files[0])  # warm-up
-        cpu = {"open_frames": [], "generic": []}
-        for i in range(len(src)):
-            c0 = time.thread_time()
-            ours = src[i]
-            c1 = time.thread_time()
-            generic = read_generic(files[i])
-            c2 = time.thread_time()
-            cpu["open_frames"].append(c1 - c0)
-            cpu["generic"].append(c2 - c1)
-            assert np.array_equal(ours, generic)
+        src[0], read_pillow(files[0]), read_generic(files[0])  # warm-up
+        cpu = {"open_frames": [], "pillow": [], "generic": []}
+        for _ in range(3):
+            for i in range(len(src)):
+                c0 = time.thread_time()
+                ours = src[i]
+                c1 = time.thread_time()
+                pil = read_pillow(files[i])
+                c2 = time.thread_time()
+                generic = read_generic(files[i])
+                c3 = time.thread_time()
+                cpu["open_frames"].append(c1 - c0)
+                cpu["pillow"].append(c2 - c1)
+                cpu["generic"].append(c3 - c2)
+                assert np.array_equal(ours, pil) and np.array_equal(ours, generic)
         size = sum(f.stat().st_size for f in files) / len(files)
     return {k: 1e3 * statistics.median(v) for k, v in cpu.items()}, size
+
+
+def size_table(rows):
+    """Per-size precision and recall (interior) of every method, one line each."""
+    lines = [f"{'method':36s} {'size':>4s} {'n_true':>7s} {'n_det':>7s} {'precision':>9s} "
+             f"{'recall':>7s} {'rms_px':>7s}"]
+    for name, (_, _, _, inner) in rows.items():
+        for s in ("S", "L"):
+            lines.append(f"{name:36s} {s:>4s} {inner.n_true[s]:7d} {inner.n_detected[s]:7d} "
+                         f"{inner.precision[s]:9.4f} {inner.recall[s]:7.4f} "
+                         f"{inner.rms_px[s]:7.2f}")
+    return "\n".join(lines)
+
+
+def _commit() -> str:
+    """The git commit of the checkout the benchmark runs from (and whether it has edits)."""
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+    try:
+        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=here, text=True,
+                             capture_output=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "../src"], cwd=here,
+                               text=True, capture_output=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "not a git checkout"
+    return f"commit {sha}" + (", with uncommitted edits under src/" if dirty else "")
 
 
 def main() -> None:
@@ -200,6 +246,9 @@ def main() -> None:
     import trackpy as tp
 
     tp.quiet()
+    import shearseg
+
+    print(f"shearseg from {Path(shearseg.__file__).parent} ({_commit()})")
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores (shared, noisy), "
           f"python {platform.python_version()}, trackpy {tp.__version__}; one thread; "
           f"load average {os.getloadavg()[0]:.1f}")
@@ -256,10 +305,15 @@ def main() -> None:
     print(f"learned appearance (default) / disc kernels (previous detector): "
           f"x{ss[1] / old[1]:.2f} in CPU time; F1 {ss[2].f1:.4f} vs {old[2].f1:.4f} (whole "
           f"frame), {ss[3].f1:.4f} vs {old[3].f1:.4f} (interior)")
+    print("\nper size, interior (true centres farther than d_L / 2 from the left and right "
+          f"edges), match within {MATCH_PX:g} px:")
+    print(size_table(rows))
     read_ms, png_bytes = time_reading(exp, min(args.read_frames, args.frames))
-    print(f"\nreading an 8-bit PNG frame ({png_bytes / 1e3:.0f} kB), median CPU ms/frame: "
-          f"open_frames {read_ms['open_frames']:.2f}, generic imageio + float64 path "
-          f"{read_ms['generic']:.2f} (x{read_ms['generic'] / read_ms['open_frames']:.2f})")
+    print(f"\nreading an 8-bit PNG frame ({png_bytes / 1e3:.0f} kB), median CPU ms/frame "
+          f"(same pixels from all three): open_frames (imagecodecs) {read_ms['open_frames']:.2f},"
+          f" Pillow {read_ms['pillow']:.2f} (x{read_ms['pillow'] / read_ms['open_frames']:.2f}),"
+          f" generic imageio + float64 {read_ms['generic']:.2f} "
+          f"(x{read_ms['generic'] / read_ms['open_frames']:.2f})")
     det_ms = 1e3 / ss[1]
     per_frame = read_ms["open_frames"] + det_ms + args.link_ms
     hours = 1e6 * per_frame / 1e3 / args.workers / 3600
