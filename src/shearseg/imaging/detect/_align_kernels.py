@@ -32,7 +32,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["AlignTable", "align_table", "align_centres", "align_centres_py"]
+__all__ = ["AlignTable", "align_table", "align_centres", "align_centres_py",
+           "align_centres_robust_py", "TUKEY_C"]
 
 
 class AlignTable(NamedTuple):
@@ -46,6 +47,9 @@ class AlignTable(NamedTuple):
     minv: NDArray[np.float64]  # inverse of M = sum G G^T, (2, 2)
     stt: float  # sum of tc**2
     reach: int  # largest |offset| + 1: the box a bead needs inside the frame
+    t: NDArray[np.float64]  # the template's grey levels at the samples
+    ty: NDArray[np.float64]  # its gradient there (not orthogonalised)
+    tx: NDArray[np.float64]
 
 
 def align_table(template: NDArray[np.floating], r_px: float, r_mask: float = 1.0,
@@ -70,6 +74,7 @@ def align_table(template: NDArray[np.floating], r_px: float, r_mask: float = 1.0
     tv = t.ravel()[idx]
     gy = gyy.ravel()[idx]
     gx = gxx.ravel()[idx]
+    ty, tx = gy.copy(), gx.copy()
     tc = tv - tv.mean()
     stt = float((tc * tc).sum())
     if stt <= 0:
@@ -85,7 +90,7 @@ def align_table(template: NDArray[np.floating], r_px: float, r_mask: float = 1.0
     dy = yy.ravel()[idx].astype(np.int64)
     dx = xx.ravel()[idx].astype(np.int64)
     reach = int(max(np.abs(dy).max(), np.abs(dx).max())) + 2
-    return AlignTable(dy, dx, tc, gy, gx, np.linalg.inv(m), stt, reach)
+    return AlignTable(dy, dx, tc, gy, gx, np.linalg.inv(m), stt, reach, tv, ty, tx)
 
 
 def align_centres_py(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
@@ -183,8 +188,12 @@ def _align(img, y, x, dy, dx, tc, gy, gx, minv, stt, reach, steps, tol_px, max_s
 
 def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
                   tab: AlignTable, steps: int = 6, tol_px: float = 0.01,
-                  max_step_px: float = 1.0) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+                  max_step_px: float = 1.0, robust: bool = False
+                  ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Align each bead at ``(y, x)`` to the template of ``tab`` (module docstring).
+
+    ``robust``: Tukey-weighted steps (:func:`align_centres_robust_py`), so that what lies
+    over part of a bead (a neighbour, a speck, an overlapping shadow) does not pull its centre.
 
     Returns
     -------
@@ -197,6 +206,169 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     x = np.ascontiguousarray(x, np.float64)
     if y.size == 0:
         return y.copy(), x.copy(), np.ones(0, bool)
+    if robust:
+        return _align_robust(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc,
+                             float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach), int(steps),
+                             float(tol_px), float(max_step_px))
     return _align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy, tab.gx,
                   tab.minv, float(tab.stt), int(tab.reach), int(steps), float(tol_px),
                   float(max_step_px))
+
+
+#: Tukey's biweight constant, in robust standard deviations of the residuals.
+TUKEY_C = 4.685
+
+
+def _tukey_weights_py(res: NDArray[np.float64]) -> NDArray[np.float64]:
+    s = 1.4826 * float(np.median(np.abs(res - np.median(res)))) + 1e-12
+    u = res / (TUKEY_C * s)
+    return np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
+
+
+def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
+                            x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
+                            tol_px: float = 0.01, max_step_px: float = 1.0
+                            ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+    """Readable reference of :func:`align_centres` with ``robust=True``.
+
+    Each step solves the weighted least squares for ``(delta_y, delta_x, a, b)`` in
+    ``I(c + u) ~ a T(u) + b - a0 delta . grad T(u)`` (``a0`` the last gain), with Tukey
+    biweights of the last residuals: pixels where something else lies over the bead (a
+    neighbour's outline, a speck, an overlapping shadow) stop pulling on its centre.
+    """
+    rows, cols = img.shape
+    y_out = np.asarray(y, float).copy()
+    x_out = np.asarray(x, float).copy()
+    ok = np.ones(y_out.size, bool)
+    ones = np.ones_like(tab.t)
+    for k in range(y_out.size):
+        cy, cx = y_out[k], x_out[k]
+        a0, b0 = np.nan, 0.0
+        for _ in range(steps):
+            iy, ix = int(np.floor(cy)), int(np.floor(cx))
+            if (iy - tab.reach < 0 or ix - tab.reach < 0 or iy + tab.reach >= rows
+                    or ix + tab.reach >= cols):
+                ok[k] = False
+                break
+            fy, fx = cy - iy, cx - ix
+            r, c = iy + tab.dy, ix + tab.dx
+            v = ((1 - fy) * ((1 - fx) * img[r, c] + fx * img[r, c + 1])
+                 + fy * ((1 - fx) * img[r + 1, c] + fx * img[r + 1, c + 1]))
+            if np.isnan(a0):  # the first step: gain and offset of a plain regression
+                a0 = float(tab.tc @ v) / tab.stt
+                b0 = float(v.mean() - a0 * tab.t.mean())
+            if not a0 > 0:
+                ok[k] = False
+                break
+            w = _tukey_weights_py(v - a0 * tab.t - b0)
+            X = np.c_[-a0 * tab.ty, -a0 * tab.tx, tab.t, ones]
+            A = X.T @ (w[:, None] * X)
+            rhs = X.T @ (w * v)
+            try:
+                p = np.linalg.solve(A, rhs)
+            except np.linalg.LinAlgError:
+                ok[k] = False
+                break
+            d = p[:2]
+            a0, b0 = float(p[2]), float(p[3])
+            n = float(np.hypot(d[0], d[1]))
+            if n > max_step_px:
+                d = d * (max_step_px / n)
+            cy, cx = cy + d[0], cx + d[1]
+            if n < tol_px:
+                break
+        if ok[k]:
+            y_out[k], x_out[k] = cy, cx
+    return y_out, x_out, ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _align_robust(img, y, x, dy, dx, tc, stt, t, ty, tx, reach, steps, tol_px, max_step_px):
+    rows, cols = img.shape
+    n_s = dy.size
+    y_out = y.copy()
+    x_out = x.copy()
+    ok = np.ones(y.size, np.bool_)
+    v = np.empty(n_s)
+    res = np.empty(n_s)
+    t_mean = t.mean()
+    for k in range(y.size):
+        cy = y[k]
+        cx = x[k]
+        good = True
+        first = True
+        a0 = 0.0
+        b0 = 0.0
+        for _ in range(steps):
+            iy = int(np.floor(cy))
+            ix = int(np.floor(cx))
+            if iy - reach < 0 or ix - reach < 0 or iy + reach >= rows or ix + reach >= cols:
+                good = False
+                break
+            fy = cy - iy
+            fx = cx - ix
+            w00 = (1 - fy) * (1 - fx)
+            w01 = (1 - fy) * fx
+            w10 = fy * (1 - fx)
+            w11 = fy * fx
+            for j in range(n_s):
+                r = iy + dy[j]
+                c = ix + dx[j]
+                v[j] = (w00 * img[r, c] + w01 * img[r, c + 1]
+                        + w10 * img[r + 1, c] + w11 * img[r + 1, c + 1])
+            if first:
+                st = 0.0
+                sv = 0.0
+                for j in range(n_s):
+                    st += tc[j] * v[j]
+                    sv += v[j]
+                a0 = st / stt
+                b0 = sv / n_s - a0 * t_mean
+                first = False
+            if not a0 > 0:
+                good = False
+                break
+            for j in range(n_s):
+                res[j] = v[j] - a0 * t[j] - b0
+            med = np.median(res)
+            s = 1.4826 * np.median(np.abs(res - med)) + 1e-12
+            A = np.zeros((4, 4))
+            rhs = np.zeros(4)
+            xr = np.empty(4)
+            for j in range(n_s):
+                u = res[j] / (TUKEY_C * s)
+                if abs(u) >= 1.0:
+                    continue
+                wj = (1.0 - u * u) ** 2
+                xr[0] = -a0 * ty[j]
+                xr[1] = -a0 * tx[j]
+                xr[2] = t[j]
+                xr[3] = 1.0
+                for p in range(4):
+                    rhs[p] += wj * xr[p] * v[j]
+                    for q in range(p, 4):
+                        A[p, q] += wj * xr[p] * xr[q]
+            for p in range(4):
+                for q in range(p):
+                    A[p, q] = A[q, p]
+            if abs(np.linalg.det(A)) < 1e-300:
+                good = False
+                break
+            sol = np.linalg.solve(A, rhs)
+            d0 = sol[0]
+            d1 = sol[1]
+            a0 = sol[2]
+            b0 = sol[3]
+            n = np.hypot(d0, d1)
+            if n > max_step_px:
+                d0 *= max_step_px / n
+                d1 *= max_step_px / n
+            cy += d0
+            cx += d1
+            if n < tol_px:
+                break
+        ok[k] = good
+        if good:
+            y_out[k] = cy
+            x_out[k] = cx
+    return y_out, x_out, ok

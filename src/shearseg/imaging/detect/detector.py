@@ -80,8 +80,13 @@ _SAME_PLACE = 1.0
 _SAME_PLACE_MARGIN = 0.1
 #: Better-scoring small detections inside a large one that make it a pair of small beads.
 _PAIR_MIN = 2
+#: Largest overlap of a small bead's outline with a large bead's, in small diameters.
+_MAX_OVERLAP = 0.25
 #: The Newton refinement of a centre stops after a step shorter than this, px.
 _REFINE_TOL_PX = 0.02
+#: The alignment to the template: Tukey-weighted (what lies over part of a bead does not pull
+#: its centre), at most 8 Gauss-Newton steps.
+_ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -596,7 +601,7 @@ class Detector:
         y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
         todo = np.arange(y.size)
         if f.align is not None and y.size:
-            ya, xa, ok = align_centres(img, y, x, f.align)
+            ya, xa, ok = align_centres(img, y, x, f.align, **_ALIGN_KW)
             # a wild step keeps the peak estimate (and goes to the ring)
             ok &= np.hypot(ya - y, xa - x) <= max(1.5, 0.1 * f.d_px)
             y, x = np.where(ok, ya, y), np.where(ok, xa, x)
@@ -649,7 +654,11 @@ class Detector:
         lx, ly, ls = lx[keep_l], ly[keep_l], ls[keep_l]
         if lx.size:
             d, _ = cKDTree(np.c_[lx, ly]).query(np.c_[sx, sy])
-            keep_s = d >= self.inside_factor * r_l
+            # a small bead does not overlap a large one by more than _MAX_OVERLAP of its
+            # diameter (in the front layer they at most touch): closer, it is the large bead's
+            # surround (a bright gap ringed by dark rims looks like a backlit lens) or a bead
+            # behind it
+            keep_s = d >= max(self.inside_factor * r_l, r_l + r_s - 2 * _MAX_OVERLAP * r_s)
             sx, sy, ss = sx[keep_s], sy[keep_s], ss[keep_s]
         return (lx, ly, ls), (sx, sy, ss)
 

@@ -54,7 +54,7 @@ from ..._io import to_jsonable
 from ...errors import InputError
 from ._kernels import bead_patches, compact_weight_table, greedy_nms, local_maxima, refine_table
 from .detector import Detector, _bin, _ring_table
-from .outline import outline_centres
+from .outline import outline_centres, symmetry_centre
 from .templates import (
     SIZES,
     Appearance,
@@ -83,6 +83,10 @@ _OUTLINE_TOL = math.log(1.3)
 #: bead's: on a disc lit from 30 deg the ring's centre, 0.5 px from the rays', is the truer
 #: one; on front-lit glass the two are 2.5-3.5 px apart and the rays' stands.)
 _RING_AGREE = 0.75
+#: A template whose antisymmetric part is below this fraction of its variance is centred on
+#: its point of symmetry (measured: 0.001-0.017 for backlit, lens, ring and textured looks,
+#: 0.03-0.12 for front-lit glass).
+_SYMMETRIC = 0.02
 #: A size is learned only when found at least this often relative to the other size.
 _MIN_FRACTION = {"S": 0.1, "L": 0.02}
 #: Most neighbours masked in each patch.
@@ -375,7 +379,8 @@ def _outline_refine(img: NDArray[np.float32], y: NDArray[np.float64], x: NDArray
 
 
 def _centre_on_outline(t: NDArray[np.float32], r_px: float, polarity: int) -> NDArray[np.float32]:
-    """The template resampled so that the centre of its outline is the middle pixel."""
+    """The template resampled so that its centre is the middle pixel: its point of symmetry
+    where it has one (``_SYMMETRIC``), else the centre of its outline."""
     from .templates import _outside_level
 
     h = t.shape[0] // 2
@@ -391,6 +396,12 @@ def _centre_on_outline(t: NDArray[np.float32], r_px: float, polarity: int) -> ND
     if math.hypot(float(cy[0] - ry[0]), float(cx[0] - rx[0])) > _RING_AGREE:
         cy, cx = ry, rx
     dy, dx = float(cy[0]) - 2 * h, float(cx[0]) - 2 * h
+    # a bead that looks alike from every side is point-symmetric about its centre: that centre
+    # holds whatever the look (a lens's bright spot, fringes, a rim), where the outline along
+    # rays can be led astray by them
+    sy, sx, q = symmetry_centre(pad, r_px)
+    if q < _SYMMETRIC:
+        dy, dx = sy, sx
     if dy == 0.0 and dx == 0.0:
         return t
     off = np.arange(-h, h + 1, dtype=float)

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-__all__ = ["outline_centres", "outline_points"]
+__all__ = ["outline_centres", "outline_points", "symmetry_centre"]
 
 
 def outline_points(
@@ -119,3 +119,51 @@ def _kasa(y: NDArray[np.float64], x: NDArray[np.float64]) -> tuple[float, float,
     (a0, a1, a2), *_ = np.linalg.lstsq(A, b, rcond=None)
     xc, yc = 0.5 * a0, 0.5 * a1
     return float(yc + my), float(xc + mx), float(np.sqrt(max(a2 + xc * xc + yc * yc, 0.0)))
+
+
+def symmetry_centre(t: NDArray[np.floating], r_px: float, reach: float = 0.3
+                    ) -> tuple[float, float, float]:
+    """Centre of point symmetry of a mean bead image, and how symmetric it is.
+
+    The centre ``c`` minimises the mean of ``(t(c + u) - t(c - u))**2`` over the disc
+    ``|u| <= 1.1 r_px`` (a coarse search over ``reach * r_px``, then Nelder-Mead). A bead that
+    looks the same from every side (backlit, a lens, a ring, a textured disc, on average over
+    many beads) is point-symmetric about its centre whatever its look; one lit from one side is
+    not, and its outline must decide (:func:`outline_centres`).
+
+    Returns
+    -------
+    dy, dx : float
+        The centre relative to the middle pixel, px.
+    q : float
+        The antisymmetric fraction of the image's variance at that centre, in [0, 1]: ~0.001 to
+        0.02 for such looks, 0.03 to 0.12 for front-lit glass.
+    """
+    from scipy import optimize
+
+    t = np.asarray(t, float)
+    h = t.shape[0] // 2
+    fill = float(np.nanmedian(t))
+    tf = np.where(np.isfinite(t), t, fill)
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    m = np.hypot(yy, xx) <= 1.1 * r_px
+    uy, ux = yy[m].astype(float), xx[m].astype(float)
+
+    def parts(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        a = ndimage.map_coordinates(tf, [h + p[0] + uy, h + p[1] + ux], order=1, mode="nearest")
+        b = ndimage.map_coordinates(tf, [h + p[0] - uy, h + p[1] - ux], order=1, mode="nearest")
+        return a, b
+
+    def err(p: NDArray[np.float64]) -> float:
+        a, b = parts(p)
+        return float(np.mean((a - b) ** 2))
+
+    span = max(reach * r_px, 1.0)
+    grid = np.arange(-span, span + 1e-9, max(0.5, span / 8))
+    best = min((err(np.array([gy, gx])), gy, gx) for gy in grid for gx in grid)
+    res = optimize.minimize(err, np.array(best[1:]), method="Nelder-Mead",
+                            options={"xatol": 0.005, "fatol": 1e-12})
+    a, _b = parts(res.x)
+    var = float(np.var(a))
+    q = float(res.fun) / (2 * var) if var > 0 else 1.0
+    return float(res.x[0]), float(res.x[1]), q
