@@ -91,7 +91,7 @@ HYDROGEL_DIR = ROOT / "tests" / "data" / "hydrogel"
 HYDROGEL_D_PX = 29.0
 SIZES = ("S", "L")
 #: Boolean truth columns that make a bead optional (neither required nor a false positive).
-OPTIONAL_COLUMNS = ("edge", "faint", "behind")
+OPTIONAL_COLUMNS = ("edge", "faint", "behind", "overlapped")
 
 
 @dataclass

@@ -122,7 +122,27 @@ def test_families_render_deterministically(name: str) -> None:
     assert truth.equals(truth2)
     required = truth[~truth.behind & ~truth.edge]
     assert len(required) >= 5 and set(truth["size"]) <= {"S", "L"}
-    assert (truth.visible > np.where(truth.behind, 0.25, 0.5)).all()
+    if "overlapped" in truth:  # backlit shadows: every sphere in the frame is a row
+        assert (truth.behind | (truth.visible > 0.5)).all()
+    else:
+        assert (truth.visible > np.where(truth.behind, 0.25, 0.5)).all()
+
+
+def test_overlapping_shadows_are_flagged_and_touching_ones_are_not() -> None:
+    from render3d.raycast import MAX_OVERLAP
+
+    # semi-transparent backlit spheres: A and B overlap by 40 % of d in projection (B behind
+    # A), C touches A's shadow, D stands alone
+    scene = _scene([[40.0, 40.0, 10.0], [52.0, 40.0, 35.0], [40.0, 60.0, 10.0],
+                    [110.0, 40.0, 10.0]], [10.0] * 4, ["S"] * 4, (80, 140))
+    img, truth = render(scene, RenderSettings(look="backlit", absorb_per_px=0.05, blur_sigma_px=0,
+                                              noise_sigma=0, jpeg_quality=None))
+    assert len(truth) == 4 and MAX_OVERLAP == 0.15
+    over = dict(zip(zip(truth.x_px, truth.y_px), truth.overlapped, strict=True))
+    assert over[(40.0, 40.0)] and over[(52.0, 40.0)]
+    assert not over[(40.0, 60.0)] and not over[(110.0, 40.0)]
+    # B's shadow darkens A's where they overlap: both are seen
+    assert img[40, 46] < img[40, 34] < img[40, 75]
 
 
 def test_bad_look_is_refused() -> None:

@@ -42,12 +42,14 @@ from scipy import ndimage
 from .packing import Scene
 
 __all__ = ["RenderSettings", "render", "visible_truth", "FRONT_GAP_FRACTION", "MIN_VISIBLE",
-           "MIN_VISIBLE_BEHIND"]
+           "MIN_VISIBLE_BEHIND", "MAX_OVERLAP"]
 
 #: A sphere is in the front layer when its gap to the window is below this fraction of d.
 FRONT_GAP_FRACTION = 0.25
 #: ... and it is a bead of the truth when more than this fraction of its disc is visible.
 MIN_VISIBLE = 0.5
+#: Backlit discs overlapping more than this fraction of the smaller diameter are optional.
+MAX_OVERLAP = 0.15
 #: A sphere behind the front layer is an optional row of the truth (neither required nor a
 #: false positive when found) when more than this fraction of its disc is visible; less
 #: visible, it is not in the truth and a detection of it is a false positive.
@@ -132,14 +134,21 @@ def _zbuffer(scene: Scene, ss: int, absorb: float | None, plate_px: float = 0.0)
 
 
 def visible_truth(scene: Scene, ids: np.ndarray, n_disc: np.ndarray,
-                  plate_px: float = 0.0) -> pd.DataFrame:
+                  plate_px: float = 0.0, shadows: bool = False) -> pd.DataFrame:
     """Truth table of a rendered scene (see ``MIN_VISIBLE``, ``MIN_VISIBLE_BEHIND``).
 
     Columns: x_px, y_px, r_px, size, z_gap_px (gap to the window), visible (fraction of the
     in-frame part of its disc that is seen), edge (disc cut by the frame border or the plate
     along the bottom edge, ``plate_px`` high), behind (not
-    in the front layer: gap >= FRONT_GAP_FRACTION d; optional in scoring).  The required beads
-    of the truth are the front-layer spheres (``behind`` False) not cut by the border.
+    in the front layer: gap >= FRONT_GAP_FRACTION d; optional in scoring) and, with
+    ``shadows`` (the ``backlit`` look with finite absorption: every sphere's shadow is seen,
+    nothing occludes, so
+    which of two overlapping discs is in front cannot be told from the image), ``overlapped``:
+    the disc overlaps that of another sphere of the scene by more than ``MAX_OVERLAP`` of the
+    smaller diameter (issue 11 asks for outlines overlapping by up to about 15 %; optional in
+    scoring); there every sphere in the frame is a row (behind when less than half of it is
+    first hit).  The required beads of the truth are the front-layer spheres (``behind`` False)
+    not cut by the border (nor ``overlapped``).
     """
     h, w = scene.shape
     n_vis = np.bincount(ids[ids >= 0].ravel(), minlength=len(scene.radii_px))
@@ -151,6 +160,11 @@ def visible_truth(scene: Scene, ids: np.ndarray, n_disc: np.ndarray,
     gap = z - r
     behind = gap >= FRONT_GAP_FRACTION * 2 * r
     keep = in_frame & (vis > np.where(behind, MIN_VISIBLE_BEHIND, MIN_VISIBLE))
+    if shadows:
+        # every sphere casts its shadow: each one in the frame is a bead of the truth (one
+        # the z-buffer calls hidden is behind, optional)
+        behind = behind | (vis <= MIN_VISIBLE)
+        keep = in_frame
     df = pd.DataFrame({
         "x_px": x[keep], "y_px": y[keep], "r_px": r[keep], "size": scene.size[keep],
         "z_gap_px": gap[keep], "visible": vis[keep],
@@ -158,6 +172,20 @@ def visible_truth(scene: Scene, ids: np.ndarray, n_disc: np.ndarray,
                  | (y + r > h - 0.5 - plate_px))[keep],
         "behind": behind[keep],
     })
+    if shadows:
+        from scipy.spatial import cKDTree
+
+        centres = np.c_[x, y]
+        tree = cKDTree(centres)
+        over = np.zeros(int(keep.sum()), bool)
+        rk = r[keep]
+        for j, (xj, yj) in enumerate(zip(x[keep], y[keep], strict=True)):
+            for i in tree.query_ball_point((xj, yj), rk[j] + r.max()):
+                dist = float(np.hypot(x[i] - xj, y[i] - yj))
+                if dist > 1e-9 and rk[j] + r[i] - dist > MAX_OVERLAP * 2 * min(rk[j], r[i]):
+                    over[j] = True
+                    break
+        df["overlapped"] = over
     return df.sort_values(["y_px", "x_px"]).reset_index(drop=True)
 
 
@@ -286,5 +314,7 @@ def render(scene: Scene, settings: RenderSettings,
             Image.fromarray(u8).save(buf, format="JPEG", quality=int(s.jpeg_quality))
             buf.seek(0)
             img = np.asarray(Image.open(buf), dtype=np.float64) / 255.0
-    truth = visible_truth(scene, ids, n_disc, s.plate_px)
+    # semi-transparent backlit spheres: every shadow is seen (opaque ones: only the union)
+    shadows = s.look == "backlit" and bool(np.isfinite(s.absorb_per_px))
+    truth = visible_truth(scene, ids, n_disc, s.plate_px, shadows=shadows)
     return img.astype(np.float32), truth
