@@ -402,3 +402,35 @@ def test_alignment_kernel_matches_its_reference_and_a_flat_template_is_refused()
         np.testing.assert_allclose(u, v, rtol=0, atol=1e-9)
     assert a[2].any() and not a[2].all()  # some beads near the border are flagged
     assert align_table(np.full((25, 25), 0.4), 9.0) is None  # no position information
+
+
+def test_robust_alignment_matches_its_reference_and_ignores_an_overlapping_blob():
+    from scipy.ndimage import gaussian_filter
+
+    from shearseg.imaging.detect._align_kernels import (
+        align_centres,
+        align_centres_robust_py,
+        align_table,
+    )
+
+    h = 19
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+    tab = align_table(gaussian_filter(_lit_bead(yy, xx, 0.0, 0.0), 1.0), 15.0)
+    fy, fx = np.mgrid[0:100, 0:240].astype(float)
+    truth = [(50.3, 60.6), (49.8, 170.2)]
+    img = 0.05 + sum(_lit_bead(fy, fx, y, x) - 0.05 for y, x in truth)
+    # a dark blob (another bead's shadow, a speck) over a quarter of the second bead
+    img = img - 0.4 * np.exp(-np.minimum(((fy - 42.0) ** 2 + (fx - 180.0) ** 2) / 32.0, 50.0))
+    img = gaussian_filter(img, 1.0).astype(np.float32)
+    ys = np.array([t[0] for t in truth]) + np.array([0.8, -0.7])
+    xs = np.array([t[1] for t in truth]) + np.array([-0.6, 0.9])
+    a = align_centres(img, ys, xs, tab, steps=8, robust=True)
+    b = align_centres_robust_py(img, ys, xs, tab)
+    for u, v in zip(a, b, strict=True):
+        np.testing.assert_allclose(u, v, rtol=0, atol=1e-9)
+    plain = align_centres(img, ys, xs, tab, steps=8)
+    err_robust = np.hypot(a[0] - [t[0] for t in truth], a[1] - [t[1] for t in truth])
+    err_plain = np.hypot(plain[0] - [t[0] for t in truth], plain[1] - [t[1] for t in truth])
+    assert err_robust[0] < 0.05 and err_plain[0] < 0.05  # px: the clean bead, either way
+    # measured: the blob moves the plain fit 0.77 px, the robust one 0.08 px
+    assert err_robust[1] < 0.2 and err_plain[1] > 0.4

@@ -138,7 +138,7 @@ def test_overlapping_shadows_are_flagged_and_touching_ones_are_not() -> None:
     img, truth = render(scene, RenderSettings(look="backlit", absorb_per_px=0.05, blur_sigma_px=0,
                                               noise_sigma=0, jpeg_quality=None))
     assert len(truth) == 4 and MAX_OVERLAP == 0.15
-    over = dict(zip(zip(truth.x_px, truth.y_px), truth.overlapped, strict=True))
+    over = dict(zip(zip(truth.x_px, truth.y_px, strict=True), truth.overlapped, strict=True))
     assert over[(40.0, 40.0)] and over[(52.0, 40.0)]
     assert not over[(40.0, 60.0)] and not over[(110.0, 40.0)]
     # B's shadow darkens A's where they overlap: both are seen
