@@ -205,7 +205,8 @@ def patch_ncc(
     dy_lo, dy_hi, dx_lo, dx_hi = dy.min(), dy.max(), dx.min(), dx.max()
     flat = img.ravel()  # a view for C-contiguous frames (a C-order copy otherwise)
     # the taps as runs of consecutive pixels of one row (a disc's taps in row-major order: one
-    # run per row), so the inner loop reads contiguous memory and vectorises
+    # run per row), so the inner loop reads contiguous memory and vectorises; for short runs (a
+    # ring: 3-6 pixels a run) one gather over flat offsets is faster
     run_t = np.empty(m + 1, np.int64)
     run_off = np.empty(m, np.int64)
     n_runs = 0
@@ -215,6 +216,8 @@ def patch_ncc(
             run_off[n_runs] = dy[t] * w + dx[t]
             n_runs += 1
     run_t[n_runs] = m
+    by_runs = m >= 16 * n_runs
+    off = dy * w + dx
     sk_all = 0.0
     skk_all = 0.0
     for t in range(m):
@@ -229,18 +232,26 @@ def patch_ncc(
             si = 0.0
             sii = 0.0
             sik = 0.0
-            for q in range(n_runs):
-                t0 = run_t[q]
-                ln = run_t[q + 1] - t0
-                p0 = base + run_off[q]
-                # slices: indices from 0 up, so no negative-index wrap-around blocks the vectors
-                seg = flat[p0:p0 + ln]
-                kseg = kval[t0:t0 + ln]
-                for u in range(ln):
-                    v = np.float64(seg[u])  # not float(): keeps float32 in numba
+            if by_runs:
+                for q in range(n_runs):
+                    t0 = run_t[q]
+                    ln = run_t[q + 1] - t0
+                    p0 = base + run_off[q]
+                    # slices: indices from 0 up, so no negative-index wrap-around blocks the
+                    # vectors
+                    seg = flat[p0:p0 + ln]
+                    kseg = kval[t0:t0 + ln]
+                    for u in range(ln):
+                        v = np.float64(seg[u])  # not float(): keeps float32 in numba
+                        si += v
+                        sii += v * v
+                        sik += v * kseg[u]
+            else:
+                for t in range(m):
+                    v = np.float64(flat[base + off[t]])
                     si += v
                     sii += v * v
-                    sik += v * kseg[u]
+                    sik += v * kval[t]
             vi = sii - si * si / m
             cov = sik - si * sk_all / m
             if vi > 1e-12 * sii and vk_all > 0.0:
