@@ -464,3 +464,4 @@ def run_py(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatArray,
             d_prev, t, steps = d, t_new, steps + 1
         out[mm] = u
     return out, steps, t_seg, fallbacks
+

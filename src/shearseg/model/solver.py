@@ -28,10 +28,12 @@ from numpy.typing import NDArray
 
 from ..errors import InputError, check_finite, check_in_open_interval, check_positive
 from . import _kernels as K
+from . import _kernels_lts as KL
 from .profiles import ShearProfile
 from .solution import Solution
 
-__all__ = ["LIMITERS", "SCHEMES", "Mesh", "FVSolver", "ModelWarning"]
+__all__ = ["LIMITERS", "SCHEMES", "LTS_MAX_LEVEL", "Mesh", "FVSolver", "ModelWarning",
+           "lts_levels"]
 
 FloatArray = NDArray[np.float64]
 
@@ -41,11 +43,59 @@ LIMITERS: dict[str, int] = {"none": -1, "minmod": 0, "mc": 1, "vanleer": 2, "sup
 #: Time integrators by name: code for the kernel and SSP coefficient (dt = coeff * cfl * ...).
 SCHEMES: dict[str, tuple[int, float]] = {"ssprk3": (0, 1.0), "ssprk22": (2, 1.0),
                                          "ssprk32": (3, 2.0), "ssprk42": (4, 3.0),
-                                         "ssprk52": (5, 4.0)}
+                                         "ssprk52": (5, 4.0), "hancock": (-1, 2.0),
+                                         "hancock-lts": (-2, 2.0)}
+
+#: Most levels of local time stepping (``"hancock-lts"``): the slowest cells take steps up to
+#: ``2**LTS_MAX_LEVEL`` times the fastest ones'.
+LTS_MAX_LEVEL = 8
 
 #: Most time steps a solve may take before it is refused (the time step is never silently
 #: driven to nothing).
 MAX_STEPS = 50_000_000
+
+
+def lts_levels(q_face: FloatArray, dz: FloatArray, max_level: int = LTS_MAX_LEVEL
+               ) -> NDArray[np.int64]:
+    """Local-time-stepping level of each cell: its step is ``2**level`` times the finest.
+
+    A cell's stable step is ``dz / max(q)`` over its two faces (0 at the walls, which carry no
+    flux); the level is the largest ``l <= max_level`` with ``2**l`` times the finest step
+    within it, then lowered so that neighbours differ by at most one level. It depends on the
+    shape of ``q`` only, not on ``s``.
+
+    Examples
+    --------
+    >>> lts_levels(np.array([0.0, 8.0, 4.0, 2.0, 1.0, 0.0]), np.full(5, 0.2)).tolist()
+    [0, 0, 1, 2, 3]
+    """
+    qw = np.asarray(q_face, dtype=float).copy()
+    qw[0] = qw[-1] = 0.0
+    rate = np.maximum(qw[:-1], qw[1:]) / dz
+    top = float(rate.max())
+    ratio = top / np.maximum(rate, top * 2.0 ** -max_level)
+    level = np.clip(np.floor(np.log2(ratio)), 0, max_level).astype(np.int64)
+    level -= (np.exp2(level) > ratio).astype(np.int64)      # log2 rounded up: one lower
+    for i in range(1, level.size):
+        level[i] = min(level[i], level[i - 1] + 1)
+    for i in range(level.size - 2, -1, -1):
+        level[i] = min(level[i], level[i + 1] + 1)
+    return level
+
+
+def _level_runs(level: NDArray[np.int64], offset: int, top: int
+                ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Maximal index ranges ``[lo, hi)`` (plus ``offset``) with ``level <= a``, for
+    ``a = 0 .. top``: rows ``runs[start[a]:start[a + 1]]``."""
+    runs: list[tuple[int, int]] = []
+    start = [0]
+    for a in range(top + 1):
+        on = np.concatenate([[False], level <= a, [False]])
+        edges = np.flatnonzero(np.diff(on.astype(np.int8)))
+        runs.extend(zip((edges[0::2] + offset).tolist(), (edges[1::2] + offset).tolist(),
+                        strict=True))
+        start.append(len(runs))
+    return np.array(runs, dtype=np.int64).reshape(-1, 2), np.array(start, dtype=np.int64)
 
 
 class ModelWarning(UserWarning):
@@ -152,9 +202,13 @@ class FVSolver:
     cfl : float, optional
         Forward-Euler Courant number in (0, 0.5]; the step is ``coeff * cfl`` times the
         largest stable forward-Euler step, ``coeff`` the SSP coefficient of ``scheme``.
-    scheme : {"ssprk3", "ssprk22", "ssprk32", "ssprk42", "ssprk52"}, optional
-        SSP Runge–Kutta method of the advection (SSP-RK3, or the optimal s-stage
-        second-order SSPRK(s, 2) with SSP coefficient ``s - 1``).
+    scheme : str, optional
+        One of :data:`SCHEMES`: SSP Runge–Kutta advection (SSP-RK3, or the optimal s-stage
+        second-order SSPRK(s, 2) with SSP coefficient ``s - 1``), or the one-step
+        MUSCL–Hancock scheme (Courant number ``1.8 cfl``, 0.9 by default) with one global
+        step (``"hancock"``) or local time stepping (``"hancock-lts"``: each cell advances
+        with its own step, a power of two times the finest, fluxes shared conservatively;
+        :mod:`shearseg.model._kernels_lts`).
     diffusion_scheme : {"implicit", "explicit"}, optional
         ``"implicit"``: Strang splitting with Crank–Nicolson (step set by the advection);
         ``"explicit"``: diffusion inside the Runge–Kutta stages (the original solver; the
@@ -163,6 +217,9 @@ class FVSolver:
         Compiled kernels or their NumPy references.
     t_unit : {"s", "1"}, optional
         Unit of time (``"s"`` when ``s`` is in 1/s).
+    max_level : int, optional
+        ``"hancock-lts"`` only: the slowest cells step at most ``2**max_level`` times the
+        finest step (:func:`lts_levels`).
 
     Examples
     --------
@@ -177,7 +234,7 @@ class FVSolver:
                  faces: Sequence[float] | FloatArray | None = None, limiter: str = "mc",
                  cfl: float = 0.5, scheme: str = "ssprk3",
                  diffusion_scheme: str = "implicit", engine: str = "numba",
-                 t_unit: str = "s") -> None:
+                 t_unit: str = "s", max_level: int = LTS_MAX_LEVEL) -> None:
         from .exact import _check_cells, check_t_unit
 
         if limiter not in LIMITERS:
@@ -210,12 +267,27 @@ class FVSolver:
             raise InputError(f"profile {profile!r}: q(z) is not finite at every face")
         if self.shear_face.max() <= 0:
             raise InputError(f"profile {profile!r}: shear rate is zero everywhere")
+        if scheme.startswith("hancock"):
+            if diffusion_scheme == "explicit":
+                raise InputError(f"scheme = {scheme!r} with diffusion_scheme = 'explicit': the "
+                                 "one-step schemes take diffusion implicitly only")
+            from ..errors import check_int
+
+            top = check_int("max_level", max_level, minimum=0) if scheme == "hancock-lts" else 0
+            if top > 20:
+                raise InputError(f"max_level = {max_level!r}: at most 20 (steps 2**20 times "
+                                 "the finest)")
+            self.level = lts_levels(self.shear_face, self.mesh.dz, top)
+            big = int(self.level.max())
+            self._runs, self._start = _level_runs(self.level, 0, big)
+            self._fruns, self._fstart = _level_runs(
+                np.minimum(self.level[:-1], self.level[1:]), 1, big)
         self._buffers = [self._new_buffers()]
         self._coarse_warning()
 
     # -- set-up ---------------------------------------------------------------------------
     def _new_buffers(self) -> FloatArray:
-        return np.empty((15, self.mesh.cells + 1))
+        return np.empty((23, self.mesh.cells + 1))
 
     def _coarse_warning(self) -> None:
         g = self.shear_face
@@ -229,6 +301,10 @@ class FVSolver:
     def _dt_max(self, q_face: FloatArray, diffusion: float) -> float:
         m = self.mesh
         coeff = SCHEMES[self.scheme][1]
+        if self.scheme.startswith("hancock"):   # the finest step of local time stepping
+            qw = q_face.copy()
+            qw[0] = qw[-1] = 0.0
+            return coeff * self.cfl / float((np.maximum(qw[:-1], qw[1:]) / m.dz).max())
         if not m.graded:   # the original formula, bit for bit
             dz = float(m.dz[0])
             rate = float(q_face.max()) / dz
@@ -311,7 +387,20 @@ class FVSolver:
         implicit = self.diffusion_scheme == "implicit"
 
         cpu = _time.process_time()
-        if self.engine == "numba":
+        cell_steps = -1
+        if stages < 0:
+            if self.engine == "numba":
+                phi = np.empty((t.size, m.cells))
+                steps, t_seg, fallbacks, cell_steps = KL.run_lts(
+                    phi0, q_face, m.dz, m.wl, m.wr, m.inv_h, m.graded, float(diffusion), lim,
+                    float(kappa), K.flux_minimum(kappa), self.level, self._runs,
+                    self._start, self._fruns, self._fstart, t, dt_max, seg, tol, phi,
+                    self._buffers[_slot])
+            else:
+                phi, steps, t_seg, fallbacks, cell_steps = KL.run_lts_py(
+                    phi0, q_face, m.dz, m.wl, m.wr, m.inv_h, m.graded, float(diffusion),
+                    self.limiter, float(kappa), self.level, t, dt_max, seg, tol)
+        elif self.engine == "numba":
             phi = np.empty((t.size, m.cells))
             steps, t_seg, fallbacks = K.run(
                 phi0, q_face, m.dz, m.wl, m.wr, m.inv_h, m.graded, float(diffusion), implicit,
@@ -338,6 +427,9 @@ class FVSolver:
         diagnostics = {"steps": int(steps), "dt": float(dt_max), "cpu_s": float(cpu),
                        "mass_error": float(np.max(np.abs(mass - mass0))),
                        "tf_tol": float(tol), "fallbacks": int(fallbacks)}
+        if cell_steps >= 0:
+            diagnostics["cell_steps"] = int(cell_steps)
+            diagnostics["levels"] = int(self.level.max()) + 1
         return Solution(t=t, z=m.z.copy(), phi=phi, params=params,
                         events={"t0": t0, "t1": t1, "tf": float(t_seg)}, method="fv",
                         t_unit=self.t_unit, mass=mass, diagnostics=diagnostics,
