@@ -143,3 +143,58 @@ def test_peak_subpixel_matches_the_reference_and_is_exact_on_a_gaussian(rng):
     g = np.exp(-((yy - 12.3) ** 2 + (xx - 20.8) ** 2) / (2 * 2.5**2))
     y, x = F.peak_subpixel(g.astype(np.float64), np.array([12]), np.array([21]))
     assert abs(y[0] - 12.3) < 1e-9 and abs(x[0] - 20.8) < 1e-9
+
+
+def test_median_of_is_numpys_median(rng):
+    work = np.empty(600)
+    counts = np.empty((4, 64), np.int64)
+    for trial in range(400):
+        n = int(rng.integers(1, 600))
+        a = [rng.normal(size=n), rng.integers(0, 4, n).astype(float),  # ties
+             np.r_[rng.normal(size=n), 1e9, -1e9][:n],  # outliers: the core in a few bins
+             np.full(n, 0.25), rng.standard_cauchy(n)][trial % 5]
+        before = a.copy()
+        assert F._median_of(a, n, work, counts) == np.median(a)
+        np.testing.assert_array_equal(a, before)
+
+
+def test_robust_template_alignment_matches_the_references(rng):
+    # the Tukey-weighted steps of _align_kernels (numba and readable) on beads, one of them
+    # with a blob over its rim, one leaving the frame
+    from shearseg.imaging.detect import _align_kernels as AK
+
+    img, ys, xs = beads(rng)
+    img[50:58, 30:36] = 0.9  # a speck on the rim of the first bead
+    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
+    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
+    tab = AK.align_table(template, D_S / 2)
+    y0 = np.r_[ys + rng.uniform(-1.0, 1.0, ys.size), 4.0]
+    x0 = np.r_[xs + rng.uniform(-1.0, 1.0, xs.size), 150.0]
+    args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+    for steps, tol in ((8, 0.01), (3, 0.01), (12, 0.0)):
+        a = F.template_align_robust(img, y0, x0, *args, steps, tol, 1.0)
+        b = AK._align_robust(img, y0, x0, *args, steps, tol, 1.0)
+        c = AK.align_centres_robust_py(img, y0, x0, tab, steps, tol, 1.0)
+        for ref in (b, c):
+            np.testing.assert_array_equal(a[2], ref[2])
+            np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
+    assert a[2][:-1].all() and not a[2][-1]
+    assert np.hypot(a[0][:-1] - ys, a[1][:-1] - xs).max() < 0.05  # the speck does not pull
+
+
+def test_plain_template_alignment_matches_the_align_kernels_reference(rng):
+    from shearseg.imaging.detect import _align_kernels as AK
+
+    img, ys, xs = beads(rng)
+    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
+    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
+    tab = AK.align_table(template, D_S / 2)
+    y0 = ys + rng.uniform(-1.0, 1.0, ys.size)
+    x0 = xs + rng.uniform(-1.0, 1.0, xs.size)
+    a = F.template_align(img, y0, x0, tab.dy, tab.dx, tab.tc, tab.gy, tab.gx, tab.minv,
+                         float(tab.stt), int(tab.reach), 6, 0.01, 1.0)
+    b = AK.align_centres_py(img, y0, x0, tab, 6, 0.01, 1.0)
+    np.testing.assert_array_equal(a[2], b[2])
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-9)

@@ -20,6 +20,7 @@ __all__ = [
     "peak_subpixel_py",
     "template_align",
     "template_align_py",
+    "template_align_robust",
 ]
 
 
@@ -284,3 +285,313 @@ def peak_subpixel_py(
     ox = offset(resp[iy_c, ix_c - 1].astype(float), resp[iy_c, ix_c + 1].astype(float))
     return iy_c + oy, ix_c + ox
 
+
+
+# --- robust (Tukey-weighted) alignment to the template ----------------------------------------
+#
+# The steps of ``_align_kernels.align_centres_robust_py``: per step the bead is sampled
+# bilinearly, the residuals ``res = v - a0 t - b0`` give a robust scale (1.4826 x their median
+# absolute deviation) and Tukey biweights, and the weighted least squares for
+# ``(delta_y, delta_x, a, b)`` in ``v ~ a t + b - a0 delta . grad t`` is solved. Here: flat
+# offsets, the two medians from 64-bin counts and a selection in the middle bins, the 4 x 4
+# normal equations as 14 scalar sums (branch-free: a weight of 0 adds nothing) solved by
+# Gaussian elimination with partial pivoting (what LAPACK's gesv does for 4 x 4), no allocation
+# per step.
+
+#: Tukey's biweight constant, in robust standard deviations (``_align_kernels.TUKEY_C``).
+_TUKEY_C = 4.685
+
+
+@numba.njit(cache=True, nogil=True)
+def _select(a: NDArray[np.float64], n: int, k: int) -> float:
+    """The ``k``-th smallest of ``a[:n]`` (0-based), reordering ``a[:n]`` (Hoare's selection:
+    afterwards ``a[:k] <= a[k] <= a[k + 1:n]``)."""
+    lo = 0
+    hi = n - 1
+    while lo < hi:
+        pivot = a[(lo + hi) // 2]
+        i = lo
+        j = hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                tmp = a[i]
+                a[i] = a[j]
+                a[j] = tmp
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"nnan", "ninf", "reassoc"})
+def _value_range(a: NDArray[np.float64], n: int) -> tuple[float, float]:
+    """Smallest and largest of ``a[:n]``, finite values (so the scan vectorises)."""
+    lo = a[0]
+    hi = a[0]
+    for j in range(1, n):
+        v = a[j]
+        lo = v if v < lo else lo
+        hi = v if v > hi else hi
+    return lo, hi
+
+
+@numba.njit(cache=True, nogil=True)
+def _median_of(a: NDArray[np.float64], n: int, work: NDArray[np.float64],
+               counts: NDArray[np.int64]) -> float:
+    """Median of the finite values ``a[:n]``, exactly as ``np.median`` (the mean of the two
+    middle values for an even ``n``); ``a`` is left as it is.
+
+    The values are counted into ``counts.shape[1]`` equal bins between their minimum and
+    maximum (the bin index is a non-decreasing function of the value, so the bins are ordered;
+    ``counts`` has 4 rows, one sub-histogram per value mod 4, so that no increment waits on the
+    last); only the bins that hold the two middle ranks are copied to ``work`` and selected
+    from: about three passes over the values instead of a selection over all of them.
+    """
+    lo, hi = _value_range(a, n)
+    k = n // 2
+    k1 = k if n % 2 else k - 1  # the two middle ranks (equal for an odd n)
+    nb = counts.shape[1]
+    scale = nb / (hi - lo) if hi > lo else 0.0
+    if not (hi > lo and scale < np.inf):
+        for j in range(n):
+            work[j] = a[j]
+        m = n
+        base = 0
+    else:
+        counts[:] = 0
+        top = nb - 1
+        n4 = n - n % 4
+        for j in range(0, n4, 4):
+            counts[0, min(int((a[j] - lo) * scale), top)] += 1
+            counts[1, min(int((a[j + 1] - lo) * scale), top)] += 1
+            counts[2, min(int((a[j + 2] - lo) * scale), top)] += 1
+            counts[3, min(int((a[j + 3] - lo) * scale), top)] += 1
+        for j in range(n4, n):
+            counts[0, min(int((a[j] - lo) * scale), top)] += 1
+        below = 0
+        b1 = 0
+        c = counts[0, 0] + counts[1, 0] + counts[2, 0] + counts[3, 0]
+        while below + c <= k1:  # the bin of rank k1 ...
+            below += c
+            b1 += 1
+            c = counts[0, b1] + counts[1, b1] + counts[2, b1] + counts[3, b1]
+        base = below
+        b2 = b1
+        upto = below + c
+        while upto <= k:  # ... and that of rank k
+            b2 += 1
+            upto += counts[0, b2] + counts[1, b2] + counts[2, b2] + counts[3, b2]
+        m = 0
+        for j in range(n):  # branch-free: every value is written, the kept ones advance m
+            q = min(int((a[j] - lo) * scale), top)
+            work[m] = a[j]
+            m += (q >= b1) & (q <= b2)
+    upper = _select(work, m, k - base)
+    if k1 == k:
+        return upper
+    lower = work[0] if k - base > 0 else upper
+    for i in range(1, k - base):  # the largest below rank k: rank k - 1
+        if work[i] > lower:
+            lower = work[i]
+    return 0.5 * (lower + upper)
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve4(A: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    """Solve ``A x = b`` (4 x 4) in place by elimination with partial pivoting: ``b`` becomes
+    ``x``, ``A`` is destroyed. Returns the determinant of ``A`` (0 where a pivot is 0)."""
+    det = 1.0
+    for c in range(4):
+        p = c
+        for r in range(c + 1, 4):
+            if abs(A[r, c]) > abs(A[p, c]):
+                p = r
+        if A[p, c] == 0.0:
+            return 0.0
+        if p != c:
+            det = -det
+            for q in range(4):
+                tmp = A[c, q]
+                A[c, q] = A[p, q]
+                A[p, q] = tmp
+            tmp = b[c]
+            b[c] = b[p]
+            b[p] = tmp
+        det *= A[c, c]
+        for r in range(c + 1, 4):
+            f = A[r, c] / A[c, c]
+            for q in range(c, 4):
+                A[r, q] -= f * A[c, q]
+            b[r] -= f * b[c]
+    for c in range(3, -1, -1):
+        s = b[c]
+        for q in range(c + 1, 4):
+            s -= A[c, q] * b[q]
+        b[c] = s / A[c, c]
+    return det
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _sample(flat: NDArray[np.float32], base: int, off: NDArray[np.int64], w: int,
+            fy: float, fx: float, v: NDArray[np.float64]) -> None:
+    """Bilinear samples of the frame at ``base + off`` shifted by ``(fy, fx)`` px into ``v``."""
+    w00 = (1 - fy) * (1 - fx)
+    w01 = (1 - fy) * fx
+    w10 = fy * (1 - fx)
+    w11 = fy * fx
+    for j in range(off.shape[0]):
+        p = base + off[j]
+        v[j] = (w00 * flat[p] + w01 * flat[p + 1]) + (w10 * flat[p + w] + w11 * flat[p + w + 1])
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _tukey_normal_equations(
+    v: NDArray[np.float64], res: NDArray[np.float64], t: NDArray[np.float64],
+    ty: NDArray[np.float64], tx: NDArray[np.float64], a0: float, scale: float,
+    A: NDArray[np.float64], rhs: NDArray[np.float64],
+) -> None:
+    """The Tukey-weighted normal equations of the step (module comment) into ``A``, ``rhs``."""
+    s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = 0.0
+    r0 = r1 = r2 = r3 = 0.0
+    inv = 1.0 / (_TUKEY_C * scale)
+    for j in range(v.shape[0]):
+        u = res[j] * inv
+        wj = (1.0 - u * u) ** 2 if abs(u) < 1.0 else 0.0
+        x0 = -a0 * ty[j]
+        x1 = -a0 * tx[j]
+        x2 = t[j]
+        wx0 = wj * x0
+        wx1 = wj * x1
+        wx2 = wj * x2
+        s00 += wx0 * x0
+        s01 += wx0 * x1
+        s02 += wx0 * x2
+        s03 += wx0
+        s11 += wx1 * x1
+        s12 += wx1 * x2
+        s13 += wx1
+        s22 += wx2 * x2
+        s23 += wx2
+        s33 += wj
+        r0 += wx0 * v[j]
+        r1 += wx1 * v[j]
+        r2 += wx2 * v[j]
+        r3 += wj * v[j]
+    A[0, 0] = s00
+    A[0, 1] = A[1, 0] = s01
+    A[0, 2] = A[2, 0] = s02
+    A[0, 3] = A[3, 0] = s03
+    A[1, 1] = s11
+    A[1, 2] = A[2, 1] = s12
+    A[1, 3] = A[3, 1] = s13
+    A[2, 2] = s22
+    A[2, 3] = A[3, 2] = s23
+    A[3, 3] = s33
+    rhs[0] = r0
+    rhs[1] = r1
+    rhs[2] = r2
+    rhs[3] = r3
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def template_align_robust(
+    img: NDArray[np.float32],
+    y: NDArray[np.float64],
+    x: NDArray[np.float64],
+    dy: NDArray[np.int64],
+    dx: NDArray[np.int64],
+    tc: NDArray[np.float64],
+    stt: float,
+    t: NDArray[np.float64],
+    ty: NDArray[np.float64],
+    tx: NDArray[np.float64],
+    reach: int,
+    steps: int,
+    tol_px: float,
+    max_step_px: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Tukey-weighted alignment of each bead at ``(y, x)`` (px) to a template given by its
+    sample pixels: the arguments and results of ``_align_kernels._align_robust`` (``t``, ``ty``,
+    ``tx``: the template and its gradient at the samples; ``tc = t - mean``, ``stt = sum
+    tc**2``), and its readable reference ``_align_kernels.align_centres_robust_py``; the same
+    arithmetic up to the order of the sums (module comment)."""
+    rows, cols = img.shape
+    flat = img.ravel()
+    n_s = dy.shape[0]
+    off = dy * cols + dx
+    y_out = y.copy()
+    x_out = x.copy()
+    ok = np.ones(y.shape[0], np.bool_)
+    v = np.empty(n_s)
+    res = np.empty(n_s)
+    dev = np.empty(n_s)
+    work = np.empty(n_s)
+    counts = np.empty((4, 64), np.int64)
+    A = np.empty((4, 4))
+    rhs = np.empty(4)
+    t_mean = 0.0
+    for j in range(n_s):
+        t_mean += t[j]
+    t_mean /= n_s
+    for k in range(y.shape[0]):
+        cy = y[k]
+        cx = x[k]
+        good = True
+        first = True
+        a0 = 0.0
+        b0 = 0.0
+        for _ in range(steps):
+            iy = int(np.floor(cy))
+            ix = int(np.floor(cx))
+            if iy - reach < 0 or ix - reach < 0 or iy + reach >= rows or ix + reach >= cols:
+                good = False
+                break
+            _sample(flat, iy * cols + ix, off, cols, cy - iy, cx - ix, v)
+            if first:
+                st = 0.0
+                sv = 0.0
+                for j in range(n_s):
+                    st += tc[j] * v[j]
+                    sv += v[j]
+                a0 = st / stt
+                b0 = sv / n_s - a0 * t_mean
+                first = False
+            if not a0 > 0:
+                good = False
+                break
+            for j in range(n_s):
+                res[j] = v[j] - a0 * t[j] - b0
+            med = _median_of(res, n_s, work, counts)
+            for j in range(n_s):
+                dev[j] = abs(res[j] - med)
+            scale = 1.4826 * _median_of(dev, n_s, work, counts) + 1e-12
+            _tukey_normal_equations(v, res, t, ty, tx, a0, scale, A, rhs)
+            if abs(_solve4(A, rhs)) < 1e-300:
+                good = False
+                break
+            d0 = rhs[0]
+            d1 = rhs[1]
+            a0 = rhs[2]
+            b0 = rhs[3]
+            n = np.hypot(d0, d1)
+            if n > max_step_px:
+                d0 *= max_step_px / n
+                d1 *= max_step_px / n
+            cy += d0
+            cx += d1
+            if n < tol_px:
+                break
+        ok[k] = good
+        if good:
+            y_out[k] = cy
+            x_out[k] = cx
+    return y_out, x_out, ok
