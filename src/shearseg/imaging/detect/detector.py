@@ -594,6 +594,12 @@ class Detector:
             min_score = max(min_score, _LEARNED_MIN_SCORE)
         score = self._score(img, iy, ix, f, min_score)
         ok = score >= min_score
+        if f.scaled:
+            # ... and on a whole outline: cut by the frame, a dark corner or a clamp scores as
+            # well as a bead of a size never seen (hydrogel: 0.57-0.79)
+            r = 0.5 * f.d_px
+            ok &= ((iy >= r) & (ix >= r) & (iy <= self.shape[0] - 1 - r)
+                   & (ix <= self.shape[1] - 1 - r))
         keep = np.flatnonzero(ok)
         keep = keep[greedy_nms(iy[keep].astype(float), ix[keep].astype(float), score[keep],
                                self.nms_factor * f.d_px)]
@@ -671,9 +677,9 @@ class Detector:
         alone allows the score to reach it (``ring >= min_score**2``, as ``face <= 1``); the
         others score 0.
         """
-        if f.learned:
-            # the learned look is the whole test: a lit sphere's outline is a dark limb, not
-            # the bright-inside edge of the analytic ring
+        if f.learned or f.scaled:
+            # the learned look is the whole test: a lit sphere's outline is a dark limb, a
+            # ring's a bright rim inside it, not the bright-inside edge of the analytic ring
             return np.clip(patch_ncc(img, iy, ix, f.disc_dy, f.disc_dx, f.disc_val), 0.0, None)
         ring = patch_ncc(img, iy, ix, f.dy, f.dx, f.kval)
         ring = np.clip(ring if f.polarity > 0 else -ring, 0.0, None)

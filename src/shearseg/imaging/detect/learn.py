@@ -87,6 +87,10 @@ _RING_AGREE = 0.75
 #: its point of symmetry (measured: 0.001-0.017 for backlit, lens, ring and textured looks,
 #: 0.03-0.12 for front-lit glass).
 _SYMMETRIC = 0.02
+#: ... and one whose antisymmetric part exceeds this while the other size's is below
+#: ``_SYMMETRIC`` was learned from what is not a bead (rings: 0.31 against 0.003; a bead lit
+#: from one side reaches 0.12, front-lit glass at 60 deg).
+_BROKEN = 0.2
 #: A size is learned only when found at least this often relative to the other size.
 _MIN_FRACTION = {"S": 0.1, "L": 0.02}
 #: Most neighbours masked in each patch.
@@ -378,9 +382,11 @@ def _outline_refine(img: NDArray[np.float32], y: NDArray[np.float64], x: NDArray
     return np.where(ok, y1, y), np.where(ok, x1, x)
 
 
-def _centre_on_outline(t: NDArray[np.float32], r_px: float, polarity: int) -> NDArray[np.float32]:
+def _centre_on_outline(t: NDArray[np.float32], r_px: float, polarity: int
+                       ) -> tuple[NDArray[np.float32], float]:
     """The template resampled so that its centre is the middle pixel: its point of symmetry
-    where it has one (``_SYMMETRIC``), else the centre of its outline."""
+    where it has one (``_SYMMETRIC``), else the centre of its outline; and the antisymmetric
+    fraction ``q`` of its variance (:func:`~.outline.symmetry_centre`)."""
     from .templates import _outside_level
 
     h = t.shape[0] // 2
@@ -403,14 +409,14 @@ def _centre_on_outline(t: NDArray[np.float32], r_px: float, polarity: int) -> ND
     if q < _SYMMETRIC:
         dy, dx = sy, sx
     if dy == 0.0 and dx == 0.0:
-        return t
+        return t, q
     off = np.arange(-h, h + 1, dtype=float)
     yy, xx = np.meshgrid(off + 2 * h + dy, off + 2 * h + dx, indexing="ij")
     out = ndimage.map_coordinates(pad, [yy, xx], order=1, mode="nearest").astype(np.float32)
     nan = ndimage.map_coordinates(np.pad((~np.isfinite(t)).astype(float), h, constant_values=1),
                                   [yy, xx], order=1, mode="nearest") > 0.5
     out[nan] = np.nan
-    return out
+    return out, q
 
 
 def _patches(img: NDArray[np.float32], y: NDArray[np.float64], x: NDArray[np.float64],
@@ -660,6 +666,7 @@ def learn_appearance(
     beads = boots[pol]
 
     app: Appearance | None = None
+    q_app: dict[str, float] = {}
     found = {"S": 0, "L": 0}
     for it in range(n_iter + 2):
         # centres on the outline, then patches with every known neighbour masked
@@ -685,7 +692,7 @@ def learn_appearance(
                     y, x = y[pick], x[pick]
                 if y.size:
                     patches[s].append(_patches(img, y, x, 0.5 * d[s], h[s], ally, allx, allr))
-        app = _assemble(d, patches, polarity, h, counts, source)
+        app, q_app = _assemble(d, patches, polarity, h, counts, source, app, q_app)
         if app is None:
             break
         app = choose_ring(app, probe.sigma_px)
@@ -733,10 +740,12 @@ def _first_shape(source: Any) -> tuple[int, int]:
 
 def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]],
               polarity: dict[str, int], h: dict[str, int], counts: dict[str, int],
-              source: Any) -> Appearance | None:
+              source: Any, previous: Appearance | None = None,
+              q_previous: dict[str, float] | None = None
+              ) -> tuple[Appearance | None, dict[str, float]]:
     n = {s: sum(p.shape[0] for p in patches[s]) for s in SIZES}
     if max(n.values()) < 5:
-        return None
+        return None, {}
     # a size found far less often than the other is clutter (walls, marks, specks look small;
     # a packing of equal volumes of beads twice as large still has one large bead in nine),
     # and its template is the other's, rescaled
@@ -746,11 +755,31 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
         n["L"] = 0
     templates: dict[str, NDArray[np.float32]] = {}
     method: dict[str, str] = {}
+    q: dict[str, float] = {}
     for s in SIZES:
         if n[s] >= 5:
-            templates[s] = _centre_on_outline(_median_template(patches[s]), 0.5 * d[s],
-                                              polarity[s])
+            templates[s], q[s] = _centre_on_outline(_median_template(patches[s]), 0.5 * d[s],
+                                                    polarity[s])
             method[s] = "learned"
+    log.info("learn_appearance: templates' antisymmetric parts %s (beads %s)", q, n)
+    # a template that was point-symmetric and lost it on re-learning was learned from worse
+    # detections (backlit glass: once the small template is right, a large bead's bright
+    # centre passes for a small bead and the large ones left are not beads): the last one stays
+    if previous is not None and q_previous:
+        for s in list(q):
+            if (q_previous.get(s, 1.0) < _SYMMETRIC and q[s] > _SYMMETRIC
+                    and previous.method[s] == "learned"):
+                templates[s], q[s] = previous.templates[s], q_previous[s]
+                n[s] = previous.n_beads[s]
+    # one lamp, one material: where one size's mean bead is point-symmetric and the other's is
+    # far from it, the other was learned from what is not a bead (the gaps between beads, a
+    # piece of a neighbour) and is started again from the first, rescaled
+    for s, o in (("S", "L"), ("L", "S")):
+        if (s in q and o in q and q[o] < _SYMMETRIC and q[s] > _BROKEN
+                and method[o] == "learned"):
+            del templates[s]
+            log.info("learn_appearance: the %s template (antisymmetric part %.2f) is "
+                     "re-seeded from the %s one", s, q[s], o)
     for s, o in (("S", "L"), ("L", "S")):
         if s not in templates:
             templates[s] = _scaled(templates[o], d[s] / d[o], h[s])
@@ -760,7 +789,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
     pol = dict(polarity)
     return Appearance(d_small_px=d["S"], d_large_px=d["L"], templates=templates, polarity=pol,
                       r_fit_px=r_fit, n_beads=n, method=method, edge_sigma_px=blur,
-                      source=str(getattr(source, "name", type(source).__name__)))
+                      source=str(getattr(source, "name", type(source).__name__))), q
 
 
 def _disc_appearance(d: dict[str, float], h: dict[str, int], source: str) -> Appearance:
