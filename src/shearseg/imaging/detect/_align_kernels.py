@@ -32,6 +32,8 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from ._frame_kernels import template_align, template_align_robust
+
 __all__ = ["AlignTable", "align_table", "align_centres", "align_centres_py",
            "align_centres_robust_py", "TUKEY_C"]
 
@@ -206,13 +208,14 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     x = np.ascontiguousarray(x, np.float64)
     if y.size == 0:
         return y.copy(), x.copy(), np.ones(0, bool)
+    # the same steps as _align_robust / _align, compiled for speed (2-3x; _frame_kernels)
     if robust:
-        return _align_robust(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc,
-                             float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach), int(steps),
-                             float(tol_px), float(max_step_px))
-    return _align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy, tab.gx,
-                  tab.minv, float(tab.stt), int(tab.reach), int(steps), float(tol_px),
-                  float(max_step_px))
+        return template_align_robust(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc,
+                                     float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach),
+                                     int(steps), float(tol_px), float(max_step_px))
+    return template_align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy,
+                          tab.gx, tab.minv, float(tab.stt), int(tab.reach), int(steps),
+                          float(tol_px), float(max_step_px))
 
 
 #: Tukey's biweight constant, in robust standard deviations of the residuals.
