@@ -148,13 +148,14 @@ def test_peak_subpixel_matches_the_reference_and_is_exact_on_a_gaussian(rng):
 def test_median_of_is_numpys_median(rng):
     work = np.empty(600)
     counts = np.empty((4, 64), np.int64)
+    q = np.empty(600, np.int32)
     for trial in range(400):
         n = int(rng.integers(1, 600))
         a = [rng.normal(size=n), rng.integers(0, 4, n).astype(float),  # ties
              np.r_[rng.normal(size=n), 1e9, -1e9][:n],  # outliers: the core in a few bins
              np.full(n, 0.25), rng.standard_cauchy(n)][trial % 5]
         before = a.copy()
-        assert F._median_of(a, n, work, counts) == np.median(a)
+        assert F._median_of(a, n, work, counts, q) == np.median(a)
         np.testing.assert_array_equal(a, before)
 
 

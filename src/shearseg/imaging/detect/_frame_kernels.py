@@ -344,17 +344,26 @@ def _value_range(a: NDArray[np.float64], n: int) -> tuple[float, float]:
     return lo, hi
 
 
+@numba.njit(cache=True, nogil=True, fastmath={"nnan", "ninf"})
+def _bin_index(a: NDArray[np.float64], n: int, lo: float, scale: float, top: np.int32,
+               q: NDArray[np.int32]) -> None:
+    """Bin of each value ``a[:n]`` into ``q``: ``min(int((a - lo) * scale), top)`` (a loop of
+    its own, so that it vectorises)."""
+    for j in range(n):
+        q[j] = min(np.int32((a[j] - lo) * scale), top)
+
+
 @numba.njit(cache=True, nogil=True)
 def _median_of(a: NDArray[np.float64], n: int, work: NDArray[np.float64],
-               counts: NDArray[np.int64]) -> float:
+               counts: NDArray[np.int64], q: NDArray[np.int32]) -> float:
     """Median of the finite values ``a[:n]``, exactly as ``np.median`` (the mean of the two
     middle values for an even ``n``); ``a`` is left as it is.
 
     The values are counted into ``counts.shape[1]`` equal bins between their minimum and
-    maximum (the bin index is a non-decreasing function of the value, so the bins are ordered;
-    ``counts`` has 4 rows, one sub-histogram per value mod 4, so that no increment waits on the
-    last); only the bins that hold the two middle ranks are copied to ``work`` and selected
-    from: about three passes over the values instead of a selection over all of them.
+    maximum (the bin index, ``q``, is a non-decreasing function of the value, so the bins are
+    ordered; ``counts`` has 4 rows, one sub-histogram per index mod 4, so that no increment
+    waits on the last); only the bins that hold the two middle ranks are copied to ``work`` and
+    selected from: a few vectorised passes over the values instead of a selection over all.
     """
     lo, hi = _value_range(a, n)
     k = n // 2
@@ -367,16 +376,16 @@ def _median_of(a: NDArray[np.float64], n: int, work: NDArray[np.float64],
         m = n
         base = 0
     else:
+        _bin_index(a, n, lo, scale, np.int32(nb - 1), q)
         counts[:] = 0
-        top = nb - 1
         n4 = n - n % 4
         for j in range(0, n4, 4):
-            counts[0, min(int((a[j] - lo) * scale), top)] += 1
-            counts[1, min(int((a[j + 1] - lo) * scale), top)] += 1
-            counts[2, min(int((a[j + 2] - lo) * scale), top)] += 1
-            counts[3, min(int((a[j + 3] - lo) * scale), top)] += 1
+            counts[0, q[j]] += 1
+            counts[1, q[j + 1]] += 1
+            counts[2, q[j + 2]] += 1
+            counts[3, q[j + 3]] += 1
         for j in range(n4, n):
-            counts[0, min(int((a[j] - lo) * scale), top)] += 1
+            counts[0, q[j]] += 1
         below = 0
         b1 = 0
         c = counts[0, 0] + counts[1, 0] + counts[2, 0] + counts[3, 0]
@@ -392,9 +401,8 @@ def _median_of(a: NDArray[np.float64], n: int, work: NDArray[np.float64],
             upto += counts[0, b2] + counts[1, b2] + counts[2, b2] + counts[3, b2]
         m = 0
         for j in range(n):  # branch-free: every value is written, the kept ones advance m
-            q = min(int((a[j] - lo) * scale), top)
             work[m] = a[j]
-            m += (q >= b1) & (q <= b2)
+            m += (q[j] >= b1) & (q[j] <= b2)
     upper = _select(work, m, k - base)
     if k1 == k:
         return upper
@@ -536,6 +544,7 @@ def template_align_robust(
     dev = np.empty(n_s)
     work = np.empty(n_s)
     counts = np.empty((4, 64), np.int64)
+    q = np.empty(n_s, np.int32)
     A = np.empty((4, 4))
     rhs = np.empty(4)
     t_mean = 0.0
@@ -570,10 +579,10 @@ def template_align_robust(
                 break
             for j in range(n_s):
                 res[j] = v[j] - a0 * t[j] - b0
-            med = _median_of(res, n_s, work, counts)
+            med = _median_of(res, n_s, work, counts, q)
             for j in range(n_s):
                 dev[j] = abs(res[j] - med)
-            scale = 1.4826 * _median_of(dev, n_s, work, counts) + 1e-12
+            scale = 1.4826 * _median_of(dev, n_s, work, counts, q) + 1e-12
             _tukey_normal_equations(v, res, t, ty, tx, a0, scale, A, rhs)
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
