@@ -19,7 +19,9 @@ processes), optionally also as a folder of PNG files (``--sources png,tiff``), t
    starting the cluster, the extra time of the first (cold) run, and the per-run intercept
    T(n/2) - n/2 x per-frame. The projected time for 10^6 frames is
    fixed + 10^6 x per-frame, for 2 workers on this machine.
-2. times the stages on one core in-process (read by offset and page by page, detect, link with
+2. times the stages on one core in-process (read by offset and page by page, and the PNG files
+   with ``--sources png``; detect with the appearance learned from the movie, as ``analyze``
+   does, and with the analytic disc kernels, the detector before it, interleaved; link with
    ``trackpy`` and ``fast``; CPU ms per frame, medians), and the pipeline machinery alone
    (trivial detector and linker).
 
@@ -270,7 +272,7 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
     """
     import pandas as pd
 
-    from shearseg.imaging.detect import Detector
+    from shearseg.imaging.detect import Detector, learn_appearance
     from shearseg.imaging.io import open_frames
     from shearseg.imaging.track import estimate_shear_profile, link_tracks
 
@@ -282,26 +284,40 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
         readers["tiff page by page"] = paged
     first = next(iter(readers.values()))
     m = min(n, len(first))
-    det = Detector(d_small_px=30.0, d_large_px=60.0, shape=first.shape)
-    det.detect(first[0], frame_number=0)
+    # the detector analyze runs (the appearance learned from the movie, once), and the one
+    # with the analytic disc kernels (the detector before the learned appearance)
+    t0 = time.process_time()
+    app = learn_appearance(first, 30.0, 60.0)
+    out["learn appearance s"] = time.process_time() - t0
+    dets = {"detect": Detector(d_small_px=30.0, d_large_px=60.0, shape=first.shape,
+                               appearance=app),
+            "detect, disc kernels": Detector(d_small_px=30.0, d_large_px=60.0,
+                                             shape=first.shape)}
+    for det in dets.values():
+        det.detect(first[0], frame_number=0)
     digests: dict[str, list[str]] = {}
     t_read: dict[str, list[float]] = {name: [] for name in readers}
-    t_det, feats = [], []
+    t_det: dict[str, list[float]] = {name: [] for name in dets}
+    feats = []
     for i in range(m):
         for name, src in readers.items():
             t0 = time.process_time()
             fr = src[i]
             t_read[name].append(time.process_time() - t0)
             digests.setdefault(name, []).append(hashlib.sha1(fr.tobytes()).hexdigest())
-        t0 = time.process_time()
-        feats.append(det.detect(fr, frame_number=i))
-        t_det.append(time.process_time() - t0)
+        for name, det in dets.items():  # interleaved: the same load
+            t0 = time.process_time()
+            f = det.detect(fr, frame_number=i)
+            t_det[name].append(time.process_time() - t0)
+            if name == "detect":
+                feats.append(f)
         del fr
     ref = next(iter(digests.values()))
     assert all(d == ref for d in digests.values()), "the sources hold different frames"
     for name in readers:
         out[f"read {name}"] = 1e3 * statistics.median(t_read[name])
-    out["detect"] = 1e3 * statistics.median(t_det)
+    for name in dets:
+        out[name] = 1e3 * statistics.median(t_det[name])
     features = pd.concat(feats, ignore_index=True)
     features.attrs["shearseg"] = {"d_small_px": 30.0, "d_large_px": 60.0}
     pred = estimate_shear_profile(features, bin_px=30.0, max_disp_px=30.0)
@@ -488,13 +504,17 @@ def main(argv: list[str] | None = None) -> int:
         # after the pipeline runs: the frames it holds would count in the workers' peak memory
         sc = stage_costs({"tiff": tiff, **({"png": paths["png"]} if "png" in paths else {})},
                          args.stage_frames)
+        learn_s = sc.pop("learn appearance s")
         print(f"\none core, in-process, CPU ms per frame (medians; {sc.pop('features/frame'):.0f} "
-              "features per frame):")
+              f"features per frame; detect: the learned appearance, learned once in "
+              f"{learn_s:.1f} s CPU):")
         for k, v in sc.items():
             print(f"  {k:22s} {v:6.2f}")
-        tot = sc["read tiff"] + sc["detect"] + sc[f"link {args.linker}"]
-        print(f"  read tiff + detect + link {args.linker}: {tot:5.2f} ms -> 10^6 frames on 2 "
-              f"cores: {N_PROJECT * tot / 2e3 / 3600:.2f} h (goal 2 h = 14.4 ms)")
+        for name in ("tiff", "png"):
+            if f"read {name}" in sc:
+                tot = sc[f"read {name}"] + sc["detect"] + sc[f"link {args.linker}"]
+                print(f"  read {name} + detect + link {args.linker}: {tot:5.2f} ms -> 10^6 frames"
+                      f" on 2 cores: {N_PROJECT * tot / 2e3 / 3600:.2f} h (goal 2 h = 14.4 ms)")
         two = results.get("tiff, 2 workers")
         if two:
             per_worker = 2e3 * two["per_frame"]["detect_s"]
