@@ -256,9 +256,9 @@ def test_hydrogel_frames_meet_the_issue_targets():
 
 
 def test_hydrogel_centres_are_within_half_a_pixel():
-    # each bead aligned to the learned template (Lucas-Kanade): measured bias -0.22 / +0.08
-    # px, scatter 0.32 / 0.13 px in x / y, RMS 0.42 px. Before, on the ring of the given
-    # radius: scatter 0.63 / 0.40 px and RMS 0.77 px (the ring sees only the skirt of the
+    # each bead aligned to the learned template (Tukey-weighted Lucas-Kanade): measured bias
+    # -0.14 / +0.02 px, scatter 0.31 / 0.12 px in x / y, RMS 0.36 px. Before, on the ring of
+    # the given radius: scatter 0.63 / 0.40 px and RMS 0.77 px (the ring sees only the skirt of the
     # edge, flat along the rows of touching beads, which run along x); trackpy on the same
     # frames: 0.51 / 0.32 px. The truth's own centres carry ~0.1-0.2 px (sigma_xy_px).
     frames, truth, res = _hydrogel_detect()
@@ -434,3 +434,23 @@ def test_robust_alignment_matches_its_reference_and_ignores_an_overlapping_blob(
     assert err_robust[0] < 0.05 and err_plain[0] < 0.05  # px: the clean bead, either way
     # measured: the blob moves the plain fit 0.77 px, the robust one 0.08 px
     assert err_robust[1] < 0.2 and err_plain[1] > 0.4
+
+
+def test_outline_all_round_tells_a_fringed_disc_from_a_pair_of_beads():
+    from shearseg.imaging.detect.outline import outline_all_round
+
+    yy, xx = np.mgrid[0:120, 0:300].astype(float)
+    img = np.full(yy.shape, 0.05)
+    # a large disc (r = 30) whose face carries two bright lobes, like a photoelastic fringe
+    big = np.hypot(yy - 60, xx - 60) < 30
+    lobes = np.exp(-np.minimum(((np.abs(xx - 60) - 13) ** 2 + (yy - 60) ** 2) / 40.0, 50.0))
+    img = np.where(big, 0.35 + 0.5 * lobes, img)
+    # two touching small discs (r = 15) side by side, centred on (60, 200)
+    for cx in (185.0, 215.0):
+        img = np.where(np.hypot(yy - 60, xx - cx) < 15, 0.8, img)
+    ok = outline_all_round(img, np.array([60.0, 60.0]), np.array([60.0, 200.0]), 30.0, 1)
+    np.testing.assert_array_equal(ok, [True, False])
+    # a dark bead on a bright background has its outline all round with polarity -1 only
+    dark = np.where(np.hypot(yy - 60, xx - 60) < 30, 0.2, 0.9)
+    assert outline_all_round(dark, np.array([60.0]), np.array([60.0]), 30.0, -1)[0]
+    assert not outline_all_round(dark, np.array([60.0]), np.array([60.0]), 30.0, 1)[0]

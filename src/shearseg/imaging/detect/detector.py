@@ -65,6 +65,7 @@ from ._kernels import (
     refine_table,
     ring_weight_table,
 )
+from .outline import outline_all_round
 from .templates import Appearance
 
 #: Sub-pixel grid (px) of the tabulated Newton step (see ``_detect_kernels.ring_weight_table``).
@@ -489,7 +490,7 @@ class Detector:
             # small candidates deep inside a large bead (its highlight, its face) are dropped
             # before scoring; those that may be one of a pair are scored, for the competition
             small = self._find(resp["S"], img, self._filters["S"], None)
-            large, small = self._compete(large, small)
+            large, small = self._compete(large, small, img)
         for label, (x, y, s) in (("L", large), ("S", small)):
             out["x_px"].append(x)
             out["y_px"].append(y)
@@ -630,13 +631,16 @@ class Detector:
         return x[order], y[order], score[order]
 
     def _compete(
-        self, large: tuple[NDArray, NDArray, NDArray], small: tuple[NDArray, NDArray, NDArray]
+        self, large: tuple[NDArray, NDArray, NDArray], small: tuple[NDArray, NDArray, NDArray],
+        img: NDArray[np.float32] | None = None,
     ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
         """Screening between the sizes: a large detection is two small beads when at least two
         small detections that score better lie within ``0.8 d_L / 2`` of it, and (when no large
         bead was seen while learning) one small bead when one that scores better lies within
-        ``0.3 d_S / 2`` of its centre; then a small
-        detection inside an accepted large bead (its highlight, its texture) is dropped."""
+        ``0.3 d_S / 2`` of its centre; but never when its outline runs all round it (the two
+        lobes of a fringed disc are no pair of beads: a pair's outline is no circle of the
+        large radius); then a small detection inside an accepted large bead (its highlight,
+        its texture) is dropped."""
         lx, ly, ls = large
         sx, sy, ss = small
         if lx.size == 0 or sx.size == 0:
@@ -657,6 +661,12 @@ class Detector:
         # two scores within -0.14...+0.06), so a close call keeps the large one
         clearly = near & (ss[np.where(near, idx, 0)] > ls[:, None] + _SAME_PLACE_MARGIN)
         keep_l &= ~(clearly & (dist < _SAME_PLACE * r_s)).any(axis=1)
+        if img is not None and not keep_l.all():
+            # ... unless its outline runs all round it: then it is one large bead, and what
+            # scores as small beads inside it is its texture (the lobes of a fringed disc)
+            lost = np.flatnonzero(~keep_l)
+            pol = self._filters["L"].polarity
+            keep_l[lost] = outline_all_round(img, ly[lost], lx[lost], r_l, pol)
         lx, ly, ls = lx[keep_l], ly[keep_l], ls[keep_l]
         if lx.size:
             d, _ = cKDTree(np.c_[lx, ly]).query(np.c_[sx, sy])

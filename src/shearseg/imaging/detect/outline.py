@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-__all__ = ["outline_centres", "outline_points", "symmetry_centre"]
+__all__ = ["outline_all_round", "outline_centres", "outline_points", "symmetry_centre"]
 
 
 def outline_points(
@@ -167,3 +167,36 @@ def symmetry_centre(t: NDArray[np.floating], r_px: float, reach: float = 0.3
     var = float(np.var(a))
     q = float(res.fun) / (2 * var) if var > 0 else 1.0
     return float(res.x[0]), float(res.x[1]), q
+
+
+def outline_all_round(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
+                      r_px: float, polarity: int, n_sectors: int = 8, min_sectors: int = 6,
+                      ) -> NDArray[np.bool_]:
+    """Whether a bead of radius ``r_px`` at each ``(y, x)`` has its outline all round.
+
+    On 6 rays per sector, the grey level just outside the outline (1.1-1.2 ``r_px``) is
+    compared with that just inside (0.8-0.9 ``r_px``); a sector has the outline when its mean
+    step has the bead's polarity (a fall outward for bright beads) and at least a quarter of the
+    strongest sector's. A bead has it in at least ``min_sectors`` of ``n_sectors`` (the rest:
+    touching neighbours); two touching beads of half the radius have it only along their axis.
+    """
+    y = np.asarray(y, float)
+    x = np.asarray(x, float)
+    if y.size == 0:
+        return np.zeros(0, bool)
+    n_rays = 6 * n_sectors
+    th = (np.arange(n_rays) + 0.5) * 2 * np.pi / n_rays
+    inner = np.linspace(0.8, 0.9, 3) * r_px
+    outer = np.linspace(1.1, 1.2, 3) * r_px
+
+    def ring(rho: NDArray[np.float64]) -> NDArray[np.float64]:
+        py = y[:, None, None] + rho[None, None, :] * np.sin(th)[None, :, None]
+        px = x[:, None, None] + rho[None, None, :] * np.cos(th)[None, :, None]
+        v = ndimage.map_coordinates(np.asarray(img, np.float64), [py, px], order=1,
+                                    mode="nearest")
+        return v.mean(axis=2)
+
+    step = polarity * (ring(inner) - ring(outer))  # > 0: the bead's side is inside
+    sec = step.reshape(y.size, n_sectors, 6).mean(axis=2)
+    top = np.abs(sec).max(axis=1, keepdims=True)
+    return ((sec > 0.25 * top) & (top > 0)).sum(axis=1) >= min_sectors
