@@ -22,12 +22,12 @@ centres farther than d_L / 2 from the left and right edges); the RMS centre erro
 correct ones is printed too.
 
 Reading: the same frames are written as 8-bit PNG files (``write_frames``, the form a lab's movie
-takes on disk) and read back through ``open_frames`` (imagecodecs' libpng decoder for grey PNGs,
-one division to float32), interleaved with Pillow (the reader before it) and the generic path
-the reader used first (imageio's pillow plugin and a float64 conversion), so all see the same
-load; all three must give the same pixels. The projection for a 10^6-frame movie adds the
-per-frame CPU times of reading and detection and ``--link-ms`` (linking, from
-``benchmarks/bench_scale.py``) and divides by ``--workers``.
+takes on disk) and read back through ``open_frames`` (for grey PNGs libdeflate's inflation and a
+compiled unfilter, one division to float32), interleaved with libpng (imagecodecs), Pillow (the
+reader before) and the generic path the reader used first (imageio's pillow plugin and a float64
+conversion), so all see the same load; all must give the same pixels. The projection for a
+10^6-frame movie adds the per-frame CPU times of reading and detection and ``--link-ms``
+(linking, from ``benchmarks/bench_scale.py``) and divides by ``--workers``.
 
 Threads: NUMBA_NUM_THREADS, OMP/MKL/OpenBLAS threads are set to 1 before numpy is imported, and
 scipy.fft uses ``workers=1``. The machine is small and shared (2 cores, other jobs running):
@@ -173,10 +173,19 @@ def read_pillow(path):
         return to_gray_float(np.asarray(im))
 
 
+def read_libpng(path):
+    """A grey PNG frame through libpng (imagecodecs' ``png_decode``), one float32 division."""
+    import imagecodecs
+
+    from shearseg.imaging.io import to_gray_float
+
+    return to_gray_float(imagecodecs.png_decode(path.read_bytes()))
+
+
 def time_reading(exp, n_frames):
-    """CPU ms per frame of reading an 8-bit PNG frame: ``open_frames`` (imagecodecs' decoder)
-    against Pillow and the generic imageio + float64 path, interleaved frame by frame; all three
-    must give the same pixels."""
+    """CPU ms per frame of reading an 8-bit PNG frame: ``open_frames`` (libdeflate and the
+    compiled unfilter of ``shearseg.imaging.io._png``) against libpng, Pillow and the generic
+    imageio + float64 path, interleaved frame by frame; all must give the same pixels."""
     import tempfile
     from pathlib import Path
 
@@ -186,21 +195,20 @@ def time_reading(exp, n_frames):
         write_frames(exp[:n_frames], Path(tmp), progress=False)
         src = open_frames(tmp)
         files = src.files
-        src[0], read_pillow(files[0]), read_generic(files[0])  # warm-up
-        cpu = {"open_frames": [], "pillow": [], "generic": []}
+        readers = {"open_frames": lambda i: src[i], "libpng": lambda i: read_libpng(files[i]),
+                   "pillow": lambda i: read_pillow(files[i]),
+                   "generic": lambda i: read_generic(files[i])}
+        for read in readers.values():
+            read(0)  # warm-up
+        cpu = {k: [] for k in readers}
         for _ in range(3):
             for i in range(len(src)):
-                c0 = time.thread_time()
-                ours = src[i]
-                c1 = time.thread_time()
-                pil = read_pillow(files[i])
-                c2 = time.thread_time()
-                generic = read_generic(files[i])
-                c3 = time.thread_time()
-                cpu["open_frames"].append(c1 - c0)
-                cpu["pillow"].append(c2 - c1)
-                cpu["generic"].append(c3 - c2)
-                assert np.array_equal(ours, pil) and np.array_equal(ours, generic)
+                out = {}
+                for name, read in readers.items():
+                    c0 = time.thread_time()
+                    out[name] = read(i)
+                    cpu[name].append(time.thread_time() - c0)
+                assert all(np.array_equal(out["open_frames"], v) for v in out.values())
         size = sum(f.stat().st_size for f in files) / len(files)
     return {k: 1e3 * statistics.median(v) for k, v in cpu.items()}, size
 
@@ -309,11 +317,11 @@ def main() -> None:
           f"edges), match within {MATCH_PX:g} px:")
     print(size_table(rows))
     read_ms, png_bytes = time_reading(exp, min(args.read_frames, args.frames))
+    ref = read_ms["open_frames"]
     print(f"\nreading an 8-bit PNG frame ({png_bytes / 1e3:.0f} kB), median CPU ms/frame "
-          f"(same pixels from all three): open_frames (imagecodecs) {read_ms['open_frames']:.2f},"
-          f" Pillow {read_ms['pillow']:.2f} (x{read_ms['pillow'] / read_ms['open_frames']:.2f}),"
-          f" generic imageio + float64 {read_ms['generic']:.2f} "
-          f"(x{read_ms['generic'] / read_ms['open_frames']:.2f})")
+          f"(the same pixels from all): open_frames (libdeflate + compiled unfilter) {ref:.2f}, "
+          + ", ".join(f"{k} {v:.2f} (x{v / ref:.2f})" for k, v in read_ms.items()
+                      if k != "open_frames"))
     det_ms = 1e3 / ss[1]
     per_frame = read_ms["open_frames"] + det_ms + args.link_ms
     hours = 1e6 * per_frame / 1e3 / args.workers / 3600

@@ -26,6 +26,7 @@ from shearseg.imaging.io import (
     to_gray_float,
     write_frames,
 )
+from shearseg.imaging.io._png import PngFormatError, decode_grey_png, png_unfilter, png_unfilter_py
 from shearseg.imaging.io.folder import _plain_grey_png
 
 SHAPE = (24, 40)
@@ -262,6 +263,93 @@ class TestPngDecoder:
         src = open_frames(tmp_path)
         with pytest.raises(FrameReadError, match=r"frame_1\.png: frame 1: cannot read frame"):
             src[1]
+
+
+def _png_bytes(samples, filters, level=6, interlace=0):
+    """A grey PNG of ``samples`` (uint8 or uint16, rows x cols) written with the given row
+    filter types (cycled over the rows), by the specification's formulas: the decoders are
+    checked against Pillow on files whose every filter type is known."""
+    import struct
+    import zlib
+
+    depth = 16 if samples.dtype == np.uint16 else 8
+    raw = samples.astype(">u2").view(np.uint8) if depth == 16 else samples
+    raw = raw.reshape(samples.shape[0], -1).astype(int)
+    bpp = depth // 8
+    out = bytearray()
+    for i, row in enumerate(raw):
+        ft = filters[i % len(filters)]
+        up = raw[i - 1] if i else np.zeros_like(row)
+        enc = []
+        for j, x in enumerate(row):
+            a = row[j - bpp] if j >= bpp else 0
+            b = up[j]
+            c = up[j - bpp] if j >= bpp else 0
+            p = a + b - c
+            paeth = (a if abs(p - a) <= abs(p - b) and abs(p - a) <= abs(p - c)
+                     else (b if abs(p - b) <= abs(p - c) else c))
+            pred = (0, a, b, (a + b) // 2, paeth)[ft]
+            enc.append((x - pred) % 256)
+        out += bytes([ft, *enc])
+
+    def chunk(kind, body):
+        return (struct.pack(">I", len(body)) + kind + body
+                + struct.pack(">I", zlib.crc32(kind + body)))
+
+    ihdr = struct.pack(">IIBBBBB", samples.shape[1], samples.shape[0], depth, 0, 0, 0, interlace)
+    return (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"tEXt", b"k\x00v")
+            + chunk(b"IDAT", zlib.compress(bytes(out), level)) + chunk(b"IEND", b""))
+
+
+class TestFastPngDecoder:
+    """``_png.decode_grey_png``: libdeflate and the compiled unfilter, against Pillow."""
+
+    @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+    def test_every_filter_type_decodes_bit_identical_to_pillow(self, tmp_path, rng, dtype):
+        import io
+
+        from PIL import Image
+
+        hi = np.iinfo(dtype).max
+        samples = rng.integers(0, hi + 1, (23, 31), dtype=dtype)
+        samples[5:12] = np.add.outer(np.arange(7), 40 * np.arange(31)).astype(dtype)  # ramps
+        for filters in ([0], [1], [2], [3], [4], [4, 3, 2, 1, 0], [1, 4, 4, 2]):
+            data = _png_bytes(samples, filters)
+            with Image.open(io.BytesIO(data)) as im:
+                im.load()
+                ref = np.asarray(im)
+            out = decode_grey_png(data)
+            assert out.dtype == dtype and out.shape == samples.shape
+            np.testing.assert_array_equal(out, ref)
+            np.testing.assert_array_equal(out, samples)
+
+    def test_unfilter_kernel_matches_the_reference(self, rng):
+        for bpp in (1, 2):
+            rows, stride = 9, 14 * bpp
+            raw = rng.integers(0, 256, rows * (stride + 1)).astype(np.uint8)
+            raw[::stride + 1] = rng.integers(0, 5, rows)  # the filter types
+            np.testing.assert_array_equal(png_unfilter(raw, rows, stride, bpp),
+                                          png_unfilter_py(raw, rows, stride, bpp))
+            raw[0] = 5  # no such filter type
+            assert png_unfilter(raw, rows, stride, bpp).size == 0
+            assert png_unfilter_py(raw, rows, stride, bpp).size == 0
+
+    def test_other_pngs_are_left_to_the_general_decoders(self, rng):
+        samples = rng.integers(0, 256, (6, 7), dtype=np.uint8)
+        assert decode_grey_png(_png_bytes(samples, [0], interlace=1)) is None
+        assert decode_grey_png(b"GIF89a and more than thirty-three bytes of data") is None
+
+    def test_damaged_pngs_raise(self, rng):
+        data = bytearray(_png_bytes(rng.integers(0, 256, (20, 30), dtype=np.uint8), [4]))
+        with pytest.raises(PngFormatError, match="cut short|ends inside"):
+            decode_grey_png(bytes(data[:len(data) - 30]))
+        bad = bytearray(data)
+        bad[-20] ^= 0xFF  # a byte of the image data: the IDAT CRC no longer holds
+        with pytest.raises(PngFormatError, match="CRC"):
+            decode_grey_png(bytes(bad))
+        bad = bytearray(data)
+        bad[42] ^= 0xFF  # the tEXt chunk's text (ancillary): skipped, as libpng does
+        np.testing.assert_array_equal(decode_grey_png(bytes(bad)), decode_grey_png(bytes(data)))
 
 
 # ------------------------------------------------------------------------ TIFF stacks

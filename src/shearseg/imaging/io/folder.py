@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import InputError
+from ._png import decode_grey_png
 from .base import (
     IMAGE_SUFFIXES,
     FrameReadError,
@@ -220,10 +221,13 @@ class ImageFolderSource(FrameSource):
         if f.suffix.lower() == ".png":
             data = f.read_bytes()
             if _plain_grey_png(data):
-                # grey PNGs (8/16-bit, the usual camera frames): imagecodecs' libpng decoder,
-                # bit-identical to Pillow (tested) and ~15 % faster for 1280 x 400 px (5.5
-                # against 6.4 ms, benchmarks/bench_detect.py; inflation and the Paeth filter
-                # are most of it)
+                # grey PNGs (8/16-bit, the usual camera frames): libdeflate and a compiled
+                # unfilter (._png), bit-identical to Pillow and libpng (tested): 3.7 ms for
+                # 1280 x 400 px against libpng's 5.6 and Pillow's 6.4; libpng (imagecodecs)
+                # for the interlaced ones
+                out = decode_grey_png(data)
+                if out is not None:
+                    return out
                 import imagecodecs
 
                 return imagecodecs.png_decode(data)
