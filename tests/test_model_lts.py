@@ -73,15 +73,26 @@ def test_levels_are_stable_and_change_by_one_at_most():
     ("hancock-lts", -0.5, 0.9, 0.05, "vanleer"), ("hancock", 0.0, 0.0, 0.003, "minmod"),
     ("hancock-lts", 0.0, 0.2, 0.0, "none")])
 def test_compiled_lts_matches_reference(scheme, grading, kappa, diffusion, limiter):
+    # the paper profile: levels rise with z (the compiled loop's fast path); the sine shear:
+    # levels high at both walls (the general path over runs of cells)
+    for profile in (PAPER, _SineShear()):
+        _compare(profile, scheme, grading, kappa, diffusion, limiter)
+
+
+def _compare(profile, scheme, grading, kappa, diffusion, limiter):
     kw = dict(times=[0.1, 0.7, 2.0], z0=0.4)
-    fast = FVSolver(PAPER, 40, grading=grading, scheme=scheme, limiter=limiter, t_unit="1")
-    slow = FVSolver(PAPER, 40, grading=grading, scheme=scheme, limiter=limiter, t_unit="1",
+    fast = FVSolver(profile, 40, grading=grading, scheme=scheme, limiter=limiter, t_unit="1")
+    slow = FVSolver(profile, 40, grading=grading, scheme=scheme, limiter=limiter, t_unit="1",
                     engine="numpy")
+    if profile is not PAPER and scheme == "hancock-lts":
+        assert np.any(np.diff(fast.level) < 0)            # not monotone: the general path
     a = fast.solve(1.0, diffusion, kappa, **kw)
     b = slow.solve(1.0, diffusion, kappa, **kw)
     for key in ("steps", "fallbacks", "cell_steps", "levels"):
         assert a.diagnostics[key] == b.diagnostics[key]
-    assert_allclose(a.phi, b.phi, rtol=1e-12, atol=1e-13)
+    # with diffusion the Thomas kernel and scipy's banded solver round differently, and
+    # backward-Euler fallbacks over long steps (levels up to 3 here) carry that to ~1e-12
+    assert_allclose(a.phi, b.phi, rtol=1e-12, atol=1e-13 if diffusion == 0 else 1e-11)
     assert a.events["tf"] == pytest.approx(b.events["tf"], rel=1e-12, nan_ok=True)
 
 

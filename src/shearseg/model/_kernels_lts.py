@@ -41,9 +41,11 @@ FloatArray = NDArray[np.float64]
 # (3) the faces starting an interval at t add q G(a, b) dt_face to both cells, with a, b the
 #     face values predicted to the interval's midpoint (second order in time). The same number
 #     leaves one cell and enters the other, so mass is conserved to round-off whatever the
-#     levels. Bounds: a cell's own face values are clamped so that its outflow over its step
-#     cannot exceed its content (|G(a, b)| <= b and <= 1 - a for a, b in [0, 1]), which
-#     keeps 0 <= phi <= 1 for any Courant number <= 1.
+#     levels. Bounds: a cell's own face values are clamped (:func:`clamps_py`) so that its
+#     outflow over its step cannot exceed its content (|G(a, b)| <= min(b, 1/4) and
+#     <= min(1 - a, 1/4) for a, b in [0, 1]): 0 <= phi <= 1 for every step, level and
+#     Courant number; below Courant 1 the clamps act only where phi is within Courant / 4 of
+#     0 or 1.
 
 def lts_prepare_py(q_face: FloatArray, dz: FloatArray, level: NDArray[np.int64], dt0: float
                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -127,6 +129,7 @@ def run_lts_py(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatAr
                 if split:
                     u, fell = diffuse_py(u, dz, inv_h, (carry + 0.5 * nsub * dt0) * diffusion)
                     fallbacks += int(fell)
+                t0[:] = tm          # every step starts at tm + (a multiple of dt0)
                 for k in range(nsub):
                     tk = tm + k * dt0
                     a = big if k == 0 else (k & -k).bit_length() - 1   # trailing zeros of k
@@ -150,10 +153,11 @@ def run_lts_py(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatAr
                     # (3) fluxes over the faces starting an interval at tk
                     j = np.nonzero(flev <= a)[0] + 1
                     dtf = dt0 * np.exp2(flev[j - 1].astype(float))
-                    tau = tk + 0.5 * dtf
-                    left = np.minimum(np.maximum(fr[j - 1] + (tau - t0[j - 1]) * r[j - 1],
-                                                 lor[j - 1]), 1.0)
-                    right = np.maximum(np.minimum(fl[j] + (tau - t0[j]) * r[j], hil[j]), 0.0)
+                    # time from each cell's step start to the interval's midpoint
+                    left = np.minimum(np.maximum(
+                        fr[j - 1] + (0.5 * dtf + (tk - t0[j - 1])) * r[j - 1], lor[j - 1]), 1.0)
+                    right = np.maximum(np.minimum(
+                        fl[j] + (0.5 * dtf + (tk - t0[j])) * r[j], hil[j]), 0.0)
                     flux = np.zeros(n + 1)
                     flux[j] = (q_face[j] * dtf) * godunov_py(left, right, kappa)
                     acc += flux[1:] - flux[:-1]
@@ -297,16 +301,16 @@ def _face_fluxes(u: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArray,
     ta, tb, ra, rb = t0[lo - 1:hi - 1], t0[lo:hi], r[lo - 1:hi - 1], r[lo:hi]
     ca, cb, qd, df, out = cr[lo - 1:hi - 1], cl[lo:hi], qdt[lo:hi], dtf[lo:hi], flux[lo:hi]
     for k in range(hi - lo):
-        tau = tk + 0.5 * df[k]
+        h = 0.5 * df[k]
         # the clamps of clamps_py, min / max written as selects (they vectorise)
         c_r = (1.0 - ua[k]) * ca[k] * SAFE
         lo_r = 0.0 if c_r >= 0.25 else 1.0 - c_r
         c_l = ub[k] * cb[k] * SAFE
         hi_l = 1.0 if c_l >= 0.25 else c_l
-        x = (ua[k] + 0.5 * sa[k]) + (tau - ta[k]) * ra[k]
+        x = (ua[k] + 0.5 * sa[k]) + (h + (tk - ta[k])) * ra[k]
         x = x if x > lo_r else lo_r
         x = x if x < 1.0 else 1.0
-        y = (ub[k] - 0.5 * sb[k]) + (tau - tb[k]) * rb[k]
+        y = (ub[k] - 0.5 * sb[k]) + (h + (tk - tb[k])) * rb[k]
         y = y if y < hi_l else hi_l
         y = y if y > 0.0 else 0.0
         out[k] = qd[k] * godunov(x, y, kappa, m)
@@ -344,7 +348,9 @@ def _lts_macro(u: FloatArray, acc: FloatArray, t0: FloatArray, sl: FloatArray, r
     faces. Returns the number of cell updates."""
     n = u.size
     nsub = 1 << big
-    work = 0
+    updates = 0
+    for i in range(n):
+        t0[i] = tm
     for k in range(nsub):
         tk = tm + k * dt0
         a = big
@@ -364,7 +370,7 @@ def _lts_macro(u: FloatArray, acc: FloatArray, t0: FloatArray, sl: FloatArray, r
         for g in range(start[a], start[a + 1]):
             _lts_reconstruct(u, t0, sl, r, qw, inv_dz, wl, wr, graded, lim, kappa,
                              runs[g, 0], runs[g, 1], tk)
-            work += runs[g, 1] - runs[g, 0]
+            updates += runs[g, 1] - runs[g, 0]
         for g in range(fstart[a], fstart[a + 1]):
             _lts_fluxes(u, acc, t0, sl, r, cl, cr, qdt, dtf, flux, kappa, m, fruns[g, 0],
                         fruns[g, 1], tk)
@@ -372,7 +378,157 @@ def _lts_macro(u: FloatArray, acc: FloatArray, t0: FloatArray, sl: FloatArray, r
         u[i] -= acc[i] * inv_dz[i]
         acc[i] = 0.0
         t0[i] = t_end
-    return work
+    return updates
+
+
+# Levels that never fall with the index (q falling with height: the exponential profiles)
+# make every set of active cells a range from the bottom wall, [0, hi); the loops then run
+# from a constant start with plain indexing (no views to build: the work per micro-step drops
+# from ~240 ns to ~100 ns).
+@numba.njit(cache=True, nogil=True, inline="always")
+def _mono_cells(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
+                inv_dz: FloatArray, wl: FloatArray, wr: FloatArray, i1: int, lim: int,
+                fast: bool, graded: bool, kappa: float) -> None:
+    """Slopes and Hancock rates of the cells ``1 <= i < i1`` (one loop)."""
+    for i in range(1, i1):
+        dm = u[i] - u[i - 1]
+        dp = u[i + 1] - u[i]
+        if fast:
+            s = _slope_sel(dm, dp, lim)
+        else:
+            s = slope(dm * wl[i], dp * wr[i], lim)
+            if graded:
+                cap = 2.0 * min(abs(dm), abs(dp))
+                s = min(max(s, -cap), cap)
+        sl[i] = s
+        a = u[i] - 0.5 * s
+        b = u[i] + 0.5 * s
+        f_l = a * (a - 1.0)
+        f_r = b * (b - 1.0)
+        if kappa != 0.0:
+            f_l *= 1.0 - kappa * a
+            f_r *= 1.0 - kappa * b
+        r[i] = -(qw[i + 1] * f_r - qw[i] * f_l) * inv_dz[i]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _one_rate(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
+              inv_dz: FloatArray, kappa: float, i: int) -> None:
+    a = u[i] - 0.5 * sl[i]
+    b = u[i] + 0.5 * sl[i]
+    f_l = a * (a - 1.0)
+    f_r = b * (b - 1.0)
+    if kappa != 0.0:
+        f_l *= 1.0 - kappa * a
+        f_r *= 1.0 - kappa * b
+    r[i] = -(qw[i + 1] * f_r - qw[i] * f_l) * inv_dz[i]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _mono_face(ua: float, sa: float, ra: float, ha: float, ca: float, ub: float, sb: float,
+               rb: float, hb: float, cb: float, qd: float, kappa: float, m: float) -> float:
+    """``q G dt`` of one face from the cells' values, slopes, rates, times to the interval's
+    midpoint and clamp factors (left cell ``a``, right cell ``b``)."""
+    c_r = (1.0 - ua) * ca * SAFE        # the clamps of clamps_py, min / max as selects
+    lo_r = 0.0 if c_r >= 0.25 else 1.0 - c_r
+    c_l = ub * cb * SAFE
+    hi_l = 1.0 if c_l >= 0.25 else c_l
+    x = (ua + 0.5 * sa) + ha * ra
+    x = x if x > lo_r else lo_r
+    x = x if x < 1.0 else 1.0
+    y = (ub - 0.5 * sb) + hb * rb
+    y = y if y < hi_l else hi_l
+    y = y if y > 0.0 else 0.0
+    return qd * godunov(x, y, kappa, m)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _mono_fluxes(u: FloatArray, sl: FloatArray, r: FloatArray, cl: FloatArray,
+                 cr: FloatArray, qdt: FloatArray, hdf: FloatArray, acc: FloatArray,
+                 kappa: float, m: float, jhi: int) -> float:
+    """Fluxes of the faces ``1 <= j < jhi`` between cells starting a step together (time to
+    the midpoint: half the face's step, ``hdf``), gathered into the cells as they come;
+    returns the last one (still owed by cell ``jhi - 1``)."""
+    prev = 0.0
+    for j in range(1, jhi):
+        f = _mono_face(u[j - 1], sl[j - 1], r[j - 1], hdf[j], cr[j - 1], u[j], sl[j], r[j],
+                       hdf[j], cl[j], qdt[j], kappa, m)
+        acc[j - 1] += f - prev           # into both cells (the same sums as _lts_fluxes)
+        prev = f
+    return prev
+
+
+@numba.njit(cache=True, nogil=True)
+def _lts_macro_mono(u: FloatArray, acc: FloatArray, sl: FloatArray, r: FloatArray,
+                    cl: FloatArray, cr: FloatArray, qdt: FloatArray, hdf: FloatArray,
+                    qw: FloatArray, inv_dz: FloatArray, wl: FloatArray, wr: FloatArray,
+                    level: NDArray[np.int64], graded: bool, lim: int, kappa: float,
+                    m: float, top: NDArray[np.int64], big: int, tm: float, dt0: float) -> int:
+    """:func:`_lts_macro` for levels that never fall with the index: the cells of level
+    ``<= a`` are ``[0, top[a])``, and only cell ``top[a]`` (above them, in mid-step) enters
+    by its prediction; its step began at micro-step ``k`` rounded down to a multiple of
+    ``2**level``, so no start times are stored."""
+    n = u.size
+    nsub = 1 << big
+    updates = 0
+    fast = not graded and lim in (0, 1, 3)
+    for k in range(nsub):
+        tk = tm + k * dt0
+        a = big
+        if k > 0:
+            a = 0
+            kk = k
+            while kk & 1 == 0:
+                kk >>= 1
+                a += 1
+        hi = top[a]
+        if k > 0:
+            for i in range(hi):
+                u[i] -= acc[i] * inv_dz[i]
+                acc[i] = 0.0
+        # (2) slopes and rates; cell hi - 1 sees the prediction of cell hi above it
+        last = hi - 1 if hi < n else n - 1
+        dt_up = 0.0
+        if hi < n:
+            dt_up = tk - (tm + (k & ~((1 << level[hi]) - 1)) * dt0)
+        e = 0.0
+        if 0 < last < n - 1:
+            dm = u[last] - u[last - 1]
+            dp = (u[last + 1] + dt_up * r[last + 1]) - u[last]
+            e = slope(dm * wl[last], dp * wr[last], lim)
+            if graded:
+                cap = 2.0 * min(abs(dm), abs(dp))
+                e = min(max(e, -cap), cap)
+        if kappa == 0.0 and fast and lim == 1:
+            _mono_cells(u, sl, r, qw, inv_dz, wl, wr, last, 1, True, False, 0.0)
+        elif kappa == 0.0 and fast and lim == 3:
+            _mono_cells(u, sl, r, qw, inv_dz, wl, wr, last, 3, True, False, 0.0)
+        elif kappa == 0.0 and fast:
+            _mono_cells(u, sl, r, qw, inv_dz, wl, wr, last, 0, True, False, 0.0)
+        else:
+            _mono_cells(u, sl, r, qw, inv_dz, wl, wr, last, lim, False, graded, kappa)
+        sl[0] = 0.0
+        sl[last] = e
+        _one_rate(u, sl, r, qw, inv_dz, kappa, 0)
+        if last > 0:
+            _one_rate(u, sl, r, qw, inv_dz, kappa, last)
+        updates += hi
+        # (3) the faces between active cells, then the one above them
+        if kappa == 0.0:
+            prev = _mono_fluxes(u, sl, r, cl, cr, qdt, hdf, acc, 0.0, 0.5, hi)
+        else:
+            prev = _mono_fluxes(u, sl, r, cl, cr, qdt, hdf, acc, kappa, m, hi)
+        if hi < n:
+            f = _mono_face(u[hi - 1], sl[hi - 1], r[hi - 1], hdf[hi], cr[hi - 1], u[hi],
+                           sl[hi], r[hi], hdf[hi] + dt_up, cl[hi], qdt[hi], kappa, m)
+            acc[hi - 1] += f - prev
+            acc[hi] -= f
+        else:
+            acc[hi - 1] -= prev
+    for i in range(n):
+        u[i] -= acc[i] * inv_dz[i]
+        acc[i] = 0.0
+    return updates
 
 
 @numba.njit(cache=True, nogil=True)
@@ -383,7 +539,7 @@ def run_lts(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatArray
             times: FloatArray, dt0_max: float, seg: FloatArray, tol: float, out: FloatArray,
             work: FloatArray) -> tuple[int, float, int, int]:
     """Compiled twin of :func:`run_lts_py` (``lim``: integer limiter code, ``m``:
-    :func:`flux_minimum`); ``work``: scratch of shape ``(23, N + 1)``. Returns
+    :func:`flux_minimum`); ``work``: scratch of shape ``(24, N + 1)``. Returns
     ``(micro-steps, t_seg, fallbacks, cell updates)``."""
     n = phi0.size
     u, acc, t0, sl, r = work[0, :n], work[1, :n], work[2, :n], work[3, :n], work[4, :n]
@@ -391,7 +547,7 @@ def run_lts(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatArray
     inv_dz, qw, dtc = work[10, :n], work[11], work[12, :n]
     x, b, lo, cp, rb = work[13, :n], work[14, :n], work[15, :n], work[16, :n], work[17, :n]
     s1, s2, s3 = work[18, :n], work[19, :n], work[20, :n]
-    dtf, flux = work[21], work[22]
+    dtf, flux, hdf = work[21], work[22], work[23]
     big = 0
     for i in range(n):
         u[i] = phi0[i]
@@ -403,6 +559,13 @@ def run_lts(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatArray
     for j in range(n + 1):
         qw[j] = q_face[j] if 0 < j < n else 0.0
     nsub = 1 << big
+    # levels that never fall with the index: the active cells are [0, top[a])
+    mono = start[big + 1] == big + 1 and runs[0, 0] == 0
+    for g in range(big + 1):
+        mono = mono and runs[g, 0] == 0
+    top = np.empty(big + 1, dtype=np.int64)
+    for g in range(big + 1):
+        top[g] = runs[g, 1] if mono else 0
     split = diffusion > 0.0
     factored = -1.0
     carry = 0.0
@@ -428,6 +591,7 @@ def run_lts(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatArray
             for j in range(1, n):
                 dtf[j] = dt0 * 2.0 ** min(level[j - 1], level[j])
                 qdt[j] = q_face[j] * dtf[j]
+                hdf[j] = 0.5 * dtf[j]
             for p in range(nmac):
                 tm = t + p * nsub * dt0
                 t_end = t_out if p == nmac - 1 else tm + nsub * dt0
@@ -438,9 +602,14 @@ def run_lts(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatArray
                         factored = tau
                     fallbacks += diffuse(u, dz, inv_dz, inv_h, tau, lo, cp, rb, x, b, s1, s2,
                                          s3)
-                cells += _lts_macro(u, acc, t0, sl, r, cl, cr, qdt, qw, inv_dz, wl, wr, dtf,
-                                    flux, graded, lim, kappa, m, runs, start, fruns, fstart,
-                                    big, tm, dt0, t_end)
+                if mono:
+                    cells += _lts_macro_mono(u, acc, sl, r, cl, cr, qdt, hdf, qw, inv_dz, wl,
+                                             wr, level, graded, lim, kappa, m, top, big, tm,
+                                             dt0)
+                else:
+                    cells += _lts_macro(u, acc, t0, sl, r, cl, cr, qdt, qw, inv_dz, wl, wr,
+                                        dtf, flux, graded, lim, kappa, m, runs, start, fruns,
+                                        fstart, big, tm, dt0, t_end)
                 micro += nsub
                 carry = 0.5 * nsub * dt0
                 if split and p == nmac - 1:

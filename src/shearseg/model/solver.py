@@ -287,7 +287,7 @@ class FVSolver:
 
     # -- set-up ---------------------------------------------------------------------------
     def _new_buffers(self) -> FloatArray:
-        return np.empty((23, self.mesh.cells + 1))
+        return np.empty((24, self.mesh.cells + 1))
 
     def _coarse_warning(self) -> None:
         g = self.shear_face
