@@ -454,3 +454,23 @@ def test_outline_all_round_tells_a_fringed_disc_from_a_pair_of_beads():
     dark = np.where(np.hypot(yy - 60, xx - 60) < 30, 0.2, 0.9)
     assert outline_all_round(dark, np.array([60.0]), np.array([60.0]), 30.0, -1)[0]
     assert not outline_all_round(dark, np.array([60.0]), np.array([60.0]), 30.0, 1)[0]
+
+
+def test_an_outline_off_the_diameter_is_not_warned_when_the_spacing_confirms_it():
+    from shearseg.imaging.detect.learn import _check
+    from shearseg.imaging.detect.templates import Appearance
+
+    t = {"S": np.zeros((31, 31), np.float32), "L": np.zeros((61, 61), np.float32)}
+    # front-lit glass: the outline measures 16 % small, touching beads are d apart
+    app = Appearance(30.0, 60.0, t, {"S": 1, "L": 1}, {"S": 12.6, "L": 25.2},
+                     {"S": 300, "L": 100}, {"S": "learned", "L": "learned"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _check(app, {"S": 500, "L": 100}, 6, {"S": 31.0, "L": 62.5})
+    # no spacing to go by, or one that disagrees (radii given for diameters: beads 2 d apart)
+    with pytest.warns(UserWarning) as rec:
+        _check(app, {"S": 500, "L": 100}, 6, None)
+    msgs = sorted(str(w.message) for w in rec)
+    assert len(msgs) == 2 and "measures d = 50.4" in msgs[0] and "measures d = 25.2" in msgs[1]
+    with pytest.warns(UserWarning, match="d_large_px = 60: the outline"):
+        _check(app, {"S": 500, "L": 100}, 6, {"S": 31.0, "L": 121.0})

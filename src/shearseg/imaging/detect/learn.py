@@ -699,12 +699,16 @@ def learn_appearance(
         det = Detector(d["S"], d["L"], imgs[0].shape, appearance=app, **detector_kw)
         new = []
         found = {"S": 0, "L": 0}
+        spacing: dict[str, list[NDArray[np.float64]]] = {"S": [], "L": []}
         for img in imgs:
             arr = det.detect_arrays(img)
             sel = {}
             for s in SIZES:
                 m = arr["size"] == s
                 found[s] += int(m.sum())
+                if m.sum() >= 2:
+                    xy = np.c_[arr["x_px"][m], arr["y_px"][m]]
+                    spacing[s].append(cKDTree(xy).query(xy, k=2)[0][:, 1])
                 sc = arr["score"][m]
                 # confident: the upper three quarters of the scores of that size
                 ok = sc >= np.quantile(sc, 0.25) if sc.size >= 8 else np.ones(sc.size, bool)
@@ -724,7 +728,8 @@ def learn_appearance(
         _warn("no bead of either size was found confidently in the sample frames; the "
               "analytic bright-disc kernels are used (check d_small_px and d_large_px)")
         return _disc_appearance(d, h, str(getattr(source, "name", "")))
-    _check(app, found, len(imgs))
+    _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
+                                   for s, v in spacing.items()})
     return app
 
 
@@ -806,8 +811,15 @@ def _warn(msg: str) -> None:
     warnings.warn(msg, UserWarning, stacklevel=3)
 
 
-def _check(app: Appearance, counts: dict[str, int], n_frames: int) -> None:
-    """Warnings on diameters that look wrong."""
+def _check(app: Appearance, counts: dict[str, int], n_frames: int,
+           spacing: dict[str, float] | None = None) -> None:
+    """Warnings on diameters that look wrong.
+
+    ``spacing``: the median distance of each size's detections to their nearest neighbour of
+    that size, px. In a packing, touching beads are one diameter apart whatever their look, so
+    a spacing within -10 ... +20 % of the given diameter confirms it when the outline (which
+    the lighting moves: front-lit glass measures 16 % small) does not.
+    """
     total = sum(counts.values())
     names = {"S": "d_small_px", "L": "d_large_px"}
     for s in SIZES:
@@ -817,6 +829,12 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int) -> None:
                   f"({counts[s]} of {total} in {n_frames} sample frames); check the diameter "
                   "(px), or the movie holds one size only")
         elif app.method[s] == "learned" and abs(app.diameter_ratio(s) - 1) > 0.15:
+            gap = (spacing or {}).get(s, math.nan) / dg
+            if 0.9 <= gap <= 1.2:
+                log.info("learn_appearance: %s = %g: the outline measures d = %.1f px, the "
+                         "spacing of touching beads %.1f px (the diameter stands)", names[s],
+                         dg, 2 * app.r_fit_px[s], gap * dg)
+                continue
             _warn(f"{names[s]} = {dg:g}: the outline of these beads measures "
                   f"d = {2 * app.r_fit_px[s]:.1f} px "
                   f"({100 * (app.diameter_ratio(s) - 1):+.0f} %); check the diameter")
