@@ -474,3 +474,25 @@ def test_an_outline_off_the_diameter_is_not_warned_when_the_spacing_confirms_it(
     assert len(msgs) == 2 and "measures d = 50.4" in msgs[0] and "measures d = 25.2" in msgs[1]
     with pytest.warns(UserWarning, match="d_large_px = 60: the outline"):
         _check(app, {"S": 500, "L": 100}, 6, {"S": 31.0, "L": 121.0})
+
+
+def test_overlays_leave_the_users_backend_alone(tmp_path):
+    import matplotlib
+
+    from shearseg.imaging.detect.overlay import plot_detections, write_overlays
+
+    before = matplotlib.get_backend()
+    matplotlib.use("svg")
+    try:
+        img = np.zeros((60, 80), np.float32)
+        f = pd.DataFrame({"frame": [0], "x_px": [40.0], "y_px": [30.0], "size": ["S"],
+                          "r_px": [10.0]})
+        written = write_overlays([img], f, tmp_path)
+        assert [p.name for p in written] == ["overlay_000000.png"]
+        assert written[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        ax = plot_detections(img, f)
+        assert ax.figure.canvas.get_default_filetype() == "png"  # an Agg canvas of its own
+        assert matplotlib.get_backend() == "svg"
+        assert not list(tmp_path.glob("*.tmp*"))  # written atomically, nothing left over
+    finally:
+        matplotlib.use(before)

@@ -45,16 +45,20 @@ def plot_detections(frame: ArrayLike, features: pd.DataFrame, ax: Any = None,
     -------
     matplotlib Axes
     """
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import EllipseCollection
+    from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
 
     img = np.asarray(frame)
     if img.ndim != 2:
         raise InputError(f"frame: expected a 2-D grey-level image, got shape {img.shape}")
     if ax is None:
+        # a figure of its own with an Agg canvas: no pyplot, the user's backend untouched
         h, w = img.shape
-        _, ax = plt.subplots(figsize=(min(16.0, w / 80), min(16.0, w / 80) * h / w + 0.4))
+        fig = Figure(figsize=(min(16.0, w / 80), min(16.0, w / 80) * h / w + 0.4))
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot()
     ax.imshow(img, cmap="gray", interpolation="nearest")
     handles = []
     for s, name in (("S", "small"), ("L", "large")):
@@ -98,10 +102,10 @@ def write_overlays(source: Any, features: pd.DataFrame, out_dir: str | os.PathLi
     list of Path
         The files written.
     """
-    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from ..._io import atomic_path
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -119,12 +123,13 @@ def write_overlays(source: Any, features: pd.DataFrame, out_dir: str | os.PathLi
         img = np.asarray(source[pos_of[int(number)]])
         f = features[features["frame"] == int(number)]
         h, w = img.shape
-        fig = plt.figure(figsize=(w / dpi, h / dpi), dpi=dpi)
+        fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi)
+        FigureCanvasAgg(fig)
         ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
         plot_detections(img, f, ax=ax)
         ax.text(5, 5, f"frame {number}", color="yellow", va="top", fontsize="small")
         path = out / f"overlay_{int(number):06d}.png"
-        fig.savefig(path, dpi=dpi)
-        plt.close(fig)
+        with atomic_path(path) as tmp:  # no half-written PNG if the run is stopped
+            fig.savefig(tmp, dpi=dpi, format="png")
         written.append(path)
     return written
