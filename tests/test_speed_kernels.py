@@ -155,7 +155,12 @@ def test_median_of_is_numpys_median(rng):
              np.r_[rng.normal(size=n), 1e9, -1e9][:n],  # outliers: the core in a few bins
              np.full(n, 0.25), rng.standard_cauchy(n)][trial % 5]
         before = a.copy()
-        assert F._median_of(a, n, work, counts, q) == np.median(a)
+        med = np.median(a)
+        assert F._median_of(a, n, work, counts, q) == med
+        # with a guessed interval: right, too narrow, off to one side, empty
+        for lo, hi in ((med - 0.1, med + 0.1), (med, med), (med + 1.0, med + 2.0),
+                       (med - 3.0, med - 0.5), (1.0, -1.0)):
+            assert F._median_near(a, n, lo, hi, work, counts, q) == med
         np.testing.assert_array_equal(a, before)
 
 

@@ -414,6 +414,38 @@ def _median_of(a: NDArray[np.float64], n: int, work: NDArray[np.float64],
 
 
 @numba.njit(cache=True, nogil=True)
+def _median_near(a: NDArray[np.float64], n: int, lo: float, hi: float,
+                 work: NDArray[np.float64], counts: NDArray[np.int64],
+                 q: NDArray[np.int32]) -> float:
+    """:func:`_median_of` ``a[:n]``, faster where the two middle values lie in ``[lo, hi]``
+    (a guess: the last step's median and spread).
+
+    One pass counts the values below ``lo`` and keeps those in ``[lo, hi]``; when the middle
+    ranks fall among those kept (the count proves it), the median is selected from them alone,
+    else :func:`_median_of` computes it. Exact either way.
+    """
+    k = n // 2
+    k1 = k if n % 2 else k - 1
+    below = 0
+    m = 0
+    for j in range(n):  # branch-free: every value is written, the kept ones advance m
+        v = a[j]
+        below += v < lo
+        work[m] = v
+        m += (v >= lo) & (v <= hi)
+    if not (below <= k1 and below + m > k):
+        return _median_of(a, n, work, counts, q)
+    upper = _select(work, m, k - below)
+    if k1 == k:
+        return upper
+    lower = work[0] if k - below > 0 else upper
+    for i in range(1, k - below):  # the largest below rank k: rank k - 1
+        if work[i] > lower:
+            lower = work[i]
+    return 0.5 * (lower + upper)
+
+
+@numba.njit(cache=True, nogil=True)
 def _solve4(A: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     """Solve ``A x = b`` (4 x 4) in place by elimination with partial pivoting: ``b`` becomes
     ``x``, ``A`` is destroyed. Returns the determinant of ``A`` (0 where a pivot is 0)."""
@@ -556,6 +588,9 @@ def template_align_robust(
         cx = x[k]
         good = True
         first = True
+        first_med = True
+        med = 0.0
+        mad = 0.0
         a0 = 0.0
         b0 = 0.0
         for _ in range(steps):
@@ -579,10 +614,19 @@ def template_align_robust(
                 break
             for j in range(n_s):
                 res[j] = v[j] - a0 * t[j] - b0
-            med = _median_of(res, n_s, work, counts, q)
+            if first_med:
+                med = _median_of(res, n_s, work, counts, q)
+            else:  # near the last step's: the residuals change little from step to step
+                med = _median_near(res, n_s, med - 0.25 * mad, med + 0.25 * mad, work, counts,
+                                   q)
             for j in range(n_s):
                 dev[j] = abs(res[j] - med)
-            scale = 1.4826 * _median_of(dev, n_s, work, counts, q) + 1e-12
+            if first_med:
+                mad = _median_of(dev, n_s, work, counts, q)
+            else:
+                mad = _median_near(dev, n_s, 0.85 * mad, 1.15 * mad, work, counts, q)
+            first_med = False
+            scale = 1.4826 * mad + 1e-12
             _tukey_normal_equations(v, res, t, ty, tx, a0, scale, A, rhs)
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
