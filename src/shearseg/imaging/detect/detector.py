@@ -88,6 +88,9 @@ _REFINE_TOL_PX = 0.02
 #: The alignment to the template: Tukey-weighted (what lies over part of a bead does not pull
 #: its centre), at most 8 Gauss-Newton steps.
 _ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
+#: Template pixels the alignment uses (the steepest): 200 or 120 cost backlit beads 0.73 and
+#: 0.94 px RMS against 0.33 px with 400.
+_ALIGN_SAMPLES = 400
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -424,7 +427,7 @@ class Detector:
                 table=table, polarity=polarity,
                 scaled=app is not None and app.method[label] == "scaled",
                 learned=app is not None and app.method[label] == "learned",
-                align=(align_table(app.templates[label], 0.5 * d_px)
+                align=(align_table(app.templates[label], 0.5 * d_px, n_max=_ALIGN_SAMPLES)
                        if app is not None and self.refine in ("auto", "template") else None),
             )
 
