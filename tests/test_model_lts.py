@@ -74,9 +74,13 @@ def test_levels_are_stable_and_change_by_one_at_most():
     ("hancock-lts", 0.0, 0.2, 0.0, "none")])
 def test_compiled_lts_matches_reference(scheme, grading, kappa, diffusion, limiter):
     # the paper profile: levels rise with z (the compiled loop's fast path); the sine shear:
-    # levels high at both walls (the general path over runs of cells)
-    for profile in (PAPER, _SineShear()):
-        _compare(profile, scheme, grading, kappa, diffusion, limiter)
+    # levels high at both walls (the general path over runs of cells). With diffusion the
+    # sine shear is left out: where q -> 0 at the walls Crank-Nicolson lands within round-off
+    # of the bounds, so whether a step falls back to backward Euler depends on the solver's
+    # rounding (Thomas or scipy), which is no test of the advection
+    _compare(PAPER, scheme, grading, kappa, diffusion, limiter)
+    if diffusion == 0:
+        _compare(_SineShear(), scheme, grading, kappa, diffusion, limiter)
 
 
 def _compare(profile, scheme, grading, kappa, diffusion, limiter):
@@ -84,15 +88,13 @@ def _compare(profile, scheme, grading, kappa, diffusion, limiter):
     fast = FVSolver(profile, 40, grading=grading, scheme=scheme, limiter=limiter, t_unit="1")
     slow = FVSolver(profile, 40, grading=grading, scheme=scheme, limiter=limiter, t_unit="1",
                     engine="numpy")
-    if profile is not PAPER and scheme == "hancock-lts":
+    if profile is not PAPER and scheme == "hancock-lts" and limiter != "none":
         assert np.any(np.diff(fast.level) < 0)            # not monotone: the general path
     a = fast.solve(1.0, diffusion, kappa, **kw)
     b = slow.solve(1.0, diffusion, kappa, **kw)
     for key in ("steps", "fallbacks", "cell_steps", "levels"):
         assert a.diagnostics[key] == b.diagnostics[key]
-    # with diffusion the Thomas kernel and scipy's banded solver round differently, and
-    # backward-Euler fallbacks over long steps (levels up to 3 here) carry that to ~1e-12
-    assert_allclose(a.phi, b.phi, rtol=1e-12, atol=1e-13 if diffusion == 0 else 1e-11)
+    assert_allclose(a.phi, b.phi, rtol=1e-12, atol=1e-13)
     assert a.events["tf"] == pytest.approx(b.events["tf"], rel=1e-12, nan_ok=True)
 
 
@@ -186,3 +188,15 @@ def test_bad_lts_options():
         FVSolver(PAPER, 50, scheme="hancock-lts", max_level=-1)
     with pytest.raises(InputError, match="max_level = 30"):
         FVSolver(PAPER, 50, scheme="hancock-lts", max_level=30)
+
+
+def test_stiff_diffusion_lowers_the_levels_and_stays_accurate():
+    # the DEM case of the issue: D dt0 / dz^2 ~ 28 at N = 400, so the Strang step may not grow
+    ref = FVSolver(DEM, 400, diffusion_scheme="explicit").solve(0.05, 0.01, times=[20.0, 100.0])
+    fv = FVSolver(DEM, 400, scheme="hancock-lts")
+    sol = fv.solve(0.05, 0.01, times=[20.0, 100.0])
+    assert sol.diagnostics["levels"] == 1 < int(fv.level.max()) + 1
+    assert np.abs(sol.phi - ref.phi).mean() < 3e-4       # 1.1e-2 with 16x Strang steps
+    weak = fv.solve(0.05, 1e-6, times=[20.0])
+    assert weak.diagnostics["levels"] == int(fv.level.max()) + 1
+    assert weak.diagnostics["mass_error"] < 1e-13

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import Any
 
 import numba
 import numpy as np
@@ -82,7 +83,7 @@ def run_lts_py(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatAr
                wr: FloatArray, inv_h: FloatArray, graded: bool, diffusion: float, limiter: str,
                kappa: float, level: NDArray[np.int64], times: FloatArray, dt0_max: float,
                seg: FloatArray, tol: float,
-               source: Callable[[FloatArray, float], FloatArray] | None = None,
+               source: Callable[[FloatArray, Any], FloatArray] | None = None,
                z: FloatArray | None = None) -> tuple[FloatArray, int, float, int, int]:
     """MUSCL-Hancock with local time stepping, written plainly (the reference of
     :func:`run_lts`); ``level`` = 0 everywhere is the global-step scheme.
@@ -90,7 +91,8 @@ def run_lts_py(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatAr
     Each output interval is cut into equal macro steps of ``dt0 2**L <= dt0_max 2**L``
     (``L = level.max()``); with ``diffusion > 0`` a Crank–Nicolson half-step is taken on each
     side of every macro step (Strang). ``source(z, t)``, optional, is added to the predictor
-    and, at the midpoint of its step, to each cell's update (manufactured solutions).
+    and, at the midpoint of its step, to each cell's update (manufactured solutions; ``t``
+    is a number or, for the updates, the array of the cells' midpoint times).
     Returns ``(phi at times, micro-steps, t_seg, fallbacks, cell updates)``.
     """
     n = phi0.size

@@ -32,8 +32,8 @@ from . import _kernels_lts as KL
 from .profiles import ShearProfile
 from .solution import Solution
 
-__all__ = ["LIMITERS", "SCHEMES", "LTS_MAX_LEVEL", "Mesh", "FVSolver", "ModelWarning",
-           "lts_levels"]
+__all__ = ["LIMITERS", "SCHEMES", "LTS_MAX_LEVEL", "LTS_DIFFUSION_NUMBER", "Mesh", "FVSolver",
+           "ModelWarning", "lts_levels"]
 
 FloatArray = NDArray[np.float64]
 
@@ -49,6 +49,11 @@ SCHEMES: dict[str, tuple[int, float]] = {"ssprk3": (0, 1.0), "ssprk22": (2, 1.0)
 #: Most levels of local time stepping (``"hancock-lts"``): the slowest cells take steps up to
 #: ``2**LTS_MAX_LEVEL`` times the fastest ones'.
 LTS_MAX_LEVEL = 8
+
+#: With diffusion, local time stepping keeps its macro step (the Strang step) to
+#: ``D dt / dz^2 <= LTS_DIFFUSION_NUMBER`` by lowering the top level (measured: the error of
+#: the split grows fast beyond, 1.4e-4 -> 1.1e-2 L1 on the DEM case at N = 400 for 16x steps).
+LTS_DIFFUSION_NUMBER = 32.0
 
 #: Most time steps a solve may take before it is refused (the time step is never silently
 #: driven to nothing).
@@ -278,14 +283,32 @@ class FVSolver:
                 raise InputError(f"max_level = {max_level!r}: at most 20 (steps 2**20 times "
                                  "the finest)")
             self.level = lts_levels(self.shear_face, self.mesh.dz, top)
-            big = int(self.level.max())
-            self._runs, self._start = _level_runs(self.level, 0, big)
-            self._fruns, self._fstart = _level_runs(
-                np.minimum(self.level[:-1], self.level[1:]), 1, big)
+            self._layouts: dict[int, tuple[NDArray[np.int64], ...]] = {}
         self._buffers = [self._new_buffers()]
         self._coarse_warning()
 
     # -- set-up ---------------------------------------------------------------------------
+    def _layout(self, cap: int) -> tuple[NDArray[np.int64], ...]:
+        """Levels capped at ``cap`` and their runs of cells and faces (cached)."""
+        if cap not in self._layouts:
+            level = np.minimum(self.level, cap)
+            big = int(level.max())
+            runs, start = _level_runs(level, 0, big)
+            fruns, fstart = _level_runs(np.minimum(level[:-1], level[1:]), 1, big)
+            self._layouts[cap] = (level, runs, start, fruns, fstart)
+        return self._layouts[cap]
+
+    def _level_cap(self, dt0: float, diffusion: float) -> int:
+        """Highest level for this solve: with diffusion the Strang step is the macro step
+        ``2**L dt0``, kept to ``D dt / dz^2 <= LTS_DIFFUSION_NUMBER`` (splitting a stiff
+        diffusion over longer steps costs accuracy fast: docs/model.md)."""
+        top = int(self.level.max())
+        if diffusion <= 0.0:
+            return top
+        ratio = LTS_DIFFUSION_NUMBER * float(self.mesh.dz.min()) ** 2 / (diffusion * dt0)
+        return max(0, min(top, int(math.floor(math.log2(ratio))) if ratio >= 1 else 0))
+
+
     def _new_buffers(self) -> FloatArray:
         return np.empty((24, self.mesh.cells + 1))
 
@@ -387,19 +410,22 @@ class FVSolver:
         implicit = self.diffusion_scheme == "implicit"
 
         cpu = _time.process_time()
-        cell_steps = -1
+        cell_steps, levels_used = -1, 0
         if stages < 0:
+            level, runs, start, fruns, fstart = self._layout(
+                self._level_cap(dt_max, float(diffusion)))
+            levels_used = int(level.max()) + 1
             if self.engine == "numba":
                 phi = np.empty((t.size, m.cells))
                 steps, t_seg, fallbacks, cell_steps = KL.run_lts(
                     phi0, q_face, m.dz, m.wl, m.wr, m.inv_h, m.graded, float(diffusion), lim,
-                    float(kappa), K.flux_minimum(kappa), self.level, self._runs,
-                    self._start, self._fruns, self._fstart, t, dt_max, seg, tol, phi,
+                    float(kappa), K.flux_minimum(kappa), level, runs, start, fruns, fstart,
+                    t, dt_max, seg, tol, phi,
                     self._buffers[_slot])
             else:
                 phi, steps, t_seg, fallbacks, cell_steps = KL.run_lts_py(
                     phi0, q_face, m.dz, m.wl, m.wr, m.inv_h, m.graded, float(diffusion),
-                    self.limiter, float(kappa), self.level, t, dt_max, seg, tol)
+                    self.limiter, float(kappa), level, t, dt_max, seg, tol)
         elif self.engine == "numba":
             phi = np.empty((t.size, m.cells))
             steps, t_seg, fallbacks = K.run(
@@ -429,7 +455,7 @@ class FVSolver:
                        "tf_tol": float(tol), "fallbacks": int(fallbacks)}
         if cell_steps >= 0:
             diagnostics["cell_steps"] = int(cell_steps)
-            diagnostics["levels"] = int(self.level.max()) + 1
+            diagnostics["levels"] = levels_used
         return Solution(t=t, z=m.z.copy(), phi=phi, params=params,
                         events={"t0": t0, "t1": t1, "tf": float(t_seg)}, method="fv",
                         t_unit=self.t_unit, mass=mass, diagnostics=diagnostics,
