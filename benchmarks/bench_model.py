@@ -13,6 +13,9 @@ Methods:
 - ``new``: :class:`shearseg.model.FVSolver` with SSPRK(5,2) (SSP coefficient 4) and the MC
   limiter; diffusion by Strang-split Crank–Nicolson. Also with the superbee limiter, which
   resolves shocks more sharply (measured below, not the default).
+- ``LTS``: ``scheme="hancock-lts"``, one-step MUSCL–Hancock (Courant 1) with local time
+  stepping: each cell steps with ``2**level`` times the finest step (8 levels for the paper
+  profile, whose q falls 131x); ``hancock`` is the same kernel with one global step.
 - ``previous``: the solver before issue 15 (SSP-RK3, diffusion explicit in the stages); for
   ``D = 0`` it is the default of ``solve_fv``, bit for bit.
 - ``plain``: first-order Godunov with forward Euler at CFL 0.9, one NumPy-vectorised update
@@ -105,33 +108,66 @@ def problem_a(quick: bool) -> None:
         "new (SSPRK(5,2), MC)": FVSolver(PAPER, n, scheme="ssprk52", t_unit="1"),
         "new, superbee limiter": FVSolver(PAPER, n, scheme="ssprk52", limiter="superbee",
                                           t_unit="1"),
+        "LTS (hancock-lts, MC)": FVSolver(PAPER, n, scheme="hancock-lts", t_unit="1"),
+        "LTS, superbee": FVSolver(PAPER, n, scheme="hancock-lts", limiter="superbee",
+                                  t_unit="1"),
+        "hancock, global step": FVSolver(PAPER, n, scheme="hancock", t_unit="1"),
         "previous (SSP-RK3, MC)": FVSolver(PAPER, n, scheme="ssprk3", t_unit="1"),
     }
     print(f"\nA. advection, paper profile, s = 1, N = {n}, to t = 16.2")
-    print(f"{'method':28} {'CPU s':>8} {'steps':>8}   L1 at t = 0.3, 3, 10     vs plain")
+    print(f"{'method':28} {'CPU s':>8} {'steps':>8} {'cell upd.':>10}   L1 at t = 0.3, 3, 10"
+          "     vs plain")
     rows = []
     for name, fv in solvers.items():
         fv.solve(1.0, times=TIMES)                       # warm (compile once)
         c, sol = cpu(partial(fv.solve, 1.0, times=TIMES), 3 if quick else 5)
-        rows.append((name, c, sol.diagnostics["steps"], l1(sol.phi)))
-    c_plain, phi = cpu(lambda: plain_godunov(PAPER, 1.0, n, TIMES), 3)
-    rows.append(("plain first-order NumPy loop", c_plain, 0, l1(phi)))
-    for name, c, steps, e in rows:
-        print(f"{name:28} {c:8.3f} {steps:8d}   " + " ".join(f"{v:.2e}" for v in e)
-              + f"   {c_plain / c:6.1f}x")
-    _pyclaw_note()
+        cells = sol.diagnostics.get("cell_steps", sol.diagnostics["steps"] * n)
+        rows.append((name, c, sol.diagnostics["steps"], cells, l1(sol.phi)))
+    c_plain, phi = cpu(lambda: plain_godunov(PAPER, 1.0, n, TIMES), 5)
+    rows.append(("plain first-order NumPy loop", c_plain, 0, 0, l1(phi)))
+    claw = _pyclaw(n)
+    if claw is not None:
+        rows.append(("PyClaw (classic, 1st order)", claw[0], 0, 0, l1(claw[1])))
+    for name, c, steps, cells, e in rows:
+        print(f"{name:28} {c:8.4f} {steps:8d} {cells:10d}   "
+              + " ".join(f"{v:.2e}" for v in e) + f"   {c_plain / c:6.1f}x")
+    if claw is None:
+        _pyclaw_note()
+    # the headline ratio, robust to the load changing during the run: each solver and the
+    # plain loop timed alternately, the median of the per-round ratios
+    graded = FVSolver(PAPER, n, grading=0.3, scheme="hancock-lts", limiter="superbee",
+                      t_unit="1")
+    heads = (("LTS (MC), uniform", solvers["LTS (hancock-lts, MC)"], ref),
+             ("LTS (superbee), graded g = 0.3", graded,
+              exact.cell_averages(TIMES, faces=graded.mesh.faces)))
+    graded.solve(1.0, times=TIMES)
+    print(f"\nheadline, N = {n}: each against the plain loop, timed alternately "
+          f"({5 if quick else 9} rounds)")
+    for name, fv, ref_h in heads:
+        pairs = []
+        for _ in range(5 if quick else 9):
+            c_l, sol_l = cpu(partial(fv.solve, 1.0, times=TIMES), 1)
+            c_p, _ = cpu(lambda: plain_godunov(PAPER, 1.0, n, TIMES), 1)
+            pairs.append((c_l, c_p))
+        ratios = sorted(p_ / l_ for l_, p_ in pairs)
+        e = (np.abs(sol_l.phi - ref_h) * fv.mesh.dz).sum(axis=1)
+        print(f"  {name:31} {statistics.median(x for x, _ in pairs):.4f} s, plain "
+              f"{statistics.median(y for _, y in pairs):.4f} s: ratio median "
+              f"{statistics.median(ratios):.1f}x (range {ratios[0]:.1f}-{ratios[-1]:.1f}x); "
+              "L1 " + " ".join(f"{v:.2e}" for v in e[:3]))
+
 
     # the cheapest N meeting the issue's accuracy, L1(t = 3) <= 1e-4
     print("\ncheapest even N with L1(t = 3) <= 1e-4 (scan), new solver; ratio vs plain at "
           "N = 800")
-    for lim in ("mc", "superbee"):
+    for sch, lim in (("ssprk52", "mc"), ("ssprk52", "superbee"), ("hancock-lts", "superbee")):
         for m in range(100, 801, 20):
-            fv = FVSolver(PAPER, m, scheme="ssprk52", limiter=lim, t_unit="1")
+            fv = FVSolver(PAPER, m, scheme=sch, limiter=lim, t_unit="1")
             sol = fv.solve(1.0, times=TIMES)
             e = np.abs(sol.phi - exact.cell_averages(TIMES, m)).mean(axis=1)[:3]
             if e[1] <= 1e-4:
                 c, _ = cpu(partial(fv.solve, 1.0, times=TIMES), 5)
-                print(f"  {lim:9} N = {m:4d}: CPU {c:.4f} s, L1 " + " ".join(
+                print(f"  {sch:11} {lim:9} N = {m:4d}: CPU {c:.4f} s, L1 " + " ".join(
                     f"{v:.2e}" for v in e) + f", {c_plain / c:.1f}x the plain loop at N = 800")
                 break
 
@@ -150,12 +186,13 @@ def problem_a(quick: bool) -> None:
 def problem_b(quick: bool) -> None:
     print("\nB. diffusion, DEM profile, s = 0.05 /s, to t = 100 s: CPU s and the ratio "
           "CPU(D = 0.01) / CPU(D = 0)")
-    print(f"{'method':34} {'N':>5} {'D = 0':>8} {'D = 0.01':>9} {'ratio':>7} {'steps':>9} "
+    print(f"{'method':35} {'N':>5} {'D = 0':>8} {'D = 0.01':>9} {'ratio':>7} {'steps':>9} "
           f"{'mass err':>9}")
     for n in (400, 800):
         variants: tuple[tuple[str, dict[str, Any]], ...] = (
                 ("new (Strang + Crank-Nicolson)", dict(scheme="ssprk52")),
                 ("new, SSP-RK3 advection", dict(scheme="ssprk3")),
+                ("LTS (hancock-lts) + Crank-Nicolson", dict(scheme="hancock-lts")),
                 ("previous (explicit diffusion)", dict(diffusion_scheme="explicit")))
         for name, kw in variants:
             fv = FVSolver(DEM, n, **kw)
@@ -163,7 +200,7 @@ def problem_b(quick: bool) -> None:
             reps = 1 if "explicit" in name and n == 800 else (3 if quick else 5)
             c0, _ = cpu(partial(fv.solve, 0.05, 0.0, times=[100.0]), 3 if quick else 5)
             c1, sol = cpu(partial(fv.solve, 0.05, 0.01, times=[100.0]), reps)
-            print(f"{name:34} {n:5d} {c0:8.3f} {c1:9.3f} {c1 / c0:6.2f}x "
+            print(f"{name:35} {n:5d} {c0:8.3f} {c1:9.3f} {c1 / c0:6.2f}x "
                   f"{sol.diagnostics['steps']:9d} {sol.diagnostics['mass_error']:9.1e}")
         if n == 400:
             c0, _ = cpu(partial(plain_godunov, DEM, 0.05, n, [100.0]), 3)
@@ -176,8 +213,11 @@ def problem_b(quick: bool) -> None:
     # the same answer: the implicit split against the explicit path at N = 400
     a = FVSolver(DEM, 400, scheme="ssprk52").solve(0.05, 0.01, times=[20.0, 100.0])
     b = FVSolver(DEM, 400, diffusion_scheme="explicit").solve(0.05, 0.01, times=[20.0, 100.0])
+    c = FVSolver(DEM, 400, scheme="hancock-lts").solve(0.05, 0.01, times=[20.0, 100.0])
     print("L1(new - previous) at N = 400, t = 20, 100 s: "
-          + " ".join(f"{v:.1e}" for v in np.abs(a.phi - b.phi).mean(axis=1)))
+          + " ".join(f"{v:.1e}" for v in np.abs(a.phi - b.phi).mean(axis=1))
+          + "; L1(LTS - previous): "
+          + " ".join(f"{v:.1e}" for v in np.abs(c.phi - b.phi).mean(axis=1)))
 
     # parallel trial parameters (Jacobian columns of a fit)
     fv = FVSolver(DEM, 800, scheme="ssprk52")
@@ -190,9 +230,15 @@ def problem_b(quick: bool) -> None:
               f"{time.perf_counter() - t0:.3f} s wall")
 
 
+def _pyclaw(n: int) -> tuple[float, np.ndarray] | None:
+    """PyClaw is not timed: it has no Riemann solver for ``q(z) phi (phi - 1)`` (see note)."""
+    return None
+
+
 def _pyclaw_note() -> None:
     if importlib.util.find_spec("clawpack") is None:
-        print("PyClaw: clawpack is not importable here: skipped (it is not a dependency)")
+        print("PyClaw: clawpack is not importable here: skipped (it is not a dependency; "
+              "`pip install clawpack` 5.14 builds from source and needs a Fortran compiler)")
     else:
         print("PyClaw: clawpack found, but this benchmark has no Riemann solver for "
               "q(z) phi (phi - 1) in PyClaw: not run")
