@@ -12,7 +12,9 @@ Method
   van Leer, superbee, or none for first order), zero slope in the two wall cells.
 - Three-stage strong-stability-preserving Runge–Kutta (SSP-RK3, default) or SSPRK(s, 2) with
   ``dt = C cfl / max(q / dz)``, ``C`` the SSP coefficient; ``cfl <= 1/2`` keeps
-  ``0 <= phi <= 1``.
+  ``0 <= phi <= 1``. Or (``scheme="hancock"`` / ``"hancock-lts"``) the one-step MUSCL–Hancock
+  scheme at Courant number 1, with one global step or with local time stepping (each cell its
+  own step, a power of two times the finest; :mod:`shearseg.model._kernels_lts`).
 - Diffusion ``D phi_zz`` implicit by default: Strang splitting, half a Crank–Nicolson step on
   each side of the advection step (tridiagonal, numba Thomas kernel), backward Euler for a
   half-step where Crank–Nicolson would leave ``[0, 1]``; the update is written in flux form

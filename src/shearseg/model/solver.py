@@ -11,6 +11,9 @@ the exact Godunov flux of ``q phi (phi - 1) (1 - kappa phi)``, advanced by a str
 preserving Runge–Kutta method; diffusion implicit (Strang splitting: half a Crank–Nicolson step,
 the advection step, half a Crank–Nicolson step; backward Euler for a half-step where
 Crank–Nicolson would leave ``[0, 1]``), so the time step is set by the advection alone.
+``scheme="hancock-lts"``: one-step MUSCL–Hancock advection with local time stepping (cells
+step with ``2**level`` times the finest step, :func:`lts_levels`; fluxes shared
+conservatively), 16x the plain NumPy loop on the paper problem at N = 800 (docs/model.md).
 """
 
 from __future__ import annotations
