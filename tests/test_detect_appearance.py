@@ -496,3 +496,35 @@ def test_overlays_leave_the_users_backend_alone(tmp_path):
         assert not list(tmp_path.glob("*.tmp*"))  # written atomically, nothing left over
     finally:
         matplotlib.use(before)
+
+
+def test_a_bead_cut_by_the_frame_is_aligned_on_its_part_inside():
+    from scipy.ndimage import gaussian_filter
+
+    from shearseg.imaging.detect._align_kernels import (
+        align_centres,
+        align_centres_cut,
+        align_centres_robust_py,
+        align_table,
+    )
+
+    h = 19
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+    tab = align_table(gaussian_filter(_lit_bead(yy, xx, 0.0, 0.0), 1.0), 15.0)
+    fy, fx = np.mgrid[0:80, 0:200].astype(float)
+    truth = [(40.2, 6.3), (9.6, 100.4), (40.0, 150.0)]  # cut on the left, at the top; inside
+    img = 0.05 + sum(_lit_bead(fy, fx, y, x) - 0.05 for y, x in truth)
+    img = gaussian_filter(img, 1.0).astype(np.float32)
+    ys = np.array([t[0] for t in truth]) + np.array([0.6, -0.5, 0.4])
+    xs = np.array([t[1] for t in truth]) + np.array([-0.4, 0.7, -0.6])
+    _, _, ok_full = align_centres(img, ys, xs, tab, steps=8, robust=True)
+    assert ok_full.tolist() == [False, False, True]  # the whole box: only the inner bead
+    a = align_centres_cut(img, ys, xs, tab, min_inside=0.6)
+    b = align_centres_robust_py(img, ys, xs, tab, min_inside=0.6)
+    for u, v in zip(a, b, strict=True):
+        np.testing.assert_allclose(u, v, rtol=0, atol=1e-9)
+    assert a[2].all()
+    err = np.hypot(a[0] - [t[0] for t in truth], a[1] - [t[1] for t in truth])
+    assert err.max() < 0.1, err  # px
+    # too little of it inside: refused
+    assert not align_centres_cut(img, ys[:1], xs[:1], tab, min_inside=0.999)[2][0]

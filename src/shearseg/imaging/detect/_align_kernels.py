@@ -34,8 +34,8 @@ from numpy.typing import NDArray
 
 from ._frame_kernels import template_align, template_align_robust
 
-__all__ = ["AlignTable", "align_table", "align_centres", "align_centres_py",
-           "align_centres_robust_py", "TUKEY_C"]
+__all__ = ["AlignTable", "align_table", "align_centres", "align_centres_cut",
+           "align_centres_py", "align_centres_robust_py", "TUKEY_C"]
 
 
 class AlignTable(NamedTuple):
@@ -230,7 +230,8 @@ def _tukey_weights_py(res: NDArray[np.float64]) -> NDArray[np.float64]:
 
 def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
                             x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
-                            tol_px: float = 0.01, max_step_px: float = 1.0
+                            tol_px: float = 0.01, max_step_px: float = 1.0,
+                            min_inside: float | None = None
                             ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Readable reference of :func:`align_centres` with ``robust=True``.
 
@@ -238,33 +239,38 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
     ``I(c + u) ~ a T(u) + b - a0 delta . grad T(u)`` (``a0`` the last gain), with Tukey
     biweights of the last residuals: pixels where something else lies over the bead (a
     neighbour's outline, a speck, an overlapping shadow) stop pulling on its centre.
+
+    ``min_inside``: a bead cut by the frame is aligned on its samples inside the frame (of the
+    bilinear 2 x 2 stencil), if at least this fraction of them is; None: it is not aligned.
     """
     rows, cols = img.shape
     y_out = np.asarray(y, float).copy()
     x_out = np.asarray(x, float).copy()
     ok = np.ones(y_out.size, bool)
-    ones = np.ones_like(tab.t)
     for k in range(y_out.size):
         cy, cx = y_out[k], x_out[k]
         a0, b0 = np.nan, 0.0
         for _ in range(steps):
             iy, ix = int(np.floor(cy)), int(np.floor(cx))
-            if (iy - tab.reach < 0 or ix - tab.reach < 0 or iy + tab.reach >= rows
-                    or ix + tab.reach >= cols):
+            r, c = iy + tab.dy, ix + tab.dx
+            use = (r >= 0) & (c >= 0) & (r + 1 < rows) & (c + 1 < cols)
+            if not use.all() and (min_inside is None or use.mean() < min_inside):
                 ok[k] = False
                 break
             fy, fx = cy - iy, cx - ix
-            r, c = iy + tab.dy, ix + tab.dx
+            r, c = r[use], c[use]
+            t, ty, tx = tab.t[use], tab.ty[use], tab.tx[use]
             v = ((1 - fy) * ((1 - fx) * img[r, c] + fx * img[r, c + 1])
                  + fy * ((1 - fx) * img[r + 1, c] + fx * img[r + 1, c + 1]))
             if np.isnan(a0):  # the first step: gain and offset of a plain regression
-                a0 = float(tab.tc @ v) / tab.stt
-                b0 = float(v.mean() - a0 * tab.t.mean())
+                tcu = t - t.mean()
+                a0 = float(tcu @ (v - v.mean())) / float(tcu @ tcu)
+                b0 = float(v.mean() - a0 * t.mean())
             if not a0 > 0:
                 ok[k] = False
                 break
-            w = _tukey_weights_py(v - a0 * tab.t - b0)
-            X = np.c_[-a0 * tab.ty, -a0 * tab.tx, tab.t, ones]
+            w = _tukey_weights_py(v - a0 * t - b0)
+            X = np.c_[-a0 * ty, -a0 * tx, t, np.ones_like(t)]
             A = X.T @ (w[:, None] * X)
             rhs = X.T @ (w * v)
             try:
@@ -375,3 +381,132 @@ def _align_robust(img, y, x, dy, dx, tc, stt, t, ty, tx, reach, steps, tol_px, m
             y_out[k] = cy
             x_out[k] = cx
     return y_out, x_out, ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _align_robust_edge(img, y, x, dy, dx, t, ty, tx, steps, tol_px, max_step_px, min_inside):
+    rows, cols = img.shape
+    n_s = dy.size
+    y_out = y.copy()
+    x_out = x.copy()
+    ok = np.ones(y.size, np.bool_)
+    v = np.empty(n_s)
+    res = np.empty(n_s)
+    idx = np.empty(n_s, np.int64)
+    for k in range(y.size):
+        cy = y[k]
+        cx = x[k]
+        good = True
+        first = True
+        a0 = 0.0
+        b0 = 0.0
+        for _ in range(steps):
+            iy = int(np.floor(cy))
+            ix = int(np.floor(cx))
+            m = 0
+            for j in range(n_s):
+                r = iy + dy[j]
+                c = ix + dx[j]
+                if r >= 0 and c >= 0 and r + 1 < rows and c + 1 < cols:
+                    idx[m] = j
+                    m += 1
+            if m < min_inside * n_s or m < 12:
+                good = False
+                break
+            fy = cy - iy
+            fx = cx - ix
+            w00 = (1 - fy) * (1 - fx)
+            w01 = (1 - fy) * fx
+            w10 = fy * (1 - fx)
+            w11 = fy * fx
+            for q in range(m):
+                j = idx[q]
+                r = iy + dy[j]
+                c = ix + dx[j]
+                v[q] = (w00 * img[r, c] + w01 * img[r, c + 1]
+                        + w10 * img[r + 1, c] + w11 * img[r + 1, c + 1])
+            if first:
+                tm = 0.0
+                vm = 0.0
+                for q in range(m):
+                    tm += t[idx[q]]
+                    vm += v[q]
+                tm /= m
+                vm /= m
+                num = 0.0
+                den = 0.0
+                for q in range(m):
+                    num += (t[idx[q]] - tm) * (v[q] - vm)
+                    den += (t[idx[q]] - tm) ** 2
+                a0 = num / den if den > 0 else 0.0
+                b0 = vm - a0 * tm
+                first = False
+            if not a0 > 0:
+                good = False
+                break
+            for q in range(m):
+                res[q] = v[q] - a0 * t[idx[q]] - b0
+            med = np.median(res[:m])
+            s = 1.4826 * np.median(np.abs(res[:m] - med)) + 1e-12
+            A = np.zeros((4, 4))
+            rhs = np.zeros(4)
+            xr = np.empty(4)
+            for q in range(m):
+                u = res[q] / (TUKEY_C * s)
+                if abs(u) >= 1.0:
+                    continue
+                wj = (1.0 - u * u) ** 2
+                j = idx[q]
+                xr[0] = -a0 * ty[j]
+                xr[1] = -a0 * tx[j]
+                xr[2] = t[j]
+                xr[3] = 1.0
+                for p in range(4):
+                    rhs[p] += wj * xr[p] * v[q]
+                    for p2 in range(p, 4):
+                        A[p, p2] += wj * xr[p] * xr[p2]
+            for p in range(4):
+                for p2 in range(p):
+                    A[p, p2] = A[p2, p]
+            if abs(np.linalg.det(A)) < 1e-300:
+                good = False
+                break
+            sol = np.linalg.solve(A, rhs)
+            d0 = sol[0]
+            d1 = sol[1]
+            a0 = sol[2]
+            b0 = sol[3]
+            n = np.hypot(d0, d1)
+            if n > max_step_px:
+                d0 *= max_step_px / n
+                d1 *= max_step_px / n
+            cy += d0
+            cx += d1
+            if n < tol_px:
+                break
+        ok[k] = good
+        if good:
+            y_out[k] = cy
+            x_out[k] = cx
+    return y_out, x_out, ok
+
+
+def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
+                      x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
+                      tol_px: float = 0.01, max_step_px: float = 1.0, min_inside: float = 0.6
+                      ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+    """:func:`align_centres` (robust) for beads cut by the frame: aligned on the template's
+    samples that fall inside it, where at least ``min_inside`` of them do
+    (:func:`align_centres_robust_py` with ``min_inside`` is the readable reference).
+
+    Why: a bead at the frame's edge refined another way (the ring) would carry that method's
+    bias, and a bead crossing into the edge band would jump by the difference, a velocity
+    bias in the tracks.
+    """
+    y = np.ascontiguousarray(y, np.float64)
+    x = np.ascontiguousarray(x, np.float64)
+    if y.size == 0:
+        return y.copy(), x.copy(), np.ones(0, bool)
+    return _align_robust_edge(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.t, tab.ty,
+                              tab.tx, int(steps), float(tol_px), float(max_step_px),
+                              float(min_inside))

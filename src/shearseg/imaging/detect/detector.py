@@ -55,7 +55,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 from ...errors import InputError, check_positive
-from ._align_kernels import AlignTable, align_centres, align_table
+from ._align_kernels import AlignTable, align_centres, align_centres_cut, align_table
 from ._kernels import (
     WeightTable,
     compact_weight_table,
@@ -612,6 +612,11 @@ class Detector:
         todo = np.arange(y.size)
         if f.align is not None and y.size:
             ya, xa, ok = align_centres(img, y, x, f.align, **_ALIGN_KW)
+            # beads whose template box leaves the frame: on its part inside the frame
+            cut = ~ok & _box_cut(y, x, f.align.reach, img.shape)
+            if cut.any():
+                ya[cut], xa[cut], ok[cut] = align_centres_cut(img, y[cut], x[cut], f.align,
+                                                              steps=_ALIGN_KW["steps"])
             # a wild step keeps the peak estimate (and goes to the ring)
             ok &= np.hypot(ya - y, xa - x) <= max(1.5, 0.1 * f.d_px)
             y, x = np.where(ok, ya, y), np.where(ok, xa, x)
@@ -708,6 +713,14 @@ def _ring_table(r_px: float, sigma_px: float
     """:func:`ring_weight_table` on the detector's grid, once per radius and width (it takes
     ~50 ms, and the learning builds several detectors)."""
     return ring_weight_table(r_px, sigma_px, _GRID_STEP)
+
+
+def _box_cut(y: NDArray[np.float64], x: NDArray[np.float64], reach: int,
+             shape: tuple[int, int]) -> NDArray[np.bool_]:
+    """Centres whose alignment box (``reach`` px about the pixel below-left) leaves the frame."""
+    iy, ix = np.floor(y), np.floor(x)
+    return ((iy - reach < 0) | (ix - reach < 0) | (iy + reach >= shape[0])
+            | (ix + reach >= shape[1]))
 
 
 def _bin(img: NDArray[np.float32], b: int, rows: int, cols: int) -> NDArray[np.float32]:
