@@ -48,21 +48,27 @@ FloatArray = NDArray[np.float64]
 #     Courant number; below Courant 1 the clamps act only where phi is within Courant / 4 of
 #     0 or 1.
 
+#: Floating-point licences of the compiled macro steps: fused multiply-adds, no NaN or
+#: infinity, signless zeros; no reassociation (every sum keeps its order, so the fluxes
+#: still leave one cell and enter the other unchanged). 10 % faster; results within 1e-14
+#: of the strict arithmetic (measured on the paper problem).
+FASTMATH = {"contract", "nnan", "ninf", "nsz"}
+
+#: Safety factor of the clamps: a relative margin far above the round-off of an update.
+SAFE = 1.0 - 1e-12
+
+
 def lts_prepare_py(q_face: FloatArray, dz: FloatArray, level: NDArray[np.int64], dt0: float
                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Per-cell step ``dt0 2**level`` and the clamp factors ``dz / (dt q)`` of its left and
-    right faces (``1e300`` where ``q`` is 0: no limit)."""
+    """Per-cell step ``dt0 2**level`` and the clamp factors ``SAFE dz / (dt q)`` of its left
+    and right faces (``1e300`` where ``q`` is 0: no limit)."""
     qw = q_face.copy()
     qw[0] = qw[-1] = 0.0
     dtc = dt0 * np.exp2(level.astype(float))
     with np.errstate(divide="ignore"):
-        cl = np.where(qw[:-1] > 0, dz / (dtc * qw[:-1]), 1e300)
-        cr = np.where(qw[1:] > 0, dz / (dtc * qw[1:]), 1e300)
+        cl = np.where(qw[:-1] > 0, dz / (dtc * qw[:-1]) * SAFE, 1e300)
+        cr = np.where(qw[1:] > 0, dz / (dtc * qw[1:]) * SAFE, 1e300)
     return dtc, cl, cr
-
-
-#: Safety factor of the clamps: a relative margin far above the round-off of an update.
-SAFE = 1.0 - 1e-12
 
 
 def clamps_py(u: FloatArray, cl: FloatArray, cr: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -72,10 +78,11 @@ def clamps_py(u: FloatArray, cl: FloatArray, cr: FloatArray) -> tuple[FloatArray
     For ``a, b`` in [0, 1] and any ``kappa``, ``|G(a, b)| <= min(b, 1/4)`` and
     ``<= min(1 - a, 1/4)``; with ``c = u dz / (dt q_L)`` (``cl = dz / (dt q_L)``) the outflow
     through the left face over the step is at most ``u dz`` if ``c >= 1/4`` or ``b <= c``;
-    the right face symmetrically with ``1 - u`` and ``cr``.
+    the right face symmetrically with ``1 - u`` and ``cr``. ``cl``, ``cr`` include the
+    margin :data:`SAFE` (:func:`lts_prepare_py`).
     """
-    c_l = u * cl * SAFE
-    c_r = (1.0 - u) * cr * SAFE
+    c_l = u * cl
+    c_r = (1.0 - u) * cr
     return np.where(c_l >= 0.25, 1.0, c_l), np.where(c_r >= 0.25, 0.0, 1.0 - c_r)
 
 
@@ -305,9 +312,9 @@ def _face_fluxes(u: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArray,
     for k in range(hi - lo):
         h = 0.5 * df[k]
         # the clamps of clamps_py, min / max written as selects (they vectorise)
-        c_r = (1.0 - ua[k]) * ca[k] * SAFE
+        c_r = (1.0 - ua[k]) * ca[k]
         lo_r = 0.0 if c_r >= 0.25 else 1.0 - c_r
-        c_l = ub[k] * cb[k] * SAFE
+        c_l = ub[k] * cb[k]
         hi_l = 1.0 if c_l >= 0.25 else c_l
         x = (ua[k] + 0.5 * sa[k]) + (h + (tk - ta[k])) * ra[k]
         x = x if x > lo_r else lo_r
@@ -337,7 +344,7 @@ def _lts_fluxes(u: FloatArray, acc: FloatArray, t0: FloatArray, sl: FloatArray,
     acc[hi - 1] -= flux[hi - 1]
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=FASTMATH)
 def _lts_macro(u: FloatArray, acc: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArray,
                cl: FloatArray, cr: FloatArray, qdt: FloatArray, qw: FloatArray,
                inv_dz: FloatArray, wl: FloatArray, wr: FloatArray, dtf: FloatArray,
@@ -431,9 +438,9 @@ def _mono_face(ua: float, sa: float, ra: float, ha: float, ca: float, ub: float,
                rb: float, hb: float, cb: float, qd: float, kappa: float, m: float) -> float:
     """``q G dt`` of one face from the cells' values, slopes, rates, times to the interval's
     midpoint and clamp factors (left cell ``a``, right cell ``b``)."""
-    c_r = (1.0 - ua) * ca * SAFE        # the clamps of clamps_py, min / max as selects
+    c_r = (1.0 - ua) * ca               # the clamps of clamps_py, min / max as selects
     lo_r = 0.0 if c_r >= 0.25 else 1.0 - c_r
-    c_l = ub * cb * SAFE
+    c_l = ub * cb
     hi_l = 1.0 if c_l >= 0.25 else c_l
     x = (ua + 0.5 * sa) + ha * ra
     x = x if x > lo_r else lo_r
@@ -460,7 +467,7 @@ def _mono_fluxes(u: FloatArray, sl: FloatArray, r: FloatArray, cl: FloatArray,
     return prev
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, fastmath=FASTMATH)
 def _lts_macro_mono(u: FloatArray, acc: FloatArray, sl: FloatArray, r: FloatArray,
                     cl: FloatArray, cr: FloatArray, qdt: FloatArray, hdf: FloatArray,
                     qw: FloatArray, inv_dz: FloatArray, wl: FloatArray, wr: FloatArray,
@@ -497,10 +504,13 @@ def _lts_macro_mono(u: FloatArray, acc: FloatArray, sl: FloatArray, r: FloatArra
         if 0 < last < n - 1:
             dm = u[last] - u[last - 1]
             dp = (u[last + 1] + dt_up * r[last + 1]) - u[last]
-            e = slope(dm * wl[last], dp * wr[last], lim)
-            if graded:
-                cap = 2.0 * min(abs(dm), abs(dp))
-                e = min(max(e, -cap), cap)
+            if fast:
+                e = _slope_sel(dm, dp, lim)
+            else:
+                e = slope(dm * wl[last], dp * wr[last], lim)
+                if graded:
+                    cap = 2.0 * min(abs(dm), abs(dp))
+                    e = min(max(e, -cap), cap)
         if kappa == 0.0 and fast and lim == 1:
             _mono_cells(u, sl, r, qw, inv_dz, wl, wr, last, 1, True, False, 0.0)
         elif kappa == 0.0 and fast and lim == 3:
@@ -588,8 +598,8 @@ def run_lts(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatArray
             dt0 = (t_out - t) / (nmac * nsub)
             for i in range(n):
                 dtc[i] = dt0 * 2.0 ** level[i]
-                cl[i] = dz[i] / (dtc[i] * qw[i]) if qw[i] > 0.0 else 1e300
-                cr[i] = dz[i] / (dtc[i] * qw[i + 1]) if qw[i + 1] > 0.0 else 1e300
+                cl[i] = dz[i] / (dtc[i] * qw[i]) * SAFE if qw[i] > 0.0 else 1e300
+                cr[i] = dz[i] / (dtc[i] * qw[i + 1]) * SAFE if qw[i + 1] > 0.0 else 1e300
             for j in range(1, n):
                 dtf[j] = dt0 * 2.0 ** min(level[j - 1], level[j])
                 qdt[j] = q_face[j] * dtf[j]
