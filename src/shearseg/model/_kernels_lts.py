@@ -189,8 +189,9 @@ def run_lts_py(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatAr
     return out, micro, t_seg, fallbacks, cell_steps
 
 
-# The compiled macro step keeps per cell only the limited slope ``sl`` and the Hancock rate
-# ``r``; face values ``u -/+ sl/2`` and the clamps are recomputed where used (the same
+# The compiled macro step keeps per cell only half the limited slope (``sl``: the step from
+# the average to a face value; halving is exact, so the numbers are the reference's) and the
+# Hancock rate ``r``; face values ``u -/+ sl`` and the clamps are recomputed where used (the same
 # expressions as the reference, so the same numbers: ``u`` of a cell does not change between
 # its reconstruction and the end of its step). Each loop runs over views from index 0 (with a
 # run-time start the compiler keeps a wrap-around test per access and does not vectorise),
@@ -238,7 +239,7 @@ def _interior(u: FloatArray, sl: FloatArray, wl: FloatArray, wr: FloatArray, i0:
     um, uc, up, out = u[i0 - 1:i1 - 1], u[i0:i1], u[i0 + 1:i1 + 1], sl[i0:i1]
     if fast:            # equal cells (wl = wr = 1), minmod / MC / superbee
         for k in range(i1 - i0):
-            out[k] = _slope_sel(uc[k] - um[k], up[k] - uc[k], lim)
+            out[k] = 0.5 * _slope_sel(uc[k] - um[k], up[k] - uc[k], lim)
         return
     wa, wb = wl[i0:i1], wr[i0:i1]
     for k in range(i1 - i0):
@@ -248,7 +249,7 @@ def _interior(u: FloatArray, sl: FloatArray, wl: FloatArray, wr: FloatArray, i0:
         if graded:
             cap = 2.0 * min(abs(dm), abs(dp))
             s = min(max(s, -cap), cap)
-        out[k] = s
+        out[k] = 0.5 * s
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -257,8 +258,8 @@ def _rates(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray, inv_dz:
     uc, s, rr = u[lo:hi], sl[lo:hi], r[lo:hi]
     qa, qb, iz = qw[lo:hi], qw[lo + 1:hi + 1], inv_dz[lo:hi]
     for k in range(hi - lo):
-        a = uc[k] - 0.5 * s[k]
-        b = uc[k] + 0.5 * s[k]
+        a = uc[k] - s[k]
+        b = uc[k] + s[k]
         f_l = a * (a - 1.0)
         f_r = b * (b - 1.0)
         if kappa != 0.0:
@@ -288,9 +289,9 @@ def _lts_reconstruct(u: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArra
     else:
         _interior(u, sl, wl, wr, a0 + 1, a1 - 1, lim, False, graded)
     if a0 < a1:
-        sl[a0] = e0
+        sl[a0] = 0.5 * e0
     if a1 - 1 > a0:
-        sl[a1 - 1] = e1
+        sl[a1 - 1] = 0.5 * e1
     if lo == 0:
         sl[0] = 0.0
     if hi == n:
@@ -316,10 +317,10 @@ def _face_fluxes(u: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArray,
         lo_r = 0.0 if c_r >= 0.25 else 1.0 - c_r
         c_l = ub[k] * cb[k]
         hi_l = 1.0 if c_l >= 0.25 else c_l
-        x = (ua[k] + 0.5 * sa[k]) + (h + (tk - ta[k])) * ra[k]
+        x = (ua[k] + sa[k]) + (h + (tk - ta[k])) * ra[k]
         x = x if x > lo_r else lo_r
         x = x if x < 1.0 else 1.0
-        y = (ub[k] - 0.5 * sb[k]) + (h + (tk - tb[k])) * rb[k]
+        y = (ub[k] - sb[k]) + (h + (tk - tb[k])) * rb[k]
         y = y if y < hi_l else hi_l
         y = y if y > 0.0 else 0.0
         out[k] = qd[k] * godunov(x, y, kappa, m)
@@ -409,9 +410,10 @@ def _mono_cells(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
             if graded:
                 cap = 2.0 * min(abs(dm), abs(dp))
                 s = min(max(s, -cap), cap)
-        sl[i] = s
-        a = u[i] - 0.5 * s
-        b = u[i] + 0.5 * s
+        h = 0.5 * s
+        sl[i] = h
+        a = u[i] - h
+        b = u[i] + h
         f_l = a * (a - 1.0)
         f_r = b * (b - 1.0)
         if kappa != 0.0:
@@ -423,8 +425,8 @@ def _mono_cells(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
 @numba.njit(cache=True, nogil=True, inline="always")
 def _one_rate(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
               inv_dz: FloatArray, kappa: float, i: int) -> None:
-    a = u[i] - 0.5 * sl[i]
-    b = u[i] + 0.5 * sl[i]
+    a = u[i] - sl[i]
+    b = u[i] + sl[i]
     f_l = a * (a - 1.0)
     f_r = b * (b - 1.0)
     if kappa != 0.0:
@@ -442,10 +444,10 @@ def _mono_face(ua: float, sa: float, ra: float, ha: float, ca: float, ub: float,
     lo_r = 0.0 if c_r >= 0.25 else 1.0 - c_r
     c_l = ub * cb
     hi_l = 1.0 if c_l >= 0.25 else c_l
-    x = (ua + 0.5 * sa) + ha * ra
+    x = (ua + sa) + ha * ra
     x = x if x > lo_r else lo_r
     x = x if x < 1.0 else 1.0
-    y = (ub - 0.5 * sb) + hb * rb
+    y = (ub - sb) + hb * rb
     y = y if y < hi_l else hi_l
     y = y if y > 0.0 else 0.0
     return qd * godunov(x, y, kappa, m)
@@ -520,7 +522,7 @@ def _lts_macro_mono(u: FloatArray, acc: FloatArray, sl: FloatArray, r: FloatArra
         else:
             _mono_cells(u, sl, r, qw, inv_dz, wl, wr, last, lim, False, graded, kappa)
         sl[0] = 0.0
-        sl[last] = e
+        sl[last] = 0.5 * e
         _one_rate(u, sl, r, qw, inv_dz, kappa, 0)
         if last > 0:
             _one_rate(u, sl, r, qw, inv_dz, kappa, last)
