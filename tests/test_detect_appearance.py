@@ -528,3 +528,25 @@ def test_a_bead_cut_by_the_frame_is_aligned_on_its_part_inside():
     assert err.max() < 0.1, err  # px
     # too little of it inside: refused
     assert not align_centres_cut(img, ys[:1], xs[:1], tab, min_inside=0.999)[2][0]
+
+
+def test_scale_offset_finds_the_offset_common_to_both_sizes():
+    from scipy.ndimage import gaussian_filter
+
+    from shearseg.imaging.detect.outline import scale_offset
+
+    def pair(beta_s, beta_l):
+        # templates of one lit sphere at two sizes, each middle off its centre by beta, px
+        hs, hl = 19, 37
+        ys, xs = np.mgrid[-hs:hs + 1, -hs:hs + 1].astype(float)
+        yl, xl = np.mgrid[-hl:hl + 1, -hl:hl + 1].astype(float)
+        ts = _lit_bead(ys, xs, -beta_s[0], -beta_s[1], r=15.0)
+        tl = _lit_bead(yl, xl, -beta_l[0], -beta_l[1], r=30.0)
+        return gaussian_filter(ts, 0.7), gaussian_filter(tl, 0.7)
+
+    # the same number of pixels for both (what blur does to an outline): found
+    ay, ax, resid = scale_offset(*pair((0.8, -0.5), (0.8, -0.5)), 15.0, 30.0)
+    assert abs(ay - 0.8) < 0.08 and abs(ax + 0.5) < 0.08 and resid < 0.01, (ay, ax, resid)
+    # an offset that scales with the radius (what the shading does) is invisible to it
+    ay, ax, _ = scale_offset(*pair((0.5, 0.5), (1.0, 1.0)), 15.0, 30.0)
+    assert abs(ay) < 0.08 and abs(ax) < 0.08, (ay, ax)

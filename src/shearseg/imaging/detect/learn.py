@@ -40,7 +40,7 @@ from ...errors import InputError
 from ._kernels import bead_patches, compact_weight_table, refine_table
 from .bootstrap import _bootstrap, _bootstrap_gradient, _vote
 from .detector import Detector, _ring_table
-from .outline import outline_centres, symmetry_centre
+from .outline import outline_centres, scale_offset, symmetry_centre
 from .templates import (
     SIZES,
     Appearance,
@@ -69,6 +69,10 @@ _SYMMETRIC = 0.02
 #: ``_SYMMETRIC`` was learned from what is not a bead (rings: 0.31 against 0.003; a bead lit
 #: from one side reaches 0.12, front-lit glass at 60 deg).
 _BROKEN = 0.2
+#: The two templates of a one-sided lamp are re-centred by their common offset where they
+#: match as one sphere at two scales to within this fraction of the variance (front-lit
+#: glass: 0.004-0.025; textured faces: 0.5).
+_SCALE_MATCH = 0.05
 #: A size is learned only when found at least this often relative to the other size.
 _MIN_FRACTION = {"S": 0.1, "L": 0.02}
 #: Most neighbours masked in each patch.
@@ -305,9 +309,41 @@ def learn_appearance(
         _warn("no bead of either size was found confidently in the sample frames; the "
               "analytic bright-disc kernels are used (check d_small_px and d_large_px)")
         return _disc_appearance(d, h, str(getattr(source, "name", "")))
+    if (all(app.method[s] == "learned" for s in SIZES) and q_app
+            and min(q_app.values()) >= _SYMMETRIC):
+        # lit from one side: the outline's centre is biased; the part of that bias that is the
+        # same number of pixels for both sizes shows where the two templates fail to be one
+        # sphere at two scales (outline.scale_offset)
+        ay, ax, resid = scale_offset(app.templates["S"], app.templates["L"], 0.5 * d["S"],
+                                     0.5 * d["L"])
+        log.info("learn_appearance: common centre offset %.2f, %.2f px (scale match %.3f)",
+                 ay, ax, resid)
+        if resid < _SCALE_MATCH and math.hypot(ay, ax) <= 0.25 * d["S"]:
+            app = choose_ring(_recentred(app, ay, ax), probe.sigma_px)
     _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
                                    for s, v in spacing.items()})
     return app
+
+
+def _recentred(app: Appearance, ay: float, ax: float) -> Appearance:
+    """``app`` with each template resampled so that its middle moves by ``-(ay, ax)`` px."""
+    import dataclasses
+
+    templates = {}
+    for s in SIZES:
+        t = np.asarray(app.templates[s], float)
+        h = t.shape[0] // 2
+        fill = float(np.nanmedian(t))
+        src = np.where(np.isfinite(t), t, fill)
+        yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+        out = ndimage.map_coordinates(src, [h + yy - ay, h + xx - ax], order=1, mode="nearest")
+        nan = ndimage.map_coordinates((~np.isfinite(t)).astype(float),
+                                      [h + yy - ay, h + xx - ax], order=1, cval=1.0) > 0.5
+        templates[s] = np.where(nan, np.nan, out).astype(np.float32)
+    d = {"S": app.d_small_px, "L": app.d_large_px}
+    r_fit = {s: outline_radius_px(templates[s], 0.5 * d[s], app.polarity[s]) for s in SIZES}
+    blur = {s: edge_sigma_px(templates[s], 0.5 * d[s], app.polarity[s]) for s in SIZES}
+    return dataclasses.replace(app, templates=templates, r_fit_px=r_fit, edge_sigma_px=blur)
 
 
 def _first_shape(source: Any) -> tuple[int, int]:

@@ -20,7 +20,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-__all__ = ["outline_all_round", "outline_centres", "outline_points", "symmetry_centre"]
+__all__ = ["outline_all_round", "outline_centres", "outline_points", "scale_offset",
+           "symmetry_centre"]
 
 
 def outline_points(
@@ -200,3 +201,53 @@ def outline_all_round(img: NDArray[np.floating], y: NDArray[np.float64], x: NDAr
     sec = step.reshape(y.size, n_sectors, 6).mean(axis=2)
     top = np.abs(sec).max(axis=1, keepdims=True)
     return ((sec > 0.25 * top) & (top > 0)).sum(axis=1) >= min_sectors
+
+
+def scale_offset(t_small: NDArray[np.floating], t_large: NDArray[np.floating], r_small: float,
+                 r_large: float, reach: float = 3.0) -> tuple[float, float, float]:
+    """The offset common to both templates' centres that makes them one sphere at two scales.
+
+    Two spheres of one material under one lamp, imaged along one axis, look the same at two
+    scales: ``T_L(c_L + u) = a T_S(c_S + k u) + b`` with ``k = r_small / r_large``, about their
+    true centres. If each template's middle is off its true centre by ``beta_S``, ``beta_L``,
+    the best match of ``T_L(u)`` with ``T_S(delta + k u)`` is at ``delta = k beta_L - beta_S``.
+    A part of the offsets that scales with the radius (what the shading does) cancels there;
+    a part that is the same number of pixels for both sizes (what the blur and the width of a
+    dark limb do to an outline), ``alpha``, gives ``delta = (k - 1) alpha``: this returns
+    ``alpha``, px, and the residual of the match (a fraction of the large template's variance
+    over ``|u| <= 0.85 r_large``; textured faces, which differ from bead to bead, leave a large
+    one and the match says nothing there).
+
+    Returns
+    -------
+    alpha_y, alpha_x : float
+        The common offset of the templates' middles from their true centres, px.
+    residual : float
+    """
+    from scipy import optimize
+
+    ts = np.asarray(t_small, float)
+    tl = np.asarray(t_large, float)
+    ts = np.where(np.isfinite(ts), ts, np.nanmedian(ts))
+    tl = np.where(np.isfinite(tl), tl, np.nanmedian(tl))
+    hs, hl = ts.shape[0] // 2, tl.shape[0] // 2
+    k = r_small / r_large
+    yy, xx = np.mgrid[-hl:hl + 1, -hl:hl + 1]
+    m = np.hypot(yy, xx) <= 0.85 * r_large
+    lv = tl[m]
+    uy, ux = yy[m] * k, xx[m] * k
+
+    def err(p: NDArray[np.float64]) -> float:
+        sv = ndimage.map_coordinates(ts, [hs + p[0] + uy, hs + p[1] + ux], order=1,
+                                     mode="nearest")
+        a = np.c_[sv, np.ones_like(sv)]
+        coef, *_ = np.linalg.lstsq(a, lv, rcond=None)
+        return float(np.mean((a @ coef - lv) ** 2))
+
+    grid = np.arange(-reach, reach + 1e-9, 0.5)
+    best = min((err(np.array([gy, gx])), gy, gx) for gy in grid for gx in grid)
+    res = optimize.minimize(err, np.array(best[1:]), method="Nelder-Mead",
+                            options={"xatol": 0.005, "fatol": 1e-14})
+    var = float(np.var(lv))
+    resid = float(res.fun) / var if var > 0 else 1.0
+    return float(res.x[0] / (k - 1)), float(res.x[1] / (k - 1)), resid
