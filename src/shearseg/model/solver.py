@@ -13,7 +13,7 @@ the advection step, half a Crank–Nicolson step; backward Euler for a half-step
 Crank–Nicolson would leave ``[0, 1]``), so the time step is set by the advection alone.
 ``scheme="hancock-lts"``: one-step MUSCL–Hancock advection with local time stepping (cells
 step with ``2**level`` times the finest step, :func:`lts_levels`; fluxes shared
-conservatively), 16x the plain NumPy loop on the paper problem at N = 800 (docs/model.md).
+conservatively), 17-21x the plain NumPy loop on the paper problem at N = 800 (docs/model.md).
 """
 
 from __future__ import annotations
