@@ -81,7 +81,10 @@ def test_to_dict_and_report_text(small_run):
     d = small_run.to_dict()
     assert set(d["figures"]) == set(FIGURES)
     json.dumps(d, allow_nan=False)
-    assert d["tf_s"] == small_run.summary["model"]["tf_s"] and d["complete"] is True
+    # the measured t_f calibrates s, and the model's t_f is computed back from s: equal to
+    # round-off (one ulp apart for some inputs), not bit for bit
+    assert d["tf_s"] == pytest.approx(small_run.summary["model"]["tf_s"], rel=1e-12)
+    assert d["complete"] is True
     assert "calibration: a =" in small_run.report()
 
 
