@@ -204,3 +204,27 @@ def test_plain_template_alignment_matches_the_align_kernels_reference(rng):
     np.testing.assert_array_equal(a[2], b[2])
     np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
     np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-9)
+
+
+def test_robust_alignment_of_beads_cut_by_the_frame_matches_the_references(rng):
+    from shearseg.imaging.detect import _align_kernels as AK
+
+    img, ys, xs = beads(rng)
+    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
+    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
+    tab = AK.align_table(template, D_S / 2)
+    # beads moved to the frame's edges: cut by the top, the left, a corner; one mostly outside
+    y0 = np.r_[8.3, 60.2, 6.0, -12.0, ys[:3]] + rng.uniform(-0.5, 0.5, 7)
+    x0 = np.r_[100.4, 7.7, 9.1, 60.0, xs[:3]] + rng.uniform(-0.5, 0.5, 7)
+    args = (tab.dy, tab.dx, tab.t, tab.ty, tab.tx)
+    for steps, min_inside in ((8, 0.6), (3, 0.6), (8, 0.9)):
+        a = F.template_align_robust_edge(img, y0, x0, *args, steps, 0.01, 1.0, min_inside)
+        b = AK._align_robust_edge(img, y0, x0, *args, steps, 0.01, 1.0, min_inside)
+        c = AK.align_centres_robust_py(img, y0, x0, tab, steps, 0.01, 1.0,
+                                       min_inside=min_inside)
+        for ref in (b, c):
+            np.testing.assert_array_equal(a[2], ref[2])
+            np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
+    a = F.template_align_robust_edge(img, y0, x0, *args, 8, 0.01, 1.0, 0.6)
+    assert not a[2][3] and a[2][4:].all()  # mostly outside: not aligned; inside ones are

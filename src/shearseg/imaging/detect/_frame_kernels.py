@@ -21,6 +21,7 @@ __all__ = [
     "template_align",
     "template_align_py",
     "template_align_robust",
+    "template_align_robust_edge",
 ]
 
 
@@ -628,6 +629,134 @@ def template_align_robust(
             first_med = False
             scale = 1.4826 * mad + 1e-12
             _tukey_normal_equations(v, res, t, ty, tx, a0, scale, A, rhs)
+            if abs(_solve4(A, rhs)) < 1e-300:
+                good = False
+                break
+            d0 = rhs[0]
+            d1 = rhs[1]
+            a0 = rhs[2]
+            b0 = rhs[3]
+            n = np.hypot(d0, d1)
+            if n > max_step_px:
+                d0 *= max_step_px / n
+                d1 *= max_step_px / n
+            cy += d0
+            cx += d1
+            if n < tol_px:
+                break
+        ok[k] = good
+        if good:
+            y_out[k] = cy
+            x_out[k] = cx
+    return y_out, x_out, ok
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def template_align_robust_edge(
+    img: NDArray[np.float32],
+    y: NDArray[np.float64],
+    x: NDArray[np.float64],
+    dy: NDArray[np.int64],
+    dx: NDArray[np.int64],
+    t: NDArray[np.float64],
+    ty: NDArray[np.float64],
+    tx: NDArray[np.float64],
+    steps: int,
+    tol_px: float,
+    max_step_px: float,
+    min_inside: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`template_align_robust` for beads cut by the frame: each step uses the samples
+    whose bilinear stencil lies inside the frame, where at least ``min_inside`` of them (and
+    12) do, the gain and offset of the first step regressed on those; the arguments and
+    results of ``_align_kernels._align_robust_edge`` and the same arithmetic up to the order
+    of the sums (reference: ``align_centres_robust_py`` with ``min_inside``)."""
+    rows, cols = img.shape
+    flat = img.ravel()
+    n_s = dy.shape[0]
+    y_out = y.copy()
+    x_out = x.copy()
+    ok = np.ones(y.shape[0], np.bool_)
+    v = np.empty(n_s)
+    res = np.empty(n_s)
+    dev = np.empty(n_s)
+    work = np.empty(n_s)
+    tq = np.empty(n_s)
+    tyq = np.empty(n_s)
+    txq = np.empty(n_s)
+    counts = np.empty((4, 64), np.int64)
+    q32 = np.empty(n_s, np.int32)
+    A = np.empty((4, 4))
+    rhs = np.empty(4)
+    for k in range(y.shape[0]):
+        cy = y[k]
+        cx = x[k]
+        good = True
+        first = True
+        first_med = True
+        med = 0.0
+        mad = 0.0
+        a0 = 0.0
+        b0 = 0.0
+        for _ in range(steps):
+            iy = int(np.floor(cy))
+            ix = int(np.floor(cx))
+            fy = cy - iy
+            fx = cx - ix
+            w00 = (1 - fy) * (1 - fx)
+            w01 = (1 - fy) * fx
+            w10 = fy * (1 - fx)
+            w11 = fy * fx
+            m = 0
+            for j in range(n_s):
+                r = iy + dy[j]
+                c = ix + dx[j]
+                if r >= 0 and c >= 0 and r + 1 < rows and c + 1 < cols:
+                    p = r * cols + c
+                    v[m] = ((w00 * flat[p] + w01 * flat[p + 1])
+                            + (w10 * flat[p + cols] + w11 * flat[p + cols + 1]))
+                    tq[m] = t[j]
+                    tyq[m] = ty[j]
+                    txq[m] = tx[j]
+                    m += 1
+            if m < min_inside * n_s or m < 12:
+                good = False
+                break
+            if first:
+                tm = 0.0
+                vm = 0.0
+                for q in range(m):
+                    tm += tq[q]
+                    vm += v[q]
+                tm /= m
+                vm /= m
+                num = 0.0
+                den = 0.0
+                for q in range(m):
+                    num += (tq[q] - tm) * (v[q] - vm)
+                    den += (tq[q] - tm) ** 2
+                a0 = num / den if den > 0 else 0.0
+                b0 = vm - a0 * tm
+                first = False
+            if not a0 > 0:
+                good = False
+                break
+            for q in range(m):
+                res[q] = v[q] - a0 * tq[q] - b0
+            if first_med:
+                med = _median_of(res, m, work, counts, q32)
+            else:
+                med = _median_near(res, m, med - 0.25 * mad, med + 0.25 * mad, work, counts,
+                                   q32)
+            for q in range(m):
+                dev[q] = abs(res[q] - med)
+            if first_med:
+                mad = _median_of(dev, m, work, counts, q32)
+            else:
+                mad = _median_near(dev, m, 0.85 * mad, 1.15 * mad, work, counts, q32)
+            first_med = False
+            _tukey_normal_equations(v[:m], res[:m], tq[:m], tyq[:m], txq[:m], a0,
+                                    1.4826 * mad + 1e-12, A, rhs)
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
                 break
