@@ -32,7 +32,11 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from ._frame_kernels import template_align, template_align_robust
+from ._frame_kernels import (
+    template_align,
+    template_align_robust,
+    template_align_robust_edge,
+)
 
 __all__ = ["AlignTable", "align_table", "align_centres", "align_centres_cut",
            "align_centres_py", "align_centres_robust_py", "TUKEY_C"]
@@ -507,6 +511,7 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
     x = np.ascontiguousarray(x, np.float64)
     if y.size == 0:
         return y.copy(), x.copy(), np.ones(0, bool)
-    return _align_robust_edge(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.t, tab.ty,
-                              tab.tx, int(steps), float(tol_px), float(max_step_px),
-                              float(min_inside))
+    # the steps of _align_robust_edge, compiled for speed (x3; _frame_kernels)
+    return template_align_robust_edge(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.t,
+                                      tab.ty, tab.tx, int(steps), float(tol_px),
+                                      float(max_step_px), float(min_inside))
