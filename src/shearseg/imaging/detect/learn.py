@@ -11,10 +11,12 @@ one dropped) are centred on the circle through their outline along rays
 the pixels that belong to an accepted neighbour masked, and the per-pixel median taken: the
 mean bead image of that size. Its centre is every bead's (the detector aligns each bead to it),
 so it is chosen with care: the point of symmetry of a template that has one (backlit beads,
-lenses, rings, textured discs), else the centre of its outline (a lamp from one side still
-biases that, by the shadowed side's outline: docs/detection.md). A size's template far from
-symmetric while the other's is symmetric was learned from what is not a bead and is
-re-seeded from the other.
+lenses, rings, textured discs), else the centre of its outline, corrected at the end by the
+offset common to both sizes that their scale match reveals (two spheres under one lamp are one
+image at two scales: :func:`~shearseg.imaging.detect.outline.scale_offset`); what is left of a
+one-sided lamp's bias is the part that scales with the radius (docs/detection.md). A size's
+template far from symmetric while the other's is symmetric was learned from what is not a bead
+and is re-seeded from the other.
 
 **Iteration.** The templates become the matched filters of a detector; it re-detects the
 sample frames, the templates are re-averaged from its detections, and so on until the
