@@ -56,13 +56,14 @@ from scipy.spatial import cKDTree
 
 from ...errors import InputError, check_positive
 from ._align_kernels import AlignTable, align_centres, align_centres_cut, align_table
+from ._frame_kernels import bin_mean, peak_subpixel
 from ._kernels import (
     WeightTable,
     compact_weight_table,
     greedy_nms,
     local_maxima,
     patch_ncc,
-    refine_table,
+    refine_table_steps,
     ring_weight_table,
 )
 from .outline import outline_all_round
@@ -86,7 +87,10 @@ _MAX_OVERLAP = 0.25
 #: The Newton refinement of a centre stops after a step shorter than this, px.
 _REFINE_TOL_PX = 0.02
 #: The alignment to the template: Tukey-weighted (what lies over part of a bead does not pull
-#: its centre), at most 8 Gauss-Newton steps.
+#: its centre), at most 8 Gauss-Newton steps. Measured and not adopted: 6 plain steps, then
+#: 2, 4 or 8 weighted ones, 25 % faster on dense frames but not the same elsewhere (glass
+#: large 0.24 -> 0.40 px, backlit small 0.42 -> 0.68 px with 2; the rings' small template
+#: learned from gaps again with 4 or 8: the learning re-detects with the detector).
 _ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
 #: Template pixels the alignment uses (the steepest): 200 or 120 cost backlit beads 0.73 and
 #: 0.94 px RMS against 0.33 px with 400.
@@ -625,13 +629,11 @@ class Detector:
             y1, x1 = y.copy(), x.copy()
             # the outline of a bead darker than its surround is the maximum on the negative
             rimg = img if f.polarity > 0 else np.negative(img)
-            for _ in range(self.refine_steps):  # until converged: most beads take 2-3 steps
-                ny, nx = refine_table(rimg, y1[todo], x1[todo], *f.table, _GRID_STEP, 0.5)
-                step = np.hypot(ny - y1[todo], nx - x1[todo])
-                y1[todo], x1[todo] = ny, nx
-                todo = todo[step > _REFINE_TOL_PX]
-                if not todo.size:
-                    break
+            # until a step is shorter than _REFINE_TOL_PX (most beads take 2-3 steps), in one
+            # call (the same steps as refine_table once per step on the unconverged beads)
+            y1[todo], x1[todo] = refine_table_steps(rimg, y[todo], x[todo], *f.table,
+                                                    _GRID_STEP, 0.5, self.refine_steps,
+                                                    _REFINE_TOL_PX)
             moved = np.hypot(y1 - y, x1 - x) <= 1.5  # a wild step keeps the peak estimate
             y = np.where(moved, y1, y)
             x = np.where(moved, x1, x)
@@ -726,40 +728,18 @@ def _box_cut(y: NDArray[np.float64], x: NDArray[np.float64], reach: int,
 def _bin(img: NDArray[np.float32], b: int, rows: int, cols: int) -> NDArray[np.float32]:
     """Mean over blocks of ``b x b`` px of the first ``rows * b`` rows and ``cols * b`` columns.
 
-    A sum of ``b**2`` strided views: several times faster than ``reshape(...).mean(axis)``.
+    Compiled (:func:`~._frame_kernels.bin_mean`): bit-for-bit the float32 sum of ``b**2``
+    strided views (``bin_mean_py``), four times faster.
     """
-    acc = np.zeros((rows, cols), np.float32)
-    for i in range(b):
-        for j in range(b):
-            acc += img[i:rows * b:b, j:cols * b:b]
-    acc *= np.float32(1.0 / (b * b))
-    return acc
+    return bin_mean(img, b, rows, cols)
 
 
 def _refine(
     resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Sub-pixel peak positions by a 3-point Gaussian fit along each axis (parabola fallback)."""
-    rows, cols = resp.shape
-    iy_c = np.clip(iy, 1, rows - 2)
-    ix_c = np.clip(ix, 1, cols - 2)
-    c = resp[iy_c, ix_c].astype(float)
-
-    def offset(m: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
-        with np.errstate(divide="ignore", invalid="ignore"):
-            pos = (m > 0) & (c > 0) & (p > 0)
-            lm = np.log(np.where(pos, m, 1.0))
-            lc = np.log(np.where(pos, c, 1.0))
-            lp = np.log(np.where(pos, p, 1.0))
-            den_g = lm - 2 * lc + lp
-            den_p = m - 2 * c + p
-            off = np.where(pos, 0.5 * (lm - lp) / np.where(den_g < 0, den_g, -1.0),
-                           0.5 * (m - p) / np.where(den_p < 0, den_p, -1.0))
-        return np.clip(np.nan_to_num(off), -1.0, 1.0)
-
-    oy = offset(resp[iy_c - 1, ix_c].astype(float), resp[iy_c + 1, ix_c].astype(float))
-    ox = offset(resp[iy_c, ix_c - 1].astype(float), resp[iy_c, ix_c + 1].astype(float))
-    return iy_c + oy, ix_c + ox
+    """Sub-pixel peak positions by a 3-point Gaussian fit along each axis (parabola fallback):
+    :func:`~._frame_kernels.peak_subpixel` (compiled; bit-for-bit ``peak_subpixel_py``)."""
+    return peak_subpixel(resp, iy, ix)
 
 
 def _arrays_to_frame(chunks: Sequence[dict[str, NDArray]]) -> pd.DataFrame:
