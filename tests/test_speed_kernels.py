@@ -165,7 +165,7 @@ def test_median_of_is_numpys_median(rng):
 
 
 def test_robust_template_alignment_matches_the_references(rng):
-    # the Tukey-weighted steps of _align_kernels (numba and readable) on beads, one of them
+    # the Tukey-weighted steps of _align_kernels' readable reference on beads, one of them
     # with a blob over its rim, one leaving the frame
     from shearseg.imaging.detect import _align_kernels as AK
 
@@ -179,9 +179,8 @@ def test_robust_template_alignment_matches_the_references(rng):
     args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
     for steps, tol in ((8, 0.01), (3, 0.01), (12, 0.0)):
         a = F.template_align_robust(img, y0, x0, *args, steps, tol, 1.0)
-        b = AK._align_robust(img, y0, x0, *args, steps, tol, 1.0)
         c = AK.align_centres_robust_py(img, y0, x0, tab, steps, tol, 1.0)
-        for ref in (b, c):
+        for ref in (c,):
             np.testing.assert_array_equal(a[2], ref[2])
             np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
             np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
@@ -219,10 +218,9 @@ def test_robust_alignment_of_beads_cut_by_the_frame_matches_the_references(rng):
     args = (tab.dy, tab.dx, tab.t, tab.ty, tab.tx)
     for steps, min_inside in ((8, 0.6), (3, 0.6), (8, 0.9)):
         a = F.template_align_robust_edge(img, y0, x0, *args, steps, 0.01, 1.0, min_inside)
-        b = AK._align_robust_edge(img, y0, x0, *args, steps, 0.01, 1.0, min_inside)
         c = AK.align_centres_robust_py(img, y0, x0, tab, steps, 0.01, 1.0,
                                        min_inside=min_inside)
-        for ref in (b, c):
+        for ref in (c,):
             np.testing.assert_array_equal(a[2], ref[2])
             np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
             np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)

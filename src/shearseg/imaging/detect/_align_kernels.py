@@ -20,15 +20,17 @@ Why: the mean bead carries the whole appearance (shading, highlight, limb, rim, 
 the alignment uses all of it, with no assumption about how beads look; the centre it gives is
 the template's, i.e. the outline's (:mod:`~shearseg.imaging.detect.learn`).
 
-``align_centres`` (numba) and ``align_centres_py`` (readable) agree to round-off
-(``tests/test_detect_appearance.py``). Units: px; arrays ``[row, col]`` = ``[y, x]``.
+The readable references are ``align_centres_py`` (plain) and ``align_centres_robust_py``
+(Tukey-weighted, and for beads cut by the frame); the compiled kernels ``align_centres`` and
+``align_centres_cut`` call live in :mod:`~shearseg.imaging.detect._frame_kernels`, and the tests
+check they agree to round-off (``tests/test_detect_appearance.py``,
+``tests/test_speed_kernels.py``). Units: px; arrays ``[row, col]`` = ``[y, x]``.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
-import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -137,61 +139,6 @@ def align_centres_py(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArr
     return y_out, x_out, ok
 
 
-@numba.njit(cache=True, nogil=True)
-def _align(img, y, x, dy, dx, tc, gy, gx, minv, stt, reach, steps, tol_px, max_step_px):
-    rows, cols = img.shape
-    n_s = dy.size
-    y_out = y.copy()
-    x_out = x.copy()
-    ok = np.ones(y.size, np.bool_)
-    for k in range(y.size):
-        cy = y[k]
-        cx = x[k]
-        good = True
-        for _ in range(steps):
-            iy = int(np.floor(cy))
-            ix = int(np.floor(cx))
-            if iy - reach < 0 or ix - reach < 0 or iy + reach >= rows or ix + reach >= cols:
-                good = False
-                break
-            fy = cy - iy
-            fx = cx - ix
-            w00 = (1 - fy) * (1 - fx)
-            w01 = (1 - fy) * fx
-            w10 = fy * (1 - fx)
-            w11 = fy * fx
-            s_t = 0.0
-            s_y = 0.0
-            s_x = 0.0
-            for j in range(n_s):
-                r = iy + dy[j]
-                c = ix + dx[j]
-                v = (w00 * img[r, c] + w01 * img[r, c + 1]
-                     + w10 * img[r + 1, c] + w11 * img[r + 1, c + 1])
-                s_t += tc[j] * v
-                s_y += gy[j] * v
-                s_x += gx[j] * v
-            a = s_t / stt
-            if not a > 0:
-                good = False
-                break
-            d0 = -(minv[0, 0] * s_y + minv[0, 1] * s_x) / a
-            d1 = -(minv[1, 0] * s_y + minv[1, 1] * s_x) / a
-            n = np.hypot(d0, d1)
-            if n > max_step_px:
-                d0 *= max_step_px / n
-                d1 *= max_step_px / n
-            cy += d0
-            cx += d1
-            if n < tol_px:
-                break
-        ok[k] = good
-        if good:
-            y_out[k] = cy
-            x_out[k] = cx
-    return y_out, x_out, ok
-
-
 def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
                   tab: AlignTable, steps: int = 6, tol_px: float = 0.01,
                   max_step_px: float = 1.0, robust: bool = False
@@ -212,7 +159,7 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     x = np.ascontiguousarray(x, np.float64)
     if y.size == 0:
         return y.copy(), x.copy(), np.ones(0, bool)
-    # the same steps as _align_robust / _align, compiled for speed (2-3x; _frame_kernels)
+    # the steps of align_centres_robust_py / align_centres_py, compiled (_frame_kernels)
     if robust:
         return template_align_robust(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc,
                                      float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach),
@@ -295,206 +242,6 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
     return y_out, x_out, ok
 
 
-@numba.njit(cache=True, nogil=True)
-def _align_robust(img, y, x, dy, dx, tc, stt, t, ty, tx, reach, steps, tol_px, max_step_px):
-    rows, cols = img.shape
-    n_s = dy.size
-    y_out = y.copy()
-    x_out = x.copy()
-    ok = np.ones(y.size, np.bool_)
-    v = np.empty(n_s)
-    res = np.empty(n_s)
-    t_mean = t.mean()
-    for k in range(y.size):
-        cy = y[k]
-        cx = x[k]
-        good = True
-        first = True
-        a0 = 0.0
-        b0 = 0.0
-        for _ in range(steps):
-            iy = int(np.floor(cy))
-            ix = int(np.floor(cx))
-            if iy - reach < 0 or ix - reach < 0 or iy + reach >= rows or ix + reach >= cols:
-                good = False
-                break
-            fy = cy - iy
-            fx = cx - ix
-            w00 = (1 - fy) * (1 - fx)
-            w01 = (1 - fy) * fx
-            w10 = fy * (1 - fx)
-            w11 = fy * fx
-            for j in range(n_s):
-                r = iy + dy[j]
-                c = ix + dx[j]
-                v[j] = (w00 * img[r, c] + w01 * img[r, c + 1]
-                        + w10 * img[r + 1, c] + w11 * img[r + 1, c + 1])
-            if first:
-                st = 0.0
-                sv = 0.0
-                for j in range(n_s):
-                    st += tc[j] * v[j]
-                    sv += v[j]
-                a0 = st / stt
-                b0 = sv / n_s - a0 * t_mean
-                first = False
-            if not a0 > 0:
-                good = False
-                break
-            for j in range(n_s):
-                res[j] = v[j] - a0 * t[j] - b0
-            med = np.median(res)
-            s = 1.4826 * np.median(np.abs(res - med)) + 1e-12
-            A = np.zeros((4, 4))
-            rhs = np.zeros(4)
-            xr = np.empty(4)
-            for j in range(n_s):
-                u = res[j] / (TUKEY_C * s)
-                if abs(u) >= 1.0:
-                    continue
-                wj = (1.0 - u * u) ** 2
-                xr[0] = -a0 * ty[j]
-                xr[1] = -a0 * tx[j]
-                xr[2] = t[j]
-                xr[3] = 1.0
-                for p in range(4):
-                    rhs[p] += wj * xr[p] * v[j]
-                    for q in range(p, 4):
-                        A[p, q] += wj * xr[p] * xr[q]
-            for p in range(4):
-                for q in range(p):
-                    A[p, q] = A[q, p]
-            if abs(np.linalg.det(A)) < 1e-300:
-                good = False
-                break
-            sol = np.linalg.solve(A, rhs)
-            d0 = sol[0]
-            d1 = sol[1]
-            a0 = sol[2]
-            b0 = sol[3]
-            n = np.hypot(d0, d1)
-            if n > max_step_px:
-                d0 *= max_step_px / n
-                d1 *= max_step_px / n
-            cy += d0
-            cx += d1
-            if n < tol_px:
-                break
-        ok[k] = good
-        if good:
-            y_out[k] = cy
-            x_out[k] = cx
-    return y_out, x_out, ok
-
-
-@numba.njit(cache=True, nogil=True)
-def _align_robust_edge(img, y, x, dy, dx, t, ty, tx, steps, tol_px, max_step_px, min_inside):
-    rows, cols = img.shape
-    n_s = dy.size
-    y_out = y.copy()
-    x_out = x.copy()
-    ok = np.ones(y.size, np.bool_)
-    v = np.empty(n_s)
-    res = np.empty(n_s)
-    idx = np.empty(n_s, np.int64)
-    for k in range(y.size):
-        cy = y[k]
-        cx = x[k]
-        good = True
-        first = True
-        a0 = 0.0
-        b0 = 0.0
-        for _ in range(steps):
-            iy = int(np.floor(cy))
-            ix = int(np.floor(cx))
-            m = 0
-            for j in range(n_s):
-                r = iy + dy[j]
-                c = ix + dx[j]
-                if r >= 0 and c >= 0 and r + 1 < rows and c + 1 < cols:
-                    idx[m] = j
-                    m += 1
-            if m < min_inside * n_s or m < 12:
-                good = False
-                break
-            fy = cy - iy
-            fx = cx - ix
-            w00 = (1 - fy) * (1 - fx)
-            w01 = (1 - fy) * fx
-            w10 = fy * (1 - fx)
-            w11 = fy * fx
-            for q in range(m):
-                j = idx[q]
-                r = iy + dy[j]
-                c = ix + dx[j]
-                v[q] = (w00 * img[r, c] + w01 * img[r, c + 1]
-                        + w10 * img[r + 1, c] + w11 * img[r + 1, c + 1])
-            if first:
-                tm = 0.0
-                vm = 0.0
-                for q in range(m):
-                    tm += t[idx[q]]
-                    vm += v[q]
-                tm /= m
-                vm /= m
-                num = 0.0
-                den = 0.0
-                for q in range(m):
-                    num += (t[idx[q]] - tm) * (v[q] - vm)
-                    den += (t[idx[q]] - tm) ** 2
-                a0 = num / den if den > 0 else 0.0
-                b0 = vm - a0 * tm
-                first = False
-            if not a0 > 0:
-                good = False
-                break
-            for q in range(m):
-                res[q] = v[q] - a0 * t[idx[q]] - b0
-            med = np.median(res[:m])
-            s = 1.4826 * np.median(np.abs(res[:m] - med)) + 1e-12
-            A = np.zeros((4, 4))
-            rhs = np.zeros(4)
-            xr = np.empty(4)
-            for q in range(m):
-                u = res[q] / (TUKEY_C * s)
-                if abs(u) >= 1.0:
-                    continue
-                wj = (1.0 - u * u) ** 2
-                j = idx[q]
-                xr[0] = -a0 * ty[j]
-                xr[1] = -a0 * tx[j]
-                xr[2] = t[j]
-                xr[3] = 1.0
-                for p in range(4):
-                    rhs[p] += wj * xr[p] * v[q]
-                    for p2 in range(p, 4):
-                        A[p, p2] += wj * xr[p] * xr[p2]
-            for p in range(4):
-                for p2 in range(p):
-                    A[p, p2] = A[p2, p]
-            if abs(np.linalg.det(A)) < 1e-300:
-                good = False
-                break
-            sol = np.linalg.solve(A, rhs)
-            d0 = sol[0]
-            d1 = sol[1]
-            a0 = sol[2]
-            b0 = sol[3]
-            n = np.hypot(d0, d1)
-            if n > max_step_px:
-                d0 *= max_step_px / n
-                d1 *= max_step_px / n
-            cy += d0
-            cx += d1
-            if n < tol_px:
-                break
-        ok[k] = good
-        if good:
-            y_out[k] = cy
-            x_out[k] = cx
-    return y_out, x_out, ok
-
-
 def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
                       x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
                       tol_px: float = 0.01, max_step_px: float = 1.0, min_inside: float = 0.6
@@ -511,7 +258,7 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
     x = np.ascontiguousarray(x, np.float64)
     if y.size == 0:
         return y.copy(), x.copy(), np.ones(0, bool)
-    # the steps of _align_robust_edge, compiled for speed (x3; _frame_kernels)
+    # the steps of align_centres_robust_py(min_inside=...), compiled (_frame_kernels)
     return template_align_robust_edge(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.t,
                                       tab.ty, tab.tx, int(steps), float(tol_px),
                                       float(max_step_px), float(min_inside))

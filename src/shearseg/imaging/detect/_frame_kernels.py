@@ -561,7 +561,7 @@ def template_align_robust(
     max_step_px: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Tukey-weighted alignment of each bead at ``(y, x)`` (px) to a template given by its
-    sample pixels: the arguments and results of ``_align_kernels._align_robust`` (``t``, ``ty``,
+    sample pixels: the arguments and results of ``_align_kernels.align_centres_robust_py`` (``t``, ``ty``,
     ``tx``: the template and its gradient at the samples; ``tc = t - mean``, ``stt = sum
     tc**2``), and its readable reference ``_align_kernels.align_centres_robust_py``; the same
     arithmetic up to the order of the sums (module comment)."""
