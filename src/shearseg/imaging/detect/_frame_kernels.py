@@ -561,10 +561,10 @@ def template_align_robust(
     max_step_px: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Tukey-weighted alignment of each bead at ``(y, x)`` (px) to a template given by its
-    sample pixels: the arguments and results of ``_align_kernels.align_centres_robust_py`` (``t``, ``ty``,
-    ``tx``: the template and its gradient at the samples; ``tc = t - mean``, ``stt = sum
-    tc**2``), and its readable reference ``_align_kernels.align_centres_robust_py``; the same
-    arithmetic up to the order of the sums (module comment)."""
+    sample pixels (``t``, ``ty``, ``tx``: the template and its gradient at the samples;
+    ``tc = t - mean``, ``stt = sum tc**2``); readable reference
+    ``_align_kernels.align_centres_robust_py``, the same arithmetic up to the order of the sums
+    (module comment)."""
     rows, cols = img.shape
     flat = img.ravel()
     n_s = dy.shape[0]
@@ -668,9 +668,9 @@ def template_align_robust_edge(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """:func:`template_align_robust` for beads cut by the frame: each step uses the samples
     whose bilinear stencil lies inside the frame, where at least ``min_inside`` of them (and
-    12) do, the gain and offset of the first step regressed on those; the arguments and
-    results of ``_align_kernels._align_robust_edge`` and the same arithmetic up to the order
-    of the sums (reference: ``align_centres_robust_py`` with ``min_inside``)."""
+    12) do, the gain and offset of the first step regressed on those; the same arithmetic as
+    its readable reference ``_align_kernels.align_centres_robust_py`` with ``min_inside``, up
+    to the order of the sums."""
     rows, cols = img.shape
     flat = img.ravel()
     n_s = dy.shape[0]
