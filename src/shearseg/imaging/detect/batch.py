@@ -380,7 +380,8 @@ def detect_frames(
     >>> for i in range(3):
     ...     stack[i][np.hypot(xx - 40 - 2 * i, yy - 50) < 15] = 0.9
     >>> stack[1] = 0.0                                       # a blank frame in the middle
-    >>> res = detect_frames(stack, 30, 60, on_error="skip", progress=False)
+    >>> # one bead a frame is too few to learn the look from: the analytic bright disc
+    >>> res = detect_frames(stack, 30, 60, on_error="skip", progress=False, appearance="disc")
     >>> res.features[["frame", "x_px", "size"]].round(1)
        frame  x_px size
     0      0  40.0    S
