@@ -543,6 +543,18 @@ def _tukey_normal_equations(
     rhs[3] = r3
 
 
+@numba.njit(cache=True, nogil=True)
+def _capped_step(sol: NDArray[np.float64], max_step_px: float) -> tuple[float, float, float]:
+    """The shift of a solved step ``sol[:2]``, capped at ``max_step_px``, and its length."""
+    d0 = sol[0]
+    d1 = sol[1]
+    n = np.hypot(d0, d1)
+    if n > max_step_px:
+        d0 *= max_step_px / n
+        d1 *= max_step_px / n
+    return d0, d1, n
+
+
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def template_align_robust(
     img: NDArray[np.float32],
@@ -632,14 +644,9 @@ def template_align_robust(
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
                 break
-            d0 = rhs[0]
-            d1 = rhs[1]
+            d0, d1, n = _capped_step(rhs, max_step_px)
             a0 = rhs[2]
             b0 = rhs[3]
-            n = np.hypot(d0, d1)
-            if n > max_step_px:
-                d0 *= max_step_px / n
-                d1 *= max_step_px / n
             cy += d0
             cx += d1
             if n < tol_px:
@@ -760,14 +767,9 @@ def template_align_robust_edge(
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
                 break
-            d0 = rhs[0]
-            d1 = rhs[1]
+            d0, d1, n = _capped_step(rhs, max_step_px)
             a0 = rhs[2]
             b0 = rhs[3]
-            n = np.hypot(d0, d1)
-            if n > max_step_px:
-                d0 *= max_step_px / n
-                d1 *= max_step_px / n
             cy += d0
             cx += d1
             if n < tol_px:
