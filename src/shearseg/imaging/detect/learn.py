@@ -101,8 +101,8 @@ def _outline_refine(img: NDArray[np.float32], y: NDArray[np.float64], x: NDArray
     return np.where(ok, y1, y), np.where(ok, x1, x)
 
 
-def _centre_on_outline(t: NDArray[np.float32], r_px: float, polarity: int
-                       ) -> tuple[NDArray[np.float32], float]:
+def _centre_on_outline(t: NDArray[np.float32], r_px: float, polarity: int,
+                       use_symmetry: bool | None = None) -> tuple[NDArray[np.float32], float]:
     """The template resampled so that its centre is the middle pixel: its point of symmetry
     where it has one (``_SYMMETRIC``), else the centre of its outline; and the antisymmetric
     fraction ``q`` of its variance (:func:`~.outline.symmetry_centre`)."""
@@ -125,7 +125,7 @@ def _centre_on_outline(t: NDArray[np.float32], r_px: float, polarity: int
     # holds whatever the look (a lens's bright spot, fringes, a rim), where the outline along
     # rays can be led astray by them
     sy, sx, q = symmetry_centre(pad, r_px)
-    if q < _SYMMETRIC:
+    if (q < _SYMMETRIC) if use_symmetry is None else use_symmetry:
         dy, dx = sy, sx
     if dy == 0.0 and dx == 0.0:
         return t, q
@@ -312,7 +312,7 @@ def learn_appearance(
               "analytic bright-disc kernels are used (check d_small_px and d_large_px)")
         return _disc_appearance(d, h, str(getattr(source, "name", "")))
     if (all(app.method[s] == "learned" for s in SIZES) and q_app
-            and min(q_app.values()) >= _SYMMETRIC):
+            and max(q_app.values()) >= _SYMMETRIC):
         # lit from one side: the outline's centre is biased; the part of that bias that is the
         # same number of pixels for both sizes shows where the two templates fail to be one
         # sphere at two scales (outline.scale_offset)
@@ -376,11 +376,20 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
     templates: dict[str, NDArray[np.float32]] = {}
     method: dict[str, str] = {}
     q: dict[str, float] = {}
+    medians: dict[str, NDArray[np.float32]] = {}
     for s in SIZES:
         if n[s] >= 5:
-            templates[s], q[s] = _centre_on_outline(_median_template(patches[s]), 0.5 * d[s],
-                                                    polarity[s])
+            medians[s] = _median_template(patches[s])
+            templates[s], q[s] = _centre_on_outline(medians[s], 0.5 * d[s], polarity[s])
             method[s] = "learned"
+    # one lamp for both sizes: where one looks point-symmetric and the other lit from one side
+    # (a low lamp: 0.019 against 0.027), both are lit, and the symmetric-looking one is centred
+    # on its outline too (its point of symmetry is 0.66 px off)
+    if (len(q) == 2 and (q["S"] < _SYMMETRIC) != (q["L"] < _SYMMETRIC)
+            and max(q.values()) <= _BROKEN):
+        s = "S" if q["S"] < _SYMMETRIC else "L"
+        templates[s], q[s] = _centre_on_outline(medians[s], 0.5 * d[s], polarity[s],
+                                                use_symmetry=False)
     log.info("learn_appearance: templates' antisymmetric parts %s (beads %s)", q, n)
     # a template that was point-symmetric and lost it on re-learning was learned from worse
     # detections (backlit glass: once the small template is right, a large bead's bright
