@@ -101,6 +101,19 @@ def align_table(template: NDArray[np.floating], r_px: float, r_mask: float = 1.0
     return AlignTable(dy, dx, tc, gy, gx, np.linalg.inv(m), stt, reach, tv, ty, tx)
 
 
+def _bilinear_py(img: NDArray[np.floating], r: NDArray[np.int64], c: NDArray[np.int64],
+                 fy: float, fx: float) -> NDArray[np.float64]:
+    """The image at ``(r + fy, c + fx)``, bilinearly (``0 <= fy, fx < 1``)."""
+    return ((1 - fy) * ((1 - fx) * img[r, c] + fx * img[r, c + 1])
+            + fy * ((1 - fx) * img[r + 1, c] + fx * img[r + 1, c + 1]))
+
+
+def _capped_py(d: NDArray[np.float64], max_step_px: float) -> tuple[NDArray[np.float64], float]:
+    """The step ``d`` (px), shortened to ``max_step_px`` if longer, and its length before."""
+    n = float(np.hypot(d[0], d[1]))
+    return (d * (max_step_px / n) if n > max_step_px else d), n
+
+
 def align_centres_py(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
                      tab: AlignTable, steps: int = 6, tol_px: float = 0.01,
                      max_step_px: float = 1.0) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
@@ -118,19 +131,13 @@ def align_centres_py(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArr
                     or ix + tab.reach >= cols):
                 ok[k] = False
                 break
-            fy, fx = cy - iy, cx - ix
-            r, c = iy + tab.dy, ix + tab.dx
-            v = ((1 - fy) * ((1 - fx) * img[r, c] + fx * img[r, c + 1])
-                 + fy * ((1 - fx) * img[r + 1, c] + fx * img[r + 1, c + 1]))
+            v = _bilinear_py(img, iy + tab.dy, ix + tab.dx, cy - iy, cx - ix)
             a = float(tab.tc @ v) / tab.stt
             if not a > 0:
                 ok[k] = False
                 break
             b = np.array([tab.gy @ v, tab.gx @ v])
-            d = -(tab.minv @ b) / a
-            n = float(np.hypot(d[0], d[1]))
-            if n > max_step_px:
-                d = d * (max_step_px / n)
+            d, n = _capped_py(-(tab.minv @ b) / a, max_step_px)
             cy, cx = cy + d[0], cx + d[1]
             if n < tol_px:
                 break
@@ -208,11 +215,8 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
             if not use.all() and (min_inside is None or use.mean() < min_inside):
                 ok[k] = False
                 break
-            fy, fx = cy - iy, cx - ix
-            r, c = r[use], c[use]
             t, ty, tx = tab.t[use], tab.ty[use], tab.tx[use]
-            v = ((1 - fy) * ((1 - fx) * img[r, c] + fx * img[r, c + 1])
-                 + fy * ((1 - fx) * img[r + 1, c] + fx * img[r + 1, c + 1]))
+            v = _bilinear_py(img, r[use], c[use], cy - iy, cx - ix)
             if np.isnan(a0):  # the first step: gain and offset of a plain regression
                 tcu = t - t.mean()
                 a0 = float(tcu @ (v - v.mean())) / float(tcu @ tcu)
@@ -229,11 +233,8 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
             except np.linalg.LinAlgError:
                 ok[k] = False
                 break
-            d = p[:2]
+            d, n = _capped_py(p[:2], max_step_px)
             a0, b0 = float(p[2]), float(p[3])
-            n = float(np.hypot(d[0], d[1]))
-            if n > max_step_px:
-                d = d * (max_step_px / n)
             cy, cx = cy + d[0], cx + d[1]
             if n < tol_px:
                 break

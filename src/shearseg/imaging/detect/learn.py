@@ -343,9 +343,15 @@ def _recentred(app: Appearance, ay: float, ax: float) -> Appearance:
                                       [h + yy - ay, h + xx - ax], order=1, cval=1.0) > 0.5
         templates[s] = np.where(nan, np.nan, out).astype(np.float32)
     d = {"S": app.d_small_px, "L": app.d_large_px}
-    r_fit = {s: outline_radius_px(templates[s], 0.5 * d[s], app.polarity[s]) for s in SIZES}
-    blur = {s: edge_sigma_px(templates[s], 0.5 * d[s], app.polarity[s]) for s in SIZES}
+    r_fit, blur = _outline_fields(templates, d, app.polarity)
     return dataclasses.replace(app, templates=templates, r_fit_px=r_fit, edge_sigma_px=blur)
+
+
+def _outline_fields(templates: dict[str, NDArray[np.float32]], d: dict[str, float],
+                    polarity: dict[str, int]) -> tuple[dict[str, float], dict[str, float]]:
+    """Each template's outline radius and outline blur, px (``Appearance`` fields)."""
+    return ({s: outline_radius_px(templates[s], 0.5 * d[s], polarity[s]) for s in SIZES},
+            {s: edge_sigma_px(templates[s], 0.5 * d[s], polarity[s]) for s in SIZES})
 
 
 def _first_shape(source: Any) -> tuple[int, int]:
@@ -413,8 +419,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
         if s not in templates:
             templates[s] = _scaled(templates[o], d[s] / d[o], h[s])
             method[s] = "scaled"
-    r_fit = {s: outline_radius_px(templates[s], 0.5 * d[s], polarity[s]) for s in SIZES}
-    blur = {s: edge_sigma_px(templates[s], 0.5 * d[s], polarity[s]) for s in SIZES}
+    r_fit, blur = _outline_fields(templates, d, polarity)
     pol = dict(polarity)
     return Appearance(d_small_px=d["S"], d_large_px=d["L"], templates=templates, polarity=pol,
                       r_fit_px=r_fit, n_beads=n, method=method, edge_sigma_px=blur,
