@@ -185,28 +185,6 @@ def _fit_exponential(z: np.ndarray, u: np.ndarray, err: np.ndarray | None) -> An
         return None
 
 
-def _check_monotone(path: str, z: np.ndarray, u: np.ndarray, *, smoothed: bool) -> None:
-    """Refuse a profile whose slope vanishes or reverses inside the range: t_f would be infinite.
-
-    A segregating particle has to cross every depth at the speed ``q = s |du/dz|``; where a
-    noisy measured ``u`` turns (a local extremum) the interpolated shear rate is zero and the
-    model never reaches the segregated state. Near the top, where the true shear rate is
-    small, velocity errors of 1 % already cause this.
-    """
-    du = np.diff(u) / np.diff(z)
-    trend = np.sign(u[-1] - u[0]) or -1.0
-    bad = np.flatnonzero(du * trend <= 0)
-    if bad.size:
-        i = int(bad[0])
-        what = "the smoothed u(z)" if smoothed else "u(z)"
-        raise InputError(
-            f"--profile-file {path}: {what} is not monotone: its slope vanishes or reverses "
-            f"between z = {z[i]:.3g} and {z[i + 1]:.3g} ({bad.size} interval(s)), so the shear "
-            "rate, and with it the segregation rate, would be zero there and t_f infinite. The "
-            "measured velocities are too noisy where the shear is small; use --from-profile "
-            "PROFILE.json (the exponential fit of the same data), or a table with smaller errors")
-
-
 def profile_from_table(path: str, *, smooth: bool, scales: dict[str, Any] | None) -> ProfileChoice:
     """A :class:`MeasuredProfile` from a table: ``z, u`` or ``shearseg profile --table`` output.
 
@@ -221,6 +199,7 @@ def profile_from_table(path: str, *, smooth: bool, scales: dict[str, Any] | None
     """
     from .._io import read_table
     from ..model import MeasuredProfile
+    from ..profile.smooth import MIN_SPLINE_BINS, check_monotone, smooth_samples
     from ..units import Scales
 
     tab = read_table(path, what="profile table")
@@ -292,20 +271,17 @@ def profile_from_table(path: str, *, smooth: bool, scales: dict[str, Any] | None
         raise InputError(f"--profile-file {path}: depth z = {z[i]:g} is repeated; expected "
                          "one row per depth")
     fit = _fit_exponential(z, u, err)
+    n_rows = z.size
+    smoothed = False
     if smooth:
-        if z.size >= 5:
-            from scipy.interpolate import make_smoothing_spline
-
-            w = None if err is None else (1.0 / err**2) / np.mean(1.0 / err**2)
-            spl = make_smoothing_spline(z, u, w=w)
-            zs = np.linspace(z[0], z[-1], 101)
-            u_s = np.asarray(spl(zs), dtype=float)
-            notes.append(f"smoothed: cubic smoothing spline (GCV) through {z.size} rows, "
-                         "sampled at 101 depths")
-            z, u = zs, u_s
-        else:
-            notes.append(f"not smoothed: {z.size} rows (a smoothing spline needs 5)")
-    _check_monotone(path, z, u, smoothed=smooth and z.size >= 5)
+        z, u, smoothed = smooth_samples(z, u, err)
+        notes.append(f"smoothed: cubic smoothing spline (GCV) through {n_rows} rows, sampled "
+                     f"at {z.size} depths" if smoothed
+                     else f"not smoothed: {z.size} rows (a smoothing spline needs "
+                     f"{MIN_SPLINE_BINS})")
+    check_monotone(z, u, where=f"--profile-file {path}", smoothed=smoothed,
+                   hint="use --from-profile PROFILE.json (the exponential fit of the same "
+                        "data), or a table with smaller errors")
     profile = MeasuredProfile(z, u, name=str(path))
     return ProfileChoice(profile, "table", fit_profile=fit, notes=notes)
 

@@ -3,7 +3,8 @@
 - :mod:`.reader` streams LAMMPS/LIGGGHTS text dumps (plain or gzip, columns in any order);
 - :mod:`.binning` splits every sphere's volume exactly among the depth bins it crosses;
 - :mod:`.coarse` turns the snapshots into ``phi(z, t)``, ``nu(z, t)``, the velocity profile per
-  species and ``H(t)`` (:func:`coarse_grain`);
+  species and ``H(t)`` (:func:`coarse_grain`), and the profile's exponential fit or, for a
+  flow that is not a shear cell, its smoothed measured form (:func:`profile_from_dem_table`);
 - :mod:`.units` is the one place where the dump's length unit becomes mm.
 
 Examples
@@ -17,7 +18,14 @@ Examples
 from __future__ import annotations
 
 from .binning import binned_volume, cap_volume_below, slab_volumes
-from .coarse import SPECIES, DemResult, coarse_grain, fit_dem_profile, plot_field
+from .coarse import (
+    SPECIES,
+    DemResult,
+    coarse_grain,
+    fit_dem_profile,
+    plot_field,
+    profile_from_dem_table,
+)
 from .reader import DumpReport, Snapshot, iter_snapshots
 from .units import LENGTH_UNITS, length_to_mm
 
@@ -32,6 +40,7 @@ __all__ = [
     "DemResult",
     "coarse_grain",
     "fit_dem_profile",
+    "profile_from_dem_table",
     "plot_field",
     "LENGTH_UNITS",
     "length_to_mm",

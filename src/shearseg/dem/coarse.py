@@ -41,7 +41,8 @@ from .reader import DumpReport, Snapshot, iter_snapshots
 from .tracks import TracksWriter
 from .units import length_to_mm
 
-__all__ = ["DemResult", "coarse_grain", "fit_dem_profile", "plot_field", "SPECIES"]
+__all__ = ["DemResult", "coarse_grain", "fit_dem_profile", "profile_from_dem_table",
+           "plot_field", "SPECIES"]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -553,6 +554,58 @@ def fit_dem_profile(profile: pd.DataFrame, *, z_bottom_mm: float, z_top_mm: floa
     return fit_exponential(rows["z_mm"], rows[f"u_{velocity}_mm_s"],
                            rows[f"u_{velocity}_err_mm_s"], z_bottom_mm=z_bottom_mm,
                            z_top_mm=z_top_mm, min_bins=min_bins)
+
+
+def profile_from_dem_table(profile: pd.DataFrame | str | os.PathLike[str], *, z_bottom_mm: float,
+                           z_top_mm: float, size: str = "all", velocity: str = "mean",
+                           smooth: bool = True) -> Any:
+    """The measured profile of a DEM (or any binned) profile table, in the model's units.
+
+    For flows whose ``u(z)`` is not the paper's exponential (a chute, a plane Couette cell):
+    :func:`shearseg.profile.smooth_profile` of the central bins.
+
+    Parameters
+    ----------
+    profile : DataFrame or path
+        :attr:`DemResult.profile` (``profile.csv``: ``z_mm, size, u_mean_mm_s,
+        u_mean_err_mm_s, u_mode_mm_s, ...``), or any table with ``z_mm, u_mm_s`` and
+        optionally ``u_err_mm_s``.
+    z_bottom_mm, z_top_mm : float
+        The central region, mm (model ``z = 0`` and ``1``).
+    size : {"all", "S", "L"}
+        Which species' rows, when the table has a ``size`` column.
+    velocity : {"mean", "mode"}
+        Mean or most likely velocity per bin (``u_<velocity>_mm_s``), when the table has them.
+    smooth : bool
+        Smoothing spline (default) or the bins as they are.
+
+    Returns
+    -------
+    shearseg.profile.SmoothedProfile
+    """
+    from .._io import read_table
+    from ..profile import smooth_profile
+
+    where = "profile table"
+    if not isinstance(profile, pd.DataFrame):
+        where = str(profile)
+        profile = read_table(profile, required=("z_mm",), what="profile table")
+    if size not in SPECIES:
+        raise InputError(f"size = {size!r}: expected one of {', '.join(SPECIES)}")
+    if velocity not in ("mode", "mean"):
+        raise InputError(f"velocity = {velocity!r}: expected 'mode' or 'mean'")
+    cols = set(profile.columns)
+    rows = profile[profile["size"].astype(str) == size] if "size" in cols else profile
+    pairs = ((f"u_{velocity}_mm_s", f"u_{velocity}_err_mm_s"), ("u_mm_s", "u_err_mm_s"))
+    found = [pair for pair in pairs if pair[0] in cols]
+    if not found:
+        raise InputError(f"{where}: no velocity column: expected u_{velocity}_mm_s (the "
+                         f"profile.csv of `shearseg dem`) or u_mm_s; found "
+                         f"{', '.join(map(str, profile.columns))}")
+    u_col, e_col = found[0]
+    err = rows[e_col] if e_col in cols else None
+    return smooth_profile(rows["z_mm"], rows[u_col], err, z_bottom_mm=z_bottom_mm,
+                          z_top_mm=z_top_mm, smooth=smooth, where=where)
 
 
 def plot_field(field: pd.DataFrame, value: str = "phi", ax: Any = None, **kwargs: Any) -> Any:

@@ -292,7 +292,8 @@ class PhiFit:
     z_bottom_mm, z_top_mm : float
         The central region, mm.
     profile : dict
-        ``u0, lam, c`` of the velocity profile.
+        ``u0, lam, c`` of the exponential velocity profile, or the description of another
+        (``{"profile": "measured", "u_scale_mm_s": ...}``).
     t_s, z_mm : ndarray
         Times (s) and bin centres (mm) of the maps.
     phi_data, phi_model : ndarray, shape (nt, nz)
@@ -321,7 +322,7 @@ class PhiFit:
     n_filled: int
     z_bottom_mm: float
     z_top_mm: float
-    profile: dict[str, float] = field(default_factory=dict)
+    profile: dict[str, Any] = field(default_factory=dict)
     t_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     z_mm: FloatArray = field(default_factory=lambda: np.zeros(0))
     phi_data: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
@@ -396,6 +397,42 @@ class PhiFit:
         return plot_phi_fit(self, fig=fig, n_profiles=n_profiles)
 
 
+def _choose_profile(u0: float | None, lam: float | None, c: float | None, profile: Any,
+                    z_bottom_mm: float, z_top_mm: float) -> tuple[Any, dict[str, Any]]:
+    """The model's profile from ``u0, lam, c`` or ``profile``, and its description."""
+    from ..model import ExponentialProfile, ShearProfile, check_dimensionless
+    from ..profile.smooth import SmoothedProfile
+
+    given = [n for n, v in (("u0", u0), ("lam", lam), ("c", c)) if v is not None]
+    if profile is not None:
+        if given:
+            raise InputError(f"profile and {', '.join(given)}: give the velocity profile one "
+                             "way only")
+        if isinstance(profile, SmoothedProfile):
+            if (abs(profile.z_bottom_mm - float(z_bottom_mm)) > 1e-9
+                    or abs(profile.z_top_mm - float(z_top_mm)) > 1e-9):
+                raise InputError(
+                    f"profile: made for the central region {profile.z_bottom_mm:g} .. "
+                    f"{profile.z_top_mm:g} mm, but the fit's is {z_bottom_mm:g} .. "
+                    f"{z_top_mm:g} mm; expected the same (its z = 0 and 1)")
+            return profile.profile, profile.to_dict()
+        if not isinstance(profile, ShearProfile):
+            raise InputError(f"profile = {profile!r}: expected a shearseg.model.ShearProfile "
+                             "or a shearseg.profile.SmoothedProfile")
+        return profile, profile.params()
+    if len(given) != 3:
+        missing = [n for n in ("u0", "lam", "c") if n not in given]
+        raise InputError(f"{', '.join(missing)}: the exponential profile needs u0, lam and c "
+                         "(or give profile=...)")
+    assert u0 is not None and lam is not None and c is not None
+    for name, value in (("u0", u0), ("lam", lam), ("c", c)):
+        check_finite(name, value)
+    # The model's own check: u(0) = u0 + c = 1 and lam in units of the central height.
+    check_dimensionless(u0, lam, c, tol=U0_TOLERANCE)
+    return (ExponentialProfile(u0=u0, lam=lam, c=c),
+            {"u0": float(u0), "lam": float(lam), "c": float(c)})
+
+
 def _parse_fit(fit: Sequence[str] | str) -> tuple[str, ...]:
     names = [f.strip() for f in (fit.split(",") if isinstance(fit, str) else fit)]
     names = [n for n in names if n]
@@ -406,10 +443,12 @@ def _parse_fit(fit: Sequence[str] | str) -> tuple[str, ...]:
     return tuple(n for n in FIT_PARAMETERS if n in names)
 
 
-def fit_phi(field_table: pd.DataFrame | str | os.PathLike[str], *, u0: float, lam: float,
-            c: float, z_bottom_mm: float, z_top_mm: float, fit: Sequence[str] | str = ("s",),
-            flux: str = "symmetric", s_per_s: float | None = None, D: float = 0.0,
-            kappa: float = 0.0, cells: int = 200, max_nfev: int = 400) -> PhiFit:
+def fit_phi(field_table: pd.DataFrame | str | os.PathLike[str], *, u0: float | None = None,
+            lam: float | None = None, c: float | None = None, z_bottom_mm: float,
+            z_top_mm: float, fit: Sequence[str] | str = ("s",), flux: str = "symmetric",
+            s_per_s: float | None = None, D: float = 0.0, kappa: float = 0.0,
+            cells: int = 200, max_nfev: int = 400, profile: Any = None,
+            t_start_s: float | None = None) -> PhiFit:
     """Weighted least-squares fit of the finite-volume model to a field ``phi(z, t)``.
 
     Parameters
@@ -417,9 +456,17 @@ def fit_phi(field_table: pd.DataFrame | str | os.PathLike[str], *, u0: float, la
     field_table : DataFrame or path
         ``t_s, z_mm, phi`` (optionally ``phi_err``); e.g. ``phi.parquet`` of ``shearseg dem``.
     u0, lam, c : float
-        The dimensionless exponential velocity profile (``shearseg profile``'s fit).
+        The dimensionless exponential velocity profile (``shearseg profile``'s fit); or give
+        ``profile`` instead.
     z_bottom_mm, z_top_mm : float
         The central region (model ``z = 0`` and ``1``), mm.
+    profile : shearseg.model.ShearProfile or shearseg.profile.SmoothedProfile, optional
+        Any dimensionless profile on the central region instead of the exponential one, e.g.
+        the measured profile of a chute (:func:`shearseg.profile.smooth_profile`); ``s`` is
+        then per unit of its dimensionless shear rate.
+    t_start_s : float, optional
+        Leave out the rows before this time, s: the field at the first time at or after it is
+        the initial condition (e.g. after a start-up transient in which the bed dilates).
     fit : sequence of str or str
         Parameters to fit, from ``s``, ``D``, ``kappa`` (``"s,D"``); the others stay fixed.
     flux : {"symmetric", "asymmetric"}
@@ -448,12 +495,18 @@ def fit_phi(field_table: pd.DataFrame | str | os.PathLike[str], *, u0: float, la
     import lmfit
 
     from ..errors import check_int
-    from ..model import ExponentialProfile, check_dimensionless
-
     where = "field"
     if not isinstance(field_table, pd.DataFrame):
         where = str(field_table)
         field_table = read_field(field_table)
+    if t_start_s is not None:
+        check_finite("t_start_s", t_start_s)
+        if "t_s" in field_table.columns:
+            times = pd.to_numeric(field_table["t_s"], errors="coerce")
+            field_table = field_table[times >= t_start_s]
+            if field_table.empty:
+                raise InputError(f"{where}: t_start_s = {t_start_s:g}: no row at or after it "
+                                 f"(the field ends at {float(times.max()):g} s)")
     names = _parse_fit(fit)
     if flux not in FLUXES:
         raise InputError(f"flux = {flux!r}: expected 'symmetric' or 'asymmetric'")
@@ -467,11 +520,7 @@ def fit_phi(field_table: pd.DataFrame | str | os.PathLike[str], *, u0: float, la
     if not 0.0 <= kappa < 1.0:
         raise InputError(f"kappa = {kappa!r}: must lie in [0, 1)")
     cells = check_int("cells", cells, minimum=10)
-    for name, value in (("u0", u0), ("lam", lam), ("c", c)):
-        check_finite(name, value)
-    # The model's own check: u(0) = u0 + c = 1 and lam in units of the central height.
-    check_dimensionless(u0, lam, c, tol=U0_TOLERANCE)
-    profile = ExponentialProfile(u0=u0, lam=lam, c=c)
+    profile, profile_info = _choose_profile(u0, lam, c, profile, z_bottom_mm, z_top_mm)
     grid = field_grid(field_table, z_bottom_mm, z_top_mm, where=where)
     mdl = _Model(profile, cells)
     if (flux == "asymmetric") and not mdl.has_kappa:
@@ -493,7 +542,8 @@ def fit_phi(field_table: pd.DataFrame | str | os.PathLike[str], *, u0: float, la
 
     if s_per_s is None:
         # Coarse scan: q t spans "nothing happens" to "long segregated" over the record.
-        base = lam / (u0 * span)
+        # (For the exponential profile the largest shear rate is u0 / lam, at z = 0.)
+        base = 1.0 / (float(np.max(profile.shear_rate(np.linspace(0.0, 1.0, 201)))) * span)
         grid_s = base * np.logspace(-1.5, 1.5, 13)
         costs = [float(np.sum(residual_of(float(s), D, kappa) ** 2)) for s in grid_s]
         s_start = float(grid_s[int(np.argmin(costs))])
@@ -551,5 +601,5 @@ def fit_phi(field_table: pd.DataFrame | str | os.PathLike[str], *, u0: float, la
         redchi=float(res.redchi), n_points=n_points, n_empty=int((~mask).sum()),
         n_outside=grid.n_outside,
         n_filled=_initial_cells(grid, mdl.faces)[1], z_bottom_mm=float(z_bottom_mm),
-        z_top_mm=float(z_top_mm), profile={"u0": float(u0), "lam": float(lam), "c": float(c)},
+        z_top_mm=float(z_top_mm), profile=profile_info,
         t_s=grid.t_s, z_mm=grid.z_mm, phi_data=grid.phi, phi_model=best)

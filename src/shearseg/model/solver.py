@@ -441,6 +441,9 @@ class FVSolver:
                 self.limiter, float(kappa), stages, t, dt_max, seg, tol)
         cpu = _time.process_time() - cpu
 
+        # A cell emptied by segregation may hold 1e-300 or a denormal, on which later products
+        # (cell widths, bin overlaps) underflow; below 1e-100 it is 0 to within round-off.
+        phi[np.abs(phi) < 1e-100] = 0.0
         mass = (phi * m.dz).sum(axis=1) if m.graded else phi.sum(axis=1) * m.dz[0]
         t0, t1 = travel_times(self.profile, s, z0) if initial is None else (math.nan,) * 2
         params: dict[str, Any] = {

@@ -64,6 +64,7 @@ from .measure import analyze_histograms, measure_profile
 from .options import ProfileOptions
 from .peak import N_BOOT, PEAK_LEVEL, PeakEstimate, estimate_peak, minmod_gradient, peak_velocity
 from .result import ProfileResult
+from .smooth import SmoothedProfile, smooth_profile
 
 __all__ = [
     "SIZES",
@@ -90,6 +91,8 @@ __all__ = [
     "analyze_histograms",
     "measure_profile",
     "finite_difference_shear",
+    "SmoothedProfile",
+    "smooth_profile",
     "minmod_gradient",
 ]
 
