@@ -22,6 +22,7 @@ from shearseg.dem import (
     iter_snapshots,
     length_to_mm,
     plot_field,
+    profile_from_dem_table,
     slab_volumes,
 )
 from shearseg.errors import InputError
@@ -405,6 +406,62 @@ def test_shallow_run_approaches_its_final_state_exponentially():
     rms = [float(np.sqrt(np.mean((m[t >= late] - data_idx[t >= late]) ** 2)))
            for m in (model_idx, d_idx)]
     assert rms[1] < 0.5 * rms[0]
+
+
+CHUTE = DATA / "chute_mixed_trimmed.dump.gz"
+#: The chute's central region and start (scripts/lammps/README.md): above the static layer in
+#: the base's pockets, below the free surface (H = 47 mm once the bed has dilated), from 2 s on.
+CHUTE_ZB, CHUTE_ZT, CHUTE_T0 = 9.0, 44.0, 2.0
+
+
+@pytest.fixture(scope="module")
+def chute_fits():
+    from shearseg.fields import fit_phi
+
+    res = coarse_grain([CHUTE], small_types=[1], large_types=[2], bottom_types=[3],
+                       length_unit="m", timestep_s=2.1e-5, bin_mm=1.5, exclude_before_s=5.0)
+    prof = profile_from_dem_table(res.profile, z_bottom_mm=CHUTE_ZB, z_top_mm=CHUTE_ZT)
+    kw = {"profile": prof, "z_bottom_mm": CHUTE_ZB, "z_top_mm": CHUTE_ZT, "cells": 100,
+          "t_start_s": CHUTE_T0}
+    return res, prof, fit_phi(res.phi, **kw, fit="s"), fit_phi(res.phi, **kw, fit="s,D")
+
+
+def test_chute_run_segregates_and_approaches_it_exponentially(chute_fits):
+    """The poured, mixed bed flowing down the incline segregates, small spheres down and large
+    ones up, and its segregation index approaches a final, segregated value exponentially."""
+    from shearseg.fields import fit_exponential_approach
+
+    res, prof, s_only, _ = chute_fits
+    assert res.volume_rel_error < 1e-12 and res.heights["H_mm"].iloc[-1] > 44.0
+    # not the paper's profile: the shear rate is largest at the base and falls to the surface
+    rate = prof.profile.shear_rate(np.array([0.05, 0.5, 0.95]))
+    assert rate[0] > rate[1] > rate[2] > 0
+    data_idx, _ = s_only.segregation_index()
+    assert data_idx[0] < 0.1                                 # poured: mixed at the start
+    approach = fit_exponential_approach(s_only.t_s, data_idx, t_min_s=CHUTE_T0)
+    assert approach.resolved
+    assert approach.S_inf > 0.4 and 0.5 < approach.tau_s < 10.0
+
+
+def test_chute_diffusive_fit_clearly_better(chute_fits):
+    """Where the field approaches segregation exponentially, the D = 0 model sharpens the
+    interface to complete segregation and the diffusive model stops where the field does."""
+    from shearseg.fields import fit_exponential_approach
+
+    _, _, s_only, with_d = chute_fits
+    assert s_only.success and with_d.success
+    assert with_d.D > 5 * with_d.D_err
+    assert with_d.l1_misfit < 0.8 * s_only.l1_misfit
+    data_idx, pure_idx = s_only.segregation_index()
+    tau = fit_exponential_approach(s_only.t_s, data_idx, t_min_s=CHUTE_T0).tau_s
+    late = CHUTE_T0 + 3.0 * tau
+    assert with_d.l1_misfit_after(late) < 0.75 * s_only.l1_misfit_after(late)
+    _, d_idx = with_d.segregation_index()
+    t = s_only.t_s
+    rms = [float(np.sqrt(np.mean((m[t >= late] - data_idx[t >= late]) ** 2)))
+           for m in (pure_idx, d_idx)]
+    assert rms[1] < 0.5 * rms[0]
+    assert pure_idx[-1] > data_idx[-1] + 0.15                # D = 0 over-segregates
 
 
 @pytest.mark.slow

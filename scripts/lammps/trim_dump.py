@@ -1,7 +1,7 @@
 """Trim a LAMMPS text dump for the test data: every N-th snapshot, fewer digits, gzip.
 
 Usage: python scripts/lammps/trim_dump.py dump.shear OUT.dump.gz [--every 10] [--digits 5]
-       [--drop vy]
+       [--drop vy] [--max-snapshots N]
 
 Positions keep ``--digits`` significant digits (5: 1e-5 of the 0.1 m box, 1 micrometre),
 velocities the same; the volume split does not care, the segregation is unchanged.
@@ -24,11 +24,15 @@ def main() -> None:
     p.add_argument("--every", type=int, default=10)
     p.add_argument("--digits", type=int, default=5)
     p.add_argument("--drop", default="", help="comma-separated columns to leave out")
+    p.add_argument("--max-snapshots", type=int, default=None,
+                   help="stop after this many snapshots of the input")
     a = p.parse_args()
     drop = {c.strip() for c in a.drop.split(",") if c.strip()}
     fmt = f"%.{a.digits}g"
     with gzip.open(a.out, "wt", compresslevel=9) as out:
         for i, s in enumerate(iter_snapshots([a.dump])):
+            if a.max_snapshots is not None and i >= a.max_snapshots:
+                break
             if i % a.every:
                 continue
             if s.time is not None:

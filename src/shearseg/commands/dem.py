@@ -154,5 +154,8 @@ def run(args: argparse.Namespace) -> int:
                   f"lam = {pf['lam']:.4f}, c = {pf['c']:.4f}")
         else:
             print(f"  profile fit failed: {pf.get('message', '')}")
+            print(f"  (a flow whose u(z) is not the paper's exponential, such as a chute, is "
+                  f"fitted on its measured profile: shearseg fit-phi {paths['phi']} "
+                  f"--profile-table {paths['profile']} --z-bottom-mm ... --z-top-mm ...)")
         print(f"  wrote {', '.join(str(p) for p in paths.values())}")
     return 0
