@@ -145,10 +145,11 @@ def test_peak_subpixel_matches_the_reference_and_is_exact_on_a_gaussian(rng):
     assert abs(y[0] - 12.3) < 1e-9 and abs(x[0] - 20.8) < 1e-9
 
 
-def test_median_of_is_numpys_median(rng):
+def test_median_binned_is_numpys_median_for_any_window(rng):
     work = np.empty(600)
-    counts = np.empty((4, 64), np.int64)
+    counts = np.empty((4, F._MEDIAN_BINS), np.int32)
     q = np.empty(600, np.int32)
+    flags = np.full(608, 7, np.uint8)  # scratch: stale flags past n must not count
     for trial in range(400):
         n = int(rng.integers(1, 600))
         a = [rng.normal(size=n), rng.integers(0, 4, n).astype(float),  # ties
@@ -156,12 +157,23 @@ def test_median_of_is_numpys_median(rng):
              np.full(n, 0.25), rng.standard_cauchy(n)][trial % 5]
         before = a.copy()
         med = np.median(a)
-        assert F._median_of(a, n, work, counts, q) == med
-        # with a guessed interval: right, too narrow, off to one side, empty
-        for lo, hi in ((med - 0.1, med + 0.1), (med, med), (med + 1.0, med + 2.0),
-                       (med - 3.0, med - 0.5), (1.0, -1.0)):
-            assert F._median_near(a, n, lo, hi, work, counts, q) == med
+        mean, std = F._mean_std(a, n)
+        assert mean - std - 1e-9 <= med <= mean + std + 1e-9  # the first step's window
+        # windows: the first step's, right, too narrow, off to one side, empty, inverted, wide
+        for lo, hi in ((mean - std, mean + std), (med - 0.1, med + 0.1), (med, med),
+                       (med + 1.0, med + 2.0), (med - 3.0, med - 0.5), (1.0, -1.0),
+                       (-1e300, 1e300), (med, np.nextafter(med, np.inf))):
+            assert F._median_binned(a, n, lo, hi, work, counts, q, flags) == med
         np.testing.assert_array_equal(a, before)
+
+
+def test_rank_pick_is_the_sorted_order(rng):
+    for m in range(1, 50):
+        w = rng.integers(0, 5, m).astype(float) if m % 2 else rng.normal(size=m)
+        s = np.sort(w)
+        for r in range(m):
+            lower, upper = F._rank_pick(w.copy(), m, r)
+            assert upper == s[r] and lower == s[max(r - 1, 0)]
 
 
 def test_robust_template_alignment_matches_the_references(rng):

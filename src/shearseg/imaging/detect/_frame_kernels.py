@@ -294,13 +294,20 @@ def peak_subpixel_py(
 # bilinearly, the residuals ``res = v - a0 t - b0`` give a robust scale (1.4826 x their median
 # absolute deviation) and Tukey biweights, and the weighted least squares for
 # ``(delta_y, delta_x, a, b)`` in ``v ~ a t + b - a0 delta . grad t`` is solved. Here: flat
-# offsets, the two medians from 64-bin counts and a selection in the middle bins, the 4 x 4
-# normal equations as 14 scalar sums (branch-free: a weight of 0 adds nothing) solved by
-# Gaussian elimination with partial pivoting (what LAPACK's gesv does for 4 x 4), no allocation
-# per step.
+# offsets; the 2 x 2 pixels about the samples gathered once per pixel a bead visits (after its
+# first step it mostly stays on one); the two medians exact from 128-bin counts over a window
+# (the last step's median and spread, or the mean +- one standard deviation) and the ranks
+# picked among the few values in the middle bins; the 4 x 4 normal equations as 14 scalar sums
+# (branch-free: a weight of 0 adds nothing) solved by Gaussian elimination with partial pivoting
+# (what LAPACK's gesv does for 4 x 4), no allocation per step.
 
 #: Tukey's biweight constant, in robust standard deviations (``_align_kernels.TUKEY_C``).
 _TUKEY_C = 4.685
+#: The window of a step's median of the residuals: the last step's median +- this many of its
+#: median absolute deviations (the median moves by at most ~0.6 of them from step to step) ...
+_MED_WIN = 1.5
+#: ... and of their median absolute deviation: up to this many times the last one.
+_MAD_WIN = 2.0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -333,116 +340,130 @@ def _select(a: NDArray[np.float64], n: int, k: int) -> float:
     return a[k]
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"nnan", "ninf", "reassoc"})
-def _value_range(a: NDArray[np.float64], n: int) -> tuple[float, float]:
-    """Smallest and largest of ``a[:n]``, finite values (so the scan vectorises)."""
-    lo = a[0]
-    hi = a[0]
-    for j in range(1, n):
-        v = a[j]
-        lo = v if v < lo else lo
-        hi = v if v > hi else hi
-    return lo, hi
+#: Bins of the medians' counts (:func:`_median_binned`).
+_MEDIAN_BINS = 128
+#: Most values a selection among the middle bins compares all pairs of (:func:`_rank_pick`).
+_RANK_PICK_MAX = 48
 
 
-@numba.njit(cache=True, nogil=True, fastmath={"nnan", "ninf"})
-def _bin_index(a: NDArray[np.float64], n: int, lo: float, scale: float, top: np.int32,
-               q: NDArray[np.int32]) -> None:
-    """Bin of each value ``a[:n]`` into ``q``: ``min(int((a - lo) * scale), top)`` (a loop of
-    its own, so that it vectorises)."""
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _mean_std(a: NDArray[np.float64], n: int) -> tuple[float, float]:
+    """Mean and standard deviation of ``a[:n]`` (one pass, so that it vectorises): a window
+    that holds the median (it lies within one standard deviation of the mean)."""
+    s = 0.0
+    s2 = 0.0
     for j in range(n):
-        q[j] = min(np.int32((a[j] - lo) * scale), top)
+        s += a[j]
+        s2 += a[j] * a[j]
+    mean = s / n
+    return mean, np.sqrt(max(s2 / n - mean * mean, 0.0))
 
 
 @numba.njit(cache=True, nogil=True)
-def _median_of(a: NDArray[np.float64], n: int, work: NDArray[np.float64],
-               counts: NDArray[np.int64], q: NDArray[np.int32]) -> float:
-    """Median of the finite values ``a[:n]``, exactly as ``np.median`` (the mean of the two
-    middle values for an even ``n``); ``a`` is left as it is.
+def _bin_clamped(a: NDArray[np.float64], n: int, lo: float, scale: float, top: float,
+                 q: NDArray[np.int32]) -> None:
+    """Bin of each value ``a[:n]`` into ``q``: ``int((a - lo) * scale)`` clamped to
+    ``[0, top]``, a non-decreasing function of the value (the bins are ordered; those below
+    and above the window hold the tails). Branch-free selects, so that it vectorises."""
+    for j in range(n):
+        u = (a[j] - lo) * scale
+        u = u if u > 0.0 else 0.0
+        u = u if u < top else top
+        q[j] = np.int32(u)
 
-    The values are counted into ``counts.shape[1]`` equal bins between their minimum and
-    maximum (the bin index, ``q``, is a non-decreasing function of the value, so the bins are
-    ordered; ``counts`` has 4 rows, one sub-histogram per index mod 4, so that no increment
-    waits on the last); only the bins that hold the two middle ranks are copied to ``work`` and
-    selected from: a few vectorised passes over the values instead of a selection over all.
+
+@numba.njit(cache=True, nogil=True)
+def _rank_pick(work: NDArray[np.float64], m: int, r: int) -> tuple[float, float]:
+    """The ``r - 1``-th and ``r``-th smallest of ``work[:m]`` (0-based; the first is the
+    ``r``-th where ``r = 0``), by counting each value's rank among all ``m``: ``m**2``
+    comparisons without a branch, faster than a selection for a few dozen values."""
+    upper = 0.0
+    lower = 0.0
+    found = False
+    for i in range(m):
+        wi = work[i]
+        less = 0
+        same = 0
+        for j in range(m):
+            less += work[j] < wi
+            same += work[j] == wi
+        if less <= r < less + same:
+            upper = wi
+        if less <= r - 1 < less + same:
+            lower = wi
+            found = True
+    return (lower if found else upper), upper
+
+
+@numba.njit(cache=True, nogil=True)
+def _median_binned(a: NDArray[np.float64], n: int, lo: float, hi: float,
+                   work: NDArray[np.float64], counts: NDArray[np.int32],
+                   q: NDArray[np.int32], flags: NDArray[np.uint8]) -> float:
+    """Median of the finite values ``a[:n]``, exactly as ``np.median`` (the mean of the two
+    middle values for an even ``n``); ``a`` is left as it is. Exact for any window
+    ``[lo, hi]``; fast where it holds the middle values (a guess: the last step's median and
+    spread).
+
+    The values are counted into ``counts.shape[1]`` equal bins over ``[lo, hi]``, the values
+    below and above it in the first and last bin (the bin index is a non-decreasing function
+    of the value, so the bins are ordered; ``counts`` has 4 rows, one sub-histogram per index
+    mod 4, so that no increment waits on the last); only the bins that hold the two middle
+    ranks are copied to ``work`` and the ranks picked among those. ``q`` (int32) and ``flags``
+    (uint8, ``8 * ceil(n / 8)``) are scratch.
     """
-    lo, hi = _value_range(a, n)
     k = n // 2
     k1 = k if n % 2 else k - 1  # the two middle ranks (equal for an odd n)
     nb = counts.shape[1]
     scale = nb / (hi - lo) if hi > lo else 0.0
-    if not (hi > lo and scale < np.inf):
-        for j in range(n):
-            work[j] = a[j]
-        m = n
-        base = 0
-    else:
-        _bin_index(a, n, lo, scale, np.int32(nb - 1), q)
-        counts[:] = 0
-        n4 = n - n % 4
-        for j in range(0, n4, 4):
-            counts[0, q[j]] += 1
-            counts[1, q[j + 1]] += 1
-            counts[2, q[j + 2]] += 1
-            counts[3, q[j + 3]] += 1
-        for j in range(n4, n):
-            counts[0, q[j]] += 1
-        below = 0
-        b1 = 0
-        c = counts[0, 0] + counts[1, 0] + counts[2, 0] + counts[3, 0]
-        while below + c <= k1:  # the bin of rank k1 ...
-            below += c
-            b1 += 1
-            c = counts[0, b1] + counts[1, b1] + counts[2, b1] + counts[3, b1]
-        base = below
-        b2 = b1
-        upto = below + c
-        while upto <= k:  # ... and that of rank k
-            b2 += 1
-            upto += counts[0, b2] + counts[1, b2] + counts[2, b2] + counts[3, b2]
-        m = 0
-        for j in range(n):  # branch-free: every value is written, the kept ones advance m
-            work[m] = a[j]
-            m += (q[j] >= b1) & (q[j] <= b2)
-    upper = _select(work, m, k - base)
-    if k1 == k:
-        return upper
-    lower = work[0] if k - base > 0 else upper
-    for i in range(1, k - base):  # the largest below rank k: rank k - 1
-        if work[i] > lower:
-            lower = work[i]
-    return 0.5 * (lower + upper)
-
-
-@numba.njit(cache=True, nogil=True)
-def _median_near(a: NDArray[np.float64], n: int, lo: float, hi: float,
-                 work: NDArray[np.float64], counts: NDArray[np.int64],
-                 q: NDArray[np.int32]) -> float:
-    """:func:`_median_of` ``a[:n]``, faster where the two middle values lie in ``[lo, hi]``
-    (a guess: the last step's median and spread).
-
-    One pass counts the values below ``lo`` and keeps those in ``[lo, hi]``; when the middle
-    ranks fall among those kept (the count proves it), the median is selected from them alone,
-    else :func:`_median_of` computes it. Exact either way.
-    """
-    k = n // 2
-    k1 = k if n % 2 else k - 1
+    if not scale < np.inf:  # (a window narrower than the spacing of floats)
+        scale = 0.0
+    _bin_clamped(a, n, lo, scale, nb - 1.0, q)
+    counts[:] = 0
+    n4 = n - n % 4
+    for j in range(0, n4, 4):
+        counts[0, q[j]] += 1
+        counts[1, q[j + 1]] += 1
+        counts[2, q[j + 2]] += 1
+        counts[3, q[j + 3]] += 1
+    for j in range(n4, n):
+        counts[0, q[j]] += 1
     below = 0
+    b1 = 0
+    c = counts[0, 0] + counts[1, 0] + counts[2, 0] + counts[3, 0]
+    while below + c <= k1:  # the bin of rank k1 ...
+        below += c
+        b1 += 1
+        c = counts[0, b1] + counts[1, b1] + counts[2, b1] + counts[3, b1]
+    b2 = b1
+    upto = below + c
+    while upto <= k:  # ... and that of rank k
+        b2 += 1
+        upto += counts[0, b2] + counts[1, b2] + counts[2, b2] + counts[3, b2]
+    # few values are kept: their flags, then only the 8-byte words of flags that hold one
+    for j in range(n):
+        flags[j] = np.uint8(q[j] >= b1) & np.uint8(q[j] <= b2)
+    n8 = (n + 7) // 8
+    for j in range(n, 8 * n8):
+        flags[j] = 0
+    words = flags.view(np.uint64)
     m = 0
-    for j in range(n):  # branch-free: every value is written, the kept ones advance m
-        v = a[j]
-        below += v < lo
-        work[m] = v
-        m += (v >= lo) & (v <= hi)
-    if not (below <= k1 and below + m > k):
-        return _median_of(a, n, work, counts, q)
-    upper = _select(work, m, k - below)
+    for u in range(n8):
+        if words[u] != 0:
+            for j in range(8 * u, 8 * u + 8):
+                if flags[j]:
+                    work[m] = a[j]
+                    m += 1
+    r = k - below
+    if m <= _RANK_PICK_MAX:
+        lower, upper = _rank_pick(work, m, r)
+    else:
+        upper = _select(work, m, r)
+        lower = work[0] if r > 0 else upper
+        for i in range(1, r):  # the largest below rank k: rank k - 1
+            if work[i] > lower:
+                lower = work[i]
     if k1 == k:
         return upper
-    lower = work[0] if k - below > 0 else upper
-    for i in range(1, k - below):  # the largest below rank k: rank k - 1
-        if work[i] > lower:
-            lower = work[i]
     return 0.5 * (lower + upper)
 
 
@@ -481,17 +502,35 @@ def _solve4(A: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     return det
 
 
+@numba.njit(cache=True, nogil=True)
+def _gather_corners(flat: NDArray[np.float32], base: int, off: NDArray[np.int64], w: int,
+                    corners: NDArray[np.float32]) -> None:
+    """The 2 x 2 pixels about each sample ``base + off`` of the flat frame (row length ``w``)
+    into the rows of ``corners`` (4, n): what :func:`_sample_corners` interpolates while a bead
+    stays on the same pixel."""
+    for j in range(off.shape[0]):
+        p = base + off[j]
+        corners[0, j] = flat[p]
+        corners[1, j] = flat[p + 1]
+        corners[2, j] = flat[p + w]
+        corners[3, j] = flat[p + w + 1]
+
+
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def _sample(flat: NDArray[np.float32], base: int, off: NDArray[np.int64], w: int,
-            fy: float, fx: float, v: NDArray[np.float64]) -> None:
-    """Bilinear samples of the frame at ``base + off`` shifted by ``(fy, fx)`` px into ``v``."""
+def _sample_corners(corners: NDArray[np.float32], fy: float, fx: float,
+                    v: NDArray[np.float64]) -> None:
+    """Bilinear samples at the gathered corners shifted by ``(fy, fx)`` px into ``v``
+    (contiguous rows, so that it vectorises)."""
     w00 = (1 - fy) * (1 - fx)
     w01 = (1 - fy) * fx
     w10 = fy * (1 - fx)
     w11 = fy * fx
-    for j in range(off.shape[0]):
-        p = base + off[j]
-        v[j] = (w00 * flat[p] + w01 * flat[p + 1]) + (w10 * flat[p + w] + w11 * flat[p + w + 1])
+    c0 = corners[0]
+    c1 = corners[1]
+    c2 = corners[2]
+    c3 = corners[3]
+    for j in range(v.shape[0]):
+        v[j] = (w00 * c0[j] + w01 * c1[j]) + (w10 * c2[j] + w11 * c3[j])
 
 
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
@@ -588,8 +627,10 @@ def template_align_robust(
     res = np.empty(n_s)
     dev = np.empty(n_s)
     work = np.empty(n_s)
-    counts = np.empty((4, 64), np.int64)
+    counts = np.empty((4, _MEDIAN_BINS), np.int32)
     q = np.empty(n_s, np.int32)
+    flags = np.empty(8 * ((n_s + 7) // 8), np.uint8)
+    corners = np.empty((4, n_s), np.float32)
     A = np.empty((4, 4))
     rhs = np.empty(4)
     t_mean = 0.0
@@ -606,13 +647,17 @@ def template_align_robust(
         mad = 0.0
         a0 = 0.0
         b0 = 0.0
+        at = -1  # the pixel whose corners are gathered (none yet)
         for _ in range(steps):
             iy = int(np.floor(cy))
             ix = int(np.floor(cx))
             if iy - reach < 0 or ix - reach < 0 or iy + reach >= rows or ix + reach >= cols:
                 good = False
                 break
-            _sample(flat, iy * cols + ix, off, cols, cy - iy, cx - ix, v)
+            if iy * cols + ix != at:  # after the first step a bead mostly stays on its pixel
+                at = iy * cols + ix
+                _gather_corners(flat, at, off, cols, corners)
+            _sample_corners(corners, cy - iy, cx - ix, v)
             if first:
                 st = 0.0
                 sv = 0.0
@@ -627,17 +672,17 @@ def template_align_robust(
                 break
             for j in range(n_s):
                 res[j] = v[j] - a0 * t[j] - b0
-            if first_med:
-                med = _median_of(res, n_s, work, counts, q)
+            if first_med:  # the median lies within one standard deviation of the mean
+                mean, std = _mean_std(res, n_s)
+                med = _median_binned(res, n_s, mean - std, mean + std, work, counts, q, flags)
+                mad_hi = 2.0 * std
             else:  # near the last step's: the residuals change little from step to step
-                med = _median_near(res, n_s, med - 0.25 * mad, med + 0.25 * mad, work, counts,
-                                   q)
+                med = _median_binned(res, n_s, med - _MED_WIN * mad, med + _MED_WIN * mad,
+                                     work, counts, q, flags)
+                mad_hi = _MAD_WIN * mad
             for j in range(n_s):
                 dev[j] = abs(res[j] - med)
-            if first_med:
-                mad = _median_of(dev, n_s, work, counts, q)
-            else:
-                mad = _median_near(dev, n_s, 0.85 * mad, 1.15 * mad, work, counts, q)
+            mad = _median_binned(dev, n_s, 0.0, mad_hi, work, counts, q, flags)
             first_med = False
             scale = 1.4826 * mad + 1e-12
             _tukey_normal_equations(v, res, t, ty, tx, a0, scale, A, rhs)
@@ -691,8 +736,9 @@ def template_align_robust_edge(
     tq = np.empty(n_s)
     tyq = np.empty(n_s)
     txq = np.empty(n_s)
-    counts = np.empty((4, 64), np.int64)
+    counts = np.empty((4, _MEDIAN_BINS), np.int32)
     q32 = np.empty(n_s, np.int32)
+    flags = np.empty(8 * ((n_s + 7) // 8), np.uint8)
     A = np.empty((4, 4))
     rhs = np.empty(4)
     for k in range(y.shape[0]):
@@ -751,16 +797,16 @@ def template_align_robust_edge(
             for q in range(m):
                 res[q] = v[q] - a0 * tq[q] - b0
             if first_med:
-                med = _median_of(res, m, work, counts, q32)
+                mean, std = _mean_std(res, m)
+                med = _median_binned(res, m, mean - std, mean + std, work, counts, q32, flags)
+                mad_hi = 2.0 * std
             else:
-                med = _median_near(res, m, med - 0.25 * mad, med + 0.25 * mad, work, counts,
-                                   q32)
+                med = _median_binned(res, m, med - _MED_WIN * mad, med + _MED_WIN * mad,
+                                     work, counts, q32, flags)
+                mad_hi = _MAD_WIN * mad
             for q in range(m):
                 dev[q] = abs(res[q] - med)
-            if first_med:
-                mad = _median_of(dev, m, work, counts, q32)
-            else:
-                mad = _median_near(dev, m, 0.85 * mad, 1.15 * mad, work, counts, q32)
+            mad = _median_binned(dev, m, 0.0, mad_hi, work, counts, q32, flags)
             first_med = False
             _tukey_normal_equations(v[:m], res[:m], tq[:m], tyq[:m], txq[:m], a0,
                                     1.4826 * mad + 1e-12, A, rhs)
