@@ -333,6 +333,14 @@ class TestFastPngDecoder:
             raw[0] = 5  # no such filter type
             assert png_unfilter(raw, rows, stride, bpp).size == 0
             assert png_unfilter_py(raw, rows, stride, bpp).size == 0
+        # runs of Paeth rows (unfiltered four at a time, as a wavefront) between other filters,
+        # for rows narrower and wider than the wavefront
+        for stride in (1, 2, 3, 4, 5, 8, 37):
+            rows = 15
+            raw = rng.integers(0, 256, rows * (stride + 1)).astype(np.uint8)
+            raw[::stride + 1] = [4, 4, 4, 4, 4, 1, 4, 4, 4, 4, 2, 4, 4, 4, 4]
+            np.testing.assert_array_equal(png_unfilter(raw, rows, stride, 1),
+                                          png_unfilter_py(raw, rows, stride, 1))
 
     def test_other_pngs_are_left_to_the_general_decoders(self, rng):
         samples = rng.integers(0, 256, (6, 7), dtype=np.uint8)

@@ -5,7 +5,8 @@ about 2 ms to inflate the zlib stream (zlib) and most of the rest to undo the PN
 (Pillow writes nearly every row with the Paeth filter, which libpng does byte by byte for one
 byte per pixel). Here the stream is inflated by libdeflate (imagecodecs' ``deflate_decode``
 with the known output size: about 1.1 ms) and the filters are undone by :func:`png_unfilter`
-(numba), bit-identical to libpng and Pillow (``tests/test_io.py``).
+(numba; four Paeth rows at a time, as a wavefront), bit-identical to libpng and Pillow
+(``tests/test_io.py``).
 
 Only the plain case is taken: grey samples (colour type 0) of 8 or 16 bits, not interlaced,
 without a transparency chunk; :func:`decode_grey_png` returns None for anything else, and the
@@ -52,6 +53,67 @@ def _paeth_row1(src: NDArray[np.uint8], prev: NDArray[np.uint8], cur: NDArray[np
         cur[j] = np.uint8(a)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _paeth_byte(src: NDArray[np.uint8], above: NDArray[np.uint8], cur: NDArray[np.uint8],
+                j: int) -> np.uint8:
+    """Byte ``j`` of a Paeth-filtered row of one byte per pixel (the bytes before it done)."""
+    if j == 0:  # a = c = 0: the predictor is b
+        return np.uint8((np.int32(src[0]) + np.int32(above[0])) & 0xFF)
+    return np.uint8((np.int32(src[j]) + _paeth(np.int32(cur[j - 1]), np.int32(above[j]),
+                                               np.int32(above[j - 1]))) & 0xFF)
+
+
+@numba.njit(cache=True, nogil=True)
+def _paeth_rows4(s0: NDArray[np.uint8], s1: NDArray[np.uint8], s2: NDArray[np.uint8],
+                 s3: NDArray[np.uint8], above: NDArray[np.uint8], o0: NDArray[np.uint8],
+                 o1: NDArray[np.uint8], o2: NDArray[np.uint8], o3: NDArray[np.uint8],
+                 stride: int) -> None:
+    """Four consecutive Paeth-filtered rows ``s0..s3`` of one byte per pixel into ``o0..o3``
+    (``above``: the row before ``s0``), as a wavefront: row ``r`` is a byte behind row
+    ``r - 1``, so its upper and upper-left bytes are done and the four chains of left bytes
+    (each byte waits on the one before it) run side by side. The same bytes as
+    :func:`_paeth_row1` row by row."""
+    for t in range(min(4, stride + 3)):  # the wavefront's start: row r at byte t - r
+        for r in range(4):
+            j = t - r
+            if 0 <= j < stride:
+                if r == 0:
+                    o0[j] = _paeth_byte(s0, above, o0, j)
+                elif r == 1:
+                    o1[j] = _paeth_byte(s1, o0, o1, j)
+                elif r == 2:
+                    o2[j] = _paeth_byte(s2, o1, o2, j)
+                else:
+                    o3[j] = _paeth_byte(s3, o2, o3, j)
+    if stride > 4:
+        a0 = np.int32(o0[3])
+        a1 = np.int32(o1[2])
+        a2 = np.int32(o2[1])
+        a3 = np.int32(o3[0])
+        for t in range(4, stride):
+            a0 = (np.int32(s0[t]) + _paeth(a0, np.int32(above[t]), np.int32(above[t - 1]))) & 0xFF
+            o0[t] = np.uint8(a0)
+            j = t - 1
+            a1 = (np.int32(s1[j]) + _paeth(a1, np.int32(o0[j]), np.int32(o0[j - 1]))) & 0xFF
+            o1[j] = np.uint8(a1)
+            j = t - 2
+            a2 = (np.int32(s2[j]) + _paeth(a2, np.int32(o1[j]), np.int32(o1[j - 1]))) & 0xFF
+            o2[j] = np.uint8(a2)
+            j = t - 3
+            a3 = (np.int32(s3[j]) + _paeth(a3, np.int32(o2[j]), np.int32(o2[j - 1]))) & 0xFF
+            o3[j] = np.uint8(a3)
+    for t in range(max(stride, 4), stride + 3):  # the wavefront's end
+        for r in range(1, 4):
+            j = t - r
+            if 0 <= j < stride:
+                if r == 1:
+                    o1[j] = _paeth_byte(s1, o0, o1, j)
+                elif r == 2:
+                    o2[j] = _paeth_byte(s2, o1, o2, j)
+                else:
+                    o3[j] = _paeth_byte(s3, o2, o3, j)
+
+
 @numba.njit(cache=True, nogil=True)
 def png_unfilter(raw: NDArray[np.uint8], rows: int, stride: int, bpp: int) -> NDArray[np.uint8]:
     """Undo the PNG row filters of ``raw`` (``rows`` rows of a filter-type byte and ``stride``
@@ -61,7 +123,18 @@ def png_unfilter(raw: NDArray[np.uint8], rows: int, stride: int, bpp: int) -> ND
     if raw.shape[0] != rows * (stride + 1):
         return np.empty((0, 0), np.uint8)
     prev = np.zeros(stride, np.uint8)  # the row above the first: zeros
-    for i in range(rows):
+    s1 = stride + 1
+    i = 0
+    while i < rows:
+        if (bpp == 1 and i + 4 <= rows and raw[i * s1] == 4 and raw[(i + 1) * s1] == 4
+                and raw[(i + 2) * s1] == 4 and raw[(i + 3) * s1] == 4):
+            # four Paeth rows of one byte per pixel (most rows of a camera frame): side by side
+            _paeth_rows4(raw[i * s1 + 1:(i + 1) * s1], raw[(i + 1) * s1 + 1:(i + 2) * s1],
+                         raw[(i + 2) * s1 + 1:(i + 3) * s1], raw[(i + 3) * s1 + 1:(i + 4) * s1],
+                         prev, out[i], out[i + 1], out[i + 2], out[i + 3], stride)
+            prev = out[i + 3]
+            i += 4
+            continue
         ft = raw[i * (stride + 1)]
         src = raw[i * (stride + 1) + 1:(i + 1) * (stride + 1)]
         cur = out[i]
@@ -96,6 +169,7 @@ def png_unfilter(raw: NDArray[np.uint8], rows: int, stride: int, bpp: int) -> ND
         else:
             return np.empty((0, 0), np.uint8)
         prev = cur
+        i += 1
     return out
 
 
