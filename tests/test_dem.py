@@ -379,6 +379,11 @@ def test_end_to_end_on_the_lammps_run(lammps_result):
 SHALLOW = DATA / "shallow_cell_trimmed.dump.gz"
 
 
+def _index_rms(late: np.ndarray, data_idx: np.ndarray, *model_idx: np.ndarray) -> list[float]:
+    """rms of each model's segregation index against the field's over the ``late`` times."""
+    return [float(np.sqrt(np.mean((m[late] - data_idx[late]) ** 2))) for m in model_idx]
+
+
 def test_shallow_run_approaches_its_final_state_exponentially():
     """The shallow run mixes and stays mixed: its segregation index approaches the final value
     exponentially, and there the diffusive fit is far better than the D = 0 one (which must go
@@ -402,9 +407,7 @@ def test_shallow_run_approaches_its_final_state_exponentially():
     late = 20.0                                     # four time constants in
     assert with_d.l1_misfit_after(late) < 0.7 * s_only.l1_misfit_after(late)
     _, d_idx = with_d.segregation_index()
-    t = s_only.t_s
-    rms = [float(np.sqrt(np.mean((m[t >= late] - data_idx[t >= late]) ** 2)))
-           for m in (model_idx, d_idx)]
+    rms = _index_rms(s_only.t_s >= late, data_idx, model_idx, d_idx)
     assert rms[1] < 0.5 * rms[0]
 
 
@@ -457,9 +460,7 @@ def test_chute_diffusive_fit_clearly_better(chute_fits):
     late = CHUTE_T0 + 3.0 * tau
     assert with_d.l1_misfit_after(late) < 0.75 * s_only.l1_misfit_after(late)
     _, d_idx = with_d.segregation_index()
-    t = s_only.t_s
-    rms = [float(np.sqrt(np.mean((m[t >= late] - data_idx[t >= late]) ** 2)))
-           for m in (pure_idx, d_idx)]
+    rms = _index_rms(s_only.t_s >= late, data_idx, pure_idx, d_idx)
     assert rms[1] < 0.5 * rms[0]
     assert pure_idx[-1] > data_idx[-1] + 0.15                # D = 0 over-segregates
 
