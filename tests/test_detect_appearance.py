@@ -550,3 +550,62 @@ def test_scale_offset_finds_the_offset_common_to_both_sizes():
     # an offset that scales with the radius (what the shading does) is invisible to it
     ay, ax, _ = scale_offset(*pair((0.5, 0.5), (1.0, 1.0)), 15.0, 30.0)
     assert abs(ay) < 0.08 and abs(ax) < 0.08, (ay, ax)
+
+
+def _lenses(shape, centres, r, ss=2, bg=0.9, rim=0.15, peak=0.85):
+    """Backlit glass lenses (a bright Gaussian centre, 0.35 r, in a dark disc) on a bright
+    background, pixel-averaged; ``centres`` (y, x) px."""
+    sub = (np.arange(ss) + 0.5) / ss - 0.5
+    yy = (np.arange(shape[0])[:, None] + sub[None, :]).ravel()[:, None]
+    xx = (np.arange(shape[1])[:, None] + sub[None, :]).ravel()[None, :]
+    img = np.full((yy.size, xx.size), bg)
+    for y, x in centres:
+        rho = np.hypot(yy - y, xx - x)
+        lens = rim + (peak - rim) * np.exp(-0.5 * np.minimum((rho / (0.35 * r)) ** 2, 200.0))
+        img = np.where(rho <= r, lens, img)
+    return img.reshape(shape[0], ss, shape[1], ss).mean(axis=(1, 3)).astype(np.float32)
+
+
+def _lens_appearance(d_s, d_l):
+    t = {}
+    for s, d in (("S", d_s), ("L", d_l)):
+        h = int(d) + 2
+        t[s] = _lenses((2 * h + 1, 2 * h + 1), [(h, h)], d / 2)
+    return Appearance(d_s, d_l, t, {"S": 1, "L": 1}, {"S": d_s / 2, "L": d_l / 2},
+                      {"S": 50, "L": 50}, {"S": "learned", "L": "learned"}, "lenses")
+
+
+def test_the_gap_between_three_beads_is_screened_out_by_its_face():
+    # touching lenses on a triangular lattice: the bright gaps between them, ringed by their
+    # dark rims, look like a lens by their surround; by their face they do not
+    d_s, d_l = 24.0, 48.0
+    beads = [(40.0 + 0.5 * np.sqrt(3) * d_s * i, 40.0 + d_s * j + 0.5 * d_s * (i % 2))
+             for i in range(4) for j in range(6)]
+    shape = (160, 220)
+    img = _lenses(shape, beads, d_s / 2)
+    det = Detector(d_s, d_l, shape, appearance=_lens_appearance(d_s, d_l))
+    b = np.array(beads)
+    # rows of 6 (odd rows shifted by d / 2): (row, j), (row, j + 1) and the bead below them
+    gaps = np.array([b[[6 * r + j, 6 * r + j + 1, 6 * (r + 1) + j + r % 2]].mean(axis=0)
+                     for r in range(3) for j in range(5)])
+    # every gap is the centroid of three touching beads, d / sqrt(3) from each
+    dist = cKDTree(b).query(gaps, k=3)[0]
+    np.testing.assert_allclose(dist, d_s / np.sqrt(3), atol=1e-9)
+    y = np.r_[b[:, 0], gaps[:, 0]]
+    x = np.r_[b[:, 1], gaps[:, 1]]
+    kept = det._screen_faces(img, {"S": (x, y, np.ones(x.size)),
+                                   "L": (np.empty(0), np.empty(0), np.empty(0))})
+    xs, ys, _ = kept["S"]
+    assert xs.size == len(beads)  # every bead, no gap
+    assert cKDTree(b).query(np.c_[ys, xs])[0].max() < 1e-9
+    # the whole detector: every detection is a small bead, none is at a gap
+    f = det.detect(img)
+    assert len(f) >= len(beads) // 2 and (f["size"] == "S").all()
+    assert cKDTree(b).query(np.c_[f.y_px, f.x_px])[0].max() < 0.5
+    # where the faces differ from bead to bead (fringes, texture), the face is no signature
+    # and nothing is screened out by it
+    rng = np.random.default_rng(3)
+    textured = img + (0.3 * rng.standard_normal(img.shape)).astype(np.float32)
+    kept = det._screen_faces(textured, {"S": (x, y, np.ones(x.size)),
+                                        "L": (np.empty(0), np.empty(0), np.empty(0))})
+    assert kept["S"][0].size == x.size

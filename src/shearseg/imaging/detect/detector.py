@@ -27,7 +27,10 @@ double-detections". This module does exactly that, in pixels:
    mean of the Pearson correlations (each in [-1, 1], negative ones counted as 0) of the image
    patch with the ring kernel and with a face-versus-surround template. Candidates below
    ``min_score`` are dropped. Large beads are accepted first; a small candidate whose centre lies
-   inside an accepted large bead (a highlight or a part of its face) is rejected.
+   inside an accepted large bead (a highlight or a part of its face) is rejected. With a
+   learned appearance, a detection whose face (the disc within 0.8 of its radius) matches the
+   template's face far worse than the other detections of its size in the frame do is no bead
+   (:attr:`Detector.screen_faces`).
 4. **Sub-pixel centre.** A three-point Gaussian (log-parabola) fit to the response along x and
    y around the peak, then Newton steps on the continuous ring kernel in the full-resolution
    frame until a step is shorter than 0.02 px (``_detect_kernels``: exact gradient and Hessian,
@@ -84,6 +87,19 @@ _SAME_PLACE_MARGIN = 0.1
 _PAIR_MIN = 2
 #: Largest overlap of a small bead's outline with a large bead's, in small diameters.
 _MAX_OVERLAP = 0.25
+#: A bead's face: the disc within this fraction of its radius (what no neighbour covers in a
+#: front layer where outlines overlap by at most ``_MAX_OVERLAP``).
+_FACE = 0.8
+#: Where the faces of a size's detections in a frame correlate with its template's face at a
+#: median of at least this (every look but textured faces: 0.94-1.00), the face is the bead's
+#: signature: a detection whose face correlates less than ``_FACE_MADS`` robust deviations
+#: below that median, or below ``_FACE_MIN``, is no bead (the gap between beads, ringed by
+#: their rims, and overlapping shadows match a template by their surround, not by its face).
+_FACE_SIGNATURE = 0.8
+_FACE_MADS = 6.0
+_FACE_MIN = 0.85
+#: Fewest detections of a size in a frame for its faces' statistics.
+_FACE_MIN_BEADS = 10
 #: The Newton refinement of a centre stops after a step shorter than this, px.
 _REFINE_TOL_PX = 0.02
 #: The alignment to the template: Tukey-weighted (what lies over part of a bead does not pull
@@ -191,6 +207,7 @@ class _SizeFilter:
     scaled: bool = False  # the template is the other size's, rescaled (never seen)
     learned: bool = False  # scored by the learned template alone
     align: AlignTable | None = None  # the learned template's alignment (refine "template")
+    face: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]] | None = None
 
 
 class Detector:
@@ -262,6 +279,15 @@ class Detector:
     >>> bool(np.all(np.hypot(f.x_px - [130.0, 50.3], f.y_px - [58.6, 60.0]) < 0.2))  # px
     True
     """
+
+    #: Screening by the face (with a learned ``appearance``): where the faces of a size's
+    #: detections in a frame match its template's face (the disc within 0.8 of the radius,
+    #: which no neighbour covers), one whose face matches far worse than the others' (below
+    #: 0.85, or 6 robust deviations below their median) is dropped: the gap between beads and
+    #: overlapping shadows match a template by the rims around them, not by their face. Not
+    #: applied where the faces differ from bead to bead (fringes, texture: median below 0.8).
+    #: The learning turns it off while its templates are not yet right.
+    screen_faces: bool = True
 
     def __init__(
         self,
@@ -433,6 +459,9 @@ class Detector:
                 learned=app is not None and app.method[label] == "learned",
                 align=(align_table(app.templates[label], 0.5 * d_px, n_max=_ALIGN_SAMPLES)
                        if app is not None and self.refine in ("auto", "template") else None),
+                face=(_face_taps(app.templates[label], 0.5 * d_px,
+                                 (app.edge_sigma_px or {}).get(label, 0.0))
+                      if app is not None and app.method[label] != "disc" else None),
             )
 
     def _ring_sigma(self, label: str) -> float:
@@ -497,6 +526,11 @@ class Detector:
             # small candidates deep inside a large bead (its highlight, its face) are dropped
             # before scoring; those that may be one of a pair are scored, for the competition
             small = self._find(resp["S"], img, self._filters["S"], None)
+            if self.screen_faces:
+                # the gap between beads and overlapping shadows match a template by the rims
+                # around them, not by their face
+                kept = self._screen_faces(img, {"L": large, "S": small})
+                large, small = kept["L"], kept["S"]
             large, small = self._compete(large, small, img)
         for label, (x, y, s) in (("L", large), ("S", small)):
             out["x_px"].append(x)
@@ -688,6 +722,35 @@ class Detector:
             sx, sy, ss = sx[keep_s], sy[keep_s], ss[keep_s]
         return (lx, ly, ls), (sx, sy, ss)
 
+    def _screen_faces(self, img: NDArray[np.float32],
+                      found: dict[str, tuple[NDArray, NDArray, NDArray]]
+                      ) -> dict[str, tuple[NDArray, NDArray, NDArray]]:
+        """Screening by the face (``_FACE_SIGNATURE``): the detections of each size whose face
+        matches its template's face as the others' do. A size never seen while learning (its
+        template the other's, rescaled) is held to the other size's threshold."""
+        corr: dict[str, NDArray[np.float64]] = {}
+        limit: dict[str, float] = {}
+        for s, (x, y, _sc) in found.items():
+            f = self._filters[s]
+            if f.face is None or x.size == 0:
+                continue
+            iy = np.clip(np.floor(y + 0.5), 0, img.shape[0] - 1).astype(np.int64)
+            ix = np.clip(np.floor(x + 0.5), 0, img.shape[1] - 1).astype(np.int64)
+            corr[s] = c = patch_ncc(img, iy, ix, *f.face)
+            if f.learned and c.size >= _FACE_MIN_BEADS:
+                med = float(np.median(c))
+                if med >= _FACE_SIGNATURE:
+                    mad = 1.4826 * float(np.median(np.abs(c - med)))
+                    limit[s] = min(_FACE_MIN, med - _FACE_MADS * mad)
+        out = dict(found)
+        for s, c in corr.items():
+            other = "S" if s == "L" else "L"
+            lim = limit.get(s, limit.get(other) if self._filters[s].scaled else None)
+            if lim is not None:
+                keep = c >= lim
+                out[s] = tuple(a[keep] for a in found[s])  # type: ignore[assignment]
+        return out
+
     @staticmethod
     def _score(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
                f: _SizeFilter, min_score: float | None = None) -> NDArray[np.float64]:
@@ -707,6 +770,21 @@ class Detector:
         face = np.zeros(ring.shape)
         face[todo] = patch_ncc(img, iy[todo], ix[todo], f.disc_dy, f.disc_dx, f.disc_val)
         return np.sqrt(ring * np.clip(face, 0.0, None))
+
+
+def _face_taps(template: NDArray[np.floating], r_px: float, blur_px: float = 0.0
+               ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
+    """The template's face as patch_ncc taps: its known pixels within ``_FACE r_px`` of the
+    centre and two outline blurs ``blur_px`` inside the outline (a blurred outline is steep
+    there: a pixel's rounding of the centre and the neighbours' blur would change it), but
+    never less than half the radius."""
+    t = np.asarray(template, float)
+    h = t.shape[0] // 2
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    blur = float(blur_px) if blur_px is not None and math.isfinite(blur_px) else 0.0
+    rho_max = max(min(_FACE * r_px, r_px - 2.0 * blur), 0.5 * r_px)
+    m = (np.hypot(yy, xx) < rho_max) & np.isfinite(t)
+    return (yy[m].astype(np.int64), xx[m].astype(np.int64), t[m] - t[m].mean())
 
 
 @functools.lru_cache(maxsize=16)

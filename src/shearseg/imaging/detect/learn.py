@@ -280,6 +280,11 @@ def learn_appearance(
             break
         app = choose_ring(app, probe.sigma_px)
         det = Detector(d["S"], d["L"], imgs[0].shape, appearance=app, **detector_kw)
+        # no screening by the face while the templates are still being learned: against a
+        # template not yet right it keeps what looks like that template (backlit glass: the
+        # small template learned on the large beads' bright centres, 15 of 113 large beads
+        # reported as small)
+        det.screen_faces = False
         new = []
         found = {"S": 0, "L": 0}
         spacing: dict[str, list[NDArray[np.float64]]] = {"S": [], "L": []}
