@@ -433,8 +433,9 @@ def test_full_disk_stops_the_run_and_resume_completes(tmp_path, reference):
 
 
 # slow: in one of six full runs of 17 Dec (a fresh clone, 2 cores) Dask ended the crashed
-# worker's task as cancelled instead of retrying it ("task cancelled"); it passes alone and under
-# --runslow, so it runs there, not in every `make test`, until the cause is found
+# worker's task as cancelled instead of retrying it ("task cancelled") and the run failed. Such a
+# lost task is now submitted again (test_task_lost_by_the_cluster_is_resubmitted); this test
+# stays under --runslow (a cluster with a dying worker takes ~10 s)
 @pytest.mark.slow
 def test_dask_worker_crash_is_retried_and_result_identical(tmp_path, reference):
     """On an existing cluster (``scheduler=ADDRESS``): a worker process dies mid-task."""
@@ -452,6 +453,28 @@ def test_dask_worker_crash_is_retried_and_result_identical(tmp_path, reference):
     _same_outputs(out, reference.out_dir)
     pids = {int(w.rsplit(":", 1)[1]) for w in res.detect.peak_rss_mb}
     assert os.getpid() not in pids  # the tasks ran in worker processes
+
+
+def test_task_lost_by_the_cluster_is_resubmitted(tmp_path, reference, caplog):
+    """A task the scheduler cancels (seen once after a worker crash) is run again."""
+    out, marker = tmp_path / "o", tmp_path / "cancelled"
+    with caplog.at_level("WARNING", logger="shearseg.pipeline"):
+        res = _run(out, workers=2, detect=BlobDetect(cancel_marker=str(marker)))
+    assert marker.read_text() == "1"            # one task really was cancelled
+    assert "cancelled by the cluster (attempt 1 of 3)" in caplog.text
+    assert res.detect.processed == 6
+    _same_outputs(out, reference.out_dir)
+
+
+@pytest.mark.slow
+def test_task_lost_again_and_again_fails_its_chunk(tmp_path):
+    from shearseg.pipeline.executors import LOST_TASK_ATTEMPTS
+
+    marker = tmp_path / "cancelled"
+    with pytest.raises(ChunkError, match="died repeatedly"):
+        _run(tmp_path / "o", workers=2, chunk_frames=60,
+             detect=BlobDetect(cancel_marker=str(marker), cancel_times=LOST_TASK_ATTEMPTS))
+    assert marker.read_text() == str(LOST_TASK_ATTEMPTS)
 
 
 def test_local_cluster_listens_on_localhost_only():

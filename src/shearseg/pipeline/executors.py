@@ -58,6 +58,10 @@ class _InProcess:
 #: process on this machine. It is left out.
 WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
 
+#: Times a task that the cluster cancelled (lost) is submitted before its chunk is reported as
+#: failed.
+LOST_TASK_ATTEMPTS = 3
+
 
 def local_cluster(n_workers: int, *, dashboard: bool = False) -> Any:
     """A ``dask.distributed.LocalCluster`` as the pipeline starts it.
@@ -167,17 +171,21 @@ class _Dask:
         from distributed import as_completed
 
         it = iter(jobs)
-        pending: dict[Any, Any] = {}
+        # future -> (tag, args, attempts so far)
+        pending: dict[Any, tuple[Any, tuple[Any, ...], int]] = {}
         ac = as_completed()
+
+        def submit(tag: Any, args: tuple[Any, ...], attempt: int) -> None:
+            fut = self.client.submit(fn, *args, pure=False)
+            pending[fut] = (tag, args, attempt)
+            ac.add(fut)
 
         def submit_next() -> bool:
             try:
                 tag, args = next(it)
             except StopIteration:
                 return False
-            fut = self.client.submit(fn, *args, pure=False)
-            pending[fut] = tag
-            ac.add(fut)
+            submit(tag, args, 1)
             return True
 
         for _ in range(self.max_in_flight):
@@ -185,13 +193,26 @@ class _Dask:
                 break
         try:
             for fut in ac:
-                tag = pending.pop(fut)
-                if fut.status == "finished":
+                tag, args, attempt = pending.pop(fut)
+                status = fut.status
+                if status == "finished":
                     yield tag, fut.result(), None
-                elif fut.status == "error":
+                elif status == "error":
                     yield tag, None, fut.exception()
+                elif status == "cancelled" and attempt < LOST_TASK_ATTEMPTS:
+                    # This loop cancels nothing before it ends, so the scheduler lost the task
+                    # (seen once in six runs after a worker died: "cancelled" instead of
+                    # rescheduled). A chunk's task writes its part atomically: run it again.
+                    log.warning("a task was cancelled by the cluster (attempt %d of %d); "
+                                "submitting it again", attempt, LOST_TASK_ATTEMPTS)
+                    fut.release()
+                    submit(tag, args, attempt + 1)
+                    continue
                 else:
-                    yield tag, None, RuntimeError(f"task {fut.status}")
+                    from concurrent.futures import CancelledError
+
+                    yield tag, None, CancelledError(
+                        f"task {status} by the cluster, {attempt} time(s)")
                 fut.release()
                 submit_next()
         finally:

@@ -120,6 +120,11 @@ class BlobDetect:
     full_disk_marker : str
         When set and the file does not exist, create it and fail the first chunk from frame 20
         on with ``OSError(ENOSPC)`` (a full disk).
+    cancel_marker : str
+        When set (under a Dask cluster), the first ``cancel_times`` calls, counted in this file,
+        have the cluster cancel their own task, as a scheduler that loses a task does.
+    cancel_times : int
+        How many calls ``cancel_marker`` cancels.
     """
 
     on_error: str = "raise"
@@ -127,6 +132,8 @@ class BlobDetect:
     area_px: float = 40.0
     crash_marker: str = ""
     full_disk_marker: str = ""
+    cancel_marker: str = ""
+    cancel_times: int = 1
 
     def describe(self) -> str:
         """The parameters that determine the output (for the run's manifest)."""
@@ -136,6 +143,8 @@ class BlobDetect:
         if self.crash_marker and not Path(self.crash_marker).exists():
             Path(self.crash_marker).write_text(str(os.getpid()))
             os._exit(17)  # the worker process dies mid-task
+        if self.cancel_marker:
+            _cancel_own_task(Path(self.cancel_marker), self.cancel_times)
         if self.full_disk_marker and not Path(self.full_disk_marker).exists() \
                 and frames.frame_index[0] >= 20:
             Path(self.full_disk_marker).write_text("full")
@@ -166,6 +175,21 @@ class BlobDetect:
         sk = pd.DataFrame({"frame": np.array([s[0] for s in skipped], np.int64),
                            "error": [s[1] for s in skipped]})
         return df, sk
+
+
+def _cancel_own_task(marker: Path, times: int) -> None:
+    """Have the cluster cancel the running task while ``marker`` counts fewer than ``times``."""
+    import time
+
+    from distributed import Future, get_client, get_worker
+
+    done = int(marker.read_text()) if marker.exists() else 0
+    if done >= times:
+        return
+    marker.write_text(str(done + 1))
+    client = get_client()
+    client.cancel([Future(get_worker().get_current_task(), client=client)], force=True)
+    time.sleep(1.0)  # the cancellation reaches the driver before a result could
 
 
 def windowed_velocity(tracks: pd.DataFrame, half_window: int) -> pd.DataFrame:
