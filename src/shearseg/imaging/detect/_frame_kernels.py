@@ -739,6 +739,7 @@ def template_align_robust_edge(
     counts = np.empty((4, _MEDIAN_BINS), np.int32)
     q32 = np.empty(n_s, np.int32)
     flags = np.empty(8 * ((n_s + 7) // 8), np.uint8)
+    corners = np.empty((4, n_s), np.float32)
     A = np.empty((4, 4))
     rhs = np.empty(4)
     for k in range(y.shape[0]):
@@ -751,30 +752,33 @@ def template_align_robust_edge(
         mad = 0.0
         a0 = 0.0
         b0 = 0.0
+        at_y = -(1 << 40)  # the pixel whose samples are gathered (none yet)
+        at_x = 0
+        m = 0
         for _ in range(steps):
             iy = int(np.floor(cy))
             ix = int(np.floor(cx))
-            fy = cy - iy
-            fx = cx - ix
-            w00 = (1 - fy) * (1 - fx)
-            w01 = (1 - fy) * fx
-            w10 = fy * (1 - fx)
-            w11 = fy * fx
-            m = 0
-            for j in range(n_s):
-                r = iy + dy[j]
-                c = ix + dx[j]
-                if r >= 0 and c >= 0 and r + 1 < rows and c + 1 < cols:
-                    p = r * cols + c
-                    v[m] = ((w00 * flat[p] + w01 * flat[p + 1])
-                            + (w10 * flat[p + cols] + w11 * flat[p + cols + 1]))
-                    tq[m] = t[j]
-                    tyq[m] = ty[j]
-                    txq[m] = tx[j]
-                    m += 1
+            if iy != at_y or ix != at_x:  # a new pixel: the samples inside the frame, gathered
+                at_y = iy
+                at_x = ix
+                m = 0
+                for j in range(n_s):
+                    r = iy + dy[j]
+                    c = ix + dx[j]
+                    if r >= 0 and c >= 0 and r + 1 < rows and c + 1 < cols:
+                        p = r * cols + c
+                        corners[0, m] = flat[p]
+                        corners[1, m] = flat[p + 1]
+                        corners[2, m] = flat[p + cols]
+                        corners[3, m] = flat[p + cols + 1]
+                        tq[m] = t[j]
+                        tyq[m] = ty[j]
+                        txq[m] = tx[j]
+                        m += 1
             if m < min_inside * n_s or m < 12:
                 good = False
                 break
+            _sample_corners(corners, cy - iy, cx - ix, v[:m])
             if first:
                 tm = 0.0
                 vm = 0.0
