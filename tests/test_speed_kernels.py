@@ -41,6 +41,12 @@ def test_local_maxima_of_a_strided_response_match_the_reference(rng, dtype):
             np.testing.assert_array_equal(a[0], b[0])
             np.testing.assert_array_equal(a[1], b[1])
     assert K.local_maxima(big[:2, :2], 0.0, 1)[0].size == 0  # no interior pixel
+    noise = rng.random((150, 203)).astype(dtype)  # ~2600 maxima: the output grows past 1024
+    a = K.local_maxima(noise, 0.1, 1)
+    b = K.local_maxima_py(noise, 0.1, 1)
+    assert a[0].size > 2048
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
 
 
 def test_patch_ncc_over_row_runs_of_a_disc_matches_the_reference(rng):

@@ -54,37 +54,39 @@ def local_maxima(
     out_r = np.empty(cap, np.int64)
     out_c = np.empty(cap, np.int64)
     w = max(cols - 2 * b, 0)
-    row_ok = np.empty(w, np.uint8)
+    w8 = (w + 7) // 8
+    row_ok = np.zeros(8 * w8, np.uint8)  # (the padding past w stays 0)
+    words = row_ok.view(np.uint64)
     for i in range(b, rows - b):
         up = r[i - 1]
         mid = r[i]
         down = r[i + 1]
-        # first, branch-free (so it vectorises): above the threshold and a maximum of its row;
-        # few pixels pass, and only those are compared with the rows above and below
+        # branch-free (so it vectorises): above the threshold and a maximum of its 8
+        # neighbours; few pixels pass, found by the 8-byte words of flags that hold one
         for u in range(w):
             j = u + b
             v = mid[j]
             row_ok[u] = (np.uint8(v > threshold) & np.uint8(v > mid[j - 1])
-                         & np.uint8(v >= mid[j + 1]))
-        for u in range(w):
-            if row_ok[u] == 0:
+                         & np.uint8(v >= mid[j + 1]) & np.uint8(v > up[j - 1])
+                         & np.uint8(v > up[j]) & np.uint8(v > up[j + 1])
+                         & np.uint8(v >= down[j - 1]) & np.uint8(v >= down[j])
+                         & np.uint8(v >= down[j + 1]))
+        for g in range(w8):
+            if words[g] == 0:
                 continue
-            j = u + b
-            v = mid[j]
-            if not (v > up[j - 1] and v > up[j] and v > up[j + 1]):
-                continue
-            if not (v >= down[j - 1] and v >= down[j] and v >= down[j + 1]):
-                continue
-            if n == cap:
-                cap *= 2
-                new_r = np.empty(cap, np.int64)
-                new_c = np.empty(cap, np.int64)
-                new_r[:n] = out_r[:n]
-                new_c[:n] = out_c[:n]
-                out_r, out_c = new_r, new_c
-            out_r[n] = i
-            out_c[n] = j
-            n += 1
+            for u in range(8 * g, 8 * g + 8):
+                if row_ok[u] == 0:
+                    continue
+                if n == cap:
+                    cap *= 2
+                    new_r = np.empty(cap, np.int64)
+                    new_c = np.empty(cap, np.int64)
+                    new_r[:n] = out_r[:n]
+                    new_c[:n] = out_c[:n]
+                    out_r, out_c = new_r, new_c
+                out_r[n] = i
+                out_c[n] = u + b
+                n += 1
     return out_r[:n].copy(), out_c[:n].copy()
 
 
