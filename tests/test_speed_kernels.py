@@ -64,6 +64,16 @@ def test_patch_ncc_over_row_runs_of_a_disc_matches_the_reference(rng):
         b = K.patch_ncc_py(img, rows, cols, dy[o], dx[o], kv[o])
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
     assert np.all(a[:ys.size] > 0.5)  # the beads correlate with a bright disc
+    # cut by the frame: at the corners, beyond them (no pixel visible), on a flat part
+    flat = img.copy()
+    flat[:40, :40] = 0.3
+    rows = np.array([0, 0, 199, 199, -17, 5, 230, 10], np.int64)
+    cols = np.array([0, 319, 0, 319, -17, 5, 10, 340], np.int64)
+    for o in (np.arange(dy.size), perm):
+        a = K.patch_ncc(flat, rows, cols, dy[o], dx[o], kv[o])
+        b = K.patch_ncc_py(flat, rows, cols, dy[o], dx[o], kv[o])
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-12)
+        assert a[4] == a[5] == a[6] == a[7] == 0.0  # none visible, flat, none, none
 
 
 def test_newton_steps_to_convergence_in_one_call_match_the_stepwise_reference(rng):

@@ -211,11 +211,15 @@ def patch_ncc(
     # ring: 3-6 pixels a run) one gather over flat offsets is faster
     run_t = np.empty(m + 1, np.int64)
     run_off = np.empty(m, np.int64)
+    run_dy = np.empty(m, np.int64)
+    run_dx = np.empty(m, np.int64)
     n_runs = 0
     for t in range(m):
         if t == 0 or dy[t] != dy[t - 1] or dx[t] != dx[t - 1] + 1:
             run_t[n_runs] = t
             run_off[n_runs] = dy[t] * w + dx[t]
+            run_dy[n_runs] = dy[t]
+            run_dx[n_runs] = dx[t]
             n_runs += 1
     run_t[n_runs] = m
     by_runs = m >= 16 * n_runs
@@ -258,6 +262,43 @@ def patch_ncc(
             cov = sik - si * sk_all / m
             if vi > 1e-12 * sii and vk_all > 0.0:
                 out[c] = cov / np.sqrt(vi * vk_all)
+            continue
+        if by_runs:
+            # cut by the frame edge: the runs clipped to the frame, one pass (as inside)
+            n = 0
+            si = 0.0
+            sii = 0.0
+            sik = 0.0
+            sk = 0.0
+            skk = 0.0
+            for q in range(n_runs):
+                r = r0 + run_dy[q]
+                if r < 0 or r >= h:
+                    continue
+                t0 = run_t[q]
+                c1 = c0 + run_dx[q]
+                u_lo = max(0, -c1)
+                u_hi = min(run_t[q + 1] - t0, w - c1)
+                if u_hi <= u_lo:
+                    continue
+                seg = flat[r * w + c1 + u_lo:r * w + c1 + u_hi]
+                kseg = kval[t0 + u_lo:t0 + u_hi]
+                n += u_hi - u_lo
+                for u in range(u_hi - u_lo):
+                    v = np.float64(seg[u])
+                    kv = kseg[u]
+                    si += v
+                    sii += v * v
+                    sik += v * kv
+                    sk += kv
+                    skk += kv * kv
+            if n < 2:
+                continue
+            vi = sii - si * si / n
+            vk = skk - sk * sk / n
+            cov = sik - si * sk / n
+            if vi > 1e-12 * sii and vk > 1e-12 * skk:
+                out[c] = cov / np.sqrt(vi * vk)
             continue
         # cut by the frame edge: two passes (means, then centred sums) on the visible pixels
         n = 0
