@@ -609,3 +609,22 @@ def test_the_gap_between_three_beads_is_screened_out_by_its_face():
     kept = det._screen_faces(textured, {"S": (x, y, np.ones(x.size)),
                                         "L": (np.empty(0), np.empty(0), np.empty(0))})
     assert kept["S"][0].size == x.size
+
+
+def test_two_small_detections_too_close_for_two_beads_do_not_make_a_large_one_a_pair():
+    # inside a large detection, two better-scoring small ones 16 px apart (d_S = 24 px: their
+    # outlines would overlap by a third) are the texture of one bead; 24 px apart, two beads
+    d_s, d_l = 24.0, 48.0
+    shape = (200, 200)
+    img = np.random.default_rng(5).normal(0.5, 0.01, shape).astype(np.float32)
+    det = Detector(d_s, d_l, shape, appearance=_lens_appearance(d_s, d_l))
+    large = (np.array([100.0]), np.array([100.0]), np.array([0.55]))
+    for sep, kept in ((16.0, 1), (24.0, 0)):
+        small = (np.array([100.0 - sep / 2, 100.0 + sep / 2]), np.array([100.0, 100.0]),
+                 np.array([0.6, 0.6]))  # better, not clearly (each alone is no rival)
+        lg, sm = det._compete(large, small, img)
+        assert lg[0].size == kept
+        assert sm[0].size == 2 - 2 * kept  # the lobes inside the accepted large bead go
+        det.strict_screening = False  # the learning's rules: any two make a pair
+        assert det._compete(large, small, img)[0][0].size == 0
+        det.strict_screening = True

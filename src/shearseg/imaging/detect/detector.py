@@ -30,7 +30,7 @@ double-detections". This module does exactly that, in pixels:
    inside an accepted large bead (a highlight or a part of its face) is rejected. With a
    learned appearance, a detection whose face (the disc within 0.8 of its radius) matches the
    template's face far worse than the other detections of its size in the frame do is no bead
-   (:attr:`Detector.screen_faces`).
+   (:attr:`Detector.strict_screening`).
 4. **Sub-pixel centre.** A three-point Gaussian (log-parabola) fit to the response along x and
    y around the peak, then Newton steps on the continuous ring kernel in the full-resolution
    frame until a step is shorter than 0.02 px (``_detect_kernels``: exact gradient and Hessian,
@@ -56,6 +56,7 @@ import pandas as pd
 import scipy.fft as sfft
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import pdist
 
 from ...errors import InputError, check_positive
 from ._align_kernels import AlignTable, align_centres, align_centres_cut, align_table
@@ -85,6 +86,8 @@ _SAME_PLACE = 1.0
 _SAME_PLACE_MARGIN = 0.1
 #: Better-scoring small detections inside a large one that make it a pair of small beads.
 _PAIR_MIN = 2
+#: Largest overlap of the outlines of two beads of a pair, in their diameter (issue 11).
+_PAIR_OVERLAP = 0.15
 #: Largest overlap of a small bead's outline with a large bead's, in small diameters.
 _MAX_OVERLAP = 0.25
 #: A bead's face: the disc within this fraction of its radius (what no neighbour covers in a
@@ -280,14 +283,19 @@ class Detector:
     True
     """
 
-    #: Screening by the face (with a learned ``appearance``): where the faces of a size's
-    #: detections in a frame match its template's face (the disc within 0.8 of the radius,
-    #: which no neighbour covers), one whose face matches far worse than the others' (below
-    #: 0.85, or 6 robust deviations below their median) is dropped: the gap between beads and
-    #: overlapping shadows match a template by the rims around them, not by their face. Not
-    #: applied where the faces differ from bead to bead (fringes, texture: median below 0.8).
-    #: The learning turns it off while its templates are not yet right.
-    screen_faces: bool = True
+    #: The two screening rules that need the final templates (with a learned
+    #: ``appearance``); the learning turns them off while its templates are not yet right.
+    #:
+    #: * By the face: where the faces of a size's detections in a frame match its
+    #:   template's face (the disc within 0.8 of the radius, which no neighbour covers), one
+    #:   whose face matches far worse than the others' (below 0.85, or 6 robust deviations
+    #:   below their median) is dropped: the gap between beads and overlapping shadows match
+    #:   a template by the rims around them, not by their face. Not applied where the faces
+    #:   differ from bead to bead (fringes, texture: median below 0.8).
+    #: * Pairs: two better-scoring small detections inside a large one make it a pair of small
+    #:   beads only if they are at least ``0.85 d_S`` apart (outlines overlapping by at most
+    #:   15 % of d); closer, they are the texture of one large bead (the lobes of a fringe).
+    strict_screening: bool = True
 
     def __init__(
         self,
@@ -526,7 +534,7 @@ class Detector:
             # small candidates deep inside a large bead (its highlight, its face) are dropped
             # before scoring; those that may be one of a pair are scored, for the competition
             small = self._find(resp["S"], img, self._filters["S"], None)
-            if self.screen_faces:
+            if self.strict_screening:
                 # the gap between beads and overlapping shadows match a template by the rims
                 # around them, not by their face
                 kept = self._screen_faces(img, {"L": large, "S": small})
@@ -679,7 +687,8 @@ class Detector:
         img: NDArray[np.float32] | None = None,
     ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
         """Screening between the sizes: a large detection is two small beads when at least two
-        small detections that score better lie within ``0.8 d_L / 2`` of it, and (when no large
+        small detections that score better lie within ``0.8 d_L / 2`` of it (with
+        ``strict_screening``, two of them at least ``0.85 d_S`` apart), and (when no large
         bead was seen while learning) one small bead when one that scores better lies within
         ``0.3 d_S / 2`` of its centre; but never when its outline runs all round it (the two
         lobes of a fringed disc are no pair of beads: a pair's outline is no circle of the
@@ -698,6 +707,14 @@ class Detector:
         near = np.isfinite(dist)
         better = near & (ss[np.where(near, idx, 0)] > ls[:, None])
         keep_l = better.sum(axis=1) < _PAIR_MIN
+        if self.strict_screening:
+            # ... of two beads: two small detections closer than (1 - _PAIR_OVERLAP) d_S are no
+            # two beads of a front layer (their outlines would overlap by more than the issue's
+            # 15 % of d) but the texture of one (the two lobes of a fringed disc: 14-24 px
+            # apart for d_S = 30 px)
+            for i in np.flatnonzero(~keep_l):
+                j = idx[i][better[i]]
+                keep_l[i] = not (pdist(np.c_[sx[j], sy[j]]) >= (1 - _PAIR_OVERLAP) * 2 * r_s).any()
         # a large detection must not lose clearly (by _SAME_PLACE_MARGIN) to a small one at
         # about the same place (within the small bead's radius): one small bead with its
         # surround, seen as a large one (rendered glass: the small one scores 0.25-0.45 more).
