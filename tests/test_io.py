@@ -341,6 +341,15 @@ class TestFastPngDecoder:
             raw[::stride + 1] = [4, 4, 4, 4, 4, 1, 4, 4, 4, 4, 2, 4, 4, 4, 4]
             np.testing.assert_array_equal(png_unfilter(raw, rows, stride, 1),
                                           png_unfilter_py(raw, rows, stride, 1))
+        # runs of 32 or more Paeth rows (32 at a time, the rows as the lanes of a vector)
+        for stride in (1, 2, 5, 31, 32, 33, 70):
+            rows = 75
+            raw = rng.integers(0, 256, rows * (stride + 1)).astype(np.uint8)
+            types = np.full(rows, 4)
+            types[[0, 33, 71]] = [2, 1, 3]  # blocks at rows 1-32 and 34-65, then 4 and 1 rows
+            raw[::stride + 1] = types
+            np.testing.assert_array_equal(png_unfilter(raw, rows, stride, 1),
+                                          png_unfilter_py(raw, rows, stride, 1))
 
     def test_other_pngs_are_left_to_the_general_decoders(self, rng):
         samples = rng.integers(0, 256, (6, 7), dtype=np.uint8)

@@ -5,8 +5,8 @@ about 2 ms to inflate the zlib stream (zlib) and most of the rest to undo the PN
 (Pillow writes nearly every row with the Paeth filter, which libpng does byte by byte for one
 byte per pixel). Here the stream is inflated by libdeflate (imagecodecs' ``deflate_decode``
 with the known output size: about 1.1 ms) and the filters are undone by :func:`png_unfilter`
-(numba; four Paeth rows at a time, as a wavefront), bit-identical to libpng and Pillow
-(``tests/test_io.py``).
+(numba; 32 or 4 Paeth rows at a time, as a wavefront across them), bit-identical to libpng
+and Pillow (``tests/test_io.py``).
 
 Only the plain case is taken: grey samples (colour type 0) of 8 or 16 bits, not interlaced,
 without a transparency chunk; :func:`decode_grey_png` returns None for anything else, and the
@@ -114,6 +114,92 @@ def _paeth_rows4(s0: NDArray[np.uint8], s1: NDArray[np.uint8], s2: NDArray[np.ui
                     o3[j] = _paeth_byte(s3, o2, o3, j)
 
 
+#: Paeth rows unfiltered together by :func:`_paeth_block` (a wavefront across them).
+_LANES = 32
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _paeth_lanes(s: NDArray[np.float32], p1: NDArray[np.float32], p2: NDArray[np.float32],
+                 x: NDArray[np.float32], lanes: int) -> None:
+    """One time step of :func:`_paeth_block`'s wavefront: lane ``l`` (a row) adds the Paeth
+    predictor of its left (``p1[l]``), upper (``p1[l - 1]``) and upper-left (``p2[l - 1]``)
+    bytes to its filtered byte ``s[l - 1]``, modulo 256. Bytes as float32 (small integers,
+    exact), so that the lanes vectorise; the same selections as :func:`_paeth`."""
+    for u in range(1, lanes + 1):
+        a = p1[u]
+        b = p1[u - 1]
+        c = p2[u - 1]
+        pa = abs(b - c)
+        pb = abs(a - c)
+        pc = abs(a + b - c - c)
+        bc = b if pb <= pc else c
+        pr = a if (pa <= pb) & (pa <= pc) else bc
+        v = s[u - 1] + pr
+        x[u] = v - np.float32(256.0) if v >= np.float32(256.0) else v
+
+
+@numba.njit(cache=True, nogil=True)
+def _paeth_wave(sk: NDArray[np.float32], hist: NDArray[np.float32], steps: int,
+                lanes: int) -> None:
+    """The wavefront of :func:`_paeth_block`: ``hist[t + 2]`` receives the lanes at time ``t``
+    (``hist[0]``, ``hist[1]``: times -2 and -1; column 0, the row above, is given)."""
+    p2 = hist[0].copy()
+    p1 = hist[1].copy()
+    x = np.zeros(lanes + 1, np.float32)
+    for t in range(steps):
+        x[0] = hist[t + 2, 0]
+        _paeth_lanes(sk[t], p1, p2, x, lanes)
+        hist[t + 2, 1:] = x[1:]
+        p2, p1, x = p1, x, p2  # (three buffers, no copies)
+
+
+@numba.njit(cache=True, nogil=True)
+def _paeth_block(raw: NDArray[np.uint8], i0: int, above: NDArray[np.uint8],
+                 out: NDArray[np.uint8], stride: int, sk: NDArray[np.float32],
+                 hist: NDArray[np.float32]) -> None:
+    """Rows ``i0 .. i0 + _LANES - 1`` of ``raw``, all Paeth-filtered with one byte per pixel,
+    into ``out`` (``above``: the row before ``i0``): a wavefront across the rows, row ``l`` at
+    byte ``t - l`` at time ``t``, so that its upper and upper-left bytes are done; the rows are
+    the lanes of one vector. The filtered bytes are skewed into ``sk`` (time-major), the
+    wavefront runs in ``hist``, and the bytes are written back; ``sk`` and ``hist`` are scratch
+    of ``(stride + _LANES - 1, _LANES)`` and ``(stride + _LANES + 1, _LANES + 1)`` float32.
+    The same bytes as :func:`_paeth_row1` row by row."""
+    lanes = _LANES
+    s1 = stride + 1
+    steps = stride + lanes - 1
+    base0 = i0 * s1 + 1
+    lo = min(lanes - 1, stride)  # from time lo on every lane is inside its row ...
+    hi = max(stride, lo)  # ... up to time hi
+    for t in range(steps):  # sk[t, l]: byte t - l of row i0 + l (0 outside the row)
+        row = sk[t]
+        if lo <= t < hi:
+            b = base0 + t
+            for u in range(lanes):
+                row[u] = raw[b + u * stride]
+        else:
+            for u in range(lanes):
+                j = t - u
+                row[u] = raw[base0 + u * s1 + j] if 0 <= j < stride else 0
+    hist[0] = 0
+    hist[1] = 0
+    hist[1, 0] = above[0]
+    for t in range(steps):  # lane 0: the row above, byte t + 1 at time t
+        hist[t + 2, 0] = above[t + 1] if t + 1 < stride else 0
+    _paeth_wave(sk, hist, steps, lanes)
+    fo = out.ravel()
+    for t in range(steps):  # lane l at time t: byte t - l + 1 of row i0 + l - 1
+        xr = hist[t + 2]
+        if lo <= t < hi:
+            b = i0 * stride + t
+            for u in range(1, lanes + 1):
+                fo[b + (u - 1) * (stride - 1)] = np.uint8(xr[u])
+        else:
+            for u in range(1, lanes + 1):
+                j = t - u + 1
+                if 0 <= j < stride:
+                    out[i0 + u - 1, j] = np.uint8(xr[u])
+
+
 @numba.njit(cache=True, nogil=True)
 def png_unfilter(raw: NDArray[np.uint8], rows: int, stride: int, bpp: int) -> NDArray[np.uint8]:
     """Undo the PNG row filters of ``raw`` (``rows`` rows of a filter-type byte and ``stride``
@@ -124,8 +210,22 @@ def png_unfilter(raw: NDArray[np.uint8], rows: int, stride: int, bpp: int) -> ND
         return np.empty((0, 0), np.uint8)
     prev = np.zeros(stride, np.uint8)  # the row above the first: zeros
     s1 = stride + 1
+    sk = np.empty((0, _LANES), np.float32)
+    hist = np.empty((0, _LANES + 1), np.float32)
     i = 0
     while i < rows:
+        if bpp == 1 and i + _LANES <= rows:
+            block = True
+            for u in range(_LANES):
+                block &= raw[(i + u) * s1] == 4
+            if block:  # 32 Paeth rows of one byte per pixel (most of a camera frame)
+                if sk.shape[0] == 0:
+                    sk = np.empty((stride + _LANES - 1, _LANES), np.float32)
+                    hist = np.empty((stride + _LANES + 1, _LANES + 1), np.float32)
+                _paeth_block(raw, i, prev, out, stride, sk, hist)
+                prev = out[i + _LANES - 1]
+                i += _LANES
+                continue
         if (bpp == 1 and i + 4 <= rows and raw[i * s1] == 4 and raw[(i + 1) * s1] == 4
                 and raw[(i + 2) * s1] == 4 and raw[(i + 3) * s1] == 4):
             # four Paeth rows of one byte per pixel (most rows of a camera frame): side by side
