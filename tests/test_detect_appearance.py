@@ -625,6 +625,6 @@ def test_two_small_detections_too_close_for_two_beads_do_not_make_a_large_one_a_
         lg, sm = det._compete(large, small, img)
         assert lg[0].size == kept
         assert sm[0].size == 2 - 2 * kept  # the lobes inside the accepted large bead go
-        det.strict_screening = False  # the learning's rules: any two make a pair
+        det.learning = True  # the learning's rules: any two make a pair
         assert det._compete(large, small, img)[0][0].size == 0
-        det.strict_screening = True
+        det.learning = False

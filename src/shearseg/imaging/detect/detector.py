@@ -30,7 +30,7 @@ double-detections". This module does exactly that, in pixels:
    inside an accepted large bead (a highlight or a part of its face) is rejected. With a
    learned appearance, a detection whose face (the disc within 0.8 of its radius) matches the
    template's face far worse than the other detections of its size in the frame do is no bead
-   (:attr:`Detector.strict_screening`).
+   (:attr:`Detector.learning`).
 4. **Sub-pixel centre.** A three-point Gaussian (log-parabola) fit to the response along x and
    y around the peak, then Newton steps on the continuous ring kernel in the full-resolution
    frame until a step is shorter than 0.02 px (``_detect_kernels``: exact gradient and Hessian,
@@ -111,6 +111,14 @@ _REFINE_TOL_PX = 0.02
 #: large 0.24 -> 0.40 px, backlit small 0.42 -> 0.68 px with 2; the rings' small template
 #: learned from gaps again with 4 or 8: the learning re-detects with the detector).
 _ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
+#: Furthest an alignment may move a centre from its matched-filter peak, in diameters (further,
+#: the peak stands and the ring refines it); while learning, with templates not yet right, less.
+#: Measured at the final detection: 0.15 against 0.1 finds 4 more hydrogel beads squeezed
+#: against the wall (frame 49: recall 0.990 -> 0.997, RMS 0.30 -> 0.27 px) and betters every
+#: photoelastic figure; 0.2 places photoelastic small beads worse (0.85 -> 0.88 px), 0.3 takes
+#: 5 % false backlit small beads; while learning, 0.2 spoils the rings' small template.
+_ALIGN_REACH = 0.15
+_ALIGN_REACH_LEARNING = 0.1
 #: Template pixels the alignment uses (the steepest): 200 or 120 cost backlit beads 0.73 and
 #: 0.94 px RMS against 0.33 px with 400.
 _ALIGN_SAMPLES = 400
@@ -283,19 +291,21 @@ class Detector:
     True
     """
 
-    #: The two screening rules that need the final templates (with a learned
-    #: ``appearance``); the learning turns them off while its templates are not yet right.
+    #: True while the appearance is being learned (:func:`learn_appearance` sets it on its
+    #: detectors): then the rules that need the final templates are off, since against a
+    #: template not yet right they keep what looks like that template:
     #:
-    #: * By the face: where the faces of a size's detections in a frame match its
+    #: * screening by the face: where the faces of a size's detections in a frame match its
     #:   template's face (the disc within 0.8 of the radius, which no neighbour covers), one
     #:   whose face matches far worse than the others' (below 0.85, or 6 robust deviations
     #:   below their median) is dropped: the gap between beads and overlapping shadows match
     #:   a template by the rims around them, not by their face. Not applied where the faces
-    #:   differ from bead to bead (fringes, texture: median below 0.8).
-    #: * Pairs: two better-scoring small detections inside a large one make it a pair of small
+    #:   differ from bead to bead (fringes, texture: median below 0.8);
+    #: * pairs: two better-scoring small detections inside a large one make it a pair of small
     #:   beads only if they are at least ``0.85 d_S`` apart (outlines overlapping by at most
-    #:   15 % of d); closer, they are the texture of one large bead (the lobes of a fringe).
-    strict_screening: bool = True
+    #:   15 % of d); closer, they are the texture of one large bead (the lobes of a fringe);
+    #: * the alignment may move a centre up to 0.15 d from its peak (0.1 d while learning).
+    learning: bool = False
 
     def __init__(
         self,
@@ -534,7 +544,7 @@ class Detector:
             # small candidates deep inside a large bead (its highlight, its face) are dropped
             # before scoring; those that may be one of a pair are scored, for the competition
             small = self._find(resp["S"], img, self._filters["S"], None)
-            if self.strict_screening:
+            if not self.learning:
                 # the gap between beads and overlapping shadows match a template by the rims
                 # around them, not by their face
                 kept = self._screen_faces(img, {"L": large, "S": small})
@@ -664,7 +674,10 @@ class Detector:
                 ya[cut], xa[cut], ok[cut] = align_centres_cut(img, y[cut], x[cut], f.align,
                                                               steps=_ALIGN_KW["steps"])
             # a wild step keeps the peak estimate (and goes to the ring)
-            ok &= np.hypot(ya - y, xa - x) <= max(1.5, 0.1 * f.d_px)
+            # (with the final templates a bead's peak may be off by up to _ALIGN_REACH d and the
+            # alignment is trusted that far: a bead squeezed against a wall, 3-4 px at d = 29 px)
+            reach = _ALIGN_REACH_LEARNING if self.learning else _ALIGN_REACH
+            ok &= np.hypot(ya - y, xa - x) <= max(1.5, reach * f.d_px)
             y, x = np.where(ok, ya, y), np.where(ok, xa, x)
             todo = np.flatnonzero(~ok)
         if self.refine != "peak" and todo.size:
@@ -688,7 +701,7 @@ class Detector:
     ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
         """Screening between the sizes: a large detection is two small beads when at least two
         small detections that score better lie within ``0.8 d_L / 2`` of it (with
-        ``strict_screening``, two of them at least ``0.85 d_S`` apart), and (when no large
+        ``learning`` off, two of them at least ``0.85 d_S`` apart), and (when no large
         bead was seen while learning) one small bead when one that scores better lies within
         ``0.3 d_S / 2`` of its centre; but never when its outline runs all round it (the two
         lobes of a fringed disc are no pair of beads: a pair's outline is no circle of the
@@ -707,7 +720,7 @@ class Detector:
         near = np.isfinite(dist)
         better = near & (ss[np.where(near, idx, 0)] > ls[:, None])
         keep_l = better.sum(axis=1) < _PAIR_MIN
-        if self.strict_screening:
+        if not self.learning:
             # ... of two beads: two small detections closer than (1 - _PAIR_OVERLAP) d_S are no
             # two beads of a front layer (their outlines would overlap by more than the issue's
             # 15 % of d) but the texture of one (the two lobes of a fringed disc: 14-24 px

@@ -284,8 +284,8 @@ def learn_appearance(
         # template not yet right it keeps what looks like that template (backlit glass: the
         # small template learned on the large beads' bright centres, 15 of 113 large beads
         # reported as small); nor by the pairs' spacing (photoelastic: the large template
-        # learned on more lobed discs, large recall 0.69 -> 0.65)
-        det.strict_screening = False
+        # learned on more lobed discs, large recall 0.69 -> 0.65); and shorter alignments
+        det.learning = True
         new = []
         found = {"S": 0, "L": 0}
         spacing: dict[str, list[NDArray[np.float64]]] = {"S": [], "L": []}
