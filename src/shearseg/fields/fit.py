@@ -7,7 +7,9 @@ rescaled to ``0 <= z <= 1``, is
 
 with the paper's symmetric flux ``f = phi (phi - 1)`` or the asymmetric flux of Gajjar & Gray
 (2014) ``f = phi (phi - 1) (1 - kappa phi)`` (``kappa = 0`` is the paper's), no flux through
-``z = 0, 1``, and ``u = u0 exp(-z / lam) + c`` from the velocity fit.
+``z = 0, 1``, and ``u = u0 exp(-z / lam) + c`` from the velocity fit, or any other
+dimensionless profile (``profile=``, e.g. a measured one from
+:func:`shearseg.profile.smooth_profile`).
 
 The fit:
 
@@ -495,6 +497,7 @@ def fit_phi(field_table: pd.DataFrame | str | os.PathLike[str], *, u0: float | N
     import lmfit
 
     from ..errors import check_int
+
     where = "field"
     if not isinstance(field_table, pd.DataFrame):
         where = str(field_table)
