@@ -410,16 +410,8 @@ def _mono_cells(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
             if graded:
                 cap = 2.0 * min(abs(dm), abs(dp))
                 s = min(max(s, -cap), cap)
-        h = 0.5 * s
-        sl[i] = h
-        a = u[i] - h
-        b = u[i] + h
-        f_l = a * (a - 1.0)
-        f_r = b * (b - 1.0)
-        if kappa != 0.0:
-            f_l *= 1.0 - kappa * a
-            f_r *= 1.0 - kappa * b
-        r[i] = -(qw[i + 1] * f_r - qw[i] * f_l) * inv_dz[i]
+        sl[i] = 0.5 * s
+        _one_rate(u, sl, r, qw, inv_dz, kappa, i)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
