@@ -348,16 +348,25 @@ def _lit_bead(yy, xx, y0, x0, r=15.0):
     return out / 16 + 0.05
 
 
-def test_alignment_recovers_known_shifts_of_a_one_sided_bead():
-    from shearseg.imaging.detect._align_kernels import align_centres, align_table
+def _lit_table():
+    """The alignment table of :func:`_lit_bead` (r = 15 px) under the camera's blur (1 px):
+    bilinear resampling of an unblurred pixel-sharp outline would itself move the centre by
+    ~0.1 px with the sub-pixel phase."""
+    from scipy.ndimage import gaussian_filter
+
+    from shearseg.imaging.detect._align_kernels import align_table
 
     h = 19
     yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+    return align_table(gaussian_filter(_lit_bead(yy, xx, 0.0, 0.0), 1.0), 15.0)
+
+
+def test_alignment_recovers_known_shifts_of_a_one_sided_bead():
     from scipy.ndimage import gaussian_filter
 
-    # the camera's blur (1 px): bilinear resampling of an unblurred pixel-sharp outline would
-    # itself move the centre by ~0.1 px with the sub-pixel phase
-    tab = align_table(gaussian_filter(_lit_bead(yy, xx, 0.0, 0.0), 1.0), 15.0)
+    from shearseg.imaging.detect._align_kernels import align_centres
+
+    tab = _lit_table()
     rng = np.random.default_rng(3)
     ys = 40.0 + 80.0 * np.arange(4) + rng.uniform(-0.5, 0.5, 4)
     xs = 40.0 + 80.0 * np.arange(5) + rng.uniform(-0.5, 0.5, 5)
@@ -410,12 +419,9 @@ def test_robust_alignment_matches_its_reference_and_ignores_an_overlapping_blob(
     from shearseg.imaging.detect._align_kernels import (
         align_centres,
         align_centres_robust_py,
-        align_table,
     )
 
-    h = 19
-    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
-    tab = align_table(gaussian_filter(_lit_bead(yy, xx, 0.0, 0.0), 1.0), 15.0)
+    tab = _lit_table()
     fy, fx = np.mgrid[0:100, 0:240].astype(float)
     truth = [(50.3, 60.6), (49.8, 170.2)]
     img = 0.05 + sum(_lit_bead(fy, fx, y, x) - 0.05 for y, x in truth)
@@ -505,12 +511,9 @@ def test_a_bead_cut_by_the_frame_is_aligned_on_its_part_inside():
         align_centres,
         align_centres_cut,
         align_centres_robust_py,
-        align_table,
     )
 
-    h = 19
-    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
-    tab = align_table(gaussian_filter(_lit_bead(yy, xx, 0.0, 0.0), 1.0), 15.0)
+    tab = _lit_table()
     fy, fx = np.mgrid[0:80, 0:200].astype(float)
     truth = [(40.2, 6.3), (9.6, 100.4), (40.0, 150.0)]  # cut on the left, at the top; inside
     img = 0.05 + sum(_lit_bead(fy, fx, y, x) - 0.05 for y, x in truth)
