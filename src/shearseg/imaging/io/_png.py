@@ -63,6 +63,26 @@ def _paeth_byte(src: NDArray[np.uint8], above: NDArray[np.uint8], cur: NDArray[n
                                                np.int32(above[j - 1]))) & 0xFF)
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _wave_step(s0: NDArray[np.uint8], s1: NDArray[np.uint8], s2: NDArray[np.uint8],
+               s3: NDArray[np.uint8], above: NDArray[np.uint8], o0: NDArray[np.uint8],
+               o1: NDArray[np.uint8], o2: NDArray[np.uint8], o3: NDArray[np.uint8],
+               stride: int, t: int, first: int) -> None:
+    """Time ``t`` of :func:`_paeth_rows4`'s wavefront, byte by byte: byte ``t - r`` of each row
+    ``r >= first`` that has it."""
+    for r in range(first, 4):
+        j = t - r
+        if 0 <= j < stride:
+            if r == 0:
+                o0[j] = _paeth_byte(s0, above, o0, j)
+            elif r == 1:
+                o1[j] = _paeth_byte(s1, o0, o1, j)
+            elif r == 2:
+                o2[j] = _paeth_byte(s2, o1, o2, j)
+            else:
+                o3[j] = _paeth_byte(s3, o2, o3, j)
+
+
 @numba.njit(cache=True, nogil=True)
 def _paeth_rows4(s0: NDArray[np.uint8], s1: NDArray[np.uint8], s2: NDArray[np.uint8],
                  s3: NDArray[np.uint8], above: NDArray[np.uint8], o0: NDArray[np.uint8],
@@ -74,17 +94,7 @@ def _paeth_rows4(s0: NDArray[np.uint8], s1: NDArray[np.uint8], s2: NDArray[np.ui
     (each byte waits on the one before it) run side by side. The same bytes as
     :func:`_paeth_row1` row by row."""
     for t in range(min(4, stride + 3)):  # the wavefront's start: row r at byte t - r
-        for r in range(4):
-            j = t - r
-            if 0 <= j < stride:
-                if r == 0:
-                    o0[j] = _paeth_byte(s0, above, o0, j)
-                elif r == 1:
-                    o1[j] = _paeth_byte(s1, o0, o1, j)
-                elif r == 2:
-                    o2[j] = _paeth_byte(s2, o1, o2, j)
-                else:
-                    o3[j] = _paeth_byte(s3, o2, o3, j)
+        _wave_step(s0, s1, s2, s3, above, o0, o1, o2, o3, stride, t, 0)
     if stride > 4:
         a0 = np.int32(o0[3])
         a1 = np.int32(o1[2])
@@ -102,16 +112,8 @@ def _paeth_rows4(s0: NDArray[np.uint8], s1: NDArray[np.uint8], s2: NDArray[np.ui
             j = t - 3
             a3 = (np.int32(s3[j]) + _paeth(a3, np.int32(o2[j]), np.int32(o2[j - 1]))) & 0xFF
             o3[j] = np.uint8(a3)
-    for t in range(max(stride, 4), stride + 3):  # the wavefront's end
-        for r in range(1, 4):
-            j = t - r
-            if 0 <= j < stride:
-                if r == 1:
-                    o1[j] = _paeth_byte(s1, o0, o1, j)
-                elif r == 2:
-                    o2[j] = _paeth_byte(s2, o1, o2, j)
-                else:
-                    o3[j] = _paeth_byte(s3, o2, o3, j)
+    for t in range(max(stride, 4), stride + 3):  # the wavefront's end (row 0 is done)
+        _wave_step(s0, s1, s2, s3, above, o0, o1, o2, o3, stride, t, 1)
 
 
 #: Paeth rows unfiltered together by :func:`_paeth_block` (a wavefront across them).
