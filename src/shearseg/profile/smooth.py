@@ -25,7 +25,8 @@ from numpy.typing import ArrayLike
 
 from ..errors import InputError, check_finite
 
-__all__ = ["SmoothedProfile", "smooth_profile", "check_monotone", "MIN_SPLINE_BINS"]
+__all__ = ["SmoothedProfile", "smooth_profile", "smooth_samples", "check_monotone",
+           "MIN_SPLINE_BINS"]
 
 #: Fewest bins a smoothing spline is fitted through (fewer are interpolated as they are).
 MIN_SPLINE_BINS = 5
@@ -190,9 +191,9 @@ def smooth_profile(z_mm: ArrayLike, u_mm_s: ArrayLike, u_err_mm_s: ArrayLike | N
     err = err[order] if err is not None else None
     if np.any(np.diff(z) <= 0):
         raise InputError(f"{where}: a depth is repeated; expected one bin per depth")
-    scale = float(np.max(np.abs(u)))
-    if not scale > 0 or np.ptp(u) == 0:
+    if np.ptp(u) == 0:
         raise InputError(f"{where}: u is constant: nothing is sheared")
+    scale = float(np.max(np.abs(u)))
     sc = Scales(float(z_bottom_mm), float(z_top_mm) - float(z_bottom_mm), scale)
     zd, ud = sc.z_to_model(z), sc.u_to_model(u)
     ed = None if err is None else err / scale
