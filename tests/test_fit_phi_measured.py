@@ -167,6 +167,10 @@ def test_command_line_profile_table(chute_truth, tmp_path, capsys):
     code = main(["fit-phi", str(field), "--z-bottom-mm", str(ZB), "--z-top-mm", str(ZT)])
     _, err = capsys.readouterr()
     assert code == 2 and "needs u0, lam and c" in err
+    code = main(["fit-phi", str(field), "--profile-table", str(table), "--u0", "0.9",
+                 "--z-bottom-mm", str(ZB), "--z-top-mm", str(ZT)])
+    _, err = capsys.readouterr()
+    assert code == 2 and "--profile-table and --u0: give the velocity profile one way" in err
 
 
 def test_t_start_drops_the_transient(chute_truth):

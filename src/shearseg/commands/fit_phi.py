@@ -84,11 +84,23 @@ def run(args: argparse.Namespace) -> int:
     """Run the command (see ``shearseg fit-phi --help``)."""
     from ..cli import print_json
     from ..dem import profile_from_dem_table
+    from ..errors import InputError
     from ..fields import fit_phi, read_field
     from ._common import check_output_file
 
     if args.plot is not None:
         check_output_file(args.plot, flag="--plot", suffixes=(".png",))
+    # the library's messages name its parameters (u0, profile); these name the flags, and come
+    # before any file is read
+    exponential = [f for f, v in (("--u0", args.u0), ("--lam", args.lam), ("--c", args.c))
+                   if v is not None]
+    if args.profile_table is not None and exponential:
+        raise InputError(f"--profile-table and {' '.join(exponential)}: give the velocity "
+                         "profile one way only")
+    if args.profile_table is None and len(exponential) != 3:
+        missing = [f for f in ("--u0", "--lam", "--c") if f not in exponential]
+        raise InputError(f"{' '.join(missing)}: the exponential profile needs u0, lam and c "
+                         "(--u0, --lam, --c), or give --profile-table TABLE")
     table = read_field(args.field)
     profile = None
     if args.profile_table is not None:
