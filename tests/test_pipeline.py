@@ -477,6 +477,18 @@ def test_task_lost_again_and_again_fails_its_chunk(tmp_path):
     assert marker.read_text() == str(LOST_TASK_ATTEMPTS)
 
 
+def test_the_pipeline_leaves_the_processs_dask_scheduler_alone(tmp_path):
+    """Neither a run nor a failed connection makes its client dask's default (xarray's NetCDF
+    writes then took a distributed lock on the dead scheduler 'nonsense')."""
+    import dask
+
+    with pytest.raises(InputError, match="scheduler = 'nonsense'") as failed:
+        _run(tmp_path / "s", scheduler="nonsense")
+    assert failed.value is not None and dask.base.get_scheduler() is None
+    _run(tmp_path / "o", workers=2)
+    assert dask.base.get_scheduler() is None
+
+
 def test_local_cluster_listens_on_localhost_only():
     import psutil
 

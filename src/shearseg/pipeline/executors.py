@@ -138,9 +138,13 @@ class _Dask:
 
         quiet_dask_loggers()
         self.cluster = None
+        # Not the process's default client: the pipeline submits through self.client only, and
+        # a default one would take over dask (and xarray's NetCDF locks) in the user's process,
+        # even a client that failed to connect, which stays the default while its exception
+        # lives (every later to_netcdf then tried to reach the dead scheduler)
         if scheduler:
             try:
-                self.client = Client(scheduler, timeout="10s")
+                self.client = Client(scheduler, timeout="10s", set_as_default=False)
             except (OSError, TimeoutError, ValueError) as exc:
                 raise InputError(f"scheduler = {scheduler!r}: cannot connect ({exc}); expected "
                                  "the address of a running Dask scheduler, e.g. "
@@ -156,7 +160,7 @@ class _Dask:
                     "script that runs with workers > 1 must call shearseg under "
                     "`if __name__ == \"__main__\":` (worker processes import the main module); "
                     "or use workers=1") from exc
-            self.client = Client(self.cluster)
+            self.client = Client(self.cluster, set_as_default=False)
             if dashboard:
                 log.info("dask dashboard (localhost only): %s", self.client.dashboard_link)
         nthreads = sum(self.client.nthreads().values()) or workers
@@ -173,7 +177,7 @@ class _Dask:
         it = iter(jobs)
         # future -> (tag, args, attempts so far)
         pending: dict[Any, tuple[Any, tuple[Any, ...], int]] = {}
-        ac = as_completed()
+        ac = as_completed(loop=self.client.loop)  # this client's loop: it is not the default
 
         def submit(tag: Any, args: tuple[Any, ...], attempt: int) -> None:
             fut = self.client.submit(fn, *args, pure=False)
