@@ -30,7 +30,12 @@ double-detections". This module does exactly that, in pixels:
    inside an accepted large bead (a highlight or a part of its face) is rejected. With a
    learned appearance, a detection whose face (the disc within 0.8 of its radius) matches the
    template's face far worse than the other detections of its size in the frame do is no bead
-   (:attr:`Detector.learning`).
+   (:attr:`Detector.learning`). Where, on the contrary, the faces of a size's candidates in a
+   frame differ from bead to bead (their correlation with the template's face at a median
+   below 0.8: photoelastic fringes, which follow each bead's contact forces, or a texture), the
+   face is no signature of the bead and its outline is: that size is scored again with the
+   face of the template and of each patch replaced by its mean grey level (the outline, the
+   surround and the face's mean brightness are compared, the pattern inside is not).
 4. **Sub-pixel centre.** A three-point Gaussian (log-parabola) fit to the response along x and
    y around the peak, then Newton steps on the continuous ring kernel in the full-resolution
    frame until a step is shorter than 0.02 px (``_detect_kernels``: exact gradient and Hessian,
@@ -51,6 +56,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
+import numba
 import numpy as np
 import pandas as pd
 import scipy.fft as sfft
@@ -219,6 +225,9 @@ class _SizeFilter:
     learned: bool = False  # scored by the learned template alone
     align: AlignTable | None = None  # the learned template's alignment (refine "template")
     face: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]] | None = None
+    # the score's taps with the face flattened, and which taps are the face (_flat_face_ncc)
+    flat: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
+                NDArray[np.bool_]] | None = None
 
 
 class Detector:
@@ -480,6 +489,10 @@ class Detector:
                 face=(_face_taps(app.templates[label], 0.5 * d_px,
                                  (app.edge_sigma_px or {}).get(label, 0.0))
                       if app is not None and app.method[label] != "disc" else None),
+                flat=(_flat_taps(dz[0] - hd, dz[1] - hd, disc[dz],
+                                 _face_radius(0.5 * d_px,
+                                              (app.edge_sigma_px or {}).get(label, 0.0)))
+                      if app is not None and app.method[label] != "disc" else None),
             )
 
     def _ring_sigma(self, label: str) -> float:
@@ -653,16 +666,12 @@ class Detector:
         if f.learned:
             min_score = max(min_score, _LEARNED_MIN_SCORE)
         score = self._score(img, iy, ix, f, min_score)
-        ok = score >= min_score
-        if f.scaled:
-            # ... and on a whole outline: cut by the frame, a dark corner or a clamp scores as
-            # well as a bead of a size never seen (hydrogel: 0.57-0.79)
-            r = 0.5 * f.d_px
-            ok &= ((iy >= r) & (ix >= r) & (iy <= self.shape[0] - 1 - r)
-                   & (ix <= self.shape[1] - 1 - r))
-        keep = np.flatnonzero(ok)
-        keep = keep[greedy_nms(iy[keep].astype(float), ix[keep].astype(float), score[keep],
-                               self.nms_factor * f.d_px)]
+        keep = self._accept(iy, ix, score, f, min_score)
+        if not self.learning and self._faces_vary(img, iy[keep], ix[keep], f):
+            # the face is no signature of these beads, their outline is: scored again with
+            # the face's pattern left out
+            score = self._score(img, iy, ix, f, min_score, outline=True)
+            keep = self._accept(iy, ix, score, f, min_score)
         iy, ix, score = iy[keep], ix[keep], score[keep]
         y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
         todo = np.arange(y.size)
@@ -694,6 +703,21 @@ class Detector:
             x = np.where(moved, x1, x)
         order = np.argsort(-score, kind="mergesort")
         return x[order], y[order], score[order]
+
+    def _accept(self, iy: NDArray[np.int64], ix: NDArray[np.int64], score: NDArray[np.float64],
+                f: _SizeFilter, min_score: float) -> NDArray[np.int64]:
+        """Indices of the candidates accepted: scoring at least ``min_score`` (a rescaled size:
+        with its whole outline inside the frame), one per bead (non-maximum suppression)."""
+        ok = score >= min_score
+        if f.scaled:
+            # ... and on a whole outline: cut by the frame, a dark corner or a clamp scores as
+            # well as a bead of a size never seen (hydrogel: 0.57-0.79)
+            r = 0.5 * f.d_px
+            ok &= ((iy >= r) & (ix >= r) & (iy <= self.shape[0] - 1 - r)
+                   & (ix <= self.shape[1] - 1 - r))
+        keep = np.flatnonzero(ok)
+        return keep[greedy_nms(iy[keep].astype(float), ix[keep].astype(float), score[keep],
+                               self.nms_factor * f.d_px)]
 
     def _compete(
         self, large: tuple[NDArray, NDArray, NDArray], small: tuple[NDArray, NDArray, NDArray],
@@ -752,6 +776,18 @@ class Detector:
             sx, sy, ss = sx[keep_s], sy[keep_s], ss[keep_s]
         return (lx, ly, ls), (sx, sy, ss)
 
+    @staticmethod
+    def _faces_vary(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
+                    f: _SizeFilter) -> bool:
+        """Whether the faces of a learned size's accepted candidates ``(iy, ix)`` (px) differ
+        from bead to bead in this frame: at least ``_FACE_MIN_BEADS`` of them, whose faces
+        correlate with the template's at a median below ``_FACE_SIGNATURE`` (fringed discs:
+        0.2-0.3; a face with no pattern at all, whose correlation is the noise's, too; every
+        other look: 0.94-1.00)."""
+        if not f.learned or f.face is None or f.flat is None or iy.size < _FACE_MIN_BEADS:
+            return False
+        return float(np.median(patch_ncc(img, iy, ix, *f.face))) < _FACE_SIGNATURE
+
     def _screen_faces(self, img: NDArray[np.float32],
                       found: dict[str, tuple[NDArray, NDArray, NDArray]]
                       ) -> dict[str, tuple[NDArray, NDArray, NDArray]]:
@@ -783,13 +819,18 @@ class Detector:
 
     @staticmethod
     def _score(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
-               f: _SizeFilter, min_score: float | None = None) -> NDArray[np.float64]:
+               f: _SizeFilter, min_score: float | None = None, outline: bool = False
+               ) -> NDArray[np.float64]:
         """Normalised matched-filter peak: geometric mean of the rim and face correlations.
 
         With ``min_score``, the face correlation is only computed where the rim correlation
         alone allows the score to reach it (``ring >= min_score**2``, as ``face <= 1``); the
-        others score 0.
+        others score 0. With ``outline`` (a learned look whose face differs from bead to
+        bead), the correlation with the template whose face is flattened
+        (:func:`_flat_face_ncc`).
         """
+        if outline and f.flat is not None:
+            return np.clip(_flat_face_ncc(img, iy, ix, *f.flat), 0.0, None)
         if f.learned or f.scaled:
             # the learned look is the whole test: a lit sphere's outline is a dark limb, a
             # ring's a bright rim inside it, not the bright-inside edge of the analytic ring
@@ -802,19 +843,177 @@ class Detector:
         return np.sqrt(ring * np.clip(face, 0.0, None))
 
 
+def _face_radius(r_px: float, blur_px: float | None = 0.0) -> float:
+    """Radius of a bead's face, px: within ``_FACE r_px`` of the centre and two outline blurs
+    ``blur_px`` inside the outline (a blurred outline is steep there: a pixel's rounding of the
+    centre and the neighbours' blur would change it), but never less than half the radius."""
+    blur = float(blur_px) if blur_px is not None and math.isfinite(blur_px) else 0.0
+    return max(min(_FACE * r_px, r_px - 2.0 * blur), 0.5 * r_px)
+
+
 def _face_taps(template: NDArray[np.floating], r_px: float, blur_px: float = 0.0
                ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
-    """The template's face as patch_ncc taps: its known pixels within ``_FACE r_px`` of the
-    centre and two outline blurs ``blur_px`` inside the outline (a blurred outline is steep
-    there: a pixel's rounding of the centre and the neighbours' blur would change it), but
-    never less than half the radius."""
+    """The template's face as patch_ncc taps: its known pixels within :func:`_face_radius`
+    of the centre."""
     t = np.asarray(template, float)
     h = t.shape[0] // 2
     yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
-    blur = float(blur_px) if blur_px is not None and math.isfinite(blur_px) else 0.0
-    rho_max = max(min(_FACE * r_px, r_px - 2.0 * blur), 0.5 * r_px)
-    m = (np.hypot(yy, xx) < rho_max) & np.isfinite(t)
+    m = (np.hypot(yy, xx) < _face_radius(r_px, blur_px)) & np.isfinite(t)
     return (yy[m].astype(np.int64), xx[m].astype(np.int64), t[m] - t[m].mean())
+
+
+def _flat_taps(dy: NDArray[np.integer], dx: NDArray[np.integer], val: NDArray[np.floating],
+               rho_face_px: float
+               ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
+                          NDArray[np.bool_]]:
+    """The score's taps ``(dy, dx, val)`` with the face (the taps within ``rho_face_px`` of the
+    centre) set to its mean: the template as the outline, the surround and the face's mean
+    grey level, for :func:`_flat_face_ncc`; and the face's mask."""
+    dy = np.asarray(dy, np.int64)
+    dx = np.asarray(dx, np.int64)
+    v = np.asarray(val, np.float64).copy()
+    face = np.hypot(dy, dx) < rho_face_px
+    if face.any():
+        v[face] = v[face].mean()
+    return dy, dx, v - v.mean(), face
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _flat_face_ncc(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
+                   dy: NDArray[np.int64], dx: NDArray[np.int64], val: NDArray[np.float64],
+                   face: NDArray[np.bool_]) -> NDArray[np.float64]:  # pragma: no cover
+    """Pearson correlation of ``val`` with the patch at each ``(iy, ix)`` whose face (the taps
+    ``face``) is replaced by its mean grey level: what the face holds beyond its mean (fringes,
+    texture: bead to bead different) neither adds to the score nor dilutes it. Taps outside
+    the frame are left out (0 where fewer than two taps, or a flat patch, remain).
+
+    Compiled, one pass of sums per candidate (the flattened face's sums follow from its mean
+    and count; sums of squares minus squared sums are safe for grey levels in [0, 1] and a
+    few thousand taps); :func:`_flat_face_ncc_py` is its readable reference.
+    """
+    rows, cols = img.shape
+    m = dy.shape[0]
+    out = np.zeros(iy.shape[0])
+    if m == 0:
+        return out
+    flat = img.ravel()
+    # the taps as flat offsets, the face's first; the kernel's sums over all of them
+    order = np.concatenate((np.flatnonzero(face), np.flatnonzero(~face)))
+    n_face = int(face.sum())
+    off = dy[order] * cols + dx[order]
+    k_ord = val[order]
+    kf_all = k_ord[:n_face].sum()
+    sk_all = k_ord.sum()
+    skk_all = (k_ord * k_ord).sum()
+    dy_lo, dy_hi, dx_lo, dx_hi = dy.min(), dy.max(), dx.min(), dx.max()
+    # ... as runs of consecutive pixels of one row (contiguous reads, which vectorise): the
+    # taps of each part in row-major order make one or two runs a row
+    dyo = dy[order]
+    dxo = dx[order]
+    run_j = np.empty(m + 1, np.int64)
+    n_runs = 0
+    n_face_runs = 0
+    for j in range(m):
+        if j == 0 or j == n_face or dyo[j] != dyo[j - 1] or dxo[j] != dxo[j - 1] + 1:
+            run_j[n_runs] = j
+            n_runs += 1
+            if j < n_face:
+                n_face_runs = n_runs
+    run_j[n_runs] = m
+    for c in range(iy.shape[0]):
+        r0 = iy[c]
+        c0 = ix[c]
+        n_f = 0
+        n_o = 0
+        sf = 0.0  # the face's grey levels and kernel
+        kf = 0.0
+        so = 0.0  # outside the face: grey levels, their squares, products with the kernel
+        soo = 0.0
+        sok = 0.0
+        sk = 0.0  # the kernel on the taps inside the frame
+        skk = 0.0
+        if r0 + dy_lo >= 0 and r0 + dy_hi < rows and c0 + dx_lo >= 0 and c0 + dx_hi < cols:
+            base = r0 * cols + c0
+            for q in range(n_face_runs):
+                j0 = run_j[q]
+                seg = flat[base + off[j0]:base + off[j0] + run_j[q + 1] - j0]
+                for u in range(seg.shape[0]):
+                    sf += np.float64(seg[u])
+            for q in range(n_face_runs, n_runs):
+                j0 = run_j[q]
+                seg = flat[base + off[j0]:base + off[j0] + run_j[q + 1] - j0]
+                kseg = k_ord[j0:run_j[q + 1]]
+                for u in range(seg.shape[0]):
+                    v = np.float64(seg[u])
+                    so += v
+                    soo += v * v
+                    sok += v * kseg[u]
+            n_f = n_face
+            n_o = m - n_face
+            kf = kf_all
+            sk = sk_all
+            skk = skk_all
+        else:  # cut by the frame edge: the taps inside it
+            for j in range(m):
+                t = order[j]
+                r = r0 + dy[t]
+                q = c0 + dx[t]
+                if r < 0 or r >= rows or q < 0 or q >= cols:
+                    continue
+                v = np.float64(img[r, q])
+                k = val[t]
+                sk += k
+                skk += k * k
+                if j < n_face:
+                    n_f += 1
+                    sf += v
+                    kf += k
+                else:
+                    n_o += 1
+                    so += v
+                    soo += v * v
+                    sok += v * k
+        n = n_f + n_o
+        if n < 2:
+            continue
+        m_f = sf / n_f if n_f else 0.0
+        sq = so + n_f * m_f
+        sqq = soo + n_f * m_f * m_f
+        sqk = sok + m_f * kf
+        var_q = sqq - sq * sq / n
+        var_k = skk - sk * sk / n
+        if var_q <= 1e-12 * sqq or var_k <= 1e-12 * skk:  # a flat patch (to rounding)
+            continue
+        out[c] = (sqk - sq * sk / n) / math.sqrt(var_q * var_k)
+    return out
+
+
+def _flat_face_ncc_py(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
+                      dy: NDArray[np.int64], dx: NDArray[np.int64], val: NDArray[np.float64],
+                      face: NDArray[np.bool_], chunk: int = 256) -> NDArray[np.float64]:
+    """Readable reference of :func:`_flat_face_ncc` (numpy, ``chunk`` candidates at a time)."""
+    rows, cols = img.shape
+    out = np.zeros(iy.size)
+    for j in range(0, iy.size, chunk):
+        r = iy[j:j + chunk, None] + dy[None, :]
+        c = ix[j:j + chunk, None] + dx[None, :]
+        ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+        p = np.where(ok, img[np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1)], 0.0
+                     ).astype(np.float64)
+        inface = ok & face[None, :]
+        n_face = inface.sum(axis=1)
+        m_face = (p * inface).sum(axis=1) / np.maximum(n_face, 1)
+        p = np.where(face[None, :], m_face[:, None], p)
+        n = ok.sum(axis=1)
+        pc = np.where(ok, p - (p * ok).sum(axis=1, keepdims=True) / np.maximum(n, 1)[:, None],
+                      0.0)
+        kc = np.where(ok, val[None, :] - (val[None, :] * ok).sum(axis=1, keepdims=True)
+                      / np.maximum(n, 1)[:, None], 0.0)
+        den = np.sqrt((pc * pc).sum(axis=1) * (kc * kc).sum(axis=1))
+        num = (pc * kc).sum(axis=1)
+        out[j:j + chunk] = np.where((den > 0) & (n >= 2), num / np.where(den > 0, den, 1.0),
+                                    0.0)
+    return out
 
 
 @functools.lru_cache(maxsize=16)

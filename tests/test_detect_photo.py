@@ -1,0 +1,150 @@
+"""Detection of beads whose face differs from bead to bead (photoelastic fringes, texture):
+the face's pattern left out of the score (``Detector._faces_vary``, ``_flat_face_ncc``).
+
+The frames are made here: discs carrying straight stripes of random period, orientation and
+phase (a texture that differs from bead to bead), and plain discs for the looks whose face is
+their signature. Units: px.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from shearseg.imaging.detect import Detector
+from shearseg.imaging.detect.detector import _flat_face_ncc, _flat_face_ncc_py, _flat_taps
+from shearseg.imaging.detect.templates import Appearance
+
+D_S, D_L = 30.0, 60.0
+SHAPE = (200, 640)
+
+
+def _grid() -> tuple[np.ndarray, np.ndarray]:
+    """Centres of 5 x 18 small beads 35 px apart (not touching), px."""
+    yy, xx = np.mgrid[0:5, 0:18]
+    return 30.0 + 35.0 * yy.ravel(), 25.0 + 35.0 * xx.ravel()
+
+
+def _frame(striped: bool, seed: int = 3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Small beads on a dark gap (0.05): a face of mean grey 0.3, striped (+-0.4, so the dark
+    stripes are as dark as the gap, as a dark-field polariscope's dark fringes; a period of
+    5-10 px, any orientation and phase), or else the same dome on every bead (0.15 at the
+    outline to 0.45 at the centre, a shaded sphere); blurred 0.8 px, noise 0.01."""
+    rng = np.random.default_rng(seed)
+    ys, xs = _grid()
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    for y, x in zip(ys, xs, strict=True):
+        inside = np.hypot(rows - y, cols - x) <= 0.5 * D_S
+        face = np.full(inside.sum(), 0.3) if striped else _dome(
+            np.hypot(rows[inside] - y, cols[inside] - x), 0.5 * D_S)
+        if striped:
+            ang, period, ph = rng.uniform(0, np.pi), rng.uniform(5, 10), rng.uniform(0, 2 * np.pi)
+            u = (cols[inside] - x) * np.cos(ang) + (rows[inside] - y) * np.sin(ang)
+            face = face + 0.4 * np.cos(2 * np.pi * u / period + ph)
+        img[inside] = face
+    img = ndimage.gaussian_filter(img, 0.8) + rng.normal(0, 0.01, SHAPE)
+    return np.clip(img, 0, 1).astype(np.float32), ys, xs
+
+
+def _dome(rho_px: np.ndarray, r_px: float) -> np.ndarray:
+    """The plain beads' face: 0.45 at the centre, 0.15 at the outline."""
+    return 0.15 + 0.3 * (1 - (rho_px / r_px) ** 2)
+
+
+def _disc_template(d_px: float, dome: bool = False) -> np.ndarray:
+    """A blurred disc on 0.05: of grey 0.3 (the mean of striped faces) or the dome."""
+    h = int(np.ceil(0.5 * d_px + max(3.0, 0.075 * d_px))) + 1
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    rho = np.hypot(yy, xx)
+    inside = rho <= 0.5 * d_px
+    t = np.where(inside, _dome(rho, 0.5 * d_px) if dome else 0.3, 0.05)
+    return ndimage.gaussian_filter(t, 0.8).astype(np.float32)
+
+
+def _appearance(dome: bool = False) -> Appearance:
+    return Appearance(D_S, D_L, {"S": _disc_template(D_S, dome), "L": _disc_template(D_L, dome)},
+                      {"S": 1, "L": 1}, {"S": 0.5 * D_S, "L": 0.5 * D_L}, {"S": 90, "L": 90},
+                      {"S": "learned", "L": "learned"}, "test")
+
+
+def _recall(det: Detector, img: np.ndarray, ys: np.ndarray, xs: np.ndarray
+            ) -> tuple[float, int, float]:
+    """Small beads found within 3 px (recall), false detections, RMS error (px)."""
+    f = det.detect(img)
+    s = f[f["size"] == "S"]
+    d, _ = cKDTree(np.c_[s.x_px, s.y_px]).query(np.c_[xs, ys]) if len(s) else (np.full(
+        xs.size, np.inf), None)
+    hit = d < 3.0
+    dd, _ = cKDTree(np.c_[xs, ys]).query(np.c_[f.x_px, f.y_px]) if len(f) else (np.zeros(0),
+                                                                                None)
+    return float(hit.mean()), int((dd >= 3.0).sum()), float(np.sqrt(np.mean(d[hit] ** 2)))
+
+
+def test_flat_face_ncc_matches_reference() -> None:
+    """The correlation with the face flattened equals np.corrcoef of the flattened patch and
+    the flattened template on the pixels inside the frame (frame-edge candidates too)."""
+    rng = np.random.default_rng(0)
+    img = rng.uniform(0, 1, (40, 50)).astype(np.float32)
+    h = 6
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    m = np.hypot(yy, xx) <= h
+    dy, dx, val, face = _flat_taps(yy[m], xx[m], rng.normal(size=m.sum()), 3.5)
+    assert np.ptp(val[face]) == 0 and abs(val.sum()) < 1e-9
+    iy = np.array([20, 0, 39, 3, 25])
+    ix = np.array([25, 0, 49, 47, 2])
+    got = _flat_face_ncc_py(img, iy, ix, dy, dx, val, face, chunk=2)
+    # the compiled kernel agrees with the reference, a flat patch scoring 0 in both
+    np.testing.assert_allclose(_flat_face_ncc(img, iy, ix, dy, dx, val, face), got,
+                               rtol=0, atol=1e-12)
+    flat = np.full((40, 50), 0.3, np.float32)
+    assert not _flat_face_ncc(flat, iy, ix, dy, dx, val, face).any()
+    assert not _flat_face_ncc_py(flat, iy, ix, dy, dx, val, face).any()
+    for k in range(iy.size):
+        r, c = iy[k] + dy, ix[k] + dx
+        ok = (r >= 0) & (r < img.shape[0]) & (c >= 0) & (c < img.shape[1])
+        p = img[r[ok], c[ok]].astype(float)
+        p[face[ok]] = p[face[ok]].mean()
+        assert got[k] == pytest.approx(np.corrcoef(p, val[ok])[0, 1], abs=1e-12)
+    # a textured face does not lower it: a patch equal to the template plus a pattern of zero
+    # mean on the face correlates perfectly
+    patch = np.zeros((40, 50), np.float32)
+    patch[20 + dy, 25 + dx] = val
+    tex = rng.normal(0, 1, face.sum())
+    patch[20 + dy[face], 25 + dx[face]] += tex - tex.mean()
+    assert _flat_face_ncc(patch, np.array([20]), np.array([25]), dy, dx, val,
+                          face)[0] == pytest.approx(1.0, abs=1e-9)
+
+
+def test_striped_faces_found_by_outline(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Beads whose faces differ from bead to bead are found by their outline and their face's
+    mean grey level: against the mean bead (a plain disc), the stripes alone would reject most
+    of them (whole-template correlation 0.47-0.54 against 0.67-0.73 with the face flattened,
+    the 10 % and 90 % quantiles at the true centres; the floor is 0.5)."""
+    img, ys, xs = _frame(striped=True)
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    recall, false, rms = _recall(det, img, ys, xs)
+    assert recall >= 0.98
+    assert false == 0
+    assert rms < 1.0  # the stripes still pull the alignment on the whole template (~0.6 px)
+    # the rule is what finds them: with the whole template only, most are missed
+    monkeypatch.setattr(det, "_faces_vary", lambda *args: False)
+    recall_whole, _, _ = _recall(det, img, ys, xs)
+    assert recall_whole < 0.8
+
+
+def test_plain_faces_keep_the_whole_template() -> None:
+    """Where the faces are the beads' signature (the same dome on every bead), the rule stays
+    off: no size is re-scored, and the beads are all found. (A face with no pattern at all,
+    a uniform disc, correlates with nothing but noise and counts as varying: scored with its
+    face flattened, it scores as with its face, its pattern being none.)"""
+    img, ys, xs = _frame(striped=False)
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance(dome=True))
+    f = det.detect(img)
+    s = f[f["size"] == "S"]
+    iy, ix = (np.floor(s[c].to_numpy() + 0.5).astype(np.int64) for c in ("y_px", "x_px"))
+    assert len(s) == ys.size and not det._faces_vary(img, iy, ix, det._filters["S"])
+    recall, false, _ = _recall(det, img, ys, xs)
+    assert recall == 1.0 and false == 0
