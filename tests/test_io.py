@@ -341,8 +341,9 @@ class TestFastPngDecoder:
             raw[::stride + 1] = [4, 4, 4, 4, 4, 1, 4, 4, 4, 4, 2, 4, 4, 4, 4]
             np.testing.assert_array_equal(png_unfilter(raw, rows, stride, 1),
                                           png_unfilter_py(raw, rows, stride, 1))
-        # runs of 32 or more Paeth rows (32 at a time, the rows as the lanes of a vector)
-        for stride in (1, 2, 5, 31, 32, 33, 70):
+        # runs of 32 or more Paeth rows (32 at a time, the rows as the lanes of a vector; rows
+        # of 40 bytes and more also move 8 x 8 bytes at a time, at every byte alignment)
+        for stride in (1, 2, 5, 31, 32, 33, 39, 40, 41, 47, 48, 70, 203):
             rows = 75
             raw = rng.integers(0, 256, rows * (stride + 1)).astype(np.uint8)
             types = np.full(rows, 4)

@@ -5,8 +5,9 @@ about 2 ms to inflate the zlib stream (zlib) and most of the rest to undo the PN
 (Pillow writes nearly every row with the Paeth filter, which libpng does byte by byte for one
 byte per pixel). Here the stream is inflated by libdeflate (imagecodecs' ``deflate_decode``
 with the known output size: about 1.1 ms) and the filters are undone by :func:`png_unfilter`
-(numba; 32 or 4 Paeth rows at a time, as a wavefront across them), bit-identical to libpng
-and Pillow (``tests/test_io.py``).
+(numba; 32 or 4 Paeth rows at a time, as a wavefront across them, the bytes moved into and out
+of its skewed layout as 8 x 8 transposes of words: 0.75 ms), bit-identical to libpng and Pillow
+(``tests/test_io.py``).
 
 Only the plain case is taken: grey samples (colour type 0) of 8 or 16 bits, not interlaced,
 without a transparency chunk; :func:`decode_grey_png` returns None for anything else, and the
@@ -18,10 +19,15 @@ the one above and ``c`` above-left (0 outside the image), the filter types 0-4 a
 
 from __future__ import annotations
 
+import sys
 import zlib
+from typing import Any
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba.core import types
+from numba.extending import intrinsic
 from numpy.typing import NDArray
 
 __all__ = ["decode_grey_png", "png_unfilter", "png_unfilter_py", "PngFormatError"]
@@ -118,10 +124,13 @@ def _paeth_rows4(s0: NDArray[np.uint8], s1: NDArray[np.uint8], s2: NDArray[np.ui
 
 #: Paeth rows unfiltered together by :func:`_paeth_block` (a wavefront across them).
 _LANES = 32
+#: The 8 x 8 transposes of words (:func:`_transpose8`) take byte ``j`` of a word as its bits
+#: ``8 j .. 8 j + 7``: little-endian machines only (elsewhere the bytes move one by one).
+_WORD_TILES = sys.byteorder == "little"
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _paeth_lanes(s: NDArray[np.float32], p1: NDArray[np.float32], p2: NDArray[np.float32],
+def _paeth_lanes(s: NDArray[np.uint8], p1: NDArray[np.float32], p2: NDArray[np.float32],
                  x: NDArray[np.float32], lanes: int) -> None:
     """One time step of :func:`_paeth_block`'s wavefront: lane ``l`` (a row) adds the Paeth
     predictor of its left (``p1[l]``), upper (``p1[l - 1]``) and upper-left (``p2[l - 1]``)
@@ -136,70 +145,165 @@ def _paeth_lanes(s: NDArray[np.float32], p1: NDArray[np.float32], p2: NDArray[np
         pc = abs(a + b - c - c)
         bc = b if pb <= pc else c
         pr = a if (pa <= pb) & (pa <= pc) else bc
-        v = s[u - 1] + pr
+        v = np.float32(s[u - 1]) + pr
         x[u] = v - np.float32(256.0) if v >= np.float32(256.0) else v
 
 
 @numba.njit(cache=True, nogil=True)
-def _paeth_wave(sk: NDArray[np.float32], hist: NDArray[np.float32], steps: int,
-                lanes: int) -> None:
-    """The wavefront of :func:`_paeth_block`: ``hist[t + 2]`` receives the lanes at time ``t``
-    (``hist[0]``, ``hist[1]``: times -2 and -1; column 0, the row above, is given)."""
-    p2 = hist[0].copy()
-    p1 = hist[1].copy()
+def _paeth_wave(sk: NDArray[np.uint8], above: NDArray[np.uint8], out8: NDArray[np.uint8],
+                stride: int, steps: int, lanes: int) -> None:
+    """The wavefront of :func:`_paeth_block`: ``out8[t, l]`` receives lane ``l + 1`` (row
+    ``l`` of the block) at time ``t``; lane 0 is the row above, ``above``, byte ``t + 1`` at
+    time ``t``."""
+    p2 = np.zeros(lanes + 1, np.float32)  # time t - 2 (-2 at the start: nothing)
+    p1 = np.zeros(lanes + 1, np.float32)  # time t - 1
+    p1[0] = above[0]
     x = np.zeros(lanes + 1, np.float32)
     for t in range(steps):
-        x[0] = hist[t + 2, 0]
+        x[0] = above[t + 1] if t + 1 < stride else 0
         _paeth_lanes(sk[t], p1, p2, x, lanes)
-        hist[t + 2, 1:] = x[1:]
+        row = out8[t]
+        for u in range(lanes):
+            row[u] = np.uint8(x[u + 1])
         p2, p1, x = p1, x, p2  # (three buffers, no copies)
+
+
+@intrinsic
+def _load8(typingctx: Any, buf: Any, p: Any) -> Any:
+    """Bytes ``p .. p + 7`` of the 1-D byte array ``buf`` as one word (little-endian: byte
+    ``p`` lowest), in one unaligned load. The caller keeps ``p + 8 <= buf.size``."""
+    sig = types.uint64(buf, p)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        ptr = builder.bitcast(builder.gep(data, [args[1]]), ir.IntType(64).as_pointer())
+        return builder.load(ptr, align=1)
+
+    return sig, codegen
+
+
+@intrinsic
+def _store8(typingctx: Any, buf: Any, p: Any, w: Any) -> Any:
+    """The word ``w`` (uint64) into bytes ``p .. p + 7`` of the 1-D byte array ``buf``
+    (little-endian), in one unaligned store. The caller keeps ``p + 8 <= buf.size``."""
+    sig = types.void(buf, p, types.uint64)
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        ptr = builder.bitcast(builder.gep(data, [args[1]]), ir.IntType(64).as_pointer())
+        builder.store(args[2], ptr, align=1)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _swap(a: np.uint64, b: np.uint64, shift: np.uint64, mask: np.uint64
+          ) -> tuple[np.uint64, np.uint64]:
+    """One round of :func:`_transpose8`: the ``mask`` bytes of ``b`` swapped with those of
+    ``a`` shifted down by ``shift`` bits."""
+    t = ((a >> shift) ^ b) & mask
+    return a ^ (t << shift), b ^ t
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _transpose8(w0: np.uint64, w1: np.uint64, w2: np.uint64, w3: np.uint64, w4: np.uint64,
+                w5: np.uint64, w6: np.uint64, w7: np.uint64) -> tuple[np.uint64, ...]:
+    """The 8 x 8 bytes of the words ``w0 .. w7`` (word ``k`` a row, its byte ``j`` column
+    ``j``) transposed: word ``j`` holds byte ``j`` of each, in three rounds of swaps of 1-,
+    2- and 4-byte blocks (24 swaps instead of 64 byte loads and stores)."""
+    m1 = np.uint64(0x00FF00FF00FF00FF)
+    m2 = np.uint64(0x0000FFFF0000FFFF)
+    m4 = np.uint64(0x00000000FFFFFFFF)
+    s1 = np.uint64(8)
+    s2 = np.uint64(16)
+    s4 = np.uint64(32)
+    w0, w1 = _swap(w0, w1, s1, m1)
+    w2, w3 = _swap(w2, w3, s1, m1)
+    w4, w5 = _swap(w4, w5, s1, m1)
+    w6, w7 = _swap(w6, w7, s1, m1)
+    w0, w2 = _swap(w0, w2, s2, m2)
+    w1, w3 = _swap(w1, w3, s2, m2)
+    w4, w6 = _swap(w4, w6, s2, m2)
+    w5, w7 = _swap(w5, w7, s2, m2)
+    w0, w4 = _swap(w0, w4, s4, m4)
+    w1, w5 = _swap(w1, w5, s4, m4)
+    w2, w6 = _swap(w2, w6, s4, m4)
+    w3, w7 = _swap(w3, w7, s4, m4)
+    return w0, w1, w2, w3, w4, w5, w6, w7
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _transpose_tile(src: NDArray[np.uint8], p: int, pitch: int, dst: NDArray[np.uint8],
+                    q: int, dpitch: int) -> None:
+    """The 8 x 8 bytes at ``src[p + k pitch + j]`` into ``dst[q + j dpitch + k]`` (1-D byte
+    arrays)."""
+    w0, w1, w2, w3, w4, w5, w6, w7 = _transpose8(
+        _load8(src, p), _load8(src, p + pitch), _load8(src, p + 2 * pitch),
+        _load8(src, p + 3 * pitch), _load8(src, p + 4 * pitch), _load8(src, p + 5 * pitch),
+        _load8(src, p + 6 * pitch), _load8(src, p + 7 * pitch))
+    _store8(dst, q, w0)
+    _store8(dst, q + dpitch, w1)
+    _store8(dst, q + 2 * dpitch, w2)
+    _store8(dst, q + 3 * dpitch, w3)
+    _store8(dst, q + 4 * dpitch, w4)
+    _store8(dst, q + 5 * dpitch, w5)
+    _store8(dst, q + 6 * dpitch, w6)
+    _store8(dst, q + 7 * dpitch, w7)
 
 
 @numba.njit(cache=True, nogil=True)
 def _paeth_block(raw: NDArray[np.uint8], i0: int, above: NDArray[np.uint8],
-                 out: NDArray[np.uint8], stride: int, sk: NDArray[np.float32],
-                 hist: NDArray[np.float32]) -> None:
+                 out: NDArray[np.uint8], stride: int, sk: NDArray[np.uint8],
+                 out8: NDArray[np.uint8]) -> None:
     """Rows ``i0 .. i0 + _LANES - 1`` of ``raw``, all Paeth-filtered with one byte per pixel,
     into ``out`` (``above``: the row before ``i0``): a wavefront across the rows, row ``l`` at
     byte ``t - l`` at time ``t``, so that its upper and upper-left bytes are done; the rows are
     the lanes of one vector. The filtered bytes are skewed into ``sk`` (time-major), the
-    wavefront runs in ``hist``, and the bytes are written back; ``sk`` and ``hist`` are scratch
-    of ``(stride + _LANES - 1, _LANES)`` and ``(stride + _LANES + 1, _LANES + 1)`` float32.
-    The same bytes as :func:`_paeth_row1` row by row."""
+    wavefront writes ``out8`` (time-major), and the bytes are written back; ``sk`` and ``out8``
+    are scratch of ``(stride + _LANES - 1, _LANES)`` bytes. The same bytes as
+    :func:`_paeth_row1` row by row.
+
+    Skewed, row ``l``'s bytes are a row of ``raw`` read with a pitch one byte short of its
+    rows' (and written back with a pitch one byte short of ``out``'s): where every row has its
+    byte (times ``_LANES - 1 .. stride - 1``), 8 times of 8 rows move as one 8 x 8 transpose
+    of words (:func:`_transpose8`), not as 64 bytes one by one."""
     lanes = _LANES
     s1 = stride + 1
     steps = stride + lanes - 1
     base0 = i0 * s1 + 1
     lo = min(lanes - 1, stride)  # from time lo on every lane is inside its row ...
     hi = max(stride, lo)  # ... up to time hi
-    for t in range(steps):  # sk[t, l]: byte t - l of row i0 + l (0 outside the row)
+    fs = sk.ravel()
+    t = 0
+    while t < steps:  # sk[t, l]: byte t - l of row i0 + l (0 outside the row)
+        if _WORD_TILES and lo <= t and t + 8 <= hi:
+            for g in range(0, lanes, 8):  # rows g .. g + 7, times t .. t + 7
+                _transpose_tile(raw, base0 + t + g * stride, stride, fs, t * lanes + g, lanes)
+            t += 8
+            continue
         row = sk[t]
-        if lo <= t < hi:
-            b = base0 + t
-            for u in range(lanes):
-                row[u] = raw[b + u * stride]
-        else:
-            for u in range(lanes):
-                j = t - u
-                row[u] = raw[base0 + u * s1 + j] if 0 <= j < stride else 0
-    hist[0] = 0
-    hist[1] = 0
-    hist[1, 0] = above[0]
-    for t in range(steps):  # lane 0: the row above, byte t + 1 at time t
-        hist[t + 2, 0] = above[t + 1] if t + 1 < stride else 0
-    _paeth_wave(sk, hist, steps, lanes)
+        for u in range(lanes):
+            j = t - u
+            row[u] = raw[base0 + u * s1 + j] if 0 <= j < stride else 0
+        t += 1
+    _paeth_wave(sk, above, out8, stride, steps, lanes)
     fo = out.ravel()
-    for t in range(steps):  # lane l at time t: byte t - l + 1 of row i0 + l - 1
-        xr = hist[t + 2]
-        if lo <= t < hi:
-            b = i0 * stride + t
-            for u in range(1, lanes + 1):
-                fo[b + (u - 1) * (stride - 1)] = np.uint8(xr[u])
-        else:
-            for u in range(1, lanes + 1):
-                j = t - u + 1
-                if 0 <= j < stride:
-                    out[i0 + u - 1, j] = np.uint8(xr[u])
+    f8 = out8.ravel()
+    t = 0
+    while t < steps:  # lane l at time t: byte t - l of row i0 + l
+        if _WORD_TILES and lo <= t and t + 8 <= hi:
+            for g in range(0, lanes, 8):
+                _transpose_tile(f8, t * lanes + g, lanes, fo,
+                                i0 * stride + t + g * (stride - 1), stride - 1)
+            t += 8
+            continue
+        xr = out8[t]
+        for u in range(lanes):
+            j = t - u
+            if 0 <= j < stride:
+                out[i0 + u, j] = xr[u]
+        t += 1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -212,8 +316,8 @@ def png_unfilter(raw: NDArray[np.uint8], rows: int, stride: int, bpp: int) -> ND
         return np.empty((0, 0), np.uint8)
     prev = np.zeros(stride, np.uint8)  # the row above the first: zeros
     s1 = stride + 1
-    sk = np.empty((0, _LANES), np.float32)
-    hist = np.empty((0, _LANES + 1), np.float32)
+    sk = np.empty((0, _LANES), np.uint8)
+    out8 = np.empty((0, _LANES), np.uint8)
     i = 0
     while i < rows:
         if bpp == 1 and i + _LANES <= rows:
@@ -222,9 +326,9 @@ def png_unfilter(raw: NDArray[np.uint8], rows: int, stride: int, bpp: int) -> ND
                 block &= raw[(i + u) * s1] == 4
             if block:  # 32 Paeth rows of one byte per pixel (most of a camera frame)
                 if sk.shape[0] == 0:
-                    sk = np.empty((stride + _LANES - 1, _LANES), np.float32)
-                    hist = np.empty((stride + _LANES + 1, _LANES + 1), np.float32)
-                _paeth_block(raw, i, prev, out, stride, sk, hist)
+                    sk = np.empty((stride + _LANES - 1, _LANES), np.uint8)
+                    out8 = np.empty((stride + _LANES - 1, _LANES), np.uint8)
+                _paeth_block(raw, i, prev, out, stride, sk, out8)
                 prev = out[i + _LANES - 1]
                 i += _LANES
                 continue
