@@ -20,7 +20,6 @@ the one above and ``c`` above-left (0 outside the image), the filter types 0-4 a
 from __future__ import annotations
 
 import sys
-import zlib
 from typing import Any
 
 import numba
@@ -428,6 +427,9 @@ def decode_grey_png(data: bytes) -> NDArray[np.uint8] | NDArray[np.uint16] | Non
     depth, colour, method, filtering, interlace = data[24:29]
     if colour != 0 or depth not in (8, 16) or method or filtering or interlace:
         return None
+    # the chunks through a memoryview (no copies for the CRCs; none of a single IDAT chunk)
+    # and libdeflate's CRC-32 (0.006 ms for 340 kB against zlib's 0.08)
+    view = memoryview(data)
     parts = []
     pos = 8
     while True:
@@ -439,13 +441,13 @@ def decode_grey_png(data: bytes) -> NDArray[np.uint8] | NDArray[np.uint16] | Non
         if end + 4 > len(data):
             raise PngFormatError(f"chunk {kind!r} cut short")
         critical = kind[:1].isupper()  # as libpng: a damaged ancillary chunk is skipped
-        if critical and zlib.crc32(data[pos + 4:end]) != int.from_bytes(data[end:end + 4],
-                                                                         "big"):
+        if critical and (imagecodecs.deflate_crc32(view[pos + 4:end])
+                         != int.from_bytes(data[end:end + 4], "big")):
             raise PngFormatError(f"chunk {kind!r}: wrong CRC")
         if kind == b"tRNS":
             return None
         if kind == b"IDAT":
-            parts.append(data[pos + 8:end])
+            parts.append(view[pos + 8:end])
         elif kind == b"IEND":
             break
         pos = end + 4
@@ -455,7 +457,8 @@ def decode_grey_png(data: bytes) -> NDArray[np.uint8] | NDArray[np.uint16] | Non
     stride = width * bpp
     size = height * (stride + 1)
     try:
-        inflated = imagecodecs.deflate_decode(b"".join(parts), out=size)
+        stream = parts[0] if len(parts) == 1 else b"".join(parts)
+        inflated = imagecodecs.deflate_decode(stream, out=size)
     except Exception as exc:  # imagecodecs.DeflateError: damaged or longer data
         raise PngFormatError(f"image data do not inflate to {size} bytes: {exc}") from exc
     raw = np.frombuffer(inflated, np.uint8)
