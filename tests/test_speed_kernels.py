@@ -254,3 +254,38 @@ def test_robust_alignment_of_beads_cut_by_the_frame_matches_the_references(rng):
             np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
     a = F.template_align_robust_edge(img, y0, x0, *args, 8, 0.01, 1.0, 0.6)
     assert not a[2][3] and a[2][4:].all()  # mostly outside: not aligned; inside ones are
+
+
+def test_neighbours_within_match_the_reference_and_ckdtree(rng):
+    # the size competition's neighbour search: cKDTree's answer (distances in increasing
+    # order, inf and n where fewer are close enough), on scattered points and on integer
+    # grids (exact ties, points exactly at the bound: not within it)
+    from scipy.spatial import cKDTree
+
+    for trial in range(60):
+        n, nq = int(rng.integers(2, 200)), int(rng.integers(1, 80))
+        if trial % 2:
+            px, py = rng.uniform(0, 1280, n), rng.uniform(0, 400, n)
+            qx, qy = rng.uniform(-50, 1330, nq), rng.uniform(-50, 450, nq)
+            r = float(rng.uniform(1.0, 100.0))
+        else:
+            px, py = rng.integers(0, 30, n).astype(float), rng.integers(0, 20, n).astype(float)
+            qx, qy = rng.integers(0, 30, nq).astype(float), rng.integers(0, 20, nq).astype(float)
+            r = float(rng.integers(1, 6))
+        k = min(8, n)
+        d, i = K.neighbours_within(qx, qy, px, py, k, r)
+        d_ref, i_ref = K.neighbours_within_py(qx, qy, px, py, k, r)
+        np.testing.assert_array_equal(d, d_ref)
+        np.testing.assert_array_equal(i, i_ref)
+        d_kd, i_kd = cKDTree(np.c_[px, py]).query(np.c_[qx, qy], k=k, distance_upper_bound=r)
+        np.testing.assert_array_equal(d, d_kd)
+        if trial % 2:  # (no ties: the same points)
+            np.testing.assert_array_equal(i, i_kd)
+    # one neighbour, no bound; no points close enough; a bound of 0
+    px, py = np.array([0.0, 3.0, 50.0]), np.array([0.0, 4.0, 0.0])
+    d, i = K.neighbours_within(np.array([0.0]), np.array([0.1]), px, py, 1, np.inf)
+    assert d[0, 0] == 0.1 and i[0, 0] == 0
+    d, i = K.neighbours_within(np.array([0.0]), np.array([0.0]), px, py, 2, 5.0)
+    assert d[0].tolist() == [0.0, np.inf] and i[0].tolist() == [0, 3]  # 5.0 is not within 5
+    d, i = K.neighbours_within(px, py, px, py, 2, 0.0)
+    assert np.isinf(d).all() and (i == 3).all()
