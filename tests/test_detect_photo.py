@@ -148,3 +148,29 @@ def test_plain_faces_keep_the_whole_template() -> None:
     assert len(s) == ys.size and not det._faces_vary(img, iy, ix, det._filters["S"])
     recall, false, _ = _recall(det, img, ys, xs)
     assert recall == 1.0 and false == 0
+
+
+def test_compete_on_outlines() -> None:
+    """With both sizes scored on their outline: a small detection at a large one's centre
+    (concentric fringes) no longer takes its place, and one off its centre that scores
+    clearly better (a front bead) makes the large detection a cluster of small beads."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    img = np.full(SHAPE, 0.05, np.float32)  # no outline anywhere: no rescue by the outline
+    large = (np.array([300.0]), np.array([100.0]), np.array([0.6]))
+    centre = (np.array([301.0]), np.array([100.5]), np.array([0.9]))
+    off = (np.array([318.0]), np.array([100.0]), np.array([0.9]))
+    # the whole-template rules: the small one at the centre wins, the one off it loses
+    (lx, _, _), (sx, _, _) = det._compete(large, centre, img)
+    assert lx.size == 0 and sx.size == 1
+    (lx, _, _), (sx, _, _) = det._compete(large, off, img)
+    assert lx.size == 1 and sx.size == 0
+    # on the outlines: the converse
+    (lx, _, _), (sx, _, _) = det._compete(large, centre, img, outline=True)
+    assert lx.size == 1 and sx.size == 0
+    (lx, _, _), (sx, _, _) = det._compete(large, off, img, outline=True)
+    assert lx.size == 0 and sx.size == 1
+    # a lobe off the centre scoring a little better (by less than _CLUSTER_MARGIN) stays the
+    # large bead's texture
+    lobe = (off[0], off[1], np.array([0.75]))
+    (lx, _, _), (sx, _, _) = det._compete(large, lobe, img, outline=True)
+    assert lx.size == 1 and sx.size == 0

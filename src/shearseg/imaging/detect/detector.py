@@ -35,7 +35,10 @@ double-detections". This module does exactly that, in pixels:
    below 0.8: photoelastic fringes, which follow each bead's contact forces, or a texture), the
    face is no signature of the bead and its outline is: that size is scored again with the
    face of the template and of each patch replaced by its mean grey level (the outline, the
-   surround and the face's mean brightness are compared, the pattern inside is not).
+   surround and the face's mean brightness are compared, the pattern inside is not). Where both
+   sizes are so scored, a small detection at a large one's centre is its fringes, and one off
+   its centre that scores clearly better makes it a cluster of small beads
+   (:meth:`Detector._compete`).
 4. **Sub-pixel centre.** A three-point Gaussian (log-parabola) fit to the response along x and
    y around the peak, then Newton steps on the continuous ring kernel in the full-resolution
    frame until a step is shorter than 0.02 px (``_detect_kernels``: exact gradient and Hessian,
@@ -90,6 +93,9 @@ _LEARNED_MIN_SCORE = 0.5
 _SAME_PLACE = 1.0
 #: ... and beats it when its score is higher by more than this.
 _SAME_PLACE_MARGIN = 0.1
+#: ... and, where both sizes are scored on their outline (faces differing from bead to bead),
+#: a small detection off a large one's centre beats it when its score is higher by this.
+_CLUSTER_MARGIN = 2 * _SAME_PLACE_MARGIN
 #: Better-scoring small detections inside a large one that make it a pair of small beads.
 _PAIR_MIN = 2
 #: Largest overlap of the outlines of two beads of a pair, in their diameter (issue 11).
@@ -550,19 +556,21 @@ class Detector:
         img = self._check_frame(frame, frame_number)
         resp = self._responses(img)
         out: dict[str, list[NDArray]] = {"x_px": [], "y_px": [], "score": [], "size": []}
-        large = self._find(resp["L"], img, self._filters["L"], None)
+        outline: dict[str, bool] = {}
+        large = self._find(resp["L"], img, self._filters["L"], None, outline=outline)
         if self.appearance is None:
             small = self._find(resp["S"], img, self._filters["S"], large)
         else:
             # small candidates deep inside a large bead (its highlight, its face) are dropped
             # before scoring; those that may be one of a pair are scored, for the competition
-            small = self._find(resp["S"], img, self._filters["S"], None)
+            small = self._find(resp["S"], img, self._filters["S"], None, outline=outline)
             if not self.learning:
                 # the gap between beads and overlapping shadows match a template by the rims
                 # around them, not by their face
                 kept = self._screen_faces(img, {"L": large, "S": small})
                 large, small = kept["L"], kept["S"]
-            large, small = self._compete(large, small, img)
+            large, small = self._compete(large, small, img,
+                                         outline.get("L", False) and outline.get("S", False))
         for label, (x, y, s) in (("L", large), ("S", small)):
             out["x_px"].append(x)
             out["y_px"].append(y)
@@ -631,6 +639,7 @@ class Detector:
         f: _SizeFilter,
         large: tuple[NDArray, NDArray, NDArray] | None,
         inside: float | None = None,
+        outline: dict[str, bool] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         iy, ix = local_maxima(resp, self.min_contrast, 1)
         empty = np.empty(0)
@@ -672,6 +681,8 @@ class Detector:
             # the face's pattern left out
             score = self._score(img, iy, ix, f, min_score, outline=True)
             keep = self._accept(iy, ix, score, f, min_score)
+            if outline is not None:
+                outline[f.label] = True
         iy, ix, score = iy[keep], ix[keep], score[keep]
         y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
         todo = np.arange(y.size)
@@ -721,7 +732,7 @@ class Detector:
 
     def _compete(
         self, large: tuple[NDArray, NDArray, NDArray], small: tuple[NDArray, NDArray, NDArray],
-        img: NDArray[np.float32] | None = None,
+        img: NDArray[np.float32] | None = None, outline: bool = False,
     ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
         """Screening between the sizes: a large detection is two small beads when at least two
         small detections that score better lie within ``0.8 d_L / 2`` of it (with
@@ -730,7 +741,10 @@ class Detector:
         ``0.3 d_S / 2`` of its centre; but never when its outline runs all round it (the two
         lobes of a fringed disc are no pair of beads: a pair's outline is no circle of the
         large radius); then a small detection inside an accepted large bead (its highlight,
-        its texture) is dropped."""
+        its texture) is dropped. With ``outline`` (both sizes scored on their outline in this
+        frame, :meth:`_faces_vary`), the rule of one small bead at the same place gives way to
+        its converse: a large detection with a small one off its centre (beyond ``d_S / 2``)
+        that scores better by ``_CLUSTER_MARGIN`` is a cluster of small beads."""
         lx, ly, ls = large
         sx, sy, ss = small
         if lx.size == 0 or sx.size == 0:
@@ -757,8 +771,20 @@ class Detector:
         # surround, seen as a large one (rendered glass: the small one scores 0.25-0.45 more).
         # A large sphere's centre can look like a small bead too (a backlit glass lens: the
         # two scores within -0.14...+0.06), so a close call keeps the large one
-        clearly = near & (ss[np.where(near, idx, 0)] > ls[:, None] + _SAME_PLACE_MARGIN)
-        keep_l &= ~(clearly & (dist < _SAME_PLACE * r_s)).any(axis=1)
+        s_score = ss[np.where(near, idx, 0)]
+        if not outline:
+            keep_l &= ~(near & (s_score > ls[:, None] + _SAME_PLACE_MARGIN)
+                        & (dist < _SAME_PLACE * r_s)).any(axis=1)
+        else:
+            # where both sizes' faces differ from bead to bead, both are scored on their
+            # outline, which a small bead's surround does not imitate: a small detection at a
+            # large one's centre is its fringes (concentric ones: a bright disc ringed by a
+            # dark fringe), and no same-place rule applies. But one off its centre that scores
+            # better by _CLUSTER_MARGIN is a front bead, which a large bead cannot overlap this
+            # far: the large detection is a cluster of small beads (photoelastic: 0.26-0.37
+            # better; a fringed disc's own lobes at most 0.16)
+            keep_l &= ~(near & (s_score > ls[:, None] + _CLUSTER_MARGIN)
+                        & (dist >= _SAME_PLACE * r_s)).any(axis=1)
         if img is not None and not keep_l.all():
             # ... unless its outline runs all round it: then it is one large bead, and what
             # scores as small beads inside it is its texture (the lobes of a fringed disc)
