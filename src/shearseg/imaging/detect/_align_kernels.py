@@ -20,28 +20,46 @@ Why: the mean bead carries the whole appearance (shading, highlight, limb, rim, 
 the alignment uses all of it, with no assumption about how beads look; the centre it gives is
 the template's, i.e. the outline's (:mod:`~shearseg.imaging.detect.learn`).
 
+A bead that neighbours cover in part (beads at other depths, their shadows) is aligned again
+on the samples they do not cover, where those they cover disagree with the template
+(:func:`align_covered`, the section comment before it).
+
 The readable references are ``align_centres_py`` (plain) and ``align_centres_robust_py``
-(Tukey-weighted, and for beads cut by the frame); the compiled kernels ``align_centres`` and
-``align_centres_cut`` call live in :mod:`~shearseg.imaging.detect._frame_kernels`, and the tests
-check they agree to round-off (``tests/test_detect_appearance.py``,
-``tests/test_speed_kernels.py``). Units: px; arrays ``[row, col]`` = ``[y, x]``.
+(Tukey-weighted, for beads cut by the frame, and on the samples no neighbour covers); the
+compiled kernels ``align_centres`` and ``align_centres_cut`` call live in
+:mod:`~shearseg.imaging.detect._frame_kernels`, those of :func:`align_covered` here, and the
+tests check they agree to round-off (``tests/test_detect_appearance.py``,
+``tests/test_speed_kernels.py``, ``tests/test_detect_align.py``). Units: px; arrays
+``[row, col]`` = ``[y, x]``.
 """
 
 from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
 from ._frame_kernels import (
+    _MAD_WIN,
+    _MED_WIN,
+    _MEDIAN_BINS,
+    _capped_step,
+    _mean_std,
+    _median_binned,
+    _sample_corners,
+    _solve4,
+    _tukey_normal_equations,
     template_align,
     template_align_robust,
     template_align_robust_edge,
 )
 
 __all__ = ["AlignTable", "align_table", "align_centres", "align_centres_cut",
-           "align_centres_py", "align_centres_robust_py", "TUKEY_C"]
+           "align_centres_py", "align_centres_robust_py", "TUKEY_C", "align_covered",
+           "neighbour_keep", "neighbour_keep_py", "covered_offset", "covered_offset_py",
+           "template_align_robust_kept", "COVERED_MIN_OFFSET"]
 
 
 class AlignTable(NamedTuple):
@@ -189,7 +207,8 @@ def _tukey_weights_py(res: NDArray[np.float64]) -> NDArray[np.float64]:
 def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
                             x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
                             tol_px: float = 0.01, max_step_px: float = 1.0,
-                            min_inside: float | None = None
+                            min_inside: float | None = None,
+                            keep: NDArray[np.bool_] | None = None
                             ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Readable reference of :func:`align_centres` with ``robust=True``.
 
@@ -200,6 +219,10 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
 
     ``min_inside``: a bead cut by the frame is aligned on its samples inside the frame (of the
     bilinear 2 x 2 stencil), if at least this fraction of them is; None: it is not aligned.
+
+    ``keep``: ``(n, n_samples)`` bool, the samples each bead is aligned on (False: left out, a
+    neighbour lies there, :func:`neighbour_keep`); at least ``min_inside`` of the samples (and
+    12) must be both kept and inside the frame.
     """
     rows, cols = img.shape
     y_out = np.asarray(y, float).copy()
@@ -211,8 +234,10 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
         for _ in range(steps):
             iy, ix = int(np.floor(cy)), int(np.floor(cx))
             r, c = iy + tab.dy, ix + tab.dx
-            use = (r >= 0) & (c >= 0) & (r + 1 < rows) & (c + 1 < cols)
-            if not use.all() and (min_inside is None or use.mean() < min_inside):
+            inside = (r >= 0) & (c >= 0) & (r + 1 < rows) & (c + 1 < cols)
+            use = inside if keep is None else inside & keep[k]
+            if ((not inside.all() and min_inside is None)
+                    or (not use.all() and use.mean() < (min_inside or 0.0)) or use.sum() < 12):
                 ok[k] = False
                 break
             t, ty, tx = tab.t[use], tab.ty[use], tab.tx[use]
@@ -263,3 +288,393 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
     return template_align_robust_edge(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.t,
                                       tab.ty, tab.tx, int(steps), float(tol_px),
                                       float(max_step_px), float(min_inside))
+
+
+# --- beads that a neighbour covers in part -----------------------------------------------------
+#
+# Beads at different depths behind the window overlap in projection (up to ~15 % of d): where a
+# neighbour covers part of a bead, the bead's samples there see the neighbour (in front of it, or
+# its shadow: in a backlit cell the transmissions multiply, so the overlap is darker than either
+# bead). The template, the mean bead learned with the neighbours masked (``learn._patches``),
+# does not model that, and the covered samples, all on one side, pull the centre: the Tukey
+# weights drop the samples that differ much, not a darkening of a fraction of the contrast over
+# a lens-shaped region, which moved centres by up to 2.2 px (backlit render, d = 30 px). Those
+# beads are aligned again on the samples no neighbour covers (``neighbour_keep``,
+# ``template_align_robust_kept``), but only where the covered samples, as a group, disagree with
+# the template (``covered_offset``): a neighbour that lies behind a bead, or that looks like the
+# surround the template learned, changes nothing there, and those samples still carry the
+# bead's outline (leaving them out only loses symmetry: textured photoelastic discs then align
+# worse: 0.84 -> 0.91 px, small ones, before commit 78eea9e).
+
+
+@numba.njit(cache=True, nogil=True)
+def neighbour_keep(y: NDArray[np.float64], x: NDArray[np.float64], dy: NDArray[np.int64],
+                   dx: NDArray[np.int64], r_self_px: float, ny: NDArray[np.float64],
+                   nx: NDArray[np.float64], nr: NDArray[np.float64],
+                   margin_px: float) -> NDArray[np.bool_]:
+    """``(n, n_samples)``: False where sample ``j`` of bead ``k``, at ``(y[k] + dy[j],
+    x[k] + dx[j])`` px, lies closer than ``nr[i] + margin_px`` to a neighbour ``i`` at
+    ``(ny[i], nx[i])``; a neighbour closer than ``0.3 r_self_px`` to the bead is the bead
+    itself and is left out. The neighbours must be sorted by ``nx`` (those within reach of a
+    bead are found by bisection). Readable reference :func:`neighbour_keep_py`."""
+    n = y.shape[0]
+    n_s = dy.shape[0]
+    out = np.ones((n, n_s), np.bool_)
+    if nx.shape[0] == 0:
+        return out
+    s_max = 0.0
+    for j in range(n_s):
+        s_max = max(s_max, np.sqrt(float(dy[j] * dy[j] + dx[j] * dx[j])))
+    reach = s_max + nr.max() + margin_px
+    for k in range(n):
+        lo = np.searchsorted(nx, x[k] - reach)
+        hi = np.searchsorted(nx, x[k] + reach)
+        for i in range(lo, hi):
+            oy = ny[i] - y[k]
+            ox = nx[i] - x[k]
+            d2 = oy * oy + ox * ox
+            if d2 < (0.3 * r_self_px) ** 2:
+                continue
+            lim = nr[i] + margin_px
+            if d2 >= (s_max + lim) ** 2:  # (no sample within reach)
+                continue
+            lim2 = lim * lim
+            for j in range(n_s):
+                ey = dy[j] - oy
+                ex = dx[j] - ox
+                if ey * ey + ex * ex < lim2:
+                    out[k, j] = False
+    return out
+
+
+def neighbour_keep_py(y: NDArray[np.float64], x: NDArray[np.float64], tab: AlignTable,
+                      r_self_px: float, ny: NDArray[np.float64], nx: NDArray[np.float64],
+                      nr: NDArray[np.float64], margin_px: float) -> NDArray[np.bool_]:
+    """Readable reference of :func:`neighbour_keep` (for the samples of ``tab``; the
+    neighbours in any order)."""
+    out = np.ones((len(y), tab.dy.size), bool)
+    for k in range(len(y)):
+        for i in range(len(ny)):
+            if np.hypot(ny[i] - y[k], nx[i] - x[k]) < 0.3 * r_self_px:
+                continue  # the bead itself
+            d = np.hypot(y[k] + tab.dy - ny[i], x[k] + tab.dx - nx[i])
+            out[k] &= d >= nr[i] + margin_px
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def covered_offset(img: NDArray[np.float32], y: NDArray[np.float64], x: NDArray[np.float64],
+                   dy: NDArray[np.int64], dx: NDArray[np.int64], t: NDArray[np.float64],
+                   keep: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """How much the samples a neighbour covers disagree with the template, as a group: with
+    the gain and offset regressed on the kept samples of bead ``k`` at ``(y[k], x[k])`` px,
+    the median residual of its covered samples less that of its kept ones, in robust
+    standard deviations (1.4826 median absolute deviations) of the kept ones. NaN where no
+    sample, or none kept, or fewer than 12 kept, or a sample box leaves the frame. Readable
+    reference :func:`covered_offset_py`."""
+    rows, cols = img.shape
+    n_s = dy.shape[0]
+    out = np.full(y.shape[0], np.nan)
+    v = np.empty(n_s)
+    res_k = np.empty(n_s)
+    res_c = np.empty(n_s)
+    work = np.empty(n_s)
+    counts = np.empty((4, _MEDIAN_BINS), np.int32)
+    q32 = np.empty(n_s, np.int32)
+    flags = np.empty(8 * ((n_s + 7) // 8), np.uint8)
+    for k in range(y.shape[0]):
+        iy = int(np.floor(y[k]))
+        ix = int(np.floor(x[k]))
+        fy = y[k] - iy
+        fx = x[k] - ix
+        n_k = 0
+        inside = True
+        for j in range(n_s):
+            r = iy + dy[j]
+            c = ix + dx[j]
+            if r < 0 or c < 0 or r + 1 >= rows or c + 1 >= cols:
+                inside = False
+                break
+            v[j] = ((1 - fy) * ((1 - fx) * img[r, c] + fx * img[r, c + 1])
+                    + fy * ((1 - fx) * img[r + 1, c] + fx * img[r + 1, c + 1]))
+            n_k += keep[k, j]
+        if not inside or n_k < 12 or n_k == n_s:
+            continue
+        tm = 0.0
+        vm = 0.0
+        for j in range(n_s):
+            if keep[k, j]:
+                tm += t[j]
+                vm += v[j]
+        tm /= n_k
+        vm /= n_k
+        num = 0.0
+        den = 0.0
+        for j in range(n_s):
+            if keep[k, j]:
+                num += (t[j] - tm) * (v[j] - vm)
+                den += (t[j] - tm) ** 2
+        a = num / den if den > 0 else 0.0
+        q = 0
+        p = 0
+        for j in range(n_s):
+            r_j = v[j] - vm - a * (t[j] - tm)
+            if keep[k, j]:
+                res_k[q] = r_j
+                q += 1
+            else:
+                res_c[p] = r_j
+                p += 1
+        # the medians exactly (np.median's), windows as in template_align_robust's first step
+        mean, std = _mean_std(res_k, q)
+        med_k = _median_binned(res_k, q, mean - std, mean + std, work, counts, q32, flags)
+        for j in range(q):
+            res_k[j] = abs(res_k[j] - med_k)
+        mad_k = _median_binned(res_k, q, 0.0, 2.0 * std, work, counts, q32, flags)
+        mean, std = _mean_std(res_c, p)
+        med_c = _median_binned(res_c, p, mean - std, mean + std, work, counts, q32, flags)
+        out[k] = (med_c - med_k) / (1.4826 * mad_k + 1e-12)
+    return out
+
+
+def covered_offset_py(img: NDArray[np.floating], y: NDArray[np.float64],
+                      x: NDArray[np.float64], tab: AlignTable,
+                      keep: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Readable reference of :func:`covered_offset` (for the samples of ``tab``)."""
+    rows, cols = img.shape
+    out = np.full(len(y), np.nan)
+    for k in range(len(y)):
+        iy, ix = int(np.floor(y[k])), int(np.floor(x[k]))
+        r, c = iy + tab.dy, ix + tab.dx
+        kp = keep[k]
+        if (r.min() < 0 or c.min() < 0 or r.max() + 1 >= rows or c.max() + 1 >= cols
+                or kp.sum() < 12 or kp.all()):
+            continue
+        v = _bilinear_py(img, r, c, y[k] - iy, x[k] - ix)
+        a, b = np.polyfit(tab.t[kp], v[kp], 1)
+        res = v - a * tab.t - b
+        med_k = np.median(res[kp])
+        mad_k = np.median(np.abs(res[kp] - med_k))
+        out[k] = (np.median(res[~kp]) - med_k) / (1.4826 * mad_k + 1e-12)
+    return out
+
+
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def template_align_robust_kept(
+    img: NDArray[np.float32],
+    y: NDArray[np.float64],
+    x: NDArray[np.float64],
+    dy: NDArray[np.int64],
+    dx: NDArray[np.int64],
+    t: NDArray[np.float64],
+    ty: NDArray[np.float64],
+    tx: NDArray[np.float64],
+    keep: NDArray[np.bool_],
+    steps: int,
+    tol_px: float,
+    max_step_px: float,
+    min_inside: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Tukey-weighted alignment of each bead ``k`` on its samples ``keep[k]`` that lie inside
+    the frame, where at least ``min_inside`` of them (and 12) do: the steps of
+    ``_frame_kernels.template_align_robust_edge`` on a subset of the samples; readable reference
+    :func:`align_centres_robust_py` with ``keep``, the same arithmetic up to the order of the
+    sums."""
+    rows, cols = img.shape
+    flat = img.ravel()
+    n_s = dy.shape[0]
+    y_out = y.copy()
+    x_out = x.copy()
+    ok = np.ones(y.shape[0], np.bool_)
+    v = np.empty(n_s)
+    res = np.empty(n_s)
+    dev = np.empty(n_s)
+    work = np.empty(n_s)
+    tq = np.empty(n_s)
+    tyq = np.empty(n_s)
+    txq = np.empty(n_s)
+    counts = np.empty((4, _MEDIAN_BINS), np.int32)
+    q32 = np.empty(n_s, np.int32)
+    flags = np.empty(8 * ((n_s + 7) // 8), np.uint8)
+    corners = np.empty((4, n_s), np.float32)
+    A = np.empty((4, 4))
+    rhs = np.empty(4)
+    for k in range(y.shape[0]):
+        cy = y[k]
+        cx = x[k]
+        good = True
+        first = True
+        first_med = True
+        med = 0.0
+        mad = 0.0
+        a0 = 0.0
+        b0 = 0.0
+        at_y = -(1 << 40)  # the pixel whose samples are gathered (none yet)
+        at_x = 0
+        m = 0
+        for _ in range(steps):
+            iy = int(np.floor(cy))
+            ix = int(np.floor(cx))
+            if iy != at_y or ix != at_x:  # a new pixel: the kept samples inside the frame
+                at_y = iy
+                at_x = ix
+                m = 0
+                for j in range(n_s):
+                    r = iy + dy[j]
+                    c = ix + dx[j]
+                    if keep[k, j] and r >= 0 and c >= 0 and r + 1 < rows and c + 1 < cols:
+                        p = r * cols + c
+                        corners[0, m] = flat[p]
+                        corners[1, m] = flat[p + 1]
+                        corners[2, m] = flat[p + cols]
+                        corners[3, m] = flat[p + cols + 1]
+                        tq[m] = t[j]
+                        tyq[m] = ty[j]
+                        txq[m] = tx[j]
+                        m += 1
+            if (m < n_s and m < min_inside * n_s) or m < 12:
+                good = False
+                break
+            _sample_corners(corners, cy - iy, cx - ix, v[:m])
+            if first:  # the gain and offset of a plain regression on the samples
+                tm = 0.0
+                vm = 0.0
+                for q in range(m):
+                    tm += tq[q]
+                    vm += v[q]
+                tm /= m
+                vm /= m
+                num = 0.0
+                den = 0.0
+                for q in range(m):
+                    num += (tq[q] - tm) * (v[q] - vm)
+                    den += (tq[q] - tm) ** 2
+                a0 = num / den if den > 0 else 0.0
+                b0 = vm - a0 * tm
+                first = False
+            if not a0 > 0:
+                good = False
+                break
+            for q in range(m):
+                res[q] = v[q] - a0 * tq[q] - b0
+            if first_med:
+                mean, std = _mean_std(res, m)
+                med = _median_binned(res, m, mean - std, mean + std, work, counts, q32, flags)
+                mad_hi = 2.0 * std
+            else:
+                med = _median_binned(res, m, med - _MED_WIN * mad, med + _MED_WIN * mad,
+                                     work, counts, q32, flags)
+                mad_hi = _MAD_WIN * mad
+            for q in range(m):
+                dev[q] = abs(res[q] - med)
+            mad = _median_binned(dev, m, 0.0, mad_hi, work, counts, q32, flags)
+            first_med = False
+            _tukey_normal_equations(v[:m], res[:m], tq[:m], tyq[:m], txq[:m], a0,
+                                    1.4826 * mad + 1e-12, A, rhs)
+            if abs(_solve4(A, rhs)) < 1e-300:
+                good = False
+                break
+            d0, d1, n = _capped_step(rhs, max_step_px)
+            a0 = rhs[2]
+            b0 = rhs[3]
+            cy += d0
+            cx += d1
+            if n < tol_px:
+                break
+        ok[k] = good
+        if good:
+            y_out[k] = cy
+            x_out[k] = cx
+    return y_out, x_out, ok
+
+
+#: Least disagreement of a bead's covered samples with its template, as a group, in robust
+#: standard deviations of its other residuals (:func:`covered_offset`), for them to be left out.
+#: Measured (two-frame renders): the beads that overlapping shadows moved have 1.9-12 (backlit),
+#: textured discs whose samples a neighbour covers mostly under 1.5 (photoelastic: 138 of 142
+#: small ones); 2 leaves the backlit small beads at 0.36 px RMS instead of 0.20 px.
+COVERED_MIN_OFFSET = 1.5
+
+
+def align_covered(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
+                  tab: AlignTable, r_self_px: float, ny: NDArray[np.float64],
+                  nx: NDArray[np.float64], nr: NDArray[np.float64], margin_px: float = 0.0,
+                  steps: int = 8, tol_px: float = 0.01, max_step_px: float = 1.0,
+                  min_kept: float = 0.5, min_covered: int = 12,
+                  min_offset: float = COVERED_MIN_OFFSET, uncovered: bool = True
+                  ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+    """:func:`align_centres` (robust), a bead that neighbours cover in part on the samples
+    they do not cover (section comment above).
+
+    Parameters
+    ----------
+    img : ndarray
+        The frame.
+    y, x : ndarray
+        Start centres of the beads, px.
+    tab : AlignTable
+        Their size's template samples (:func:`align_table`).
+    r_self_px : float
+        Their radius, px.
+    ny, nx, nr : ndarray
+        Centres and radii of the beads around them, px (they may include the beads
+        themselves: a neighbour closer than ``0.3 r_self_px`` to a bead is that bead).
+    margin_px : float
+        Samples closer than ``nr + margin_px`` to a neighbour's centre are covered, px.
+    steps, tol_px, max_step_px
+        As :func:`align_centres`.
+    min_kept : float
+        A bead with fewer of its samples uncovered than this fraction is aligned on all.
+    min_covered : int
+        Nor is one with fewer samples covered than this: a sliver (a neighbour that touches
+        it, placed a fraction of a pixel too close) pulls little, and the median of fewer
+        samples is no test of them (``min_offset``).
+    min_offset : float
+        The covered samples are left out only where, as a group, they disagree with the
+        template by at least this many robust standard deviations (:func:`covered_offset`,
+        at the start; 0: always).
+    uncovered : bool
+        Whether the other beads are aligned (on all their samples: :func:`align_centres`,
+        the same numbers); False: they keep their start, ``ok`` True.
+
+    Returns
+    -------
+    y, x : ndarray
+        Aligned centres, px (the start where ``ok`` is False).
+    ok : ndarray of bool
+        False where the bead's sample box leaves the frame at the start
+        (:func:`align_centres_cut` aligns those) or the fit fails.
+    """
+    y = np.ascontiguousarray(y, np.float64)
+    x = np.ascontiguousarray(x, np.float64)
+    ny = np.ascontiguousarray(ny, np.float64)
+    nx = np.ascontiguousarray(nx, np.float64)
+    nr = np.ascontiguousarray(nr, np.float64)
+    covered = np.zeros(y.size, bool)
+    keep = np.ones((0, tab.dy.size), bool)
+    if y.size and ny.size:
+        o = np.argsort(nx, kind="stable")
+        keep = neighbour_keep(y, x, tab.dy, tab.dx, float(r_self_px), ny[o], nx[o], nr[o],
+                              float(margin_px))
+        n_kept = keep.sum(axis=1)
+        rows, cols = img.shape
+        iy, ix = np.floor(y), np.floor(x)
+        inside = ((iy - tab.reach >= 0) & (ix - tab.reach >= 0) & (iy + tab.reach < rows)
+                  & (ix + tab.reach < cols))
+        covered = ((n_kept <= tab.dy.size - min_covered) & (n_kept >= min_kept * tab.dy.size)
+                   & inside)
+        if min_offset > 0 and covered.any():
+            z = covered_offset(np.ascontiguousarray(img, np.float32), y[covered], x[covered],
+                               tab.dy, tab.dx, tab.t, np.ascontiguousarray(keep[covered]))
+            covered[covered] = np.abs(z) >= min_offset
+    ya, xa, ok = y.copy(), x.copy(), np.ones(y.size, bool)
+    if uncovered:
+        rest = ~covered
+        ya[rest], xa[rest], ok[rest] = align_centres(img, y[rest], x[rest], tab, steps, tol_px,
+                                                     max_step_px, robust=True)
+    if covered.any():
+        ya[covered], xa[covered], ok[covered] = template_align_robust_kept(
+            np.ascontiguousarray(img, np.float32), y[covered], x[covered], tab.dy, tab.dx,
+            tab.t, tab.ty, tab.tx, np.ascontiguousarray(keep[covered]), int(steps),
+            float(tol_px), float(max_step_px), float(min_kept))
+    return ya, xa, ok

@@ -1,0 +1,177 @@
+"""The alignment of beads that neighbours cover in part (``_align_kernels.align_covered``): its
+compiled kernels against their readable references, and what it is for: in a backlit cell an
+overlapping neighbour's shadow darkens one side of a bead and pulls its aligned centre; left
+out, it does not. Units: px."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import special
+
+from shearseg.imaging.detect import _align_kernels as AK
+
+R_S = 15.0  # small bead radius, px
+R_L = 30.0  # large bead radius, px
+BLUR_PX = 1.5
+
+
+def _shadows(shape, beads, blur_px=BLUR_PX, background=0.9):
+    """A backlit frame: ``background`` times the transmissions of absorbing discs
+    ``(y, x, r, transmission)`` multiplied where they overlap (each edge blurred by
+    ``blur_px``)."""
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    img = np.full(shape, background)
+    for y, x, r, tr in beads:
+        cover = 0.5 * special.erfc(np.clip((np.hypot(yy - y, xx - x) - r)
+                                           / (np.sqrt(2.0) * blur_px), -8.0, 8.0))
+        img *= 1.0 - (1.0 - tr) * cover
+    return img
+
+
+def _small_table(h=20):
+    """The alignment table of an isolated small shadow (the template a movie teaches)."""
+    return AK.align_table(_shadows((2 * h + 1, 2 * h + 1), [(h, h, R_S, 0.45)]), R_S)
+
+
+def _covered_scene(rng, n=6, overlap_px=3.0, n_large=3, t_large=0.5, shape=(150, 640)):
+    """Small shadows at sub-pixel positions, each between ``n_large`` large ones that
+    overlap it by ``overlap_px`` (100 degrees apart, from a random side): ``(img, ys, xs, ly,
+    lx)`` (small centres, large centres)."""
+    ys = 75.0 + rng.uniform(-0.5, 0.5, n)
+    xs = 60.0 + 100.0 * np.arange(n) + rng.uniform(-0.5, 0.5, n)
+    ang = (rng.uniform(0, 2 * np.pi, n)[:, None]
+           + np.deg2rad(100.0) * np.arange(n_large)[None, :]).ravel()
+    dist = R_S + R_L - overlap_px
+    ly = np.repeat(ys, n_large) + dist * np.sin(ang)
+    lx = np.repeat(xs, n_large) + dist * np.cos(ang)
+    beads = [(y, x, R_S, 0.45) for y, x in zip(ys, xs, strict=True)]
+    beads += [(y, x, R_L, t_large) for y, x in zip(ly, lx, strict=True)]
+    img = _shadows(shape, beads) + 0.005 * rng.standard_normal(shape)
+    return img.astype(np.float32), ys, xs, ly, lx
+
+
+def test_the_covered_samples_match_the_reference(rng):
+    tab = _small_table()
+    y = rng.uniform(20, 80, 9)
+    x = rng.uniform(20, 80, 9)
+    # the first bead itself (0.5 px away), overlapping ones, far ones, sorted by x
+    ny = np.r_[y[0] + 0.5, y[1:4] + 40.0, 200.0, rng.uniform(0, 400, 20)]
+    nx = np.r_[x[0], x[1:4] + 5.0, 200.0, rng.uniform(0, 400, 20)]
+    nr = np.r_[R_S, R_L, R_L, R_S, R_L, rng.choice([R_S, R_L], 20)]
+    o = np.argsort(nx)
+    for margin in (0.0, 1.5):
+        a = AK.neighbour_keep(y, x, tab.dy, tab.dx, R_S, ny[o], nx[o], nr[o], margin)
+        b = AK.neighbour_keep_py(y, x, tab, R_S, ny, nx, nr, margin)
+        np.testing.assert_array_equal(a, b)
+        assert a.shape == (9, tab.dy.size) and not a.all() and a.any()
+    # the bead itself covers nothing, a far one nothing either, no neighbours nothing
+    assert AK.neighbour_keep(y[:1], x[:1], tab.dy, tab.dx, R_S, ny[[0, 4]], nx[[0, 4]],
+                             nr[[0, 4]], 0.0).all()
+    assert AK.neighbour_keep(y, x, tab.dy, tab.dx, R_S, np.empty(0), np.empty(0),
+                             np.empty(0), 0.0).all()
+
+
+def test_the_covered_offset_matches_the_reference(rng):
+    img, ys, xs, ly, lx = _covered_scene(rng)
+    tab = _small_table()
+    keep = AK.neighbour_keep_py(ys, xs, tab, R_S, ly, lx, np.full(ly.size, R_L), 0.0)
+    # and: all kept (NaN), too few kept (NaN), a box leaving the frame (NaN)
+    y = np.r_[ys, ys[0], ys[1], 5.0]
+    x = np.r_[xs, xs[0], xs[1], 300.0]
+    k = np.r_[keep, np.ones((1, tab.dy.size), bool), np.zeros((1, tab.dy.size), bool),
+              keep[:1]]
+    a = AK.covered_offset(img, y, x, tab.dy, tab.dx, tab.t, k)
+    b = AK.covered_offset_py(img, y, x, tab, k)
+    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
+    assert np.isnan(a[-3:]).all() and np.isfinite(a[:-3]).all()
+    # the large shadows darken what they cover far beyond the bead's misfit
+    assert (a[:-3] < -AK.COVERED_MIN_OFFSET).all()
+
+
+@pytest.mark.parametrize("steps,min_kept", [(8, 0.5), (3, 0.5), (8, 0.95)])
+def test_the_kept_alignment_matches_the_reference(rng, steps, min_kept):
+    img, ys, xs, ly, lx = _covered_scene(rng)
+    tab = _small_table()
+    y0 = np.r_[ys + rng.uniform(-1, 1, ys.size), 10.0]  # the last one cut by the frame
+    x0 = np.r_[xs + rng.uniform(-1, 1, xs.size), 200.0]
+    keep = AK.neighbour_keep_py(y0, x0, tab, R_S, ly, lx, np.full(ly.size, R_L), 0.0)
+    a = AK.template_align_robust_kept(img, y0, x0, tab.dy, tab.dx, tab.t, tab.ty, tab.tx, keep,
+                                      steps, 0.01, 1.0, min_kept)
+    b = AK.align_centres_robust_py(img, y0, x0, tab, steps, 0.01, 1.0, min_inside=min_kept,
+                                   keep=keep)
+    np.testing.assert_array_equal(a[2], b[2])
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(a[1], b[1], rtol=0, atol=1e-9)
+    if min_kept < 0.9:
+        assert a[2][:-1].all()
+    else:  # a neighbour covers more than 5 % of each: none aligned
+        assert not a[2][:-1].any()
+
+
+def test_overlapping_shadows_no_longer_pull_the_centre(rng):
+    # a small bead between three large semi-transparent ones that overlap it by 3 px (the
+    # render's worst beads): the Tukey weights keep the shadows' darkening (a moderate
+    # residual), and it pulls the centre by px
+    img, ys, xs, ly, lx = _covered_scene(rng)
+    tab = _small_table()
+    y0, x0 = ys + rng.uniform(-1, 1, ys.size), xs + rng.uniform(-1, 1, xs.size)
+    plain = AK.align_centres(img, y0, x0, tab, steps=8, robust=True)
+    assert plain[2].all()
+    assert np.hypot(plain[0] - ys, plain[1] - xs).min() > 1.0
+    # from the start, and again from the biased centres (as the detector calls it)
+    for start in ((y0, x0), plain[:2]):
+        cov = AK.align_covered(img, *start, tab, R_S, ly, lx, np.full(ly.size, R_L), steps=8)
+        assert cov[2].all()
+        assert np.hypot(cov[0] - ys, cov[1] - xs).max() < 0.15
+
+
+def test_a_neighbour_that_changes_nothing_is_not_left_out(rng):
+    # a neighbour whose disc overlaps the bead but changes nothing in what the bead looks
+    # like there (here: not drawn at all, as one the bead hides) is not left out, and the
+    # beads no neighbour covers are aligned as align_centres aligns them
+    n = 6
+    ys = 75.0 + rng.uniform(-0.5, 0.5, n)
+    xs = 60.0 + 100.0 * np.arange(n) + rng.uniform(-0.5, 0.5, n)
+    img = (_shadows((150, 640), [(y, x, R_S, 0.45) for y, x in zip(ys, xs, strict=True)])
+           + 0.005 * rng.standard_normal((150, 640))).astype(np.float32)
+    tab = _small_table()
+    ly, lx = ys[:3] - (R_S + R_L - 3.0), xs[:3]  # behind the first three
+    # from aligned centres, as the detector calls it (the test is made there: a start 1 px
+    # off makes the covered samples disagree by itself)
+    y0, x0, _ = AK.align_centres(img, ys + rng.uniform(-1, 1, n), xs + rng.uniform(-1, 1, n),
+                                 tab, steps=8, robust=True)
+    plain = AK.align_centres(img, y0, x0, tab, steps=8, robust=True)
+    cov = AK.align_covered(img, y0, x0, tab, R_S, ly, lx, np.full(3, R_L), steps=8)
+    for p, c in zip(plain, cov, strict=True):
+        np.testing.assert_array_equal(p, c)
+    # left out regardless of the test (min_offset 0), they still align, on fewer samples
+    cov0 = AK.align_covered(img, y0, x0, tab, R_S, ly, lx, np.full(3, R_L), steps=8,
+                            min_offset=0.0)
+    assert not np.array_equal(cov0[0][:3], plain[0][:3])
+    np.testing.assert_array_equal(cov0[0][3:], plain[0][3:])
+    assert np.hypot(cov0[0] - ys, cov0[1] - xs).max() < 0.1
+    # uncovered=False: the others keep their start
+    keep_start = AK.align_covered(img, y0, x0, tab, R_S, ly, lx, np.full(3, R_L), steps=8,
+                                  min_offset=0.0, uncovered=False)
+    np.testing.assert_array_equal(keep_start[0][3:], y0[3:])
+    assert keep_start[2].all()
+
+
+def test_mostly_covered_or_cut_beads_are_aligned_as_before(rng):
+    img, ys, xs, ly, lx = _covered_scene(rng, overlap_px=14.0, n_large=1)  # a third covered
+    tab = _small_table()
+    y0 = np.r_[ys, 6.0]  # and one whose box leaves the frame
+    x0 = np.r_[xs, 330.0]
+    plain = AK.align_centres(img, y0, x0, tab, steps=8, robust=True)
+    cov = AK.align_covered(img, y0, x0, tab, R_S, ly, lx, np.full(ly.size, R_L), steps=8,
+                           min_kept=0.9)
+    for p, c in zip(plain, cov, strict=True):
+        np.testing.assert_array_equal(p, c)
+    assert not cov[2][-1]  # (align_centres_cut aligns it)
+    # no neighbours, no beads
+    for p, c in zip(plain, AK.align_covered(img, y0, x0, tab, R_S, np.empty(0), np.empty(0),
+                                            np.empty(0), steps=8), strict=True):
+        np.testing.assert_array_equal(p, c)
+    assert AK.align_covered(img, np.empty(0), np.empty(0), tab, R_S, ly, lx,
+                            np.full(ly.size, R_L))[0].size == 0
