@@ -631,3 +631,48 @@ def test_two_small_detections_too_close_for_two_beads_do_not_make_a_large_one_a_
         det.learning = True  # the learning's rules: any two make a pair
         assert det._compete(large, small, img)[0][0].size == 0
         det.learning = False
+
+
+def test_the_silhouette_is_found_where_the_outline_along_rays_is_led_astray_by_the_lamp():
+    # beads lit from one side whose unlit side is as dark as the gap, each before its own
+    # surround (other beads behind, other gaps): the patches agree on the bead only
+    from scipy.ndimage import gaussian_filter
+
+    from shearseg.imaging.detect.learn import _silhouette
+    from shearseg.imaging.detect.outline import outline_centres
+
+    rng = np.random.default_rng(21)
+    h, r, c0 = 22, 15.0, (0.7, -1.3)
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+    bead = _lit_bead(yy, xx, *c0, r=r) - 0.05
+    inside = np.hypot(yy - c0[0], xx - c0[1]) < r
+    stack = []
+    for _ in range(150):
+        surround = 0.05 + 0.25 * gaussian_filter(rng.random(yy.shape), 2.0) ** 2 * 8
+        img = np.where(inside, rng.uniform(0.7, 1.3) * bead + 0.05, surround)
+        stack.append(gaussian_filter(img, 1.0) + rng.normal(0, 0.005, yy.shape))
+    stack = np.array(stack, np.float32)
+    dy, dx, _r = _silhouette(stack, r)
+    assert abs(dy - c0[0]) < 0.15 and abs(dx - c0[1]) < 0.15, (dy, dx)
+    # the outline of the mean bead along rays is off by more than a pixel, towards the lamp
+    mean = np.median(stack, axis=0)
+    oy, ox, _ = outline_centres(mean, np.array([float(h)]), np.array([float(h)]), r, 1)
+    assert np.hypot(oy[0] - h - c0[0], ox[0] - h - c0[1]) > 1.0, (oy, ox)
+    # a surround as uniform as the bead (a monolayer on a plain background) shows nothing
+    plain = np.array([gaussian_filter(np.where(inside, bead + 0.05, 0.05), 1.0)
+                      + rng.normal(0, 0.005, yy.shape) for _ in range(50)], np.float32)
+    assert _silhouette(plain, r) is None
+
+
+def test_beads_next_to_the_plate_are_not_inside_the_packing():
+    from shearseg.imaging.detect.learn import _surrounded
+
+    # a square lattice of beads 30 px apart above a plate at y = 200 (no beads below it)
+    gy, gx = np.mgrid[15:200:30, 15:600:30].astype(float)
+    y, x = gy.ravel(), gx.ravel()
+    ok = _surrounded(y, x, y, x, 45.0, 22.5, (260, 600))
+    bottom = y == y.max()
+    assert not ok[bottom].any()  # the plate, not the frame, is below them
+    assert ok[~bottom].all()  # the top row and the side columns: the frame's edge is there
+    # with the frame's edge just below, the bottom row is inside again
+    assert _surrounded(y, x, y, x, 45.0, 22.5, (200, 600)).all()

@@ -30,7 +30,7 @@ from __future__ import annotations
 import logging
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -42,7 +42,7 @@ from ...errors import InputError
 from ._kernels import bead_patches, compact_weight_table, refine_table
 from .bootstrap import _bootstrap, _bootstrap_gradient, _vote
 from .detector import Detector, _ring_table
-from .outline import outline_centres, scale_offset, symmetry_centre
+from .outline import outline_centres, scale_offset, silhouette_centre, symmetry_centre
 from .templates import (
     SIZES,
     Appearance,
@@ -77,6 +77,9 @@ _BROKEN = 0.2
 _SCALE_MATCH = 0.05
 #: A size is learned only when found at least this often relative to the other size.
 _MIN_FRACTION = {"S": 0.1, "L": 0.02}
+#: The learning has settled when the templates' centres moved less than this to their
+#: silhouettes, px (it takes 3-5 passes from the bootstrap's centres, 2-3 px off on a low lamp).
+_SILHOUETTE_SETTLED = 0.05
 #: Most neighbours masked in each patch.
 _MAX_NEIGHBOURS = 12
 
@@ -155,11 +158,100 @@ def _patches(img: NDArray[np.float32], y: NDArray[np.float64], x: NDArray[np.flo
 
 def _median_template(patches: list[NDArray[np.float32]]) -> NDArray[np.float32]:
     """Per-pixel median over the patches, NaN samples left out (NaN where all are)."""
-    stack = np.sort(np.concatenate(patches), axis=0)  # NaN sort last
+    return _nanmedian0(np.concatenate(patches))
+
+
+def _nanmedian0(stack: NDArray[np.float32]) -> NDArray[np.float32]:
+    """Median over the first axis, NaN left out (NaN where all are)."""
+    stack = np.sort(stack, axis=0)  # NaN sort last
     n = np.isfinite(stack).sum(axis=0)
     lo = np.take_along_axis(stack, np.maximum((n - 1) // 2, 0)[None], axis=0)[0]
     hi = np.take_along_axis(stack, np.maximum(n // 2, 0)[None], axis=0)[0]
     return np.where(n > 0, 0.5 * (lo + hi), np.nan).astype(np.float32)
+
+
+def _spread_map(stack: NDArray[np.float32], median: NDArray[np.float32],
+                r_px: float) -> NDArray[np.float32]:
+    """Per-pixel median absolute residual of the patches ``stack`` about ``median``, each
+    patch first scaled to it (gain and offset fitted on the face, within ``0.8 r_px``): beads
+    nearer the window or the lamp are brighter, and only what differs in form counts."""
+    h = median.shape[0] // 2
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    face = (np.hypot(yy, xx) < 0.8 * r_px) & np.isfinite(median)
+    res = np.full(stack.shape, np.nan, np.float32)
+    basis = np.stack([median, np.ones_like(median), yy / h, xx / h]).astype(float)
+    for k, p in enumerate(stack):
+        m = face & np.isfinite(p)
+        if m.sum() < 10:
+            continue
+        coef, *_ = np.linalg.lstsq(basis[:, m].T, p[m].astype(float), rcond=None)
+        res[k] = np.abs(p - np.tensordot(coef, basis, axes=1))
+    return _nanmedian0(res)
+
+
+def _surrounded(y: NDArray[np.float64], x: NDArray[np.float64], ny: NDArray[np.float64],
+                nx: NDArray[np.float64], reach_px: float, edge_px: float,
+                shape: tuple[int, int]) -> NDArray[np.bool_]:
+    """Whether each bead ``(y, x)`` is inside the packing: it has a neighbour (``ny, nx``)
+    within ``reach_px`` in each quarter of the plane (right, down, left, up), or the frame's
+    edge within ``edge_px`` there. A bead next to the plate or a wall is not, and its surround
+    on that side is not the packing's: uniform, not one that differs from bead to bead."""
+    out = np.zeros(y.size, bool)
+    if y.size == 0 or ny.size < 2:
+        return out
+    rows, cols = shape
+    tree = cKDTree(np.c_[ny, nx])
+    for k, idx in enumerate(tree.query_ball_point(np.c_[y, x], reach_px)):
+        dy, dx = ny[idx] - y[k], nx[idx] - x[k]
+        far = np.hypot(dy, dx) > 1.0
+        q = set(np.floor((np.degrees(np.arctan2(dy[far], dx[far])) + 45.0) % 360.0
+                         / 90.0).astype(int).tolist())
+        edges = (x[k] + edge_px > cols - 1, y[k] + edge_px > rows - 1, x[k] < edge_px,
+                 y[k] < edge_px)
+        out[k] = all(i in q or e for i, e in enumerate(edges))
+    return out
+
+
+def _spread_patches(frames: list[tuple[Any, ...]], s: str, d: dict[str, float],
+                    h_cut: int) -> NDArray[np.float32]:
+    """Patches (half-size ``h_cut``) of every bead of size ``s`` inside the packing in each
+    ``(img, beads)`` of ``frames``, every other bead masked (a stack, maybe empty)."""
+    out = []
+    for img, ev in frames:
+        evy = np.concatenate([ev[k][0] for k in SIZES])
+        evx = np.concatenate([ev[k][1] for k in SIZES])
+        # a neighbour's light reaches past its outline by the blur: masked to the edge of its
+        # template's support (lit glass at 60 deg: small beads 0.3 -> 0.1 px off)
+        evr = np.concatenate([np.full(ev[k][0].size, support_radius_px(d[k])) for k in SIZES])
+        # beads next to the plate or a wall are left out (glass with a plate along the bottom:
+        # large beads 0.57 -> 0.23 px off)
+        inner = _surrounded(ev[s][0], ev[s][1], evy, evx, 0.5 * d[s] + d["L"],
+                            0.5 * (d[s] + d["S"]), img.shape)
+        if inner.any():
+            out.append(_patches(img, ev[s][0][inner], ev[s][1][inner], 0.5 * d[s], h_cut,
+                                evy, evx, evr))
+    m = 2 * h_cut + 1
+    return np.concatenate(out) if out else np.zeros((0, m, m), np.float32)
+
+
+def _silhouette(stack: NDArray[np.float32], r_px: float
+                ) -> tuple[float, float, float] | None:
+    """The silhouette's centre in the spread of the patches ``stack``
+    (:func:`~.outline.silhouette_centre`)."""
+    return silhouette_centre(_spread_map(stack, _nanmedian0(stack), r_px), r_px)
+
+
+def _shifted(t: NDArray[np.floating], dy: float, dx: float) -> NDArray[np.float32]:
+    """``t`` resampled so that its point ``(h + dy, h + dx)`` is the middle pixel."""
+    t = np.asarray(t, float)
+    h = t.shape[0] // 2
+    fill = float(np.nanmedian(t))
+    src = np.where(np.isfinite(t), t, fill)
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
+    out = ndimage.map_coordinates(src, [h + yy + dy, h + xx + dx], order=1, mode="nearest")
+    nan = ndimage.map_coordinates((~np.isfinite(t)).astype(float),
+                                  [h + yy + dy, h + xx + dx], order=1, cval=1.0) > 0.5
+    return np.where(nan, np.nan, out).astype(np.float32)
 
 
 def _scaled(t: NDArray[np.float32], factor: float, h: int) -> NDArray[np.float32]:
@@ -203,7 +295,8 @@ def learn_appearance(
     n_frames : int
         Frames learned on.
     n_iter : int
-        Most re-detection passes after the bootstrap (stops earlier once settled).
+        Most re-detection passes after the bootstrap (stops earlier once settled); two more
+        where a template is centred on its silhouette and that centre still moves.
     threshold : float
         Smallest radial coherence of a bootstrap bead, in [0, 1].
     **detector_kw
@@ -232,6 +325,9 @@ def learn_appearance(
         except InputError as exc:  # a bad frame is left out of the learning, not fatal here
             log.info("learn_appearance: frame %s left out (%s)", pos, exc)
     h = {s: int(math.ceil(support_radius_px(d[s]))) + 1 for s in SIZES}
+    # the silhouette is seen from outside it: patches for it are cut wider than the templates
+    # (outline.silhouette_centre reads the spread out to 1.4 r)
+    h_cut = {s: max(h[s], int(math.ceil(1.4 * 0.5 * d[s])) + 1) for s in SIZES}
     grads = [_bootstrap_gradient(img, d, b) for img in imgs]
     # one polarity for the movie (one lamp, one kind of bead): the one under which the
     # bootstrap accepts more beads (an outline of a bead's size all round) over all the sample
@@ -247,16 +343,21 @@ def learn_appearance(
     log.info("learn_appearance: bootstrap beads %d (bright) / %d (dark)", n_boot[1], n_boot[-1])
     polarity = {"S": pol, "L": pol}
     beads = boots[pol]
+    every: list[dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]] | None = None
 
     app: Appearance | None = None
     q_app: dict[str, float] = {}
     found = {"S": 0, "L": 0}
-    for it in range(n_iter + 2):
+    for it in range(n_iter + 4):
         # centres on the outline, then patches with every known neighbour masked
         patches: dict[str, list[NDArray[np.float32]]] = {"S": [], "L": []}
+        # ... and for the silhouette, every bead detected, with every other one masked
+        # (the confident ones alone are a sample of what surrounds a bead that is biased):
+        # cut only where both templates turn out lit from one side
+        spread_args: list[tuple[Any, ...]] = []
         counts = {"S": 0, "L": 0}
         rng = np.random.default_rng(it)
-        for img, bd in zip(imgs, beads, strict=True):
+        for k_img, (img, bd) in enumerate(zip(imgs, beads, strict=True)):
             cen = {}
             for s in SIZES:
                 y, x = bd[s]
@@ -275,7 +376,13 @@ def learn_appearance(
                     y, x = y[pick], x[pick]
                 if y.size:
                     patches[s].append(_patches(img, y, x, 0.5 * d[s], h[s], ally, allx, allr))
-        app, q_app = _assemble(d, patches, polarity, h, counts, source, app, q_app)
+            spread_args.append((img, cen if every is None else every[k_img]))
+
+        def spread(s: str, args: list[tuple[Any, ...]] = spread_args) -> NDArray[np.float32]:
+            return _spread_patches(args, s, d, h_cut[s])
+
+        app, q_app, by_silhouette = _assemble(d, patches, polarity, h, counts, source, app,
+                                              q_app, spread)
         if app is None:
             break
         app = choose_ring(app, probe.sigma_px)
@@ -287,6 +394,7 @@ def learn_appearance(
         # learned on more lobed discs, large recall 0.69 -> 0.65); and shorter alignments
         det.learning = True
         new = []
+        every = []
         found = {"S": 0, "L": 0}
         spacing: dict[str, list[NDArray[np.float64]]] = {"S": [], "L": []}
         for img in imgs:
@@ -303,22 +411,26 @@ def learn_appearance(
                 ok = sc >= np.quantile(sc, 0.25) if sc.size >= 8 else np.ones(sc.size, bool)
                 sel[s] = (arr["y_px"][m][ok], arr["x_px"][m][ok])
             new.append(sel)
+            every.append({s: (arr["y_px"][arr["size"] == s], arr["x_px"][arr["size"] == s])
+                          for s in SIZES})
         settled = it > 0 and all(
             abs(sum(len(n[s][0]) for n in new) - sum(len(o[s][0]) for o in beads))
-            <= 0.002 * max(sum(len(o[s][0]) for o in beads), 1) for s in SIZES)
+            <= 0.002 * max(sum(len(o[s][0]) for o in beads), 1) for s in SIZES) and all(
+            math.hypot(*by_silhouette[s]) <= _SILHOUETTE_SETTLED for s in by_silhouette)
         # a size first seen by the detector (its template was rescaled) is learned once more
         relearn = any(app.method[s] == "scaled" and found[s] >= 5
                       and found[s] >= _MIN_FRACTION[s] * found["L" if s == "S" else "S"]
                       for s in SIZES)
         beads = new
-        if (settled or it >= n_iter) and not (relearn and it < n_iter + 1):
+        limit = n_iter + (2 if by_silhouette else 0)
+        if (settled or it >= limit) and not (relearn and it < n_iter + 1):
             break
     if app is None:
         _warn("no bead of either size was found confidently in the sample frames; the "
               "analytic bright-disc kernels are used (check d_small_px and d_large_px)")
         return _disc_appearance(d, h, str(getattr(source, "name", "")))
     if (all(app.method[s] == "learned" for s in SIZES) and q_app
-            and max(q_app.values()) >= _SYMMETRIC):
+            and max(q_app.values()) >= _SYMMETRIC and set(by_silhouette) != set(SIZES)):
         # lit from one side: the outline's centre is biased; the part of that bias that is the
         # same number of pixels for both sizes shows where the two templates fail to be one
         # sphere at two scales (outline.scale_offset)
@@ -337,17 +449,7 @@ def _recentred(app: Appearance, ay: float, ax: float) -> Appearance:
     """``app`` with each template resampled so that its middle moves by ``-(ay, ax)`` px."""
     import dataclasses
 
-    templates = {}
-    for s in SIZES:
-        t = np.asarray(app.templates[s], float)
-        h = t.shape[0] // 2
-        fill = float(np.nanmedian(t))
-        src = np.where(np.isfinite(t), t, fill)
-        yy, xx = np.mgrid[-h:h + 1, -h:h + 1].astype(float)
-        out = ndimage.map_coordinates(src, [h + yy - ay, h + xx - ax], order=1, mode="nearest")
-        nan = ndimage.map_coordinates((~np.isfinite(t)).astype(float),
-                                      [h + yy - ay, h + xx - ax], order=1, cval=1.0) > 0.5
-        templates[s] = np.where(nan, np.nan, out).astype(np.float32)
+    templates = {s: _shifted(app.templates[s], -ay, -ax) for s in SIZES}
     d = {"S": app.d_small_px, "L": app.d_large_px}
     r_fit, blur = _outline_fields(templates, d, app.polarity)
     return dataclasses.replace(app, templates=templates, r_fit_px=r_fit, edge_sigma_px=blur)
@@ -373,11 +475,14 @@ def _first_shape(source: Any) -> tuple[int, int]:
 def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]],
               polarity: dict[str, int], h: dict[str, int], counts: dict[str, int],
               source: Any, previous: Appearance | None = None,
-              q_previous: dict[str, float] | None = None
-              ) -> tuple[Appearance | None, dict[str, float]]:
+              q_previous: dict[str, float] | None = None,
+              spread: Callable[[str], NDArray[np.float32]] | None = None,
+              ) -> tuple[Appearance | None, dict[str, float], dict[str, tuple[float, float]]]:
+    """The templates from the patches, their antisymmetric parts and the sizes centred on
+    their silhouette, with the shift that took (seen in the patches ``spread(size)``)."""
     n = {s: sum(p.shape[0] for p in patches[s]) for s in SIZES}
     if max(n.values()) < 5:
-        return None, {}
+        return None, {}, {}
     # a size found far less often than the other is clutter (walls, marks, specks look small;
     # a packing of equal volumes of beads twice as large still has one large bead in nine),
     # and its template is the other's, rescaled
@@ -389,6 +494,8 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
     method: dict[str, str] = {}
     q: dict[str, float] = {}
     medians: dict[str, NDArray[np.float32]] = {}
+    silhouette: dict[str, tuple[float, float, float] | None] = {}
+    by_silhouette: dict[str, tuple[float, float]] = {}
     for s in SIZES:
         if n[s] >= 5:
             medians[s] = _median_template(patches[s])
@@ -402,6 +509,25 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
         s = "S" if q["S"] < _SYMMETRIC else "L"
         templates[s], q[s] = _centre_on_outline(medians[s], 0.5 * d[s], polarity[s],
                                                 use_symmetry=False)
+    # both sizes lit from one side (one lamp): each is centred on its silhouette, seen in how
+    # the beads' patches disagree, where it can be seen. The lamp moves the outline along rays
+    # (a sphere's unlit side is as dark as the gap), not the place where a bead's own pixels
+    # end. (Where one size only looks lit, that is not a lamp: a template learned on what is
+    # not a bead, or backlit glass's large lens, 0.03 against 0.005.)
+    # (Both or neither: one size centred one way and the other another would not be one
+    # sphere at two scales.)
+    if len(q) == 2 and min(q.values()) >= _SYMMETRIC and spread is not None:
+        for s in SIZES:
+            every_s = spread(s)
+            silhouette[s] = _silhouette(every_s, 0.5 * d[s]) if every_s.shape[0] >= 5 else None
+        found_both = {s: v for s, v in silhouette.items() if v is not None}
+        if len(found_both) == 2:
+            for s, (dy, dx, _r) in found_both.items():
+                templates[s] = _shifted(medians[s], dy, dx)
+                by_silhouette[s] = (dy, dx)
+        log.info("learn_appearance: silhouette centres %s (used for %s)",
+                 {s: None if v is None else tuple(round(x, 2) for x in v)
+                  for s, v in silhouette.items()}, sorted(by_silhouette))
     log.info("learn_appearance: templates' antisymmetric parts %s (beads %s)", q, n)
     # a template that was point-symmetric and lost it on re-learning was learned from worse
     # detections (backlit glass: once the small template is right, a large bead's bright
@@ -412,6 +538,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
                     and previous.method[s] == "learned"):
                 templates[s], q[s] = previous.templates[s], q_previous[s]
                 n[s] = previous.n_beads[s]
+                by_silhouette.pop(s, None)
     # one lamp, one material: where one size's mean bead is point-symmetric and the other's is
     # far from it, the other was learned from what is not a bead (the gaps between beads, a
     # piece of a neighbour) and is started again from the first, rescaled
@@ -419,6 +546,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
         if (s in q and o in q and q[o] < _SYMMETRIC and q[s] > _BROKEN
                 and method[o] == "learned"):
             del templates[s]
+            by_silhouette.pop(s, None)
             log.info("learn_appearance: the %s template (antisymmetric part %.2f) is "
                      "re-seeded from the %s one", s, q[s], o)
     for s, o in (("S", "L"), ("L", "S")):
@@ -429,7 +557,8 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
     pol = dict(polarity)
     return Appearance(d_small_px=d["S"], d_large_px=d["L"], templates=templates, polarity=pol,
                       r_fit_px=r_fit, n_beads=n, method=method, edge_sigma_px=blur,
-                      source=str(getattr(source, "name", type(source).__name__))), q
+                      source=str(getattr(source, "name", type(source).__name__))), q, \
+        by_silhouette
 
 
 def _disc_appearance(d: dict[str, float], h: dict[str, int], source: str) -> Appearance:

@@ -16,12 +16,14 @@ Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
 __all__ = ["outline_all_round", "outline_centres", "outline_points", "scale_offset",
-           "symmetry_centre"]
+           "silhouette_centre", "symmetry_centre"]
 
 
 def outline_points(
@@ -251,3 +253,96 @@ def scale_offset(t_small: NDArray[np.floating], t_large: NDArray[np.floating], r
     var = float(np.var(lv))
     resid = float(res.fun) / var if var > 0 else 1.0
     return float(res.x[0] / (k - 1)), float(res.x[1] / (k - 1)), resid
+
+
+def silhouette_centre(
+    spread: NDArray[np.floating], r_px: float, level: float = 0.5, n_rays: int = 90,
+    r_in: float = 0.7, r_out: float = 1.4, min_contrast: float = 2.0,
+) -> tuple[float, float, float] | None:
+    """Centre of the silhouette in a map of how much the patches of many beads disagree.
+
+    Patches of many beads of one size, aligned on one centre and each scaled to the mean bead
+    (gain and offset fitted on its face), agree wherever the bead is, whatever its lamp, its
+    highlight or its unlit crescent; outside it they disagree, since each bead has other
+    neighbours and other beads behind it. So the patch-to-patch spread steps up at the
+    silhouette, on a side whose grey level is that of the gap too. Along ``n_rays`` rays from
+    the middle, walking out from ``r_in * r_px``, the silhouette is put where the spread
+    (smoothed over 3 px) first exceeds ``inside + level * (outside - inside)``: ``inside`` is
+    the median spread within ``0.7 r_px``, ``outside`` that ray's median over
+    ``1.1-1.4 r_px``. The level is each ray's own because the step's height is not the same
+    all round: just outside a bead's unlit side the gap shows, more often than elsewhere, the
+    lit side of a bead behind. A circle is fitted to those points (Kasa, points more than 3 MAD
+    off rejected), three times from the new centre.
+
+    Parameters
+    ----------
+    spread : 2-D array
+        Per-pixel spread of the patches about their median, ``(2 h + 1)`` square, the patches'
+        centre at the middle pixel; NaN where unknown. It must reach ``1.25 r_px`` (and is
+        used out to ``r_out * r_px``).
+    r_px : float
+        The bead's radius, px.
+
+    Returns
+    -------
+    (dy, dx, r) or None
+        The silhouette's centre relative to the middle pixel and its radius, px; None where
+        fewer than three quarters of the rays see the spread outside rise to ``min_contrast``
+        times that inside: a surround as uniform as the beads (a monolayer on a plain
+        background), where the silhouette cannot be seen this way. (Measured: 2.9-11 on
+        packings seen through a window, 1.5-1.6 on the project's own monolayer with noise.)
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[-30:31, -30:31]
+    >>> spread = np.where(np.hypot(yy - 0.6, xx + 1.2) < 15.0, 0.01, 0.05)
+    >>> dy, dx, r = silhouette_centre(spread, 15.0)
+    >>> round(dy, 1), round(dx, 1), round(r)
+    (0.6, -1.2, 15)
+    """
+    m = np.asarray(spread, float)
+    h = m.shape[0] // 2
+    if h < 1.25 * r_px + 1:
+        raise ValueError(f"silhouette_centre: spread is {m.shape[0]} px wide, expected at "
+                         f"least {2 * math.ceil(1.25 * r_px + 1) + 1} px (1.25 r_px each side)")
+    r_out = min(r_out, (h - 1) / r_px)
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    ok = np.isfinite(m)
+    in_m = ok & (np.hypot(yy, xx) < 0.7 * r_px)
+    if in_m.sum() < 10:
+        return None
+    inside = float(np.median(m[in_m]))
+    src = ndimage.uniform_filter(np.where(ok, m, float(np.nanmedian(m))), 3, mode="nearest")
+    th = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
+    step = 0.25
+    rho = np.arange(r_in * r_px, r_out * r_px, step)
+    far = rho >= 1.1 * r_px
+    cy = cx = 0.0
+    fr = r_px
+    for _ in range(3):
+        py = h + cy + rho[None, :] * np.sin(th)[:, None]
+        px = h + cx + rho[None, :] * np.cos(th)[:, None]
+        prof = ndimage.map_coordinates(src, [py, px], order=1, mode="nearest")
+        outside = np.median(prof[:, far], axis=1)
+        lev = inside + level * (outside - inside)
+        above = prof > lev[:, None]
+        good = above.any(axis=1) & ~above[:, 0] & (outside > min_contrast * inside)
+        if good.sum() < 3 * n_rays // 4:
+            return None
+        k = np.clip(np.argmax(above, axis=1), 1, rho.size - 1)
+        a = prof[np.arange(n_rays), k - 1]
+        b = prof[np.arange(n_rays), k]
+        f = np.clip((lev - a) / np.where(b > a, b - a, 1.0), 0.0, 1.0)
+        rr_k = rho[k - 1] + f * step
+        ey, ex = cy + rr_k * np.sin(th), cx + rr_k * np.cos(th)
+        g = good
+        for _rej in range(3):
+            fy, fx, fr = _kasa(ey[g], ex[g])
+            res = np.hypot(ey - fy, ex - fx) - fr
+            mad = float(np.median(np.abs(res[g] - np.median(res[g]))))
+            g2 = good & (np.abs(res) <= max(3 * 1.4826 * mad, 0.3))
+            if g2.sum() < n_rays // 2 or (g2 == g).all():
+                break
+            g = g2
+        cy, cx = fy, fx
+    return float(cy), float(cx), float(fr)
