@@ -64,7 +64,6 @@ import numpy as np
 import pandas as pd
 import scipy.fft as sfft
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
 from ...errors import InputError, check_positive
@@ -75,6 +74,7 @@ from ._kernels import (
     compact_weight_table,
     greedy_nms,
     local_maxima,
+    neighbours_within,
     patch_ncc,
     refine_table_steps,
     ring_weight_table,
@@ -752,9 +752,8 @@ class Detector:
         r_l = 0.5 * self.d_large_px
         r_s = 0.5 * self.d_small_px
         k = min(8, sx.size)
-        dist, idx = cKDTree(np.c_[sx, sy]).query(np.c_[lx, ly], k=k,
-                                                 distance_upper_bound=0.8 * r_l)
-        dist, idx = dist.reshape(lx.size, k), idx.reshape(lx.size, k)
+        # (compiled: cKDTree's query with this bound, without building a tree)
+        dist, idx = neighbours_within(lx, ly, sx, sy, k, 0.8 * r_l)
         near = np.isfinite(dist)
         better = near & (ss[np.where(near, idx, 0)] > ls[:, None])
         keep_l = better.sum(axis=1) < _PAIR_MIN
@@ -793,12 +792,15 @@ class Detector:
             keep_l[lost] = outline_all_round(img, ly[lost], lx[lost], r_l, pol)
         lx, ly, ls = lx[keep_l], ly[keep_l], ls[keep_l]
         if lx.size:
-            d, _ = cKDTree(np.c_[lx, ly]).query(np.c_[sx, sy])
+            # the nearest large bead where it is about as close as the limit below, else inf
+            # (the same test as on the exact nearest distance)
+            lim = max(self.inside_factor * r_l, r_l + r_s - 2 * _MAX_OVERLAP * r_s)
+            d = neighbours_within(sx, sy, lx, ly, 1, lim * (1.0 + 1e-9))[0][:, 0]
             # a small bead does not overlap a large one by more than _MAX_OVERLAP of its
             # diameter (in the front layer they at most touch): closer, it is the large bead's
             # surround (a bright gap ringed by dark rims looks like a backlit lens) or a bead
             # behind it
-            keep_s = d >= max(self.inside_factor * r_l, r_l + r_s - 2 * _MAX_OVERLAP * r_s)
+            keep_s = d >= lim
             sx, sy, ss = sx[keep_s], sy[keep_s], ss[keep_s]
         return (lx, ly, ls), (sx, sy, ss)
 
