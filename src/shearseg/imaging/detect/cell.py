@@ -1,0 +1,143 @@
+r"""Where the packing ends inside a frame: the plate, the cell's walls, the world outside.
+
+A shear cell is filmed through a window, and the frame often holds more than the packing: the
+top (or bottom) plate along one side, a wall along another, the lab beyond. What is there is
+flat at the scale of a bead, whatever its grey level; the packing is not, since every bead has
+an outline. Smoothed over ``0.15 d_S`` (which leaves the outlines of beads and removes pixel
+noise and JPEG blocks), the frame's gradient magnitude has, row by row and column by column, a
+median well below the frame's own there: a **band** at a side of the frame, at least
+``0.5 d_S`` wide, where it stays below ``0.2`` of the frame's median (rows or columns, from
+that side in). Its inner edge, less the smoothing's reach, is where the packing ends.
+
+A sphere behind the plate shows only a cap above it; the cap of a large one looks like a small
+bead. A detection whose centre lies beyond ``line - 0.25 d_S`` is such a cap (a bead that
+touches the plate has its centre ``d / 2`` before it) and is dropped
+(:func:`inside_packing`).
+
+Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+__all__ = ["PackingBounds", "inside_packing", "packing_bounds"]
+
+#: A band's smoothed gradient is below this fraction of the frame's (measured: plate 0.05-0.13
+#: of the packing's in glass with clutter, noise 0.04 and JPEG 50).
+_FLAT = 0.2
+#: Narrowest band, in small diameters: a frame edge that merely crosses a gap is not one.
+_MIN_WIDTH = 0.5
+#: Every this many-th pixel is kept before smoothing (the bands are wider than beads).
+_BIN = 4
+
+
+@dataclass(frozen=True)
+class PackingBounds:
+    """Lines where the packing ends, px (None where the packing reaches that side of the
+    frame): ``top``/``bottom`` are rows, ``left``/``right`` columns."""
+
+    top: float | None = None
+    bottom: float | None = None
+    left: float | None = None
+    right: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"top_px": self.top, "bottom_px": self.bottom, "left_px": self.left,
+                "right_px": self.right}
+
+    def report(self) -> str:
+        sides = [f"{k} {v:.0f} px" for k, v in (("top", self.top), ("bottom", self.bottom),
+                                                  ("left", self.left), ("right", self.right))
+                 if v is not None]
+        return ("packing ends at " + ", ".join(sides)) if sides else "packing fills the frame"
+
+
+def _band(profile: NDArray[np.float64], level: float, min_len: int) -> int:
+    """Length of the run at the start of ``profile`` below ``level`` (0 if shorter than
+    ``min_len``)."""
+    above = np.flatnonzero(profile >= level)
+    n = int(above[0]) if above.size else profile.size
+    return n if n >= min_len else 0
+
+
+def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBounds:
+    """The lines where the packing ends in ``img`` (module docstring).
+
+    Parameters
+    ----------
+    img : 2-D array
+        A frame (any grey-level scale).
+    d_small_px : float
+        The small diameter, px.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> yy, xx = np.mgrid[0:200, 0:400]
+    >>> beads = 0.5 + 0.4 * np.sin(xx / 4.0) * np.sin(yy / 4.0)
+    >>> img = np.where(yy < 160, beads, 0.9) + rng.normal(0, 0.03, yy.shape)  # a plate below
+    >>> packing_bounds(img, 20.0)
+    PackingBounds(top=None, bottom=159.0, left=None, right=None)
+    """
+    a = np.asarray(img, np.float32)
+    rows, cols = a.shape
+    k = _BIN
+    # every k-th pixel, then smoothed: the bands are wider than beads, and this is the cheap
+    # way there (0.5 ms a 1280 x 400 px frame; a k x k mean alone takes 2 ms)
+    sub = a[::k, ::k]
+    if min(sub.shape) < 8:
+        return PackingBounds()
+    sigma = max(0.15 * d_small_px / k, 0.5)
+    sm = ndimage.gaussian_filter(sub, sigma, mode="nearest")
+    g = np.zeros_like(sm)
+    g[1:-1, 1:-1] = (np.abs(sm[2:, 1:-1] - sm[:-2, 1:-1])
+                     + np.abs(sm[1:-1, 2:] - sm[1:-1, :-2]))
+    g[0], g[-1], g[:, 0], g[:, -1] = g[1], g[-2], g[:, 1], g[:, -2]
+    row = np.partition(g, g.shape[1] // 2, axis=1)[:, g.shape[1] // 2]
+    col = np.partition(g, g.shape[0] // 2, axis=0)[g.shape[0] // 2]
+    level = _FLAT * float(np.median(row))
+    if not level > 0:
+        return PackingBounds()
+    min_len = max(1, int(np.ceil(_MIN_WIDTH * d_small_px / k)))
+    # an outline's gradient reaches this far into the band (the smoothing, the differences)
+    reach = (sigma + 1.0) * k
+
+    def line(n: int, size: int, start: bool) -> float | None:
+        if n == 0:
+            return None
+        edge = (n - 0.5) * k  # the middle between the last flat sample and the next
+        return edge + reach if start else size - 1 - edge - reach
+
+    last_row = (sub.shape[0] - 1) * k
+    last_col = (sub.shape[1] - 1) * k
+    return PackingBounds(
+        top=line(_band(row, level, min_len), 0, True),
+        bottom=line(_band(row[::-1], level, min_len), last_row + 1, False),
+        left=line(_band(col, level, min_len), 0, True),
+        right=line(_band(col[::-1], level, min_len), last_col + 1, False),
+    )
+
+
+def inside_packing(y: NDArray[np.float64], x: NDArray[np.float64], bounds: PackingBounds,
+                   d_small_px: float) -> NDArray[np.bool_]:
+    """Whether each centre ``(y, x)`` px lies before ``line - 0.25 d_small_px`` on every side
+    where the packing ends (module docstring)."""
+    y = np.asarray(y, float)
+    x = np.asarray(x, float)
+    m = 0.25 * d_small_px
+    ok = np.ones(y.shape, bool)
+    if bounds.top is not None:
+        ok &= y > bounds.top + m
+    if bounds.bottom is not None:
+        ok &= y < bounds.bottom - m
+    if bounds.left is not None:
+        ok &= x > bounds.left + m
+    if bounds.right is not None:
+        ok &= x < bounds.right - m
+    return ok
