@@ -67,7 +67,13 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.distance import pdist
 
 from ...errors import InputError, check_positive
-from ._align_kernels import AlignTable, align_centres, align_centres_cut, align_table
+from ._align_kernels import (
+    AlignTable,
+    align_centres,
+    align_centres_cut,
+    align_covered,
+    align_table,
+)
 from ._frame_kernels import bin_mean, peak_subpixel
 from ._kernels import (
     WeightTable,
@@ -571,6 +577,13 @@ class Detector:
                 large, small = kept["L"], kept["S"]
             large, small = self._compete(large, small, img,
                                          outline.get("L", False) and outline.get("S", False))
+            if not self.learning:
+                # beads of one size that the other's cover in part (beads at other depths,
+                # their shadows), aligned again without the samples covered
+                large = self._align_covered(img, large, self._filters["L"], small,
+                                            self.d_small_px)
+                small = self._align_covered(img, small, self._filters["S"], large,
+                                            self.d_large_px)
         for label, (x, y, s) in (("L", large), ("S", small)):
             out["x_px"].append(x)
             out["y_px"].append(y)
@@ -729,6 +742,24 @@ class Detector:
         keep = np.flatnonzero(ok)
         return keep[greedy_nms(iy[keep].astype(float), ix[keep].astype(float), score[keep],
                                self.nms_factor * f.d_px)]
+
+    def _align_covered(
+        self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
+        f: _SizeFilter, others: tuple[NDArray, NDArray, NDArray], d_other_px: float,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``beads`` ``(x, y, score)`` of size ``f`` that the discs of ``others`` (beads of
+        diameter ``d_other_px``) cover in part, aligned again on their samples outside those
+        discs, where the covered samples disagree with the template
+        (:func:`~shearseg.imaging.detect._align_kernels.align_covered`); a step longer than
+        the alignment may take from a peak keeps the centre."""
+        x, y, s = beads
+        if f.align is None or x.size == 0 or others[0].size == 0:
+            return beads
+        ya, xa, ok = align_covered(img, y, x, f.align, 0.5 * f.d_px, others[1], others[0],
+                                   np.full(others[0].size, 0.5 * d_other_px),
+                                   steps=_ALIGN_KW["steps"], uncovered=False)
+        ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
+        return np.where(ok, xa, x), np.where(ok, ya, y), s
 
     def _compete(
         self, large: tuple[NDArray, NDArray, NDArray], small: tuple[NDArray, NDArray, NDArray],
