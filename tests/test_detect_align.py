@@ -76,17 +76,24 @@ def test_the_covered_offset_matches_the_reference(rng):
     img, ys, xs, ly, lx = _covered_scene(rng)
     tab = _small_table()
     keep = AK.neighbour_keep_py(ys, xs, tab, R_S, ly, lx, np.full(ly.size, R_L), 0.0)
-    # and: all kept (NaN), too few kept (NaN), a box leaving the frame (NaN)
-    y = np.r_[ys, ys[0], ys[1], 5.0]
-    x = np.r_[xs, xs[0], xs[1], 300.0]
-    k = np.r_[keep, np.ones((1, tab.dy.size), bool), np.zeros((1, tab.dy.size), bool),
-              keep[:1]]
-    a = AK.covered_offset(img, y, x, tab.dy, tab.dx, tab.t, k)
-    b = AK.covered_offset_py(img, y, x, tab, k)
-    np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9)
-    assert np.isnan(a[-3:]).all() and np.isfinite(a[:-3]).all()
+    args = (tab.dy, tab.dx, tab.t, tab.ty, tab.tx)
+    z = AK.template_align_robust_kept(img, ys, xs, *args, keep, 8, 0.01, 1.0, 0.5, 0.0)[3]
+    np.testing.assert_allclose(z, AK.covered_offset_py(img, ys, xs, tab, keep), rtol=1e-6,
+                               atol=1e-6)
     # the large shadows darken what they cover far beyond the bead's misfit
-    assert (a[:-3] < -AK.COVERED_MIN_OFFSET).all()
+    assert (z < -AK.COVERED_MIN_OFFSET).all()
+    # the reference: all kept, too few kept, a box leaving the frame: no test (NaN)
+    k = np.r_[np.ones((1, tab.dy.size), bool), np.zeros((1, tab.dy.size), bool), keep[:1]]
+    assert np.isnan(AK.covered_offset_py(img, np.r_[ys[:2], 5.0], np.r_[xs[:2], 300.0], tab,
+                                         k)).all()
+    # below min_offset: the start is kept (ok); NaN (nothing covered) too
+    far = AK.template_align_robust_kept(img, ys, xs, *args, keep, 8, 0.01, 1.0, 0.5, 1e9)
+    np.testing.assert_array_equal(far[0], ys)
+    np.testing.assert_array_equal(far[1], xs)
+    assert far[2].all()
+    none = AK.template_align_robust_kept(img, ys, xs, *args, np.ones_like(keep), 8, 0.01, 1.0,
+                                         0.5, 1.0)
+    assert np.isnan(none[3]).all() and np.array_equal(none[0], ys) and none[2].all()
 
 
 @pytest.mark.parametrize("steps,min_kept", [(8, 0.5), (3, 0.5), (8, 0.95)])
@@ -97,7 +104,7 @@ def test_the_kept_alignment_matches_the_reference(rng, steps, min_kept):
     x0 = np.r_[xs + rng.uniform(-1, 1, xs.size), 200.0]
     keep = AK.neighbour_keep_py(y0, x0, tab, R_S, ly, lx, np.full(ly.size, R_L), 0.0)
     a = AK.template_align_robust_kept(img, y0, x0, tab.dy, tab.dx, tab.t, tab.ty, tab.tx, keep,
-                                      steps, 0.01, 1.0, min_kept)
+                                      steps, 0.01, 1.0, min_kept, 0.0)
     b = AK.align_centres_robust_py(img, y0, x0, tab, steps, 0.01, 1.0, min_inside=min_kept,
                                    keep=keep)
     np.testing.assert_array_equal(a[2], b[2])
@@ -107,6 +114,18 @@ def test_the_kept_alignment_matches_the_reference(rng, steps, min_kept):
         assert a[2][:-1].all()
     else:  # a neighbour covers more than 5 % of each: none aligned
         assert not a[2][:-1].any()
+    # the frame cut 11 px above the beads' centres: aligned on their samples inside it
+    top = 64
+    y0 = ys - top + rng.uniform(-1, 1, ys.size)
+    keep = AK.neighbour_keep_py(y0, x0[:-1], tab, R_S, ly - top, lx, np.full(ly.size, R_L), 0.0)
+    a = AK.template_align_robust_kept(img[top:], y0, x0[:-1], tab.dy, tab.dx, tab.t, tab.ty,
+                                      tab.tx, keep, steps, 0.01, 1.0, min_kept, 0.0)
+    b = AK.align_centres_robust_py(img[top:], y0, x0[:-1], tab, steps, 0.01, 1.0,
+                                   min_inside=min_kept, keep=keep)
+    np.testing.assert_array_equal(a[2], b[2])
+    np.testing.assert_allclose(a[0], b[0], rtol=0, atol=1e-9)
+    if min_kept < 0.9:
+        assert a[2].all()
 
 
 def test_overlapping_shadows_no_longer_pull_the_centre(rng):

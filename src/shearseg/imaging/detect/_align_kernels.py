@@ -58,7 +58,7 @@ from ._frame_kernels import (
 
 __all__ = ["AlignTable", "align_table", "align_centres", "align_centres_cut",
            "align_centres_py", "align_centres_robust_py", "TUKEY_C", "align_covered",
-           "neighbour_keep", "neighbour_keep_py", "covered_offset", "covered_offset_py",
+           "neighbour_keep", "neighbour_keep_py", "covered_offset_py",
            "template_align_robust_kept", "COVERED_MIN_OFFSET"]
 
 
@@ -301,7 +301,7 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
 # a lens-shaped region, which moved centres by up to 2.2 px (backlit render, d = 30 px). Those
 # beads are aligned again on the samples no neighbour covers (``neighbour_keep``,
 # ``template_align_robust_kept``), but only where the covered samples, as a group, disagree with
-# the template (``covered_offset``): a neighbour that lies behind a bead, or that looks like the
+# the template (``covered_offset_py``): a neighbour that lies behind a bead, or that looks like the
 # surround the template learned, changes nothing there, and those samples still carry the
 # bead's outline (leaving them out only loses symmetry: textured photoelastic discs then align
 # worse: 0.84 -> 0.91 px, small ones, before commit 78eea9e).
@@ -362,85 +362,15 @@ def neighbour_keep_py(y: NDArray[np.float64], x: NDArray[np.float64], tab: Align
     return out
 
 
-@numba.njit(cache=True, nogil=True)
-def covered_offset(img: NDArray[np.float32], y: NDArray[np.float64], x: NDArray[np.float64],
-                   dy: NDArray[np.int64], dx: NDArray[np.int64], t: NDArray[np.float64],
-                   keep: NDArray[np.bool_]) -> NDArray[np.float64]:
+def covered_offset_py(img: NDArray[np.floating], y: NDArray[np.float64],
+                      x: NDArray[np.float64], tab: AlignTable,
+                      keep: NDArray[np.bool_]) -> NDArray[np.float64]:
     """How much the samples a neighbour covers disagree with the template, as a group: with
     the gain and offset regressed on the kept samples of bead ``k`` at ``(y[k], x[k])`` px,
     the median residual of its covered samples less that of its kept ones, in robust
     standard deviations (1.4826 median absolute deviations) of the kept ones. NaN where no
-    sample, or none kept, or fewer than 12 kept, or a sample box leaves the frame. Readable
-    reference :func:`covered_offset_py`."""
-    rows, cols = img.shape
-    n_s = dy.shape[0]
-    out = np.full(y.shape[0], np.nan)
-    v = np.empty(n_s)
-    res_k = np.empty(n_s)
-    res_c = np.empty(n_s)
-    work = np.empty(n_s)
-    counts = np.empty((4, _MEDIAN_BINS), np.int32)
-    q32 = np.empty(n_s, np.int32)
-    flags = np.empty(8 * ((n_s + 7) // 8), np.uint8)
-    for k in range(y.shape[0]):
-        iy = int(np.floor(y[k]))
-        ix = int(np.floor(x[k]))
-        fy = y[k] - iy
-        fx = x[k] - ix
-        n_k = 0
-        inside = True
-        for j in range(n_s):
-            r = iy + dy[j]
-            c = ix + dx[j]
-            if r < 0 or c < 0 or r + 1 >= rows or c + 1 >= cols:
-                inside = False
-                break
-            v[j] = ((1 - fy) * ((1 - fx) * img[r, c] + fx * img[r, c + 1])
-                    + fy * ((1 - fx) * img[r + 1, c] + fx * img[r + 1, c + 1]))
-            n_k += keep[k, j]
-        if not inside or n_k < 12 or n_k == n_s:
-            continue
-        tm = 0.0
-        vm = 0.0
-        for j in range(n_s):
-            if keep[k, j]:
-                tm += t[j]
-                vm += v[j]
-        tm /= n_k
-        vm /= n_k
-        num = 0.0
-        den = 0.0
-        for j in range(n_s):
-            if keep[k, j]:
-                num += (t[j] - tm) * (v[j] - vm)
-                den += (t[j] - tm) ** 2
-        a = num / den if den > 0 else 0.0
-        q = 0
-        p = 0
-        for j in range(n_s):
-            r_j = v[j] - vm - a * (t[j] - tm)
-            if keep[k, j]:
-                res_k[q] = r_j
-                q += 1
-            else:
-                res_c[p] = r_j
-                p += 1
-        # the medians exactly (np.median's), windows as in template_align_robust's first step
-        mean, std = _mean_std(res_k, q)
-        med_k = _median_binned(res_k, q, mean - std, mean + std, work, counts, q32, flags)
-        for j in range(q):
-            res_k[j] = abs(res_k[j] - med_k)
-        mad_k = _median_binned(res_k, q, 0.0, 2.0 * std, work, counts, q32, flags)
-        mean, std = _mean_std(res_c, p)
-        med_c = _median_binned(res_c, p, mean - std, mean + std, work, counts, q32, flags)
-        out[k] = (med_c - med_k) / (1.4826 * mad_k + 1e-12)
-    return out
-
-
-def covered_offset_py(img: NDArray[np.floating], y: NDArray[np.float64],
-                      x: NDArray[np.float64], tab: AlignTable,
-                      keep: NDArray[np.bool_]) -> NDArray[np.float64]:
-    """Readable reference of :func:`covered_offset` (for the samples of ``tab``)."""
+    sample is covered, fewer than 12 are kept, or a sample box leaves the frame. Readable
+    reference of the ``z`` that :func:`template_align_robust_kept` returns."""
     rows, cols = img.shape
     out = np.full(len(y), np.nan)
     for k in range(len(y)):
@@ -474,18 +404,26 @@ def template_align_robust_kept(
     tol_px: float,
     max_step_px: float,
     min_inside: float,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    min_offset: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """Tukey-weighted alignment of each bead ``k`` on its samples ``keep[k]`` that lie inside
     the frame, where at least ``min_inside`` of them (and 12) do: the steps of
     ``_frame_kernels.template_align_robust_edge`` on a subset of the samples; readable reference
     :func:`align_centres_robust_py` with ``keep``, the same arithmetic up to the order of the
-    sums."""
+    sums.
+
+    The first step also gives the covered samples' disagreement ``z`` (returned; that of
+    :func:`covered_offset_py`, from the same regression and medians; NaN where the first step
+    fails, or where no sample is covered or one leaves the frame): where ``min_offset > 0``,
+    a bead whose ``|z|`` is not at least ``min_offset`` keeps its start (``ok`` True).
+    """
     rows, cols = img.shape
     flat = img.ravel()
     n_s = dy.shape[0]
     y_out = y.copy()
     x_out = x.copy()
     ok = np.ones(y.shape[0], np.bool_)
+    z_out = np.full(y.shape[0], np.nan)
     v = np.empty(n_s)
     res = np.empty(n_s)
     dev = np.empty(n_s)
@@ -503,6 +441,7 @@ def template_align_robust_kept(
         cy = y[k]
         cx = x[k]
         good = True
+        moved = True
         first = True
         first_med = True
         med = 0.0
@@ -568,6 +507,30 @@ def template_align_robust_kept(
             for q in range(m):
                 dev[q] = abs(res[q] - med)
             mad = _median_binned(dev, m, 0.0, mad_hi, work, counts, q32, flags)
+            if first_med:
+                # the covered samples at the start: their median residual (dev as scratch)
+                fy = cy - iy
+                fx = cx - ix
+                n_c = 0
+                for j in range(n_s):
+                    r = iy + dy[j]
+                    c = ix + dx[j]
+                    if r < 0 or c < 0 or r + 1 >= rows or c + 1 >= cols:
+                        n_c = 0  # (a box leaving the frame: no test)
+                        break
+                    if not keep[k, j]:
+                        vj = ((1 - fy) * ((1 - fx) * img[r, c] + fx * img[r, c + 1])
+                              + fy * ((1 - fx) * img[r + 1, c] + fx * img[r + 1, c + 1]))
+                        dev[n_c] = vj - a0 * t[j] - b0
+                        n_c += 1
+                if n_c > 0:
+                    mean, std = _mean_std(dev, n_c)
+                    med_c = _median_binned(dev, n_c, mean - std, mean + std, work, counts, q32,
+                                           flags)
+                    z_out[k] = (med_c - med) / (1.4826 * mad + 1e-12)
+                if min_offset > 0.0 and not abs(z_out[k]) >= min_offset:  # (NaN too)
+                    moved = False
+                    break
             first_med = False
             _tukey_normal_equations(v[:m], res[:m], tq[:m], tyq[:m], txq[:m], a0,
                                     1.4826 * mad + 1e-12, A, rhs)
@@ -582,14 +545,15 @@ def template_align_robust_kept(
             if n < tol_px:
                 break
         ok[k] = good
-        if good:
+        if good and moved:
             y_out[k] = cy
             x_out[k] = cx
-    return y_out, x_out, ok
+    return y_out, x_out, ok, z_out
 
 
 #: Least disagreement of a bead's covered samples with its template, as a group, in robust
-#: standard deviations of its other residuals (:func:`covered_offset`), for them to be left out.
+#: standard deviations of its other residuals (:func:`covered_offset_py`), for them to be left
+#: out.
 #: Measured (two-frame renders): the beads that overlapping shadows moved have 1.9-12 (backlit),
 #: textured discs whose samples a neighbour covers mostly under 1.5 (photoelastic: 138 of 142
 #: small ones); 2 leaves the backlit small beads at 0.36 px RMS instead of 0.20 px.
@@ -631,7 +595,7 @@ def align_covered(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         samples is no test of them (``min_offset``).
     min_offset : float
         The covered samples are left out only where, as a group, they disagree with the
-        template by at least this many robust standard deviations (:func:`covered_offset`,
+        template by at least this many robust standard deviations (:func:`covered_offset_py`,
         at the start; 0: always).
     uncovered : bool
         Whether the other beads are aligned (on all their samples: :func:`align_centres`,
@@ -663,18 +627,16 @@ def align_covered(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
                   & (ix + tab.reach < cols))
         covered = ((n_kept <= tab.dy.size - min_covered) & (n_kept >= min_kept * tab.dy.size)
                    & inside)
-        if min_offset > 0 and covered.any():
-            z = covered_offset(np.ascontiguousarray(img, np.float32), y[covered], x[covered],
-                               tab.dy, tab.dx, tab.t, np.ascontiguousarray(keep[covered]))
-            covered[covered] = np.abs(z) >= min_offset
     ya, xa, ok = y.copy(), x.copy(), np.ones(y.size, bool)
+    if covered.any():
+        c = np.flatnonzero(covered)
+        ya[c], xa[c], ok[c], z = template_align_robust_kept(
+            np.ascontiguousarray(img, np.float32), y[c], x[c], tab.dy, tab.dx, tab.t, tab.ty,
+            tab.tx, np.ascontiguousarray(keep[c]), int(steps), float(tol_px),
+            float(max_step_px), float(min_kept), float(min_offset))
+        covered[c] = (min_offset <= 0) | (np.abs(z) >= min_offset)  # (others: their start)
     if uncovered:
         rest = ~covered
         ya[rest], xa[rest], ok[rest] = align_centres(img, y[rest], x[rest], tab, steps, tol_px,
                                                      max_step_px, robust=True)
-    if covered.any():
-        ya[covered], xa[covered], ok[covered] = template_align_robust_kept(
-            np.ascontiguousarray(img, np.float32), y[covered], x[covered], tab.dy, tab.dx,
-            tab.t, tab.ty, tab.tx, np.ascontiguousarray(keep[covered]), int(steps),
-            float(tol_px), float(max_step_px), float(min_kept))
     return ya, xa, ok
