@@ -67,6 +67,33 @@ def test_rings_learning_does_not_depend_on_the_number_of_frames(n_learn):
     assert np.sqrt(big.sq_err_px2 / big.matched) < 1.0  # px; measured 0.73
 
 
+def test_a_low_lamp_does_not_pull_the_centres_towards_it():
+    # glass lit from 60 deg: the far side of each sphere is as dark as the gaps, and the
+    # outline along rays put the centres 2.6 px (small) and 4.9 px (large) towards the lamp
+    # on these frames; the silhouette (where the beads' patches stop agreeing) does not move
+    # with the lamp: measured 0.15 / 0.40 px
+    data = list(render_family("glass_lamp60", 3, shape=SHAPE))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        res = detect_frames([img for img, _t in data], D_S, D_L, progress=False)
+    for k, (_img, truth) in enumerate(data):
+        sc = score_frame(truth, res.features[res.features.frame == k], 0.3 * D_S, SHAPE,
+                         0.5 * D_S)
+        for s, rms_max in (("S", 0.3), ("L", 0.6)):
+            c = sc.sizes[s]
+            assert c.tp == c.n_truth == c.n_det, (k, s, c)
+            assert np.sqrt(c.sq_err_px2 / c.matched) <= rms_max, (k, s, c)  # px
+
+
+def test_a_diameter_given_20_percent_small_is_warned_by_the_silhouette():
+    # lit glass: its outline measures 16 % small whatever the diameter given (the lighting),
+    # so only the silhouette can tell (measured d = 27.9 and 57.5 px for 24 and 48 given)
+    data = list(render_family("glass", 2, shape=SHAPE))
+    with pytest.warns(UserWarning, match="silhouette of these beads measures") as rec:
+        detect_frames([img for img, _t in data], 0.8 * D_S, 0.8 * D_L, progress=False)
+    assert any("d_small_px = 24" in str(w.message) for w in rec)
+
+
 # --- the outline and the refinement carry no axis preference ------------------------------
 
 

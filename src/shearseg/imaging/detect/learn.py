@@ -378,8 +378,13 @@ def learn_appearance(
                     patches[s].append(_patches(img, y, x, 0.5 * d[s], h[s], ally, allx, allr))
             spread_args.append((img, cen if every is None else every[k_img]))
 
-        def spread(s: str, args: list[tuple[Any, ...]] = spread_args) -> NDArray[np.float32]:
-            return _spread_patches(args, s, d, h_cut[s])
+        spread_cache: dict[str, NDArray[np.float32]] = {}
+
+        def spread(s: str, args: list[tuple[Any, ...]] = spread_args,
+                   cache: dict[str, NDArray[np.float32]] = spread_cache) -> NDArray[np.float32]:
+            if s not in cache:
+                cache[s] = _spread_patches(args, s, d, h_cut[s])
+            return cache[s]
 
         app, q_app, by_silhouette = _assemble(d, patches, polarity, h, counts, source, app,
                                               q_app, spread)
@@ -440,8 +445,15 @@ def learn_appearance(
                  ay, ax, resid)
         if resid < _SCALE_MATCH and math.hypot(ay, ax) <= 0.25 * d["S"]:
             app = choose_ring(_recentred(app, ay, ax), probe.sigma_px)
+    # the silhouette's diameter checks the given one whatever the look (the outline of a lens,
+    # a ring or lit glass is not where the bead ends)
+    sil_d = {}
+    for s in SIZES:
+        st = spread(s) if app.method[s] == "learned" else None
+        sil = _silhouette(st, 0.5 * d[s]) if st is not None and st.shape[0] >= 5 else None
+        sil_d[s] = math.nan if sil is None else 2.0 * sil[2]
     _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
-                                   for s, v in spacing.items()})
+                                   for s, v in spacing.items()}, sil_d)
     return app
 
 
@@ -576,12 +588,19 @@ def _warn(msg: str) -> None:
 
 
 def _check(app: Appearance, counts: dict[str, int], n_frames: int,
-           spacing: dict[str, float] | None = None) -> None:
+           spacing: dict[str, float] | None = None,
+           silhouette_d: dict[str, float] | None = None) -> None:
     """Warnings on diameters that look wrong.
 
-    ``spacing``: the median distance of each size's detections to their nearest neighbour of
-    that size, px. In a packing, touching beads are one diameter apart whatever their look, so
-    a spacing within -10 ... +20 % of the given diameter confirms it when the outline (which
+    ``silhouette_d``: each size's diameter where its beads' patches stop agreeing, px
+    (:func:`~.outline.silhouette_centre`; NaN where it cannot be seen): more than 15 % off is
+    warned (measured 0.93-1.06 of the true diameter on seven looks, real hydrogel 1.04; it
+    finds given diameters 20 % small on lit glass and 25 % large on backlit beads, which the
+    outline does not). It does not overrule the outline: with neighbours masked to the given
+    diameter, a diameter 25 % too large can confirm itself (the hydrogel).
+    ``spacing``: the median distance of each size's detections to their nearest neighbour
+    of that size, px. In a packing, touching beads are one diameter apart whatever their look,
+    so a spacing within -10 ... +20 % of the given diameter confirms it when the outline (which
     the lighting moves: front-lit glass measures 16 % small) does not.
     """
     total = sum(counts.values())
@@ -592,6 +611,11 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
             _warn(f"{names[s]} = {dg:g}: beads of this size were almost never found "
                   f"({counts[s]} of {total} in {n_frames} sample frames); check the diameter "
                   "(px), or the movie holds one size only")
+            continue
+        sd = (silhouette_d or {}).get(s, math.nan)
+        if math.isfinite(sd) and abs(sd / dg - 1) > 0.15:
+            _warn(f"{names[s]} = {dg:g}: the silhouette of these beads measures "
+                  f"d = {sd:.1f} px ({100 * (sd / dg - 1):+.0f} %); check the diameter")
         elif app.method[s] == "learned" and abs(app.diameter_ratio(s) - 1) > 0.15:
             gap = (spacing or {}).get(s, math.nan) / dg
             if 0.9 <= gap <= 1.2:
