@@ -654,6 +654,10 @@ class Detector:
         inside: float | None = None,
         outline: dict[str, bool] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        """The beads of size ``f`` in one frame: ``(x, y, score)``, px, best first. Their
+        candidates are scored on the whole template, and again on their outline where their
+        faces differ from bead to bead (:meth:`_faces_vary`; not while learning), which is
+        then recorded as ``outline[f.label] = True``."""
         iy, ix = local_maxima(resp, self.min_contrast, 1)
         empty = np.empty(0)
         if iy.size == 0:
