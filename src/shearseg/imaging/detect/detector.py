@@ -85,6 +85,7 @@ from ._kernels import (
     refine_table_steps,
     ring_weight_table,
 )
+from .cell import PackingBounds, inside_packing, packing_bounds
 from .outline import outline_all_round
 from .templates import Appearance
 
@@ -584,6 +585,16 @@ class Detector:
                                             self.d_small_px)
                 small = self._align_covered(img, small, self._filters["S"], large,
                                             self.d_large_px)
+        # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
+        # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
+        # small precision 0.991 -> 1.000)
+        bounds = packing_bounds(img, self.d_small_px)
+        if bounds != PackingBounds():
+            kept = []
+            for x, y, s in (large, small):
+                ok = inside_packing(y, x, bounds, self.d_small_px)
+                kept.append((x[ok], y[ok], s[ok]))
+            large, small = kept
         for label, (x, y, s) in (("L", large), ("S", small)):
             out["x_px"].append(x)
             out["y_px"].append(y)
