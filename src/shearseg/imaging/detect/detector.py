@@ -590,11 +590,11 @@ class Detector:
         # small precision 0.991 -> 1.000)
         bounds = packing_bounds(img, self.d_small_px)
         if bounds != PackingBounds():
-            kept = []
+            inner = []
             for x, y, s in (large, small):
                 ok = inside_packing(y, x, bounds, self.d_small_px)
-                kept.append((x[ok], y[ok], s[ok]))
-            large, small = kept
+                inner.append((x[ok], y[ok], s[ok]))
+            large, small = inner
         for label, (x, y, s) in (("L", large), ("S", small)):
             out["x_px"].append(x)
             out["y_px"].append(y)
@@ -943,13 +943,13 @@ def _flat_taps(dy: NDArray[np.integer], dx: NDArray[np.integer], val: NDArray[np
     """The score's taps ``(dy, dx, val)`` with the face (the taps within ``rho_face_px`` of the
     centre) set to its mean: the template as the outline, the surround and the face's mean
     grey level, for :func:`_flat_face_ncc`; and the face's mask."""
-    dy = np.asarray(dy, np.int64)
-    dx = np.asarray(dx, np.int64)
-    v = np.asarray(val, np.float64).copy()
-    face = np.hypot(dy, dx) < rho_face_px
+    oy: NDArray[np.int64] = np.asarray(dy).astype(np.int64)
+    ox: NDArray[np.int64] = np.asarray(dx).astype(np.int64)
+    v: NDArray[np.float64] = np.asarray(val, np.float64).copy()
+    face: NDArray[np.bool_] = np.hypot(oy, ox) < rho_face_px
     if face.any():
         v[face] = v[face].mean()
-    return dy, dx, v - v.mean(), face
+    return oy, ox, v - v.mean(), face
 
 
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
