@@ -676,3 +676,14 @@ def test_beads_next_to_the_plate_are_not_inside_the_packing():
     assert ok[~bottom].all()  # the top row and the side columns: the frame's edge is there
     # with the frame's edge just below, the bottom row is inside again
     assert _surrounded(y, x, y, x, 45.0, 22.5, (200, 600)).all()
+
+
+def test_how_each_template_was_centred_is_stored_and_reported(dense, tmp_path):
+    exp, frames = dense
+    app = learn_appearance(frames, exp.d_small_px, exp.d_large_px)
+    # the project's own renderer: lit from one side, on a plain gap (no silhouette to see)
+    assert app.centred_on == {"S": "outline, scale match", "L": "outline, scale match"}
+    assert "centred on its outline and the scale match" in app.report()
+    back = load_appearance(app.save(tmp_path / "t.npz"))
+    assert back.centred_on == app.centred_on
+    assert app.to_dict()["centred_on"] == app.centred_on

@@ -27,6 +27,7 @@ Units: pixels.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import warnings
@@ -445,6 +446,9 @@ def learn_appearance(
                  ay, ax, resid)
         if resid < _SCALE_MATCH and math.hypot(ay, ax) <= 0.25 * d["S"]:
             app = choose_ring(_recentred(app, ay, ax), probe.sigma_px)
+            app = dataclasses.replace(app, centred_on={
+                s: v + ", scale match" if v == "outline" else v
+                for s, v in (app.centred_on or {}).items()})
     # the silhouette's diameter checks the given one whatever the look (the outline of a lens,
     # a ring or lit glass is not where the bead ends)
     sil_d = {}
@@ -459,8 +463,6 @@ def learn_appearance(
 
 def _recentred(app: Appearance, ay: float, ax: float) -> Appearance:
     """``app`` with each template resampled so that its middle moves by ``-(ay, ax)`` px."""
-    import dataclasses
-
     templates = {s: _shifted(app.templates[s], -ay, -ax) for s in SIZES}
     d = {"S": app.d_small_px, "L": app.d_large_px}
     r_fit, blur = _outline_fields(templates, d, app.polarity)
@@ -506,6 +508,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
     method: dict[str, str] = {}
     q: dict[str, float] = {}
     medians: dict[str, NDArray[np.float32]] = {}
+    centred: dict[str, str] = {}
     silhouette: dict[str, tuple[float, float, float] | None] = {}
     by_silhouette: dict[str, tuple[float, float]] = {}
     for s in SIZES:
@@ -513,6 +516,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
             medians[s] = _median_template(patches[s])
             templates[s], q[s] = _centre_on_outline(medians[s], 0.5 * d[s], polarity[s])
             method[s] = "learned"
+            centred[s] = "symmetry" if q[s] < _SYMMETRIC else "outline"
     # one lamp for both sizes: where one looks point-symmetric and the other lit from one side
     # (a low lamp: 0.019 against 0.027), both are lit, and the symmetric-looking one is centred
     # on its outline too (its point of symmetry is 0.66 px off)
@@ -521,6 +525,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
         s = "S" if q["S"] < _SYMMETRIC else "L"
         templates[s], q[s] = _centre_on_outline(medians[s], 0.5 * d[s], polarity[s],
                                                 use_symmetry=False)
+        centred[s] = "outline"
     # both sizes lit from one side (one lamp): each is centred on its silhouette, seen in how
     # the beads' patches disagree, where it can be seen. The lamp moves the outline along rays
     # (a sphere's unlit side is as dark as the gap), not the place where a bead's own pixels
@@ -537,6 +542,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
             for s, (dy, dx, _r) in found_both.items():
                 templates[s] = _shifted(medians[s], dy, dx)
                 by_silhouette[s] = (dy, dx)
+                centred[s] = "silhouette"
         log.info("learn_appearance: silhouette centres %s (used for %s)",
                  {s: None if v is None else tuple(round(x, 2) for x in v)
                   for s, v in silhouette.items()}, sorted(by_silhouette))
@@ -550,6 +556,8 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
                     and previous.method[s] == "learned"):
                 templates[s], q[s] = previous.templates[s], q_previous[s]
                 n[s] = previous.n_beads[s]
+                if previous.centred_on:
+                    centred[s] = previous.centred_on[s]
                 by_silhouette.pop(s, None)
     # one lamp, one material: where one size's mean bead is point-symmetric and the other's is
     # far from it, the other was learned from what is not a bead (the gaps between beads, a
@@ -565,10 +573,12 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
         if s not in templates:
             templates[s] = _scaled(templates[o], d[s] / d[o], h[s])
             method[s] = "scaled"
+            centred[s] = "rescaled"
     r_fit, blur = _outline_fields(templates, d, polarity)
     pol = dict(polarity)
     return Appearance(d_small_px=d["S"], d_large_px=d["L"], templates=templates, polarity=pol,
                       r_fit_px=r_fit, n_beads=n, method=method, edge_sigma_px=blur,
+                      centred_on=centred,
                       source=str(getattr(source, "name", type(source).__name__))), q, \
         by_silhouette
 

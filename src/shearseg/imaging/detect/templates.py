@@ -138,6 +138,11 @@ class Appearance:
         for a size none of whose beads was found (its template is the other size's, rescaled).
     source : str
         What the templates were learned from.
+    centred_on : dict, optional
+        How each template's centre was found: ``"symmetry"`` (its point of symmetry),
+        ``"outline"`` (its outline along rays), ``"outline, scale match"`` (then moved by the
+        offset common to both sizes), ``"silhouette"`` (where the beads' patches stop agreeing)
+        or ``"rescaled"``. None: not recorded.
     """
 
     d_small_px: float
@@ -150,6 +155,7 @@ class Appearance:
     source: str = ""
     edge_sigma_px: dict[str, float] | None = None
     ring_sigma_px: dict[str, float] | None = None
+    centred_on: dict[str, str] | None = None
 
     @property
     def digest(self) -> str:
@@ -183,6 +189,7 @@ class Appearance:
             "n_beads": dict(self.n_beads), "method": dict(self.method),
             "edge_sigma_px": None if self.edge_sigma_px is None else dict(self.edge_sigma_px),
             "ring_sigma_px": None if self.ring_sigma_px is None else dict(self.ring_sigma_px),
+            "centred_on": None if self.centred_on is None else dict(self.centred_on),
             "source": self.source, "digest": self.digest,
             "template_shape": {s: list(self.templates[s].shape) for s in SIZES},
         })
@@ -195,7 +202,9 @@ class Appearance:
             look = "brighter" if self.polarity[s] > 0 else "darker"
             lines.append(
                 f"  {s}: d = {d:g} px, outline at d = {2 * self.r_fit_px[s]:.1f} px, {look} "
-                f"than the surround, {self.n_beads[s]} beads averaged ({self.method[s]})")
+                f"than the surround, {self.n_beads[s]} beads averaged ({self.method[s]}"
+                + (", " + _CENTRED.get(self.centred_on[s], self.centred_on[s])
+                   if self.centred_on else "") + ")")
         return "\n".join(lines)
 
     # -- kernels ------------------------------------------------------------------------------
@@ -249,6 +258,12 @@ class Appearance:
             arrays["meta"] = np.array(json.dumps(meta, sort_keys=True))
             np.savez_compressed(fh, **arrays)
         return path
+
+
+#: How :meth:`Appearance.report` says how a template was centred.
+_CENTRED = {"symmetry": "centred on its point of symmetry", "outline": "centred on its outline",
+            "outline, scale match": "centred on its outline and the scale match",
+            "silhouette": "centred on its silhouette", "rescaled": "the other size's rescaled"}
 
 
 def _outside_level(t: NDArray[np.float64], r_px: float) -> float:
@@ -311,6 +326,8 @@ def load_appearance(path: str | os.PathLike[str]) -> Appearance:
                        else {s: float(meta["edge_sigma_px"][s]) for s in SIZES}),
         ring_sigma_px=(None if meta.get("ring_sigma_px") is None
                        else {str(k): float(v) for k, v in meta["ring_sigma_px"].items()}),
+        centred_on=(None if meta.get("centred_on") is None
+                    else {s: str(meta["centred_on"][s]) for s in SIZES}),
     )
 
 
