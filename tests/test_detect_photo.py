@@ -174,3 +174,11 @@ def test_compete_on_outlines() -> None:
     lobe = (off[0], off[1], np.array([0.75]))
     (lx, _, _), (sx, _, _) = det._compete(large, lobe, img, outline=True)
     assert lx.size == 1 and sx.size == 0
+    # a cluster stays a cluster (10 px off the centre: beyond d_S / 4) even where its outer
+    # boundary runs all round like a large bead's outline
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]]
+    ringed = np.where(np.hypot(rows - 100.0, cols - 300.0) < 0.5 * D_L, 0.4, 0.05)
+    ringed = ringed.astype(np.float32)
+    near_off = (np.array([310.0]), np.array([100.0]), np.array([0.9]))
+    (lx, _, _), (sx, _, _) = det._compete(large, near_off, ringed, outline=True)
+    assert lx.size == 0 and sx.size == 1

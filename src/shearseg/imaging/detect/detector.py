@@ -789,8 +789,9 @@ class Detector:
         large radius); then a small detection inside an accepted large bead (its highlight,
         its texture) is dropped. With ``outline`` (both sizes scored on their outline in this
         frame, :meth:`_faces_vary`), the rule of one small bead at the same place gives way to
-        its converse: a large detection with a small one off its centre (beyond ``d_S / 2``)
-        that scores better by ``_CLUSTER_MARGIN`` is a cluster of small beads."""
+        its converse: a large detection with a small one off its centre (beyond ``d_S / 4``)
+        that scores better by ``_CLUSTER_MARGIN`` is a cluster of small beads, even with an
+        outline all round."""
         lx, ly, ls = large
         sx, sy, ss = small
         if lx.size == 0 or sx.size == 0:
@@ -817,6 +818,7 @@ class Detector:
         # A large sphere's centre can look like a small bead too (a backlit glass lens: the
         # two scores within -0.14...+0.06), so a close call keeps the large one
         s_score = ss[np.where(near, idx, 0)]
+        cluster: NDArray[np.bool_] = np.zeros(lx.size, bool)
         if not outline:
             keep_l &= ~(near & (s_score > ls[:, None] + _SAME_PLACE_MARGIN)
                         & (dist < _SAME_PLACE * r_s)).any(axis=1)
@@ -824,16 +826,19 @@ class Detector:
             # where both sizes' faces differ from bead to bead, both are scored on their
             # outline, which a small bead's surround does not imitate: a small detection at a
             # large one's centre is its fringes (concentric ones: a bright disc ringed by a
-            # dark fringe), and no same-place rule applies. But one off its centre that scores
-            # better by _CLUSTER_MARGIN is a front bead, which a large bead cannot overlap this
-            # far: the large detection is a cluster of small beads (photoelastic: 0.26-0.37
-            # better; a fringed disc's own lobes at most 0.16)
-            keep_l &= ~(near & (s_score > ls[:, None] + _CLUSTER_MARGIN)
-                        & (dist >= _SAME_PLACE * r_s)).any(axis=1)
+            # dark fringe, within 4 px of the centre for d_S = 30 px), and no same-place rule
+            # applies. But one off its centre (beyond half the small radius) that scores better
+            # by _CLUSTER_MARGIN is a front bead, which a large bead cannot overlap this far:
+            # the large detection is a cluster of small beads (photoelastic: 0.26-0.37 better;
+            # a fringed disc's own lobes at most 0.16), whatever its outer boundary looks like
+            # (a cluster ringed by dark gaps has an outline all round too)
+            cluster = np.any(near & (s_score > ls[:, None] + _CLUSTER_MARGIN)
+                             & (dist >= 0.5 * r_s), axis=1)
+            keep_l &= ~cluster
         if img is not None and not keep_l.all():
             # ... unless its outline runs all round it: then it is one large bead, and what
             # scores as small beads inside it is its texture (the lobes of a fringed disc)
-            lost = np.flatnonzero(~keep_l)
+            lost = np.flatnonzero(~keep_l & ~cluster)
             pol = self._filters["L"].polarity
             keep_l[lost] = outline_all_round(img, ly[lost], lx[lost], r_l, pol)
         lx, ly, ls = lx[keep_l], ly[keep_l], ls[keep_l]
