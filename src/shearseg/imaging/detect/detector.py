@@ -122,6 +122,8 @@ _FACE_MADS = 6.0
 _FACE_MIN = 0.85
 #: Fewest detections of a size in a frame for its faces' statistics.
 _FACE_MIN_BEADS = 10
+#: Most candidates whose faces decide whether a size's faces differ from bead to bead.
+_FACE_SAMPLE = 64
 #: The Newton refinement of a centre stops after a step shorter than this, px.
 _REFINE_TOL_PX = 0.02
 #: The alignment to the template: Tukey-weighted (what lies over part of a bead does not pull
@@ -865,7 +867,11 @@ class Detector:
         other look: 0.94-1.00)."""
         if not f.learned or f.face is None or f.flat is None or iy.size < _FACE_MIN_BEADS:
             return False
-        return float(np.median(patch_ncc(img, iy, ix, *f.face))) < _FACE_SIGNATURE
+        # a median of _FACE_SAMPLE of them, evenly spread, decides as well (every look's
+        # median is 0.15 or more from the threshold) at a fraction of the cost
+        step = -(-iy.size // _FACE_SAMPLE)
+        c = patch_ncc(img, iy[::step], ix[::step], *f.face)
+        return float(np.median(c)) < _FACE_SIGNATURE
 
     def _screen_faces(self, img: NDArray[np.float32],
                       found: dict[str, tuple[NDArray, NDArray, NDArray]]
