@@ -58,3 +58,11 @@ def test_a_band_narrower_than_half_a_bead_is_not_a_plate(frame):
     out = img.copy()
     out[:int(0.3 * exp.d_small_px)] = 0.5
     assert packing_bounds(out, exp.d_small_px).top is None
+
+
+def test_a_few_beads_on_a_plain_background_have_no_plate():
+    # most rows and columns are the plain background: that is not a packing with a plate
+    from shearseg.imaging.synth import render_frame
+
+    img = render_frame([40.0, 110.0], [40.0, 50.0], [15.0, 30.0], (100, 160), noise=0.0)
+    assert packing_bounds(img, 30.0) == PackingBounds()

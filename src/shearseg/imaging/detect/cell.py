@@ -5,9 +5,11 @@ top (or bottom) plate along one side, a wall along another, the lab beyond. What
 flat at the scale of a bead, whatever its grey level; the packing is not, since every bead has
 an outline. Smoothed over ``0.15 d_S`` (which leaves the outlines of beads and removes pixel
 noise and JPEG blocks), the frame's gradient magnitude has, row by row and column by column, a
-median well below the frame's own there: a **band** at a side of the frame, at least
-``0.5 d_S`` wide, where it stays below ``0.2`` of the frame's median (rows or columns, from
-that side in). Its inner edge, less the smoothing's reach, is where the packing ends.
+median well below the packing's: a **band** at a side of the frame, at least ``0.5 d_S``
+wide, where it stays below ``0.2`` of the upper quartile of the rows' (columns') medians, from
+that side in. Only where the packing fills most of the frame (60 % of the rows or columns above
+half that quartile): a few beads on a plain background have no plate. Its inner edge, less
+the smoothing's reach, is where the packing ends.
 
 A sphere behind the plate shows only a cap above it; the cap of a large one looks like a small
 bead. A detection whose centre lies beyond ``line - 0.25 d_S`` is such a cap (a bead that
@@ -31,6 +33,8 @@ __all__ = ["PackingBounds", "inside_packing", "packing_bounds"]
 #: A band's smoothed gradient is below this fraction of the frame's (measured: plate 0.05-0.13
 #: of the packing's in glass with clutter, noise 0.04 and JPEG 50).
 _FLAT = 0.2
+#: The packing fills at least this fraction of the rows (columns) for a band to be sought.
+_FILLED = 0.6
 #: Narrowest band, in small diameters: a frame edge that merely crosses a gap is not one.
 _MIN_WIDTH = 0.5
 #: Every this many-th pixel is kept before smoothing (the bands are wider than beads).
@@ -101,9 +105,6 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
     g[0], g[-1], g[:, 0], g[:, -1] = g[1], g[-2], g[:, 1], g[:, -2]
     row = np.partition(g, g.shape[1] // 2, axis=1)[:, g.shape[1] // 2]
     col = np.partition(g, g.shape[0] // 2, axis=0)[g.shape[0] // 2]
-    level = _FLAT * float(np.median(row))
-    if not level > 0:
-        return PackingBounds()
     min_len = max(1, int(np.ceil(_MIN_WIDTH * d_small_px / k)))
     # an outline's gradient reaches this far into the band (the smoothing, the differences)
     reach = (sigma + 1.0) * k
@@ -116,12 +117,23 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
 
     last_row = (sub.shape[0] - 1) * k
     last_col = (sub.shape[1] - 1) * k
+    rl, cl = _level(row), _level(col)
     return PackingBounds(
-        top=line(_band(row, level, min_len), 0, True),
-        bottom=line(_band(row[::-1], level, min_len), last_row + 1, False),
-        left=line(_band(col, level, min_len), 0, True),
-        right=line(_band(col[::-1], level, min_len), last_col + 1, False),
+        top=line(_band(row, rl, min_len), 0, True),
+        bottom=line(_band(row[::-1], rl, min_len), last_row + 1, False),
+        left=line(_band(col, cl, min_len), 0, True),
+        right=line(_band(col[::-1], cl, min_len), last_col + 1, False),
     )
+
+
+def _level(profile: NDArray[np.float64]) -> float:
+    """The flatness level of a row (column) profile: ``_FLAT`` of the packing's (its upper
+    quartile); 0 (no band) where the packing does not fill most of the frame (``_FILLED``: a
+    few beads on a plain background are not a packing with a plate)."""
+    ref = float(np.quantile(profile, 0.75))
+    if not ref > 0 or np.mean(profile > 0.5 * ref) < _FILLED:
+        return 0.0
+    return _FLAT * ref
 
 
 def inside_packing(y: NDArray[np.float64], x: NDArray[np.float64], bounds: PackingBounds,

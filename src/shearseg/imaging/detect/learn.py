@@ -72,6 +72,11 @@ _SYMMETRIC = 0.02
 #: ``_SYMMETRIC`` was learned from what is not a bead (rings: 0.31 against 0.003; a bead lit
 #: from one side reaches 0.12, front-lit glass at 60 deg).
 _BROKEN = 0.2
+#: ... or exceeds twice ``_SYMMETRIC`` and this many times the other's: one lamp lights both
+#: sizes alike (lit glass: 0.034 against 0.046, a low lamp 0.019 against 0.027), while a small
+#: template learned in part on the gaps between rings measured 0.03-0.14 against the large
+#: one's 0.001-0.004 from 3 or 6 frames, below 0.2, and its beads were placed 1.2-2.7 px off.
+_ONE_LAMP = 10.0
 #: The two templates of a one-sided lamp are re-centred by their common offset where they
 #: match as one sphere at two scales to within this fraction of the variance (front-lit
 #: glass: 0.004-0.025; textured faces: 0.5).
@@ -517,11 +522,22 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
             templates[s], q[s] = _centre_on_outline(medians[s], 0.5 * d[s], polarity[s])
             method[s] = "learned"
             centred[s] = "symmetry" if q[s] < _SYMMETRIC else "outline"
+    # a template that was point-symmetric and lost it on re-learning was learned from worse
+    # detections (backlit glass: once the small template is right, a large bead's bright
+    # centre passes for a small bead and the large ones left are not beads): the last one stays
+    if previous is not None and q_previous:
+        for s in list(q):
+            if (q_previous.get(s, 1.0) < _SYMMETRIC and q[s] > _SYMMETRIC
+                    and previous.method[s] == "learned"):
+                templates[s], q[s] = previous.templates[s], q_previous[s]
+                n[s] = previous.n_beads[s]
+                if previous.centred_on:
+                    centred[s] = previous.centred_on[s]
     # one lamp for both sizes: where one looks point-symmetric and the other lit from one side
     # (a low lamp: 0.019 against 0.027), both are lit, and the symmetric-looking one is centred
     # on its outline too (its point of symmetry is 0.66 px off)
     if (len(q) == 2 and (q["S"] < _SYMMETRIC) != (q["L"] < _SYMMETRIC)
-            and max(q.values()) <= _BROKEN):
+            and not any(_broken(q, s) for s in SIZES)):
         s = "S" if q["S"] < _SYMMETRIC else "L"
         templates[s], q[s] = _centre_on_outline(medians[s], 0.5 * d[s], polarity[s],
                                                 use_symmetry=False)
@@ -547,23 +563,11 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
                  {s: None if v is None else tuple(round(x, 2) for x in v)
                   for s, v in silhouette.items()}, sorted(by_silhouette))
     log.info("learn_appearance: templates' antisymmetric parts %s (beads %s)", q, n)
-    # a template that was point-symmetric and lost it on re-learning was learned from worse
-    # detections (backlit glass: once the small template is right, a large bead's bright
-    # centre passes for a small bead and the large ones left are not beads): the last one stays
-    if previous is not None and q_previous:
-        for s in list(q):
-            if (q_previous.get(s, 1.0) < _SYMMETRIC and q[s] > _SYMMETRIC
-                    and previous.method[s] == "learned"):
-                templates[s], q[s] = previous.templates[s], q_previous[s]
-                n[s] = previous.n_beads[s]
-                if previous.centred_on:
-                    centred[s] = previous.centred_on[s]
-                by_silhouette.pop(s, None)
     # one lamp, one material: where one size's mean bead is point-symmetric and the other's is
     # far from it, the other was learned from what is not a bead (the gaps between beads, a
     # piece of a neighbour) and is started again from the first, rescaled
     for s, o in (("S", "L"), ("L", "S")):
-        if (s in q and o in q and q[o] < _SYMMETRIC and q[s] > _BROKEN
+        if (s in q and o in q and _broken(q, s)
                 and method[o] == "learned"):
             del templates[s]
             by_silhouette.pop(s, None)
@@ -581,6 +585,15 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
                       centred_on=centred,
                       source=str(getattr(source, "name", type(source).__name__))), q, \
         by_silhouette
+
+
+def _broken(q: dict[str, float], s: str) -> bool:
+    """Whether the template of size ``s`` was learned from what is not a bead, judged by its
+    antisymmetric part ``q[s]`` against the other size's (constants ``_BROKEN``, ``_ONE_LAMP``)."""
+    o = "L" if s == "S" else "S"
+    if s not in q or o not in q or q[o] >= _SYMMETRIC:
+        return False
+    return q[s] > _BROKEN or q[s] > max(2 * _SYMMETRIC, _ONE_LAMP * q[o])
 
 
 def _disc_appearance(d: dict[str, float], h: dict[str, int], source: str) -> Appearance:
