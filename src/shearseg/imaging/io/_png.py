@@ -24,6 +24,7 @@ from typing import Any
 
 import numba
 import numpy as np
+from llvmlite import ir
 from numba.core import types
 from numba.extending import intrinsic
 from numpy.typing import NDArray
@@ -174,7 +175,7 @@ def _load8(typingctx: Any, buf: Any, p: Any) -> Any:
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        word_ptr = context.get_value_type(types.uint64).as_pointer()
+        word_ptr = ir.IntType(64).as_pointer()
         ptr = builder.bitcast(builder.gep(data, [args[1]]), word_ptr)
         return builder.load(ptr, align=1)
 
@@ -189,7 +190,7 @@ def _store8(typingctx: Any, buf: Any, p: Any, w: Any) -> Any:
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         data = context.make_array(signature.args[0])(context, builder, args[0]).data
-        word_ptr = context.get_value_type(types.uint64).as_pointer()
+        word_ptr = ir.IntType(64).as_pointer()
         ptr = builder.bitcast(builder.gep(data, [args[1]]), word_ptr)
         builder.store(args[2], ptr, align=1)
         return context.get_dummy_value()
