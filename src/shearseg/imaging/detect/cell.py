@@ -37,8 +37,8 @@ _FLAT = 0.2
 _FILLED = 0.6
 #: Narrowest band, in small diameters: a frame edge that merely crosses a gap is not one.
 _MIN_WIDTH = 0.5
-#: Every this many-th pixel is kept before smoothing (the bands are wider than beads).
-_BIN = 4
+#: Every ``d_S / this``-th pixel is kept before smoothing (the bands are wider than beads).
+_STEP_PER_D = 5.0
 
 
 @dataclass(frozen=True)
@@ -62,12 +62,18 @@ class PackingBounds:
         return ("packing ends at " + ", ".join(sides)) if sides else "packing fills the frame"
 
 
-def _band(profile: NDArray[np.float64], level: float, min_len: int) -> int:
-    """Length of the run at the start of ``profile`` below ``level`` (0 if shorter than
-    ``min_len``)."""
+def _band(profile: NDArray[np.float64], level: float, min_len: int) -> float:
+    """Length of the run at the start of ``profile`` below ``level``, in samples, the crossing
+    interpolated between the last sample below and the first above (0 if shorter than
+    ``min_len``, or if the whole profile is below)."""
     above = np.flatnonzero(profile >= level)
-    n = int(above[0]) if above.size else profile.size
-    return n if n >= min_len else 0
+    if above.size == 0:
+        return 0.0
+    n = int(above[0])
+    if n < min_len:
+        return 0.0
+    a, b = float(profile[n - 1]), float(profile[n])
+    return n - 1 + (level - a) / (b - a) if b > a else float(n)
 
 
 def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBounds:
@@ -86,14 +92,15 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
     >>> yy, xx = np.mgrid[0:200, 0:400]
     >>> beads = 0.5 + 0.4 * np.sin(xx / 4.0) * np.sin(yy / 4.0)
     >>> img = np.where(yy < 160, beads, 0.9) + rng.normal(0, 0.03, yy.shape)  # a plate below
-    >>> packing_bounds(img, 20.0)
-    PackingBounds(top=None, bottom=159.0, left=None, right=None)
+    >>> b = packing_bounds(img, 20.0)
+    >>> b.top, b.left, b.right, round(b.bottom)
+    (None, None, None, 159)
     """
     a = np.asarray(img, np.float32)
     rows, cols = a.shape
-    k = _BIN
+    k = max(2, int(round(d_small_px / _STEP_PER_D)))
     # every k-th pixel, then smoothed: the bands are wider than beads, and this is the cheap
-    # way there (0.5 ms a 1280 x 400 px frame; a k x k mean alone takes 2 ms)
+    # way there (0.35 ms a 1280 x 400 px frame for d_S = 30 px; a k x k mean alone takes 2 ms)
     sub = a[::k, ::k]
     if min(sub.shape) < 8:
         return PackingBounds()
@@ -109,10 +116,10 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
     # an outline's gradient reaches this far into the band (the smoothing, the differences)
     reach = (sigma + 1.0) * k
 
-    def line(n: int, size: int, start: bool) -> float | None:
+    def line(n: float, size: int, start: bool) -> float | None:
         if n == 0:
             return None
-        edge = (n - 0.5) * k  # the middle between the last flat sample and the next
+        edge = n * k  # where the smoothed gradient crosses the level
         return edge + reach if start else size - 1 - edge - reach
 
     last_row = (sub.shape[0] - 1) * k
