@@ -101,7 +101,7 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
     k = max(2, int(round(d_small_px / _STEP_PER_D)))
     # every k-th pixel, then smoothed: the bands are wider than beads, and this is the cheap
     # way there (0.35 ms a 1280 x 400 px frame for d_S = 30 px; a k x k mean alone takes 2 ms)
-    sub = a[::k, ::k]
+    sub = np.ascontiguousarray(a[::k, ::k])  # the filter runs 2x faster on a contiguous copy
     if min(sub.shape) < 8:
         return PackingBounds()
     sigma = max(0.15 * d_small_px / k, 0.5)
