@@ -106,10 +106,9 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
         return PackingBounds()
     sigma = max(0.15 * d_small_px / k, 0.5)
     sm = ndimage.gaussian_filter(sub, sigma, mode="nearest")
-    g = np.zeros_like(sm)
-    g[1:-1, 1:-1] = (np.abs(sm[2:, 1:-1] - sm[:-2, 1:-1])
-                     + np.abs(sm[1:-1, 2:] - sm[1:-1, :-2]))
-    g[0], g[-1], g[:, 0], g[:, -1] = g[1], g[-2], g[:, 1], g[:, -2]
+    g = np.abs(sm[2:, 1:-1] - sm[:-2, 1:-1])
+    g += np.abs(sm[1:-1, 2:] - sm[1:-1, :-2])
+    g = np.pad(g, 1, mode="edge")
     row = np.partition(g, g.shape[1] // 2, axis=1)[:, g.shape[1] // 2]
     col = np.partition(g, g.shape[0] // 2, axis=0)[g.shape[0] // 2]
     min_len = max(1, int(np.ceil(_MIN_WIDTH * d_small_px / k)))
@@ -137,7 +136,8 @@ def _level(profile: NDArray[np.float64]) -> float:
     """The flatness level of a row (column) profile: ``_FLAT`` of the packing's (its upper
     quartile); 0 (no band) where the packing does not fill most of the frame (``_FILLED``: a
     few beads on a plain background are not a packing with a plate)."""
-    ref = float(np.quantile(profile, 0.75))
+    q = (3 * (profile.size - 1)) // 4
+    ref = float(np.partition(profile, q)[q])  # the upper quartile (np.quantile: 5x slower)
     if not ref > 0 or np.mean(profile > 0.5 * ref) < _FILLED:
         return 0.0
     return _FLAT * ref
