@@ -537,7 +537,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
     # (a low lamp: 0.019 against 0.027), both are lit, and the symmetric-looking one is centred
     # on its outline too (its point of symmetry is 0.66 px off)
     if (len(q) == 2 and (q["S"] < _SYMMETRIC) != (q["L"] < _SYMMETRIC)
-            and not any(_broken(q, s) for s in SIZES)):
+            and not any(_broken(q, s, previous is not None) for s in SIZES)):
         s = "S" if q["S"] < _SYMMETRIC else "L"
         templates[s], q[s] = _centre_on_outline(medians[s], 0.5 * d[s], polarity[s],
                                                 use_symmetry=False)
@@ -567,7 +567,7 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
     # far from it, the other was learned from what is not a bead (the gaps between beads, a
     # piece of a neighbour) and is started again from the first, rescaled
     for s, o in (("S", "L"), ("L", "S")):
-        if (s in q and o in q and _broken(q, s)
+        if (s in q and o in q and _broken(q, s, previous is not None)
                 and method[o] == "learned"):
             del templates[s]
             by_silhouette.pop(s, None)
@@ -587,13 +587,15 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
         by_silhouette
 
 
-def _broken(q: dict[str, float], s: str) -> bool:
+def _broken(q: dict[str, float], s: str, relearned: bool = True) -> bool:
     """Whether the template of size ``s`` was learned from what is not a bead, judged by its
-    antisymmetric part ``q[s]`` against the other size's (constants ``_BROKEN``, ``_ONE_LAMP``)."""
+    antisymmetric part ``q[s]`` against the other size's (constants ``_BROKEN``, ``_ONE_LAMP``;
+    the second only on ``relearned`` templates, from the detector's beads: the bootstrap's few
+    beads of a size, 19-43, make a noisy template)."""
     o = "L" if s == "S" else "S"
     if s not in q or o not in q or q[o] >= _SYMMETRIC:
         return False
-    return q[s] > _BROKEN or q[s] > max(2 * _SYMMETRIC, _ONE_LAMP * q[o])
+    return q[s] > _BROKEN or (relearned and q[s] > max(2 * _SYMMETRIC, _ONE_LAMP * q[o]))
 
 
 def _disc_appearance(d: dict[str, float], h: dict[str, int], source: str) -> Appearance:
