@@ -245,14 +245,14 @@ def test_robust_alignment_of_beads_cut_by_the_frame_matches_the_references(rng):
     x0 = np.r_[100.4, 7.7, 9.1, 60.0, xs[:3]] + rng.uniform(-0.5, 0.5, 7)
     args = (tab.dy, tab.dx, tab.t, tab.ty, tab.tx)
     for steps, min_inside in ((8, 0.6), (3, 0.6), (8, 0.9)):
-        a = F.template_align_robust_edge(img, y0, x0, *args, steps, 0.01, 1.0, min_inside)
+        a = AK.template_align_robust_edge(img, y0, x0, *args, steps, 0.01, 1.0, min_inside)
         c = AK.align_centres_robust_py(img, y0, x0, tab, steps, 0.01, 1.0,
                                        min_inside=min_inside)
         for ref in (c,):
             np.testing.assert_array_equal(a[2], ref[2])
             np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
             np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
-    a = F.template_align_robust_edge(img, y0, x0, *args, 8, 0.01, 1.0, 0.6)
+    a = AK.template_align_robust_edge(img, y0, x0, *args, 8, 0.01, 1.0, 0.6)
     assert not a[2][3] and a[2][4:].all()  # mostly outside: not aligned; inside ones are
 
 

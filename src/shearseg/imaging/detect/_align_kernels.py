@@ -53,13 +53,12 @@ from ._frame_kernels import (
     _tukey_normal_equations,
     template_align,
     template_align_robust,
-    template_align_robust_edge,
 )
 
 __all__ = ["AlignTable", "align_table", "align_centres", "align_centres_cut",
            "align_centres_py", "align_centres_robust_py", "TUKEY_C", "align_covered",
            "neighbour_keep", "neighbour_keep_py", "covered_offset_py",
-           "template_align_robust_kept", "COVERED_MIN_OFFSET"]
+           "template_align_robust_kept", "template_align_robust_edge", "COVERED_MIN_OFFSET"]
 
 
 class AlignTable(NamedTuple):
@@ -408,7 +407,7 @@ def template_align_robust_kept(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """Tukey-weighted alignment of each bead ``k`` on its samples ``keep[k]`` that lie inside
     the frame, where at least ``min_inside`` of them (and 12) do: the steps of
-    ``_frame_kernels.template_align_robust_edge`` on a subset of the samples; readable reference
+    :func:`template_align_robust_edge` on a subset of the samples; readable reference
     :func:`align_centres_robust_py` with ``keep``, the same arithmetic up to the order of the
     sums.
 
@@ -549,6 +548,31 @@ def template_align_robust_kept(
             y_out[k] = cy
             x_out[k] = cx
     return y_out, x_out, ok, z_out
+
+
+@numba.njit(cache=True, nogil=True)
+def template_align_robust_edge(
+    img: NDArray[np.float32],
+    y: NDArray[np.float64],
+    x: NDArray[np.float64],
+    dy: NDArray[np.int64],
+    dx: NDArray[np.int64],
+    t: NDArray[np.float64],
+    ty: NDArray[np.float64],
+    tx: NDArray[np.float64],
+    steps: int,
+    tol_px: float,
+    max_step_px: float,
+    min_inside: float,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`_frame_kernels.template_align_robust` for beads cut by the frame: each step uses
+    the samples whose bilinear stencil lies inside the frame, where at least ``min_inside`` of
+    them (and 12) do (:func:`template_align_robust_kept` with every sample kept); readable
+    reference :func:`align_centres_robust_py` with ``min_inside``."""
+    keep = np.ones((y.shape[0], dy.shape[0]), np.bool_)
+    ya, xa, ok, _z = template_align_robust_kept(img, y, x, dy, dx, t, ty, tx, keep, steps,
+                                                tol_px, max_step_px, min_inside, 0.0)
+    return ya, xa, ok
 
 
 #: Least disagreement of a bead's covered samples with its template, as a group, in robust
