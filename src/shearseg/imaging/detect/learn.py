@@ -179,8 +179,9 @@ def _nanmedian0(stack: NDArray[np.float32]) -> NDArray[np.float32]:
 def _spread_map(stack: NDArray[np.float32], median: NDArray[np.float32],
                 r_px: float) -> NDArray[np.float32]:
     """Per-pixel median absolute residual of the patches ``stack`` about ``median``, each
-    patch first scaled to it (gain and offset fitted on the face, within ``0.8 r_px``): beads
-    nearer the window or the lamp are brighter, and only what differs in form counts."""
+    patch first fitted to it on the face (within ``0.8 r_px``) by a gain, an offset and a
+    plane: beads nearer the window or the lamp are brighter, vignetting tilts a patch, and only
+    what differs in form counts."""
     h = median.shape[0] // 2
     yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
     face = (np.hypot(yy, xx) < 0.8 * r_px) & np.isfinite(median)
