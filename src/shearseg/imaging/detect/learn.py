@@ -86,6 +86,10 @@ _MIN_FRACTION = {"S": 0.1, "L": 0.02}
 #: The learning has settled when the templates' centres moved less than this to their
 #: silhouettes, px (it takes 3-5 passes from the bootstrap's centres, 2-3 px off on a low lamp).
 _SILHOUETTE_SETTLED = 0.05
+#: The silhouette is sought only where the patches' spread outside the bead is at least this
+#: fraction of the mean bead's grey-level range (render3d packings: 3-5 %; the project's own
+#: renderer without noise: 0.1 %, where a silhouette "found" was 23 px for 30 px beads).
+_SILHOUETTE_MIN_SPREAD = 0.01
 #: Most neighbours masked in each patch.
 _MAX_NEIGHBOURS = 12
 
@@ -244,8 +248,12 @@ def _spread_patches(frames: list[tuple[Any, ...]], s: str, d: dict[str, float],
 def _silhouette(stack: NDArray[np.float32], r_px: float
                 ) -> tuple[float, float, float] | None:
     """The silhouette's centre in the spread of the patches ``stack``
-    (:func:`~.outline.silhouette_centre`)."""
-    return silhouette_centre(_spread_map(stack, _nanmedian0(stack), r_px), r_px)
+    (:func:`~.outline.silhouette_centre`), where the spread outside is at least
+    ``_SILHOUETTE_MIN_SPREAD`` of the mean bead's grey-level range."""
+    med = _nanmedian0(stack)
+    lo, hi = np.nanpercentile(med, [1.0, 99.0]) if np.isfinite(med).any() else (0.0, 0.0)
+    return silhouette_centre(_spread_map(stack, med, r_px), r_px,
+                             min_spread=_SILHOUETTE_MIN_SPREAD * float(hi - lo))
 
 
 def _shifted(t: NDArray[np.floating], dy: float, dx: float) -> NDArray[np.float32]:
@@ -358,9 +366,8 @@ def learn_appearance(
     for it in range(n_iter + 4):
         # centres on the outline, then patches with every known neighbour masked
         patches: dict[str, list[NDArray[np.float32]]] = {"S": [], "L": []}
-        # ... and for the silhouette, every bead detected, with every other one masked
-        # (the confident ones alone are a sample of what surrounds a bead that is biased):
-        # cut only where both templates turn out lit from one side
+        # ... and for the silhouette, every bead detected, with every other one masked (the
+        # confident ones alone are a biased sample of surrounds): cut only where needed
         spread_args: list[tuple[Any, ...]] = []
         counts = {"S": 0, "L": 0}
         rng = np.random.default_rng(it)

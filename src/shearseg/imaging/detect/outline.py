@@ -257,7 +257,7 @@ def scale_offset(t_small: NDArray[np.floating], t_large: NDArray[np.floating], r
 
 def silhouette_centre(
     spread: NDArray[np.floating], r_px: float, level: float = 0.5, n_rays: int = 90,
-    r_in: float = 0.7, r_out: float = 1.4, min_contrast: float = 2.0,
+    r_in: float = 0.7, r_out: float = 1.4, min_contrast: float = 2.0, min_spread: float = 0.0,
 ) -> tuple[float, float, float] | None:
     """Centre of the silhouette in a map of how much the patches of many beads disagree.
 
@@ -282,6 +282,10 @@ def silhouette_centre(
         used out to ``r_out * r_px``).
     r_px : float
         The bead's radius, px.
+    min_spread : float
+        Least median spread outside (grey levels): in a noiseless image the patches differ
+        outside by no more than their resampling does, and a ratio of such spreads says
+        nothing.
 
     Returns
     -------
@@ -324,6 +328,8 @@ def silhouette_centre(
         px = h + cx + rho[None, :] * np.cos(th)[:, None]
         prof = ndimage.map_coordinates(src, [py, px], order=1, mode="nearest")
         outside = np.median(prof[:, far], axis=1)
+        if not float(np.median(outside)) >= min_spread:
+            return None
         lev = inside + level * (outside - inside)
         above = prof > lev[:, None]
         good = above.any(axis=1) & ~above[:, 0] & (outside > min_contrast * inside)
