@@ -97,7 +97,6 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
     (None, None, None, 159)
     """
     a = np.asarray(img, np.float32)
-    rows, cols = a.shape
     k = max(2, int(round(d_small_px / _STEP_PER_D)))
     # every k-th pixel, then smoothed: the bands are wider than beads, and this is the cheap
     # way there (0.35 ms a 1280 x 400 px frame for d_S = 30 px; a k x k mean alone takes 2 ms)

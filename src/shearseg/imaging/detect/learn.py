@@ -392,16 +392,19 @@ def learn_appearance(
                     patches[s].append(_patches(img, y, x, 0.5 * d[s], h[s], ally, allx, allr))
             spread_args.append((img, cen if every is None else every[k_img]))
 
-        spread_cache: dict[str, NDArray[np.float32]] = {}
+        sil_cache: dict[str, tuple[float, float, float] | None] = {}
 
-        def spread(s: str, args: list[tuple[Any, ...]] = spread_args,
-                   cache: dict[str, NDArray[np.float32]] = spread_cache) -> NDArray[np.float32]:
+        def silhouette(s: str, args: list[tuple[Any, ...]] = spread_args,
+                       cache: dict[str, tuple[float, float, float] | None] = sil_cache
+                       ) -> tuple[float, float, float] | None:
+            # computed once a pass: by the templates where both look lit, and by the check
             if s not in cache:
-                cache[s] = _spread_patches(args, s, d, h_cut[s])
+                st = _spread_patches(args, s, d, h_cut[s])
+                cache[s] = _silhouette(st, 0.5 * d[s]) if st.shape[0] >= 5 else None
             return cache[s]
 
         app, q_app, by_silhouette = _assemble(d, patches, polarity, h, counts, source, app,
-                                              q_app, spread)
+                                              q_app, silhouette)
         if app is None:
             break
         app = choose_ring(app, probe.sigma_px)
@@ -466,8 +469,7 @@ def learn_appearance(
     # a ring or lit glass is not where the bead ends)
     sil_d = {}
     for s in SIZES:
-        st = spread(s) if app.method[s] == "learned" else None
-        sil = _silhouette(st, 0.5 * d[s]) if st is not None and st.shape[0] >= 5 else None
+        sil = silhouette(s) if app.method[s] == "learned" else None
         sil_d[s] = math.nan if sil is None else 2.0 * sil[2]
     _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
                                    for s, v in spacing.items()}, sil_d)
@@ -503,10 +505,11 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
               polarity: dict[str, int], h: dict[str, int], counts: dict[str, int],
               source: Any, previous: Appearance | None = None,
               q_previous: dict[str, float] | None = None,
-              spread: Callable[[str], NDArray[np.float32]] | None = None,
+              silhouette_of: Callable[[str], tuple[float, float, float] | None] | None = None,
               ) -> tuple[Appearance | None, dict[str, float], dict[str, tuple[float, float]]]:
     """The templates from the patches, their antisymmetric parts and the sizes centred on
-    their silhouette, with the shift that took (seen in the patches ``spread(size)``)."""
+    their silhouette, with the shift that took (``silhouette_of(size)``: its centre and
+    radius, or None)."""
     n = {s: sum(p.shape[0] for p in patches[s]) for s in SIZES}
     if max(n.values()) < 5:
         return None, {}, {}
@@ -557,10 +560,9 @@ def _assemble(d: dict[str, float], patches: dict[str, list[NDArray[np.float32]]]
     # not a bead, or backlit glass's large lens, 0.03 against 0.005.)
     # (Both or neither: one size centred one way and the other another would not be one
     # sphere at two scales.)
-    if len(q) == 2 and min(q.values()) >= _SYMMETRIC and spread is not None:
+    if len(q) == 2 and min(q.values()) >= _SYMMETRIC and silhouette_of is not None:
         for s in SIZES:
-            every_s = spread(s)
-            silhouette[s] = _silhouette(every_s, 0.5 * d[s]) if every_s.shape[0] >= 5 else None
+            silhouette[s] = silhouette_of(s)
         found_both = {s: v for s, v in silhouette.items() if v is not None}
         if len(found_both) == 2:
             for s, (dy, dx, _r) in found_both.items():
