@@ -73,20 +73,59 @@ def test_radial_coherence_is_plus_one_at_a_bright_disc_and_minus_one_at_a_dark_o
     assert abs(radial_coherence(0.3 + 0.5 * disc, 14.0)[iy, ix] - c[iy, ix]) < 1e-6  # contrast
 
 
-def test_estimate_diameters_finds_both_sizes():
+def test_estimate_diameters_of_beads_apart_says_they_are_only_trials():
+    # nine beads apart (24 and 48 px): no contact distance to measure, so only the trial
+    # diameters (15 % apart) that covered the frame best, and the report says so
     rng = np.random.default_rng(2)
     xs = np.r_[np.arange(6) * 40 + 30, np.arange(3) * 80 + 50]
     ys = np.r_[np.full(6, 30.0), np.full(3, 110.0)]
     rs = np.r_[np.full(6, 12.0), np.full(3, 24.0)]
     img = render_frame(xs, ys, rs, (160, 280), noise=0.01, rng=rng)
     est = estimate_diameters(img)
-    assert len(est.diameters_px) == 2
-    # the small size within 8 %; the large one, three shaded spheres, within 25 % (a suggestion
-    # for the user, who then gives the diameters; docs/detection.md)
-    assert abs(est.diameters_px[0] / 24.0 - 1) < 0.08
-    assert abs(est.diameters_px[1] / 48.0 - 1) < 0.25
-    assert est.counts[0] >= 5 and est.counts[1] >= 2
-    assert "Dominant bead diameters" in est.report()
+    assert est.diameters_px and not any(est.from_contacts)
+    assert "trial diameter" in est.report() and "contact distance" not in est.report()
+    trial_d = {round(d, 6) for t in est.trials for d in t[:2]}
+    assert all(round(d, 6) in trial_d for d in est.diameters_px)
+    assert sum(est.counts) >= 9
+
+
+def test_estimate_diameters_of_a_packing_is_its_contact_distance():
+    # a hexagonal packing of 20 px discs with blurred edges: the outline scale is not the
+    # diameter, the distance between touching beads is
+    from scipy import ndimage
+
+    yy, xx = np.mgrid[0:200, 0:300].astype(float)
+    img = np.zeros((200, 300))
+    for row in range(-1, 12):
+        for col in range(-1, 17):
+            cy, cx = row * 20 * np.sqrt(3) / 2, col * 20 + 10 * (row % 2)
+            img[np.hypot(yy - cy, xx - cx) < 9.0] = 1.0  # 18 px discs, 20 px apart
+    img = ndimage.gaussian_filter(img, 1.5) + 0.01 * np.random.default_rng(0).normal(size=img.shape)
+    est = estimate_diameters(img)
+    assert len(est.diameters_px) == 1, est.report()
+    assert est.from_contacts == (True,)
+    assert est.diameters_px[0] == pytest.approx(20.0, rel=0.03)
+
+
+def test_estimate_diameters_rejects_bad_input():
+    with pytest.raises(InputError, match="2-D"):
+        estimate_diameters(np.zeros((4, 4, 3)))
+    with pytest.raises(InputError, match="d_min_px"):
+        estimate_diameters(np.zeros((100, 100)), d_min_px=30.0)
+    bad = np.zeros((100, 100))
+    bad[3, 3] = np.nan
+    with pytest.raises(InputError, match="NaN"):
+        estimate_diameters(bad)
+
+
+@pytest.mark.slow
+def test_estimate_diameters_on_the_hydrogel_frame():
+    # one size, blurred dark beads whose core the bootstrap sees 15 % wide of the contact
+    # distance; the curated beads' median distance to their nearest neighbour is 29 px
+    _frames, imgs, truth = _hydrogel()
+    est = estimate_diameters(imgs[0])
+    assert len(est.diameters_px) == 1, est.report()  # measured 29.3 px (589 beads)
+    assert est.diameters_px[0] == pytest.approx(29.0, rel=0.05)
 
 
 # --- the learned appearance ---------------------------------------------------------------

@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 from render3d import render_family  # noqa: E402
 from validate_detect import score_frame  # noqa: E402
 
-from shearseg.imaging.detect import detect_frames  # noqa: E402
+from shearseg.imaging.detect import detect_frames, estimate_diameters  # noqa: E402
 from shearseg.imaging.detect.learn import _outline_refine  # noqa: E402
 from shearseg.imaging.detect.outline import outline_centres  # noqa: E402
 
@@ -92,6 +92,21 @@ def test_a_diameter_given_20_percent_small_is_warned_by_the_silhouette():
     with pytest.warns(UserWarning, match="silhouette of these beads measures") as rec:
         detect_frames([img for img, _t in data], 0.8 * D_S, 0.8 * D_L, progress=False)
     assert any("d_small_px = 24" in str(w.message) for w in rec)
+
+
+@pytest.mark.parametrize("family", ["glass", "backlit_glass", "backlit"])
+def test_estimated_diameters_are_the_contact_distances(family):
+    # the outline as the bootstrap sees it is 16 % small for lit glass and 25 % for a lens's
+    # bright centre, so the old scan of outline scales said 24 / 38 px for glass (30 / 60);
+    # the contact distance of the packing does not depend on the look. Measured: glass
+    # 29.2 / 60.2, backlit glass 28.9 / 59.9, backlit 29.3 / 59.9 px
+    img, _truth = next(iter(render_family(family, 1, shape=SHAPE)))
+    est = estimate_diameters(img)
+    assert len(est.diameters_px) == 2, est.report()
+    assert abs(est.diameters_px[0] / D_S - 1) < 0.05, est.report()
+    assert abs(est.diameters_px[1] / D_L - 1) < 0.05, est.report()
+    assert est.from_contacts == (True, True)
+    assert all(0 <= c <= 1 for _ds, _dl, c in est.trials)
 
 
 # --- the outline and the refinement carry no axis preference ------------------------------

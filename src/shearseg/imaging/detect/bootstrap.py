@@ -166,87 +166,95 @@ class DiameterEstimate:
     diameters_px : tuple of float
         The one or two dominant diameters, px, smallest first.
     counts : tuple of int
-        Beads of each dominant diameter.
-    scan_d_px, scan_counts : tuple
-        Every trial diameter, px, and the beads found at it.
+        Beads of each dominant diameter (accepted by the bootstrap).
+    from_contacts : tuple of bool
+        For each diameter, whether it is the beads' contact distance (a packing) or only the
+        trial diameter that covered the frame best (beads apart, or too few).
+    trials : tuple of (float, float, float)
+        Every trial pair ``(d_S, d_L, coverage)``: diameters, px, and the fraction of the frame
+        covered by the beads the bootstrap accepted with them.
     """
 
     diameters_px: tuple[float, ...]
     counts: tuple[int, ...]
-    scan_d_px: tuple[float, ...]
-    scan_counts: tuple[int, ...]
+    from_contacts: tuple[bool, ...]
+    trials: tuple[tuple[float, float, float], ...]
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields."""
         return to_jsonable({"diameters_px": self.diameters_px, "counts": self.counts,
-                            "scan_d_px": self.scan_d_px, "scan_counts": self.scan_counts})
+                            "from_contacts": self.from_contacts,
+                            "trials": [list(t) for t in self.trials]})
 
     def report(self) -> str:
         """A readable summary."""
         if not self.diameters_px:
             return "No beads found at any trial diameter."
-        parts = [f"d = {d:.1f} px ({n} beads)" for d, n in
-                 zip(self.diameters_px, self.counts, strict=True)]
+        parts = [f"d = {d:.1f} px ({n} beads, {'contact distance' if c else 'trial diameter'})"
+                 for d, n, c in zip(self.diameters_px, self.counts, self.from_contacts,
+                                    strict=True)]
         return "Dominant bead diameters: " + ", ".join(parts)
 
 
-def _scale_space_peaks(
-    img: NDArray[np.floating], d_px: NDArray[np.float64], threshold: float
-) -> NDArray[np.float64]:
-    """``(y, x, d, |C|)`` (px) of the maxima of ``|C_r|`` over position and trial diameter
-    (not at the ends of the scan), strongest first, none inside a stronger one's disc."""
-    rows, cols = img.shape
-    best = np.zeros((rows, cols), np.float32)
-    best_w = np.zeros((rows, cols), np.float32)
-    arg = np.zeros((rows, cols), np.int64)
-    grads: dict[int, _Gradient] = {}
-    for k, d in enumerate(d_px):
-        # a grid on which the ring is 6-12 px in radius: cheap and still sampled finely
-        b = max(1, int(0.5 * d // 6))
-        if b not in grads:
-            work = _bin(np.asarray(img, np.float32), b, rows // b, cols // b) if b > 1 \
-                else np.asarray(img, np.float32)
-            r_top = 0.5 * float(d_px[min(len(d_px) - 1, k + 40)]) / b
-            grads[b] = _Gradient(work, int(math.ceil(min(r_top, 13.0) * 1.2 + 4)))
-        g = grads[b]
-        cc, mm = g.coherence(0.5 * d / b, strength=True)
-        # the scale of a bead: where coherence times radial gradient is largest (its edge, not
-        # its shaded face, which is coherent at every radius under a lamp in front)
-        maps = []
-        for a in (np.abs(cc), np.abs(cc * mm)):
-            a = a.astype(np.float32)
-            if b > 1:
-                a = np.kron(a, np.ones((b, b), np.float32))
-                full = np.zeros((rows, cols), np.float32)
-                full[:a.shape[0], :a.shape[1]] = a
-                a = full
-            maps.append(a)
-        c, w = maps
-        np.maximum(best, c, out=best)
-        better = w > best_w
-        best_w[better] = w[better]
-        arg[better] = k
-    iy, ix = local_maxima(best, threshold, 1)
-    if iy.size == 0:
-        return np.empty((0, 4))
-    ks = arg[iy, ix]
-    inner = (ks > 0) & (ks < len(d_px) - 1)
-    iy, ix, ks = iy[inner], ix[inner], ks[inner]
-    d = d_px[ks]
-    v = best[iy, ix].astype(float)
-    order = np.argsort(-v, kind="mergesort")
-    iy, ix, d, v = iy[order], ix[order], d[order], v[order]
-    kept = np.zeros(iy.size, bool)
-    tree = cKDTree(np.c_[iy, ix]) if iy.size else None
-    taken = np.zeros(iy.size, bool)
-    for j in range(iy.size):
-        if taken[j]:
-            continue
-        kept[j] = True
-        assert tree is not None
-        for q in tree.query_ball_point([iy[j], ix[j]], 0.4 * d[j]):
-            taken[q] = True
-    return np.c_[iy[kept], ix[kept], d[kept], v[kept]]
+#: Trial small diameters are this factor apart; trial size ratios d_L / d_S.
+_TRIAL_STEP = 1.15
+_TRIAL_RATIOS = (1.5, 2.0, 2.5)
+#: A size's contact distance needs this many beads, and this fraction of their nearest
+#: neighbours within 7 % of it (beads in contact, not spread apart).
+_CONTACT_MIN_BEADS = 10
+_CONTACT_MIN_FRACTION = 0.3
+
+
+def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: float
+                     ) -> dict[str, tuple[NDArray, NDArray]]:
+    """The bootstrap's beads ``{size: (y, x)}``, px, with the diameters ``d``, under the
+    polarity that accepts more of them."""
+    b = 2 if d["S"] >= 16 else 1
+    g = _bootstrap_gradient(img, d, b)
+    best: tuple[float, dict[str, tuple[NDArray, NDArray]]] | None = None
+    for pol in (1.0, -1.0):
+        beads, _vote_sum = _bootstrap(g, d, b, threshold, pol)
+        cov = sum(len(beads[s][0]) * d[s] ** 2 for s in SIZES)
+        if best is None or cov > best[0]:
+            best = (cov, beads)
+    assert best is not None
+    return best[1]
+
+
+def _covered_fraction(shape: tuple[int, ...], discs: list[tuple[NDArray, NDArray, float]],
+                      step_px: float) -> float:
+    """Fraction of a frame of ``shape`` inside at least one disc ``(y, x, d)`` (px), on a grid of
+    ``step_px``."""
+    step = max(1.0, step_px)
+    gy = np.arange(0.5 * step, shape[0], step)
+    gx = np.arange(0.5 * step, shape[1], step)
+    covered = np.zeros((gy.size, gx.size), bool)
+    for y, x, d in discs:
+        r = 0.5 * d
+        for yc, xc in zip(y, x, strict=True):
+            iy = slice(max(0, int((yc - r) / step)), int((yc + r) / step) + 2)
+            ix = slice(max(0, int((xc - r) / step)), int((xc + r) / step) + 2)
+            covered[iy, ix] |= ((gy[iy, None] - yc) ** 2 + (gx[None, ix] - xc) ** 2) <= r * r
+    return float(covered.mean())
+
+
+def _contact_distance(y_px: NDArray, x_px: NDArray, d_px: float) -> float | None:
+    """The most common nearest-neighbour distance of the beads ``(y, x)`` between 0.7 and 1.6
+    ``d_px`` (a kernel density in log distance, 3 % wide), px; ``None`` where the beads are too
+    few or not in contact."""
+    if y_px.size < _CONTACT_MIN_BEADS:
+        return None
+    nn = cKDTree(np.c_[y_px, x_px]).query(np.c_[y_px, x_px], 2)[0][:, 1]
+    lo, hi = math.log(0.7 * d_px), math.log(1.6 * d_px)
+    x = np.log(nn[(nn > 0.7 * d_px) & (nn < 1.6 * d_px)])
+    if x.size < _CONTACT_MIN_BEADS:
+        return None
+    grid = np.arange(lo, hi, 0.005)
+    density = np.exp(-0.5 * ((grid[:, None] - x[None, :]) / 0.03) ** 2).sum(axis=1)
+    mode = float(np.exp(grid[int(np.argmax(density))]))
+    if np.mean(np.abs(np.log(nn / mode)) < 0.07) < _CONTACT_MIN_FRACTION:
+        return None
+    return mode
 
 
 def estimate_diameters(
@@ -257,11 +265,24 @@ def estimate_diameters(
 ) -> DiameterEstimate:
     """Estimate the one or two dominant bead diameters of a frame, px.
 
-    A scan of the radial coherence over trial diameters 5 % apart from ``d_min_px`` to
-    ``d_max_px`` (default a quarter of the smaller frame side), each on a grid where the ring is
-    6-12 px in radius: each bead is a maximum over position and diameter, and the diameters
-    found most often are reported. Lighting, polarity and texture do not matter (see the
-    module docstring).
+    Two steps, neither of which depends on the lamp, the polarity or the beads' faces:
+
+    1. **The trial pair that covers the frame best.** Small diameters 15 % apart from
+       ``d_min_px`` and size ratios 1.5, 2 and 2.5, with the large diameter at most
+       ``d_max_px`` (default a third of the smaller frame side). For each pair the
+       bootstrap of the learning (radial coherence, outline radius, module docstring) accepts
+       beads of each size; the pair whose beads cover most of the frame wins. A packing is
+       covered best by its own diameters: halved, the large beads are not found, doubled, the
+       small ones are not.
+    2. **The contact distance of each size.** A bead's outline as the bootstrap sees it can
+       be 25 % off its diameter (a lens's bright centre, a ring's inner rim, a blurred edge),
+       but in a packing beads touch: the most common distance from a bead to its nearest
+       neighbour of its size is its diameter. It is used where at least
+       ``_CONTACT_MIN_BEADS`` beads are found and 30 % of them have a neighbour within 7 % of
+       it; otherwise the trial diameter stands (``from_contacts`` says which): beads apart
+       are reported only to the trials' 15 %, and may be taken for one size.
+
+    A size holding under 5 % of the beads is not reported (a movie of one size).
 
     Parameters
     ----------
@@ -270,7 +291,7 @@ def estimate_diameters(
     d_min_px, d_max_px : float
         Range of trial diameters, px.
     threshold : float
-        Smallest coherence of a bead (in [0, 1]).
+        Smallest radial coherence of a bead (in [0, 1]).
 
     Returns
     -------
@@ -278,48 +299,64 @@ def estimate_diameters(
 
     Examples
     --------
-    Six beads of 24 px and three of 48 px (a suggestion to start from: the large size of a few
-    shaded spheres comes out up to a quarter low, see docs/detection.md):
+    A hexagonal packing of blurred 18 px discs, 20 px apart (touching, once blurred):
 
     >>> import numpy as np
-    >>> from shearseg.imaging.synth import render_frame
-    >>> xs = np.r_[np.arange(6) * 40 + 30, np.arange(3) * 80 + 50]
-    >>> ys = np.r_[np.full(6, 30.0), np.full(3, 110.0)]
-    >>> rs = np.r_[np.full(6, 12.0), np.full(3, 24.0)]
-    >>> img = render_frame(xs, ys, rs, (160, 280), noise=0.01, rng=np.random.default_rng(2))
-    >>> est = estimate_diameters(img)
-    >>> [round(d / 24) for d in est.diameters_px]
-    [1, 2]
+    >>> from scipy import ndimage
+    >>> yy, xx = np.mgrid[0:200, 0:300].astype(float)
+    >>> img = np.zeros((200, 300))
+    >>> for row in range(-1, 12):
+    ...     for col in range(-1, 17):
+    ...         cy, cx = row * 20 * np.sqrt(3) / 2, col * 20 + 10 * (row % 2)
+    ...         img[np.hypot(yy - cy, xx - cx) < 9.0] = 1.0
+    >>> est = estimate_diameters(ndimage.gaussian_filter(img, 1.5))
+    >>> [round(d) for d in est.diameters_px], est.from_contacts
+    ([20], (True,))
     """
-    img = np.asarray(frame, float)
+    img = np.asarray(frame, np.float32)
     if img.ndim != 2:
         raise InputError(f"frame: expected a 2-D grey-level image, got shape {img.shape}")
-    d_max = min(img.shape) / 4 if d_max_px is None else float(d_max_px)
-    if not 4 <= d_min_px < d_max:
+    d_max = min(img.shape) / 3 if d_max_px is None else float(d_max_px)
+    if not 4 <= d_min_px < d_max / min(_TRIAL_RATIOS):
         raise InputError(f"d_min_px = {d_min_px:g}, d_max_px = {d_max:g}: expected "
-                         "4 <= d_min_px < d_max_px (px)")
-    step = math.log(1.05)
-    d_scan = np.exp(np.arange(math.log(d_min_px) - step, math.log(d_max) + step + 1e-9, step))
-    peaks = _scale_space_peaks(img, d_scan, threshold)
-    counts = np.array([int((peaks[:, 2] == d).sum()) for d in d_scan], int) if len(peaks) \
-        else np.zeros(d_scan.size, int)
-    modes: list[tuple[float, int]] = []
-    c = counts.astype(float)
-    smooth = np.convolve(np.pad(c, 1), [1.0, 1.0, 1.0], mode="valid")
-    for k in np.argsort(-smooth, kind="mergesort"):
-        if smooth[k] < max(3.0, 0.1 * smooth.max()):
-            break
-        if any(abs(math.log(d_scan[k] / d)) < math.log(1.25) for d, _ in modes):
-            continue
-        lo, hi = max(k - 1, 0), min(k + 2, len(c))
-        wsum = c[lo:hi].sum()
-        d = float((d_scan[lo:hi] * c[lo:hi]).sum() / wsum) if wsum else float(d_scan[k])
-        modes.append((d, int(round(smooth[k]))))
-        if len(modes) == 2:
-            break
-    modes.sort()
-    return DiameterEstimate(tuple(m[0] for m in modes), tuple(m[1] for m in modes),
-                            tuple(float(d) for d in d_scan), tuple(int(n) for n in counts))
+                         f"4 <= d_min_px < d_max_px / {min(_TRIAL_RATIOS):g} (px)")
+    if not np.isfinite(img).all():
+        raise InputError("frame: image has NaN or infinite values")
+    trials: list[tuple[float, float, float]] = []
+    best: tuple[float, list[tuple[float, int, bool]]] | None = None
+    d_s = float(d_min_px)
+    while d_s * min(_TRIAL_RATIOS) <= d_max:
+        for ratio in _TRIAL_RATIOS:
+            d = {"S": d_s, "L": d_s * ratio}
+            if d["L"] > d_max:
+                continue
+            beads = _bootstrap_beads(img, d, threshold)
+            found, discs = [], []
+            for s in SIZES:
+                y, x = beads[s]
+                if y.size:
+                    contact = _contact_distance(y, x, d[s])
+                    d_meas = d[s] if contact is None else contact
+                    found.append((d_meas, y.size, contact is not None))
+                    discs.append((y, x, d_meas))
+            # the union of the beads' discs at the measured diameters: the trial's outline
+            # tolerance (30 %) must not decide between trials that find the same beads, and
+            # discs overlapping their neighbours must not count twice
+            cov = _covered_fraction(img.shape, discs, 0.25 * d_min_px)
+            trials.append((d["S"], d["L"], cov))
+            if best is None or cov > best[0]:
+                best = (cov, found)
+        d_s *= _TRIAL_STEP
+    assert best is not None
+    found = sorted(best[1])
+    # one size where both measure the same diameter, or where one holds under 5 % of the beads
+    if len(found) == 2 and found[1][0] < 1.25 * found[0][0]:
+        big = max(found, key=lambda f: f[1])
+        found = [(big[0], found[0][1] + found[1][1], big[2])]
+    total = sum(f[1] for f in found)
+    found = [f for f in found if f[1] >= 0.05 * total]
+    return DiameterEstimate(tuple(f[0] for f in found), tuple(f[1] for f in found),
+                            tuple(f[2] for f in found), tuple(trials))
 
 
 def _bootstrap_gradient(img: NDArray[np.float32], d: dict[str, float], b: int
