@@ -221,6 +221,24 @@ def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: f
     return best[1]
 
 
+def _trial(img: NDArray[np.float32], d: dict[str, float], threshold: float, step_px: float
+           ) -> tuple[float, dict[str, tuple[float, int, bool]]]:
+    """``(coverage, {size: (diameter, beads, from contacts)})`` of one trial pair ``d``, px."""
+    beads = _bootstrap_beads(img, d, threshold)
+    found, discs = {}, []
+    for s in SIZES:
+        y, x = beads[s]
+        if y.size:
+            contact = _contact_distance(y, x, d[s])
+            d_meas = d[s] if contact is None else contact
+            found[s] = (d_meas, y.size, contact is not None)
+            discs.append((y, x, d_meas))
+    # the union of the beads' discs at the measured diameters: the trial's outline tolerance
+    # (30 %) must not decide between trials that find the same beads, and discs overlapping
+    # their neighbours must not count twice
+    return _covered_fraction(img.shape, discs, step_px), found
+
+
 def _covered_fraction(shape: tuple[int, ...], discs: list[tuple[NDArray, NDArray, float]],
                       step_px: float) -> float:
     """Fraction of a frame of ``shape`` inside at least one disc ``(y, x, d)`` (px), on a grid of
@@ -323,32 +341,20 @@ def estimate_diameters(
     if not np.isfinite(img).all():
         raise InputError("frame: image has NaN or infinite values")
     trials: list[tuple[float, float, float]] = []
-    best: tuple[float, list[tuple[float, int, bool]]] | None = None
+    best: tuple[float, dict[str, tuple[float, int, bool]]] | None = None
     d_s = float(d_min_px)
     while d_s * min(_TRIAL_RATIOS) <= d_max:
         for ratio in _TRIAL_RATIOS:
             d = {"S": d_s, "L": d_s * ratio}
             if d["L"] > d_max:
                 continue
-            beads = _bootstrap_beads(img, d, threshold)
-            found, discs = [], []
-            for s in SIZES:
-                y, x = beads[s]
-                if y.size:
-                    contact = _contact_distance(y, x, d[s])
-                    d_meas = d[s] if contact is None else contact
-                    found.append((d_meas, y.size, contact is not None))
-                    discs.append((y, x, d_meas))
-            # the union of the beads' discs at the measured diameters: the trial's outline
-            # tolerance (30 %) must not decide between trials that find the same beads, and
-            # discs overlapping their neighbours must not count twice
-            cov = _covered_fraction(img.shape, discs, 0.25 * d_min_px)
+            cov, found = _trial(img, d, threshold, 0.25 * d_min_px)
             trials.append((d["S"], d["L"], cov))
             if best is None or cov > best[0]:
                 best = (cov, found)
         d_s *= _TRIAL_STEP
     assert best is not None
-    found = sorted(best[1])
+    found = sorted(best[1].values())
     # one size where both measure the same diameter, or where one holds under 5 % of the beads
     if len(found) == 2 and found[1][0] < 1.25 * found[0][0]:
         big = max(found, key=lambda f: f[1])
