@@ -143,6 +143,13 @@ _ALIGN_REACH_LEARNING = 0.1
 #: Template pixels the alignment uses (the steepest): 200 or 120 cost backlit beads 0.73 and
 #: 0.94 px RMS against 0.33 px with 400.
 _ALIGN_SAMPLES = 400
+#: Where both sizes' faces differ from bead to bead (fringed discs, :meth:`Detector._faces_vary`),
+#: each bead is re-centred on its outline (:meth:`Detector._align_outline`): first by at most
+#: this many one-pixel moves up the outline score, then aligned to the template's rotational
+#: mean on its steepest pixels (2000: about all of a large bead's disc; 400 left photoelastic
+#: large beads at 0.85 px RMS against 0.70 px).
+_OUTLINE_CLIMB_STEPS = 4
+_ROUND_SAMPLES = 2000
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -243,6 +250,8 @@ class _SizeFilter:
     # the score's taps with the face flattened, and which taps are the face (_flat_face_ncc)
     flat: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
                 NDArray[np.bool_]] | None = None
+    # the alignment to the template's rotational mean (_align_outline)
+    align_round: AlignTable | None = None
 
 
 class Detector:
@@ -508,6 +517,10 @@ class Detector:
                                  _face_radius(0.5 * d_px,
                                               (app.edge_sigma_px or {}).get(label, 0.0)))
                       if app is not None and app.method[label] != "disc" else None),
+                align_round=(align_table(rotational_mean(app.templates[label]), 0.5 * d_px,
+                                         n_max=_ROUND_SAMPLES)
+                             if app is not None and self.refine in ("auto", "template")
+                             else None),
             )
 
     def _ring_sigma(self, label: str) -> float:
@@ -580,6 +593,12 @@ class Detector:
                 large, small = kept["L"], kept["S"]
             large, small = self._compete(large, small, img,
                                          outline.get("L", False) and outline.get("S", False))
+            if not self.learning and outline.get("L", False) and outline.get("S", False):
+                # the faces of both sizes differ from bead to bead: the texture is the
+                # material's (fringes that change with the load), and the outline is the
+                # one thing the beads share
+                large = self._align_outline(img, large, self._filters["L"])
+                small = self._align_outline(img, small, self._filters["S"])
             if not self.learning:
                 # beads of one size that the other's cover in part (beads at other depths,
                 # their shadows), aligned again without the samples covered
@@ -778,6 +797,61 @@ class Detector:
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         return np.where(ok, xa, x), np.where(ok, ya, y), s
 
+    def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
+                       f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
+        """``beads`` ``(x, y, score)`` of size ``f`` (px, best first) re-centred on their
+        outline, for beads whose faces differ from bead to bead.
+
+        The matched filter's peak and the alignment to the mean bead are pulled by the face:
+        the mean of fringes that change from bead to bead is a blob with a pattern of its own
+        (a fringed disc correlates with it at 0.2-0.3), while every disc shares its outline.
+        So each bead first climbs, one pixel at a time (at most ``_OUTLINE_CLIMB_STEPS``), to
+        the best score of the template with its face flattened (:func:`_flat_face_ncc`), and is
+        then aligned to the template's rotational mean (:func:`rotational_mean`: the fringes of
+        beads at all orientations average out to a round disc, whose gradient lies along the
+        outline and the round envelope only). The new centre is kept where the alignment
+        stays within the usual reach of the climbed pixel and its outline score (at the nearest
+        pixel) is no worse than at the start; two beads that end within the suppression
+        distance are one (the better scoring is kept).
+        """
+        x0, y0, s = beads
+        if f.align_round is None or f.flat is None or x0.size == 0:
+            return beads
+        rows, cols = img.shape
+
+        def nearest(y: NDArray[np.float64], x: NDArray[np.float64]
+                    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+            return (np.clip(np.floor(y + 0.5), 0, rows - 1).astype(np.int64),
+                    np.clip(np.floor(x + 0.5), 0, cols - 1).astype(np.int64))
+
+        iy, ix = nearest(y0, x0)
+        start = _flat_face_ncc(img, iy, ix, *f.flat)
+        best = start.copy()
+        oy, ox = (o.ravel() for o in np.mgrid[-1:2, -1:2])
+        climbing = np.arange(iy.size)
+        for _ in range(_OUTLINE_CLIMB_STEPS):
+            if climbing.size == 0:
+                break
+            cy = np.clip(iy[climbing, None] + oy, 0, rows - 1)
+            cx = np.clip(ix[climbing, None] + ox, 0, cols - 1)
+            sc = _flat_face_ncc(img, cy.ravel(), cx.ravel(), *f.flat).reshape(cy.shape)
+            k = np.argmax(sc, axis=1)
+            j = np.arange(k.size)
+            up = sc[j, k] > best[climbing]
+            climbing = climbing[up]
+            iy[climbing], ix[climbing] = cy[j[up], k[up]], cx[j[up], k[up]]
+            best[climbing] = sc[j[up], k[up]]
+        moved = (iy != np.floor(y0 + 0.5)) | (ix != np.floor(x0 + 0.5))
+        y = np.where(moved, iy, y0)
+        x = np.where(moved, ix, x0)
+        ya, xa, ok = align_centres(img, y, x, f.align_round, **_ALIGN_KW)
+        ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
+        y, x = np.where(ok, ya, y), np.where(ok, xa, x)
+        worse = _flat_face_ncc(img, *nearest(y, x), *f.flat) < start
+        y, x = np.where(worse, y0, y), np.where(worse, x0, x)
+        keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
+        return x[keep], y[keep], s[keep]
+
     def _compete(
         self, large: tuple[NDArray, NDArray, NDArray], small: tuple[NDArray, NDArray, NDArray],
         img: NDArray[np.float32] | None = None, outline: bool = False,
@@ -926,6 +1000,40 @@ class Detector:
         face = np.zeros(ring.shape)
         face[todo] = patch_ncc(img, iy[todo], ix[todo], f.disc_dy, f.disc_dx, f.disc_val)
         return np.sqrt(ring * np.clip(face, 0.0, None))
+
+
+def rotational_mean(template: NDArray[np.floating], bin_px: float = 0.5) -> NDArray[np.float64]:
+    """The rotational mean of a square ``template`` about its middle pixel.
+
+    Each pixel takes the mean grey level of the template's finite pixels whose distance from
+    the middle falls in its own ``bin_px`` wide ring, interpolated linearly in the distance
+    between the rings' mean distances.
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[-3:4, -3:4]
+    >>> t = np.hypot(yy, xx) + 0.1 * xx
+    >>> r = rotational_mean(t)
+    >>> bool(np.allclose(r, r[::-1, ::-1]) and np.allclose(r, r.T)), round(float(r[3, 3]), 3)
+    (True, 0.0)
+    """
+    t = np.asarray(template, np.float64)
+    if t.ndim != 2 or t.shape[0] != t.shape[1] or t.shape[0] % 2 == 0:
+        raise InputError(f"template of shape {t.shape}: expected a square of odd side")
+    if not bin_px > 0:
+        raise InputError(f"bin_px = {bin_px!r}: expected > 0")
+    h = t.shape[0] // 2
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    rho = np.hypot(yy, xx)
+    ok = np.isfinite(t)
+    if not ok.any():
+        raise InputError("template has no finite pixel")
+    ring = np.floor(rho / bin_px).astype(np.int64)
+    n = np.bincount(ring[ok], minlength=ring.max() + 1)
+    have = n > 0
+    mean_level = np.bincount(ring[ok], t[ok], minlength=n.size)[have] / n[have]
+    mean_rho = np.bincount(ring[ok], rho[ok], minlength=n.size)[have] / n[have]
+    return np.interp(rho, mean_rho, mean_level)
 
 
 def _face_radius(r_px: float, blur_px: float | None = 0.0) -> float:
