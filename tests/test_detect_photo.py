@@ -13,8 +13,14 @@ import pytest
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from shearseg.errors import InputError
 from shearseg.imaging.detect import Detector
-from shearseg.imaging.detect.detector import _flat_face_ncc, _flat_face_ncc_py, _flat_taps
+from shearseg.imaging.detect.detector import (
+    _flat_face_ncc,
+    _flat_face_ncc_py,
+    _flat_taps,
+    rotational_mean,
+)
 from shearseg.imaging.detect.templates import Appearance
 
 D_S, D_L = 30.0, 60.0
@@ -182,3 +188,98 @@ def test_compete_on_outlines() -> None:
     near_off = (np.array([310.0]), np.array([100.0]), np.array([0.9]))
     (lx, _, _), (sx, _, _) = det._compete(large, near_off, ringed, outline=True)
     assert lx.size == 0 and sx.size == 1
+
+
+SHAPE_2 = (360, 700)  # px: two rows of large beads above rows of small ones
+
+
+def _two_size_frame(seed: int = 5) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Striped beads of both sizes (as :func:`_frame`; the stripes' period 5-10 px for the
+    small beads, 8-16 px and half the contrast for the large ones; symmetric about the centre,
+    as the fringes of a disc pressed across a diameter) at sub-pixel centres: 2 rows of 10
+    large ones 66 px apart, 5 rows of 17 small ones 40 px apart; the truth ``{size: (y, x)}``."""
+    rng = np.random.default_rng(seed)
+    yl, xl = (a.ravel().astype(float) for a in np.mgrid[45:112:66, 45:640:66])
+    ys, xs = (a.ravel().astype(float) for a in np.mgrid[175:336:40, 25:666:40])
+    truth = {"L": (yl + rng.uniform(-0.5, 0.5, yl.size), xl + rng.uniform(-0.5, 0.5, xl.size)),
+             "S": (ys + rng.uniform(-0.5, 0.5, ys.size), xs + rng.uniform(-0.5, 0.5, xs.size))}
+    rows, cols = np.mgrid[0:SHAPE_2[0], 0:SHAPE_2[1]].astype(float)
+    img = np.full(SHAPE_2, 0.05)
+    for size, d_px, period, amp in (("L", D_L, (8.0, 16.0), 0.2), ("S", D_S, (5.0, 10.0), 0.4)):
+        for y, x in zip(*truth[size], strict=True):
+            inside = np.hypot(rows - y, cols - x) <= 0.5 * d_px
+            ang, per, ph = rng.uniform(0, np.pi), rng.uniform(*period), np.pi * rng.integers(2)
+            u = (cols[inside] - x) * np.cos(ang) + (rows[inside] - y) * np.sin(ang)
+            img[inside] = 0.3 + amp * np.cos(2 * np.pi * u / per + ph)
+    img = ndimage.gaussian_filter(img, 0.8) + rng.normal(0, 0.01, SHAPE_2)
+    return np.clip(img, 0, 1).astype(np.float32), truth
+
+
+def _patterned_template(d_px: float) -> np.ndarray:
+    """The mean of a few fringed beads: the plain disc of :func:`_disc_template` with what
+    their fringes did not average out, one side of the face brighter than the other (a
+    pattern whose rotational mean is zero)."""
+    t = _disc_template(d_px).astype(float)
+    h = t.shape[0] // 2
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    r = 0.5 * d_px
+    return (t + np.where(np.hypot(yy, xx) < 0.8 * r, 0.1 * xx / r, 0.0)).astype(np.float32)
+
+
+def test_rotational_mean() -> None:
+    """A function of the distance alone comes back (to the rings' linear interpolation), the
+    result is round (mirror- and transpose-symmetric), missing pixels are left out, and an
+    off-centre lobe is spread over its ring."""
+    h = 20
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    rho = np.hypot(yy, xx)
+    radial = np.exp(-0.5 * (rho / 6.0) ** 2)
+    np.testing.assert_allclose(rotational_mean(radial), radial, atol=5e-3)  # 3.3e-3 at 1 px
+    lobed = radial + np.exp(-0.5 * np.hypot(yy, xx - 8.0) ** 2)
+    r = rotational_mean(lobed)
+    np.testing.assert_allclose(r, r[::-1, ::-1], atol=1e-12)
+    np.testing.assert_allclose(r, r.T, atol=1e-12)
+    # the lobe (peak 1 at 8 px on the right) is spread round its ring: ~1/(2 pi 8) of it
+    assert r[h, h + 8] < lobed[h, h + 8] - 0.8 and r[h, h - 8] > lobed[h, h - 8] + 0.01
+    holed = lobed.copy()
+    holed[h, h + 8] = np.nan  # the lobe's peak unknown: its ring's mean without it
+    assert np.isfinite(rotational_mean(holed)).all()
+    assert rotational_mean(holed)[h, h - 8] < r[h, h - 8]
+    for bad in (np.zeros((4, 4)), np.zeros((5, 7)), np.full((5, 5), np.nan)):
+        with pytest.raises(InputError):
+            rotational_mean(bad)
+    with pytest.raises(InputError, match="bin_px"):
+        rotational_mean(radial, bin_px=0.0)
+
+
+def test_fringed_beads_are_centred_on_their_outline(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the faces of both sizes differ from bead to bead, each bead is centred on its
+    outline (``Detector._align_outline``): the pattern that the fringes of a few beads leave
+    in the mean bead (one side brighter) no longer pulls the centres. Measured: RMS 0.25 /
+    0.06 px (small / large) against 0.49 / 0.34 px when aligned to the whole template (the
+    code before), every large bead and 84 of the 85 small ones found either way."""
+    img, truth = _two_size_frame()
+    app = Appearance(D_S, D_L, {"S": _patterned_template(D_S), "L": _patterned_template(D_L)},
+                     {"S": 1, "L": 1}, {"S": 0.5 * D_S, "L": 0.5 * D_L}, {"S": 90, "L": 90},
+                     {"S": "learned", "L": "learned"}, "test")
+    det = Detector(D_S, D_L, SHAPE_2, appearance=app)
+
+    def errors() -> dict[str, np.ndarray]:
+        """Distance from each true centre to the nearest detection of its size, px."""
+        f = det.detect(img)
+        out = {}
+        for size, (y, x) in truth.items():
+            s = f[f["size"] == size]
+            out[size] = cKDTree(np.c_[s.x_px, s.y_px]).query(np.c_[x, y])[0]
+        return out
+
+    def rms(d: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(d[d < 3.0] ** 2)))
+
+    err = errors()
+    assert (err["L"] < 3.0).all() and (err["S"] < 3.0).mean() >= 0.97
+    assert rms(err["S"]) < 0.35 and rms(err["L"]) < 0.15
+    # the rule is what centres them: aligned to the whole template, the pattern pulls
+    monkeypatch.setattr(det, "_align_outline", lambda img, beads, f: beads)
+    whole = errors()
+    assert rms(whole["S"]) > 0.4 and rms(whole["L"]) > 0.25

@@ -146,8 +146,9 @@ _ALIGN_SAMPLES = 400
 #: Where both sizes' faces differ from bead to bead (fringed discs, :meth:`Detector._faces_vary`),
 #: each bead is re-centred on its outline (:meth:`Detector._align_outline`): first by at most
 #: this many one-pixel moves up the outline score, then aligned to the template's rotational
-#: mean on its steepest pixels (2000: about all of a large bead's disc; 400 left photoelastic
-#: large beads at 0.85 px RMS against 0.70 px).
+#: mean on its steepest pixels (2000: about all of a large bead's disc; 400, measured without
+#: the climb, left photoelastic large beads at 0.85 px RMS against 0.70 px; a climb of 2, 4 or
+#: 8 moves gave the same figures).
 _OUTLINE_CLIMB_STEPS = 4
 _ROUND_SAMPLES = 2000
 
@@ -250,8 +251,10 @@ class _SizeFilter:
     # the score's taps with the face flattened, and which taps are the face (_flat_face_ncc)
     flat: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
                 NDArray[np.bool_]] | None = None
-    # the alignment to the template's rotational mean (_align_outline)
+    # the alignment to the template's rotational mean, and its score's taps (_align_outline)
     align_round: AlignTable | None = None
+    flat_round: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
+                      NDArray[np.bool_]] | None = None
 
 
 class Detector:
@@ -521,6 +524,10 @@ class Detector:
                                          n_max=_ROUND_SAMPLES)
                              if app is not None and self.refine in ("auto", "template")
                              else None),
+                flat_round=(_flat_taps(dz[0] - hd, dz[1] - hd, rotational_mean(disc)[dz],
+                                       _face_radius(0.5 * d_px,
+                                                    (app.edge_sigma_px or {}).get(label, 0.0)))
+                            if app is not None and app.method[label] != "disc" else None),
             )
 
     def _ring_sigma(self, label: str) -> float:
@@ -805,17 +812,20 @@ class Detector:
         The matched filter's peak and the alignment to the mean bead are pulled by the face:
         the mean of fringes that change from bead to bead is a blob with a pattern of its own
         (a fringed disc correlates with it at 0.2-0.3), while every disc shares its outline.
-        So each bead first climbs, one pixel at a time (at most ``_OUTLINE_CLIMB_STEPS``), to
-        the best score of the template with its face flattened (:func:`_flat_face_ncc`), and is
-        then aligned to the template's rotational mean (:func:`rotational_mean`: the fringes of
-        beads at all orientations average out to a round disc, whose gradient lies along the
-        outline and the round envelope only). The new centre is kept where the alignment
-        stays within the usual reach of the climbed pixel and its outline score (at the nearest
-        pixel) is no worse than at the start; two beads that end within the suppression
-        distance are one (the better scoring is kept).
+        The template's rotational mean (:func:`rotational_mean`) is what is left: the fringes
+        of beads at all orientations average out to a round disc, whose gradient is the
+        outline's and the round envelope's only, and which is round about the template's
+        middle even where the learned mean bead's own centre is a little off (few large beads
+        learned). So each bead first climbs, one pixel at a time (at most
+        ``_OUTLINE_CLIMB_STEPS``), to the best outline score (:func:`_flat_face_ncc` of that
+        round disc with its face flattened), then is aligned to the round disc on its
+        steepest pixels. The new centre is kept where the alignment stays within the usual
+        reach of the climbed pixel and its outline score (at the nearest pixel) is no worse
+        than at the start; two beads that end within the suppression distance are one (the
+        better scoring is kept).
         """
         x0, y0, s = beads
-        if f.align_round is None or f.flat is None or x0.size == 0:
+        if f.align_round is None or f.flat_round is None or x0.size == 0:
             return beads
         rows, cols = img.shape
 
@@ -824,8 +834,10 @@ class Detector:
             return (np.clip(np.floor(y + 0.5), 0, rows - 1).astype(np.int64),
                     np.clip(np.floor(x + 0.5), 0, cols - 1).astype(np.int64))
 
-        iy, ix = nearest(y0, x0)
-        start = _flat_face_ncc(img, iy, ix, *f.flat)
+        taps = f.flat_round
+        iy0, ix0 = nearest(y0, x0)
+        iy, ix = iy0.copy(), ix0.copy()
+        start = _flat_face_ncc(img, iy, ix, *taps)
         best = start.copy()
         oy, ox = (o.ravel() for o in np.mgrid[-1:2, -1:2])
         climbing = np.arange(iy.size)
@@ -834,20 +846,20 @@ class Detector:
                 break
             cy = np.clip(iy[climbing, None] + oy, 0, rows - 1)
             cx = np.clip(ix[climbing, None] + ox, 0, cols - 1)
-            sc = _flat_face_ncc(img, cy.ravel(), cx.ravel(), *f.flat).reshape(cy.shape)
+            sc = _flat_face_ncc(img, cy.ravel(), cx.ravel(), *taps).reshape(cy.shape)
             k = np.argmax(sc, axis=1)
             j = np.arange(k.size)
             up = sc[j, k] > best[climbing]
             climbing = climbing[up]
             iy[climbing], ix[climbing] = cy[j[up], k[up]], cx[j[up], k[up]]
             best[climbing] = sc[j[up], k[up]]
-        moved = (iy != np.floor(y0 + 0.5)) | (ix != np.floor(x0 + 0.5))
+        moved = (iy != iy0) | (ix != ix0)
         y = np.where(moved, iy, y0)
         x = np.where(moved, ix, x0)
         ya, xa, ok = align_centres(img, y, x, f.align_round, **_ALIGN_KW)
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         y, x = np.where(ok, ya, y), np.where(ok, xa, x)
-        worse = _flat_face_ncc(img, *nearest(y, x), *f.flat) < start
+        worse = _flat_face_ncc(img, *nearest(y, x), *taps) < start
         y, x = np.where(worse, y0, y), np.where(worse, x0, x)
         keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
         return x[keep], y[keep], s[keep]
