@@ -19,7 +19,7 @@ from shearseg.imaging.detect.detector import (
     _flat_face_ncc,
     _flat_face_ncc_py,
     _flat_taps,
-    rotational_mean,
+    _rotational_mean,
 )
 from shearseg.imaging.detect.templates import Appearance
 
@@ -234,22 +234,22 @@ def test_rotational_mean() -> None:
     yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
     rho = np.hypot(yy, xx)
     radial = np.exp(-0.5 * (rho / 6.0) ** 2)
-    np.testing.assert_allclose(rotational_mean(radial), radial, atol=5e-3)  # 3.3e-3 at 1 px
+    np.testing.assert_allclose(_rotational_mean(radial), radial, atol=5e-3)  # 3.3e-3 at 1 px
     lobed = radial + np.exp(-0.5 * np.hypot(yy, xx - 8.0) ** 2)
-    r = rotational_mean(lobed)
+    r = _rotational_mean(lobed)
     np.testing.assert_allclose(r, r[::-1, ::-1], atol=1e-12)
     np.testing.assert_allclose(r, r.T, atol=1e-12)
     # the lobe (peak 1 at 8 px on the right) is spread round its ring: ~1/(2 pi 8) of it
     assert r[h, h + 8] < lobed[h, h + 8] - 0.8 and r[h, h - 8] > lobed[h, h - 8] + 0.01
     holed = lobed.copy()
     holed[h, h + 8] = np.nan  # the lobe's peak unknown: its ring's mean without it
-    assert np.isfinite(rotational_mean(holed)).all()
-    assert rotational_mean(holed)[h, h - 8] < r[h, h - 8]
+    assert np.isfinite(_rotational_mean(holed)).all()
+    assert _rotational_mean(holed)[h, h - 8] < r[h, h - 8]
     for bad in (np.zeros((4, 4)), np.zeros((5, 7)), np.full((5, 5), np.nan)):
         with pytest.raises(InputError):
-            rotational_mean(bad)
+            _rotational_mean(bad)
     with pytest.raises(InputError, match="bin_px"):
-        rotational_mean(radial, bin_px=0.0)
+        _rotational_mean(radial, bin_px=0.0)
 
 
 def test_fringed_beads_are_centred_on_their_outline(monkeypatch: pytest.MonkeyPatch) -> None:

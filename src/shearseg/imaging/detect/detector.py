@@ -520,11 +520,11 @@ class Detector:
                                  _face_radius(0.5 * d_px,
                                               (app.edge_sigma_px or {}).get(label, 0.0)))
                       if app is not None and app.method[label] != "disc" else None),
-                align_round=(align_table(rotational_mean(app.templates[label]), 0.5 * d_px,
+                align_round=(align_table(_rotational_mean(app.templates[label]), 0.5 * d_px,
                                          n_max=_ROUND_SAMPLES)
                              if app is not None and self.refine in ("auto", "template")
                              else None),
-                flat_round=(_flat_taps(dz[0] - hd, dz[1] - hd, rotational_mean(disc)[dz],
+                flat_round=(_flat_taps(dz[0] - hd, dz[1] - hd, _rotational_mean(disc)[dz],
                                        _face_radius(0.5 * d_px,
                                                     (app.edge_sigma_px or {}).get(label, 0.0)))
                             if app is not None and app.method[label] != "disc" else None),
@@ -812,7 +812,7 @@ class Detector:
         The matched filter's peak and the alignment to the mean bead are pulled by the face:
         the mean of fringes that change from bead to bead is a blob with a pattern of its own
         (a fringed disc correlates with it at 0.2-0.3), while every disc shares its outline.
-        The template's rotational mean (:func:`rotational_mean`) is what is left: the fringes
+        The template's rotational mean (:func:`_rotational_mean`) is what is left: the fringes
         of beads at all orientations average out to a round disc, whose gradient is the
         outline's and the round envelope's only, and which is round about the template's
         middle even where the learned mean bead's own centre is a little off (few large beads
@@ -1014,7 +1014,7 @@ class Detector:
         return np.sqrt(ring * np.clip(face, 0.0, None))
 
 
-def rotational_mean(template: NDArray[np.floating], bin_px: float = 0.5) -> NDArray[np.float64]:
+def _rotational_mean(template: NDArray[np.floating], bin_px: float = 0.5) -> NDArray[np.float64]:
     """The rotational mean of a square ``template`` about its middle pixel.
 
     Each pixel takes the mean grey level of the template's finite pixels whose distance from
@@ -1025,7 +1025,7 @@ def rotational_mean(template: NDArray[np.floating], bin_px: float = 0.5) -> NDAr
     --------
     >>> yy, xx = np.mgrid[-3:4, -3:4]
     >>> t = np.hypot(yy, xx) + 0.1 * xx
-    >>> r = rotational_mean(t)
+    >>> r = _rotational_mean(t)
     >>> bool(np.allclose(r, r[::-1, ::-1]) and np.allclose(r, r.T)), round(float(r[3, 3]), 3)
     (True, 0.0)
     """
