@@ -400,6 +400,11 @@ def test_alignment_kernel_matches_its_reference_and_a_flat_template_is_refused()
     t[:3, :5] = np.nan  # a masked neighbour
     tab = align_table(t, 9.0, n_max=150)
     assert tab is not None and tab.dy.size == 150
+    # the 150 steepest samples within the radius, in the template's row-major order
+    gy, gx = np.gradient(t)
+    g2 = np.where(np.isfinite(gy + gx) & (np.hypot(yy, xx) <= 9.0), gy**2 + gx**2, -1.0)
+    steepest = np.sort(np.argsort(-g2.ravel(), kind="stable")[:150])
+    np.testing.assert_array_equal((tab.dy + h) * t.shape[1] + tab.dx + h, steepest)
     img = rng.uniform(0, 1, (90, 120)).astype(np.float32)
     img[20:60, 30:80] += 0.5 * _lit_bead(*np.mgrid[0:40, 0:50].astype(float), 19.6, 25.3, 9.0)
     y0 = rng.uniform(5, 85, 30)
