@@ -194,3 +194,67 @@ def test_mostly_covered_or_cut_beads_are_aligned_as_before(rng):
         np.testing.assert_array_equal(p, c)
     assert AK.align_covered(img, np.empty(0), np.empty(0), tab, R_S, ly, lx,
                             np.full(ly.size, R_L))[0].size == 0
+
+
+# --- the alignment's samples end at the beads' silhouette -----------------------------------
+
+
+def _backlit_lens(shape, cy, cx, r=R_L, gap=0.35, gap_amp=0.0, gap_phase=0.3, blur_px=1.2):
+    """A glass sphere in backlight (a bright lens falling to a dark rim at its silhouette,
+    radius ``r``) on a gap whose brightness varies round it as ``gap + gap_amp cos(theta -
+    gap_phase)`` (beads behind seen through the gaps, gaps of other widths), 4 x 4
+    supersampled and blurred, px."""
+    sub = 4
+    yy, xx = (np.mgrid[0:shape[0] * sub, 0:shape[1] * sub] + 0.5) / sub - 0.5
+    rho = np.hypot(yy - cy, xx - cx)
+    img = gap + gap_amp * np.cos(np.arctan2(yy - cy, xx - cx) - gap_phase)
+    lens = 0.1 + 0.75 * np.clip(1 - rho / (0.8 * r), 0, 1) ** 1.5
+    img = np.where(rho <= r, lens, img).reshape(shape[0], sub, shape[1], sub).mean((1, 3))
+    from scipy import ndimage
+
+    return ndimage.gaussian_filter(img, blur_px).astype(np.float32)
+
+
+def test_a_bead_aligned_inside_its_silhouette_is_not_pulled_by_what_lies_beyond():
+    # backlit glass: the mean bead (its neighbours masked) has the bright gap just outside its
+    # dark rim, and the outline's outer blur, inside the given radius, holds that gap's light.
+    # Round a real bead the gaps differ (beads behind, gaps of other widths): aligned on
+    # the whole disc a bead moved 0.40-0.79 px away from the brighter gaps here (large beads
+    # 0.45 px RMS on the rendered backlit glass, 3 frames), on the pixels inside its
+    # silhouette (1 px in) 0.001 px
+    h = 36
+    tmpl = _backlit_lens((2 * h + 1, 2 * h + 1), h, h)
+    cy, cx = 100.3, 100.6
+    start = (np.array([cy + 0.7]), np.array([cx - 0.6]))
+    for amp, pulled in ((0.1, 0.3), (0.2, 0.6)):
+        img = _backlit_lens((200, 260), cy, cx, gap_amp=amp)
+        whole = AK.align_centres(img, *start, AK.align_table(tmpl, R_L), steps=8, robust=True)
+        inside = AK.align_centres(img, *start, AK.align_table(tmpl, R_L, r_mask=29.0 / R_L),
+                                  steps=8, robust=True)
+        assert whole[2][0] and inside[2][0]
+        assert np.hypot(whole[0][0] - cy, whole[1][0] - cx) > pulled  # measured 0.41, 0.82
+        assert np.hypot(inside[0][0] - cy, inside[1][0] - cx) < 0.02  # measured 0.001
+
+
+def test_the_detector_aligns_inside_the_silhouette_the_appearance_gives(tmp_path):
+    from shearseg.imaging.detect import Detector, load_appearance
+    from shearseg.imaging.detect.templates import Appearance
+
+    h = {"S": 19, "L": 36}
+    t = {s: _backlit_lens((2 * h[s] + 1, 2 * h[s] + 1), h[s], h[s], r=r)
+         for s, r in (("S", R_S), ("L", R_L))}
+    kw = dict(d_small_px=2 * R_S, d_large_px=2 * R_L, templates=t,
+              polarity={"S": 1, "L": 1}, r_fit_px={"S": R_S, "L": R_L},
+              n_beads={"S": 100, "L": 50}, method={"S": "learned", "L": "learned"})
+    plain = Appearance(**kw)
+    app = Appearance(**kw, align_radius_px={"L": 29.0})
+    assert app.digest != plain.digest  # (the detectors' cache tells them apart)
+    back = load_appearance(app.save(tmp_path / "t.npz"))
+    assert back.align_radius_px == {"L": 29.0} and back.digest == app.digest
+    assert app.to_dict()["align_radius_px"] == {"L": 29.0}
+    for a, r_max in ((plain, {"S": R_S, "L": R_L}), (back, {"S": R_S, "L": 29.0})):
+        det = Detector(2 * R_S, 2 * R_L, (200, 300), appearance=a)
+        for s in "SL":
+            tab = det._filters[s].align
+            rho = np.hypot(tab.dy, tab.dx)
+            assert rho.max() <= r_max[s] and rho.max() > r_max[s] - 1.0, (s, rho.max())

@@ -144,3 +144,42 @@ def test_outline_and_ring_refinement_mirror_and_transpose_exactly():
     r = _outline_refine(img, y0, x0, 20.0, 1)
     rt = _outline_refine(np.ascontiguousarray(img.T), x0, y0, 20.0, 1)
     np.testing.assert_allclose([r[0], r[1]], [rt[1], rt[0]], atol=1e-6)
+
+
+def test_backlit_glass_is_aligned_inside_its_silhouette(glass):
+    # a glass sphere in backlight: a bright lens, a dark rim, bright gaps; its silhouette (where
+    # the beads' patches stop agreeing) lies 0.8-1.1 px inside the given outline (measured 14.0
+    # and 29.0 px on these frames, 14.1-14.2 and 29.1-29.2 px at full size), and the beads are
+    # aligned on the pixels inside it. Lit glass: its silhouette is the given outline (full
+    # size: 15.05, 30.2 px, the whole disc used as before; here 29.7 px for the large beads)
+    data = list(render_family("backlit_glass", 2, shape=SHAPE))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        res = detect_frames([img for img, _t in data], D_S, D_L, progress=False)
+    r_align = res.appearance.align_radius_px
+    assert set(r_align) == {"S", "L"}
+    for s, d in (("S", D_S), ("L", D_L)):
+        assert 0.9 * d / 2 < r_align[s] < d / 2 - 0.5, (s, r_align)
+    for s, r in (glass[0].appearance.align_radius_px or {}).items():
+        assert r > (D_S if s == "S" else D_L) / 2 - 0.5, (s, r)
+
+
+@pytest.mark.slow
+def test_backlit_glass_large_beads_learned_from_three_frames():
+    # full-size frames: the large template learned from 3 frames (more beads of each size
+    # known, so its neighbours masked better) has the bright gaps just outside its rim, and
+    # aligned on its whole disc the large beads were placed 0.45 px RMS off (0.08 from 2
+    # frames, whose template lost its symmetry and was set aside); inside the silhouette
+    # 0.15 px (measured)
+    data = list(render_family("backlit_glass", 3))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        res = detect_frames([img for img, _t in data], D_S, D_L, progress=False)
+    tot = None
+    for k, (img, truth) in enumerate(data):
+        sc = score_frame(truth, res.features[res.features.frame == k], 0.3 * D_S, img.shape,
+                         0.5 * D_S)
+        tot = sc if tot is None else tot + sc
+    big = tot.sizes["L"]
+    assert big.tp == big.n_truth == big.n_det  # measured 172
+    assert np.sqrt(big.sq_err_px2 / big.matched) <= 0.3  # px

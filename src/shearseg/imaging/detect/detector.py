@@ -499,7 +499,9 @@ class Detector:
                 table=table, polarity=polarity,
                 scaled=app is not None and app.method[label] == "scaled",
                 learned=app is not None and app.method[label] == "learned",
-                align=(align_table(app.templates[label], 0.5 * d_px, n_max=_ALIGN_SAMPLES)
+                align=(align_table(app.templates[label], 0.5 * d_px,
+                                   r_mask=_align_mask(app, label, 0.5 * d_px),
+                                   n_max=_ALIGN_SAMPLES)
                        if app is not None and self.refine in ("auto", "template") else None),
                 face=(_face_taps(app.templates[label], 0.5 * d_px,
                                  (app.edge_sigma_px or {}).get(label, 0.0))
@@ -1107,6 +1109,14 @@ def _ring_table(r_px: float, sigma_px: float
     """:func:`ring_weight_table` on the detector's grid, once per radius and width (it takes
     ~50 ms, and the learning builds several detectors)."""
     return ring_weight_table(r_px, sigma_px, _GRID_STEP)
+
+
+def _align_mask(app: Appearance, label: str, r_px: float) -> float:
+    """The alignment's sample disc of size ``label`` as a fraction of its radius ``r_px``: the
+    appearance's ``align_radius_px`` (the silhouette, where it lies inside the outline), else
+    the whole disc."""
+    r_align = (app.align_radius_px or {}).get(label)
+    return 1.0 if r_align is None else min(1.0, float(r_align) / r_px)
 
 
 def _box_cut(y: NDArray[np.float64], x: NDArray[np.float64], reach: int,

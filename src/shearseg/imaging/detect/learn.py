@@ -90,6 +90,12 @@ _SILHOUETTE_SETTLED = 0.05
 #: fraction of the mean bead's grey-level range (render3d packings: 3-5 %; the project's own
 #: renderer without noise: 0.1 %, where a silhouette "found" was 23 px for 30 px beads).
 _SILHOUETTE_MIN_SPREAD = 0.01
+#: The detector aligns the beads of a size on the pixels inside their silhouette where that lies
+#: inside the given outline, by at most this fraction (further, the given diameter is in doubt:
+#: :func:`_check` warns). Backlit glass: the large silhouette at 29.1-29.2 px for r = 30 px
+#: (2, 3 and 6 frames), its outermost pixels the bright gaps' where no neighbour touches: large
+#: beads 0.45 -> 0.14 px RMS (3 frames).
+_ALIGN_INSIDE_MIN = 0.85
 #: Most neighbours masked in each patch.
 _MAX_NEIGHBOURS = 12
 
@@ -468,9 +474,19 @@ def learn_appearance(
     # the silhouette's diameter checks the given one whatever the look (the outline of a lens,
     # a ring or lit glass is not where the bead ends)
     sil_d = {}
+    inside: dict[str, float] = {}
     for s in SIZES:
         sil = silhouette(s) if app.method[s] == "learned" else None
         sil_d[s] = math.nan if sil is None else 2.0 * sil[2]
+        # the beads' own pixels end at their silhouette: where it lies inside the given
+        # outline, the pixels between (the outline's outer blur) hold the neighbours' and the
+        # gaps' light, and they do not carry the bead's position
+        if sil is not None and _ALIGN_INSIDE_MIN * 0.5 * d[s] <= sil[2] < 0.5 * d[s]:
+            inside[s] = float(sil[2])
+    if inside:
+        log.info("learn_appearance: beads aligned inside their silhouettes %s px",
+                 {s: round(v, 2) for s, v in inside.items()})
+        app = dataclasses.replace(app, align_radius_px=inside)
     _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
                                    for s, v in spacing.items()}, sil_d)
     return app

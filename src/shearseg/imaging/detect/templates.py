@@ -143,6 +143,11 @@ class Appearance:
         ``"outline"`` (its outline along rays), ``"outline, scale match"`` (then moved by the
         offset common to both sizes), ``"silhouette"`` (where the beads' patches stop agreeing)
         or ``"rescaled"``. None: not recorded.
+    align_radius_px : dict, optional
+        Radius within which the detector aligns the beads of a size to its template, px, where
+        the learning found the beads' silhouette inside the given outline (the pixels beyond
+        it are the neighbours' and the gaps', which differ from bead to bead). Sizes not
+        listed, or None: the given radius.
     """
 
     d_small_px: float
@@ -156,6 +161,7 @@ class Appearance:
     edge_sigma_px: dict[str, float] | None = None
     ring_sigma_px: dict[str, float] | None = None
     centred_on: dict[str, str] | None = None
+    align_radius_px: dict[str, float] | None = None
 
     @property
     def digest(self) -> str:
@@ -164,6 +170,8 @@ class Appearance:
         for s in SIZES:
             h.update(np.ascontiguousarray(self.templates[s], np.float32).tobytes())
             h.update(str(self.polarity[s]).encode())
+        if self.align_radius_px:  # (appearances without one keep the digest they had)
+            h.update(json.dumps(sorted(self.align_radius_px.items())).encode())
         return h.hexdigest()[:12]
 
     def __eq__(self, other: object) -> bool:
@@ -190,6 +198,8 @@ class Appearance:
             "edge_sigma_px": None if self.edge_sigma_px is None else dict(self.edge_sigma_px),
             "ring_sigma_px": None if self.ring_sigma_px is None else dict(self.ring_sigma_px),
             "centred_on": None if self.centred_on is None else dict(self.centred_on),
+            "align_radius_px": (None if self.align_radius_px is None
+                                else dict(self.align_radius_px)),
             "source": self.source, "digest": self.digest,
             "template_shape": {s: list(self.templates[s].shape) for s in SIZES},
         })
@@ -328,6 +338,8 @@ def load_appearance(path: str | os.PathLike[str]) -> Appearance:
                        else {str(k): float(v) for k, v in meta["ring_sigma_px"].items()}),
         centred_on=(None if meta.get("centred_on") is None
                     else {s: str(meta["centred_on"][s]) for s in SIZES}),
+        align_radius_px=(None if meta.get("align_radius_px") is None
+                         else {str(k): float(v) for k, v in meta["align_radius_px"].items()}),
     )
 
 
