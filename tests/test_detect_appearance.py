@@ -687,3 +687,38 @@ def test_how_each_template_was_centred_is_stored_and_reported(dense, tmp_path):
     back = load_appearance(app.save(tmp_path / "t.npz"))
     assert back.centred_on == app.centred_on
     assert app.to_dict()["centred_on"] == app.centred_on
+
+
+def test_the_gap_that_beads_ring_is_no_bead():
+    # issue 11: the gap between three beads is never a bead. Backlit glass: a bright gap
+    # between dark rims looks like a small lens and scored 0.62-0.80, as the beads round it
+    # (0.65-0.83); its outline overlaps theirs by 30-38 % of d_S, while beads of a front layer
+    # overlap by at most 9 % (the render3d truths)
+    from shearseg.imaging.detect.detector import _not_ringed
+
+    r_s, r_l = 15.0, 30.0
+    # three small beads touching (centres 2 r_s apart) round a gap at the origin, 17.3 px
+    # from each; a chain of touching beads elsewhere, each with two neighbours
+    ang = np.deg2rad([90.0, 210.0, 330.0])
+    ring_x, ring_y = 17.32 * np.cos(ang), 17.32 * np.sin(ang)
+    chain_x = 200.0 + 2 * r_s * np.arange(4)
+    x = np.r_[0.0, ring_x, chain_x]
+    y = np.r_[0.0, ring_y, np.zeros(4)]
+    score = np.r_[0.9, 0.7, 0.7, 0.7, np.full(4, 0.8)]  # the gap scores best
+    empty = (np.empty(0), np.empty(0), np.empty(0))
+    kx, ky, ks = _not_ringed((x, y, score), empty, r_s, r_l)
+    np.testing.assert_array_equal(kx, x[1:])  # the gap alone goes
+    np.testing.assert_array_equal(ks, score[1:])
+    # a bead touching three others is a bead
+    x3 = np.r_[0.0, 2 * r_s * np.cos(ang)]
+    y3 = np.r_[0.0, 2 * r_s * np.sin(ang)]
+    assert _not_ringed((x3, y3, np.full(4, 0.8)), empty, r_s, r_l)[0].size == 4
+    # two small beads and a large one ring a gap: it goes; of a bead between two gap
+    # detections (two overlaps, not three) nothing goes
+    gx, gy = np.array([0.0, -12.0, 12.0]), np.array([0.0, 15.0, 15.0])  # 19.2 px apart
+    lx, ly = np.array([0.0]), np.array([-33.0])  # overlaps the gap by 12 px
+    kept = _not_ringed((gx, gy, np.full(3, 0.8)), (lx, ly, np.array([0.9])), r_s, r_l)
+    np.testing.assert_array_equal(kept[0], gx[1:])
+    kept = _not_ringed((gx, gy, np.full(3, 0.8)), empty, r_s, r_l)
+    assert kept[0].size == 3
+    assert _not_ringed(empty, (lx, ly, np.array([0.9])), r_s, r_l)[0].size == 0

@@ -64,6 +64,7 @@ import numpy as np
 import pandas as pd
 import scipy.fft as sfft
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
 from ...errors import InputError, check_positive
@@ -109,6 +110,10 @@ _PAIR_MIN = 2
 _PAIR_OVERLAP = 0.15
 #: Largest overlap of a small bead's outline with a large bead's, in small diameters.
 _MAX_OVERLAP = 0.25
+#: A small detection whose outline overlaps this many other detections' by more than
+#: ``_MAX_OVERLAP`` of its diameter lies in the space they ring: the gap between them, or a
+#: bead behind seen through it (issue 11: the gap between three beads is never a bead).
+_RINGED = 3
 #: A bead's face: the disc within this fraction of its radius (what no neighbour covers in a
 #: front layer where outlines overlap by at most ``_MAX_OVERLAP``).
 _FACE = 0.8
@@ -583,6 +588,7 @@ class Detector:
             large, small = self._compete(large, small, img,
                                          outline.get("L", False) and outline.get("S", False))
             if not self.learning:
+                small = _not_ringed(small, large, 0.5 * self.d_small_px, 0.5 * self.d_large_px)
                 # beads of one size that the other's cover in part (beads at other depths,
                 # their shadows), aligned again without the samples covered
                 large = self._align_covered(img, large, self._filters["L"], small,
@@ -1109,6 +1115,44 @@ def _ring_table(r_px: float, sigma_px: float
     """:func:`ring_weight_table` on the detector's grid, once per radius and width (it takes
     ~50 ms, and the learning builds several detectors)."""
     return ring_weight_table(r_px, sigma_px, _GRID_STEP)
+
+
+def _not_ringed(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, NDArray, NDArray],
+                r_small_px: float, r_large_px: float) -> tuple[NDArray, NDArray, NDArray]:
+    """The small detections ``(x, y, score)`` less those that ring-shaped company gives away
+    (``_RINGED``): in a front layer beads at most touch (their outlines overlap by up to 15 %
+    of d), so a small detection whose outline overlaps ``_RINGED`` others' by more than
+    ``_MAX_OVERLAP`` of its diameter is the gap they ring (backlit glass: a bright gap
+    between dark rims looks like a lens), or a bead behind seen through it. The one with most
+    such overlaps goes first (the lower score of equals), and the rest are counted again.
+    Readable; a frame holds a few such detections at most."""
+    x, y, sc = small
+    if x.size == 0:
+        return small
+    px = np.r_[x, large[0]]
+    py = np.r_[y, large[1]]
+    pr = np.r_[np.full(x.size, r_small_px), np.full(large[0].size, r_large_px)]
+    lim = 2.0 * _MAX_OVERLAP * r_small_px  # overlap of the outlines, px
+    tree = cKDTree(np.c_[py, px])
+    pairs = tree.query_pairs(r_small_px + r_large_px - lim, output_type="ndarray")
+    if pairs.size == 0:
+        return small
+    i, j = pairs[:, 0], pairs[:, 1]
+    deep = pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim
+    i, j = i[deep], j[deep]
+    alive = np.ones(px.size, bool)
+    while i.size:
+        count = np.bincount(np.r_[i, j], minlength=px.size)[:x.size]
+        worst = int(count.max())
+        if worst < _RINGED:
+            break
+        cand = np.flatnonzero(count == worst)
+        k = int(cand[np.argmin(sc[cand])])
+        alive[k] = False
+        gone = (i == k) | (j == k)
+        i, j = i[~gone], j[~gone]
+    keep = alive[:x.size]
+    return x[keep], y[keep], sc[keep]
 
 
 def _align_mask(app: Appearance, label: str, r_px: float) -> float:
