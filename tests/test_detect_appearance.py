@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import math
 import warnings
 from pathlib import Path
 
@@ -722,3 +723,40 @@ def test_the_gap_that_beads_ring_is_no_bead():
     kept = _not_ringed((gx, gy, np.full(3, 0.8)), empty, r_s, r_l)
     assert kept[0].size == 3
     assert _not_ringed(empty, (lx, ly, np.array([0.9])), r_s, r_l)[0].size == 0
+
+
+def test_a_lens_inside_a_dark_rim_is_not_warned_when_the_rim_ends_at_the_diameter():
+    # a glass sphere in backlight: a bright lens inside a dark rim on a bright gap; its outline
+    # (where the lens's fall ends) measures 27-28 % small, and before this was warned on every
+    # backlit glass movie ("the outline of these beads measures d = 21.8 px (-27 %)")
+    from scipy import ndimage
+
+    from shearseg.imaging.detect.learn import _check, _rim_far_side_px
+    from shearseg.imaging.detect.templates import Appearance
+
+    def lens(r, rim=True):
+        h = int(r * 1.2) + 4
+        rho = np.hypot(*np.mgrid[-h:h + 1, -h:h + 1])
+        face = 0.1 + 0.75 * np.clip(1 - rho / (0.75 * r), 0, 1) ** 1.5
+        gap = 0.35 if rim else 0.1  # no rim: the face falls to the surround and stays there
+        return ndimage.gaussian_filter(np.where(rho <= r, face, gap), 1.0).astype(np.float32)
+
+    t = {"S": lens(15.0), "L": lens(30.0)}
+    assert _rim_far_side_px(t["S"], 15.0, 1, 10.9) == pytest.approx(15.0, abs=1.0)
+    assert _rim_far_side_px(t["L"], 30.0, 1, 21.4) == pytest.approx(30.0, abs=1.0)
+    app = Appearance(30.0, 60.0, t, {"S": 1, "L": 1}, {"S": 10.9, "L": 21.4},
+                     {"S": 300, "L": 100}, {"S": "learned", "L": "learned"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        _check(app, {"S": 500, "L": 100}, 6, None, {"S": 28.3, "L": 58.4})
+    # the silhouette not seen, or far off: warned as before
+    with pytest.warns(UserWarning, match="d_small_px = 30: the outline"):
+        _check(app, {"S": 500, "L": 100}, 6, None, {"S": math.nan, "L": 58.4})
+    # no rim round the outline (a face falling to a dark surround): warned
+    plain = Appearance(30.0, 60.0, {"S": lens(15.0, False), "L": lens(30.0, False)},
+                       {"S": 1, "L": 1}, {"S": 10.9, "L": 21.4}, {"S": 300, "L": 100},
+                       {"S": "learned", "L": "learned"})
+    assert math.isnan(_rim_far_side_px(plain.templates["S"], 15.0, 1, 10.9))
+    with pytest.warns(UserWarning) as rec:
+        _check(plain, {"S": 500, "L": 100}, 6, None, {"S": 28.3, "L": 58.4})
+    assert len(rec) == 2

@@ -96,6 +96,15 @@ _SILHOUETTE_MIN_SPREAD = 0.01
 #: (2, 3 and 6 frames), its outermost pixels the bright gaps' where no neighbour touches: large
 #: beads 0.45 -> 0.14 px RMS (3 frames).
 _ALIGN_INSIDE_MIN = 0.85
+#: An outline more than 15 % off the given diameter is not warned where a rim round it ends,
+#: and the silhouette lies, within this fraction of the given diameter (a lens inside a dark
+#: rim: backlit glass, the outline 27-28 % small, the rim's far side 0-3 % and the silhouette
+#: 5-6 % small) ...
+_RIM_AGREE = 0.1
+#: ... a rim whose way back to the surround is at least this fraction of the fall from the
+#: template's centre to it (backlit glass: 0.23 small, 0.34 large; noise in a mean of 300
+#: beads: ~0.01).
+_RIM_STEP = 0.1
 #: Most neighbours masked in each patch.
 _MAX_NEIGHBOURS = 12
 
@@ -652,7 +661,9 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
     ``spacing``: the median distance of each size's detections to their nearest neighbour
     of that size, px. In a packing, touching beads are one diameter apart whatever their look,
     so a spacing within -10 ... +20 % of the given diameter confirms it when the outline (which
-    the lighting moves: front-lit glass measures 16 % small) does not.
+    the lighting moves: front-lit glass measures 16 % small) does not. So does a rim round the
+    outline that ends within ``_RIM_AGREE`` of the given diameter where the silhouette does too
+    (:func:`_rim_far_side_px`: a lens inside a dark rim, backlit glass).
     """
     total = sum(counts.values())
     names = {"S": "d_small_px", "L": "d_large_px"}
@@ -668,6 +679,13 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
             _warn(f"{names[s]} = {dg:g}: the silhouette of these beads measures "
                   f"d = {sd:.1f} px ({100 * (sd / dg - 1):+.0f} %); check the diameter")
         elif app.method[s] == "learned" and abs(app.diameter_ratio(s) - 1) > 0.15:
+            far = _rim_far_side_px(app.templates[s], 0.5 * dg, app.polarity[s],
+                                   app.r_fit_px[s])
+            if abs(2 * far / dg - 1) <= _RIM_AGREE and abs(sd / dg - 1) <= _RIM_AGREE:
+                log.info("learn_appearance: %s = %g: the outline measures d = %.1f px, the "
+                         "rim round it ends at d = %.1f px and the silhouette at %.1f px (the "
+                         "diameter stands)", names[s], dg, 2 * app.r_fit_px[s], 2 * far, sd)
+                continue
             gap = (spacing or {}).get(s, math.nan) / dg
             if 0.9 <= gap <= 1.2:
                 log.info("learn_appearance: %s = %g: the outline measures d = %.1f px, the "
@@ -677,6 +695,40 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
             _warn(f"{names[s]} = {dg:g}: the outline of these beads measures "
                   f"d = {2 * app.r_fit_px[s]:.1f} px "
                   f"({100 * (app.diameter_ratio(s) - 1):+.0f} %); check the diameter")
+
+
+def _rim_far_side_px(template: NDArray[np.floating], r_px: float, polarity: int,
+                     r_outline_px: float) -> float:
+    """Radius of the far side of a rim round the outline ``r_outline_px`` of ``template``, px
+    (NaN where there is none): beyond the outline, where the radial profile comes back most
+    steeply from the rim (its extreme against the polarity, within ``1.15 r_px``) to the
+    surround (up to ``1.3 r_px``), where the way back is at least ``_RIM_STEP`` of the fall
+    from the template's centre to the rim.
+
+    A glass sphere in backlight is a bright lens inside a dark rim: its outline (where the
+    lens's fall ends) is 27-28 % inside its diameter, and the bead ends where the rim meets the
+    bright gap (backlit glass: 14.5-15 and 29.5 px for 15 and 30 px beads)."""
+    from .templates import radial_profile
+
+    rho, prof = radial_profile(template, 0.5)
+    ok = np.isfinite(prof)
+    rho, prof = rho[ok], polarity * prof[ok]  # the bead's side up
+    if rho.size < 8:
+        return math.nan
+    sp = np.convolve(np.pad(prof, 1, mode="edge"), [0.25, 0.5, 0.25], mode="valid")
+    rim_win = np.flatnonzero((rho > r_outline_px) & (rho <= 1.15 * r_px))
+    if rim_win.size == 0:
+        return math.nan
+    i_rim = int(rim_win[np.argmin(sp[rim_win])])
+    back = np.flatnonzero((rho > rho[i_rim]) & (rho <= 1.3 * r_px))
+    if back.size < 2:
+        return math.nan
+    fall = float(sp[0] - sp[i_rim])
+    rise = float(sp[back].max() - sp[i_rim])
+    if fall <= 0 or rise < _RIM_STEP * fall:
+        return math.nan
+    slope = np.gradient(sp, rho)[back]  # the way back, outward
+    return float(rho[back][int(np.argmax(slope))])
 
 
 def coverage(y: NDArray[np.float64], x: NDArray[np.float64], r: NDArray[np.float64]) -> float:
