@@ -258,3 +258,17 @@ def test_the_detector_aligns_inside_the_silhouette_the_appearance_gives(tmp_path
             tab = det._filters[s].align
             rho = np.hypot(tab.dy, tab.dx)
             assert rho.max() <= r_max[s] and rho.max() > r_max[s] - 1.0, (s, rho.max())
+
+
+def test_the_point_of_symmetry_of_a_bead_is_sought_inside_its_silhouette():
+    # the mean backlit lens (point-symmetric) whose learned surround is brighter on one side
+    # (the gaps round the beads that had one there): over the disc of 1.1 r the point of
+    # symmetry moves with the surround, over the bead's own pixels it does not
+    from shearseg.imaging.detect.outline import symmetry_centre
+
+    h = 36
+    t = _backlit_lens((2 * h + 1, 2 * h + 1), h, h, gap_amp=0.1)
+    wide = symmetry_centre(t, R_L)
+    own = symmetry_centre(t, R_L, disc_px=29.0)
+    assert np.hypot(wide[0], wide[1]) > 0.4, wide  # px; measured 0.68
+    assert np.hypot(own[0], own[1]) < 0.1, own  # measured 0.054 (the blur reaches 1 px in)

@@ -150,8 +150,8 @@ def test_backlit_glass_is_aligned_inside_its_silhouette(glass):
     # a glass sphere in backlight: a bright lens, a dark rim, bright gaps; its silhouette (where
     # the beads' patches stop agreeing) lies 0.8-1.1 px inside the given outline (measured 14.0
     # and 29.0 px on these frames, 14.1-14.2 and 29.1-29.2 px at full size), and the beads are
-    # aligned on the pixels inside it. Lit glass: its silhouette is the given outline (full
-    # size: 15.05, 30.2 px, the whole disc used as before; here 29.7 px for the large beads)
+    # aligned on the pixels inside it. Lit glass: its silhouette is the given outline (15.05,
+    # 30.2 px at full size, 29.7 px here for the large beads): the whole disc, as before
     data = list(render_family("backlit_glass", 2, shape=SHAPE))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
@@ -160,8 +160,7 @@ def test_backlit_glass_is_aligned_inside_its_silhouette(glass):
     assert set(r_align) == {"S", "L"}
     for s, d in (("S", D_S), ("L", D_L)):
         assert 0.9 * d / 2 < r_align[s] < d / 2 - 0.5, (s, r_align)
-    for s, r in (glass[0].appearance.align_radius_px or {}).items():
-        assert r > (D_S if s == "S" else D_L) / 2 - 0.5, (s, r)
+    assert glass[0].appearance.align_radius_px is None
 
 
 @pytest.mark.slow
@@ -170,7 +169,7 @@ def test_backlit_glass_large_beads_learned_from_three_frames():
     # known, so its neighbours masked better) has the bright gaps just outside its rim, and
     # aligned on its whole disc the large beads were placed 0.45 px RMS off (0.08 from 2
     # frames, whose template lost its symmetry and was set aside); inside the silhouette
-    # 0.15 px (measured)
+    # 0.15 px, and 0.09 px with the template centred on its own pixels' symmetry (measured)
     data = list(render_family("backlit_glass", 3))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)

@@ -94,8 +94,12 @@ _SILHOUETTE_MIN_SPREAD = 0.01
 #: inside the given outline, by at most this fraction (further, the given diameter is in doubt:
 #: :func:`_check` warns). Backlit glass: the large silhouette at 29.1-29.2 px for r = 30 px
 #: (2, 3 and 6 frames), its outermost pixels the bright gaps' where no neighbour touches: large
-#: beads 0.45 -> 0.14 px RMS (3 frames).
+#: beads 0.45 -> 0.15 px RMS (3 frames; 0.09 with the template re-centred, below).
 _ALIGN_INSIDE_MIN = 0.85
+#: ... and by at least this, px (the pixel grid: a silhouette closer to the outline is the
+#: outline, to within its measurement; rendered rings 29.98 px, lit glass 29.7-30.3 px, for
+#: r = 30 px).
+_ALIGN_INSIDE_PX = 0.5
 #: An outline more than 15 % off the given diameter is not warned where a rim round it ends,
 #: and the silhouette lies, within this fraction of the given diameter (a lens inside a dark
 #: rim: backlit glass, the outline 27-28 % small, the rim's far side 0-3 % and the silhouette
@@ -490,12 +494,29 @@ def learn_appearance(
         # the beads' own pixels end at their silhouette: where it lies inside the given
         # outline, the pixels between (the outline's outer blur) hold the neighbours' and the
         # gaps' light, and they do not carry the bead's position
-        if sil is not None and _ALIGN_INSIDE_MIN * 0.5 * d[s] <= sil[2] < 0.5 * d[s]:
+        if sil is not None and (_ALIGN_INSIDE_MIN * 0.5 * d[s] <= sil[2]
+                                <= 0.5 * d[s] - _ALIGN_INSIDE_PX):
             inside[s] = float(sil[2])
     if inside:
         log.info("learn_appearance: beads aligned inside their silhouettes %s px",
                  {s: round(v, 2) for s, v in inside.items()})
         app = dataclasses.replace(app, align_radius_px=inside)
+        # ... and a template centred on its point of symmetry is centred on that of its own
+        # pixels: the surround beyond (learned where no neighbour lies: from the beads with a
+        # gap there, 40 % of them) differs from side to side (backlit glass: the large
+        # template's centre 0.11, 0.05 px off; beads 0.15 -> 0.09 px RMS, 3 frames)
+        templates = dict(app.templates)
+        for s, r_in in inside.items():
+            if (app.centred_on or {}).get(s) == "symmetry":
+                sy, sx, _q = symmetry_centre(templates[s], 0.5 * d[s], disc_px=r_in)
+                log.info("learn_appearance: the %s template re-centred on its point of symmetry "
+                         "inside its silhouette (%.3f, %.3f px)", s, sy, sx)
+                templates[s] = _shifted(templates[s], sy, sx)
+        if any(templates[s] is not app.templates[s] for s in SIZES):
+            r_fit, blur = _outline_fields(templates, d, app.polarity)
+            app = choose_ring(dataclasses.replace(app, templates=templates, r_fit_px=r_fit,
+                                                  edge_sigma_px=blur, ring_sigma_px=None),
+                              probe.sigma_px)
     _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
                                    for s, v in spacing.items()}, sil_d)
     return app

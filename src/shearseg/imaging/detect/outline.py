@@ -124,12 +124,13 @@ def _kasa(y: NDArray[np.float64], x: NDArray[np.float64]) -> tuple[float, float,
     return float(yc + my), float(xc + mx), float(np.sqrt(max(a2 + xc * xc + yc * yc, 0.0)))
 
 
-def symmetry_centre(t: NDArray[np.floating], r_px: float, reach: float = 0.3
-                    ) -> tuple[float, float, float]:
+def symmetry_centre(t: NDArray[np.floating], r_px: float, reach: float = 0.3,
+                    disc_px: float | None = None) -> tuple[float, float, float]:
     """Centre of point symmetry of a mean bead image, and how symmetric it is.
 
     The centre ``c`` minimises the mean of ``(t(c + u) - t(c - u))**2`` over the disc
-    ``|u| <= 1.1 r_px`` (a coarse search over ``reach * r_px``, then Nelder-Mead). A bead that
+    ``|u| <= 1.1 r_px`` (or ``disc_px``; a coarse search over ``reach * r_px``, then
+    Nelder-Mead). A bead that
     looks the same from every side (backlit, a lens, a ring, a textured disc, on average over
     many beads) is point-symmetric about its centre whatever its look; one lit from one side is
     not, and its outline must decide (:func:`outline_centres`).
@@ -149,7 +150,7 @@ def symmetry_centre(t: NDArray[np.floating], r_px: float, reach: float = 0.3
     fill = float(np.nanmedian(t))
     tf = np.where(np.isfinite(t), t, fill)
     yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
-    m = np.hypot(yy, xx) <= 1.1 * r_px
+    m = np.hypot(yy, xx) <= (1.1 * r_px if disc_px is None else disc_px)
     uy, ux = yy[m].astype(float), xx[m].astype(float)
 
     def parts(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
