@@ -272,3 +272,34 @@ def test_the_point_of_symmetry_of_a_bead_is_sought_inside_its_silhouette():
     own = symmetry_centre(t, R_L, disc_px=29.0)
     assert np.hypot(wide[0], wide[1]) > 0.4, wide  # px; measured 0.68
     assert np.hypot(own[0], own[1]) < 0.1, own  # measured 0.054 (the blur reaches 1 px in)
+
+
+def test_a_shadow_covered_in_part_is_scored_on_what_is_not_covered():
+    # backlight: a large bead's shadow over part of a small one darkens it there (the
+    # shadows multiply), and its correlation with the template falls; on the taps outside the
+    # large bead it is the template's again. With nothing covering, the score is the plain
+    # correlation (patch_ncc) and, with a face, the flat-face one (_flat_face_ncc)
+    from shearseg.imaging.detect._kernels import patch_ncc
+    from shearseg.imaging.detect.detector import _covered_score, _flat_face_ncc, _flat_taps
+
+    h = 19
+    tmpl = _shadows((2 * h + 1, 2 * h + 1), [(h, h, R_S, 0.45)])
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    disc = np.hypot(yy, xx) <= R_S + 3
+    taps = (yy[disc].astype(np.int64), xx[disc].astype(np.int64), tmpl[disc].astype(float))
+    cy, cx = 60.0, 70.0
+    ly, lx = cy, cx + R_S + R_L - 5.0  # overlapping it by 5 px
+    img = _shadows((120, 160), [(cy, cx, R_S, 0.45), (ly, lx, R_L, 0.5)]).astype(np.float32)
+    iy, ix = np.array([60]), np.array([70])
+    whole = patch_ncc(img, iy, ix, *taps)[0]
+    cov = _covered_score(img, iy, ix, taps, np.array([ly]), np.array([lx]), R_L)[0]
+    assert whole < 0.85 and cov > 0.99, (whole, cov)  # measured 0.81, 0.993
+    none = np.empty(0)
+    np.testing.assert_allclose(_covered_score(img, iy, ix, taps, none, none, R_L),
+                               patch_ncc(img, iy, ix, *taps), atol=1e-9)
+    flat = _flat_taps(*taps, 0.8 * R_S)
+    np.testing.assert_allclose(_covered_score(img, iy, ix, flat, none, none, R_L),
+                               _flat_face_ncc(img, iy, ix, *flat), atol=1e-9)
+    # mostly covered: no score
+    deep = _covered_score(img, iy, ix, taps, np.array([cy]), np.array([cx + 12.0]), R_L)
+    assert deep[0] == 0.0

@@ -110,6 +110,11 @@ _PAIR_MIN = 2
 _PAIR_OVERLAP = 0.15
 #: Largest overlap of a small bead's outline with a large bead's, in small diameters.
 _MAX_OVERLAP = 0.25
+#: Dark beads (backlight: the shadows multiply) scoring at least this fraction of the smallest
+#: score are scored again on their taps that no large bead accepted covers (backlit, 6 frames:
+#: the 2 small beads missed at 0.489 and 0.498 found, precision 1.000; 0.8 finds the same
+#: beads and costs 5 ms a frame, 0.9 ~1 ms).
+_COVERED_RESCORE = 0.9
 #: A small detection whose outline overlaps this many other detections' by more than
 #: ``_MAX_OVERLAP`` of its diameter lies in the space they ring: the gap between them, or a
 #: bead behind seen through it (issue 11: the gap between three beads is never a bead).
@@ -579,7 +584,8 @@ class Detector:
         else:
             # small candidates deep inside a large bead (its highlight, its face) are dropped
             # before scoring; those that may be one of a pair are scored, for the competition
-            small = self._find(resp["S"], img, self._filters["S"], None, outline=outline)
+            small = self._find(resp["S"], img, self._filters["S"], None, outline=outline,
+                               cover=None if self.learning else large)
             if not self.learning:
                 # the gap between beads and overlapping shadows match a template by the rims
                 # around them, not by their face
@@ -674,11 +680,14 @@ class Detector:
         large: tuple[NDArray, NDArray, NDArray] | None,
         inside: float | None = None,
         outline: dict[str, bool] | None = None,
+        cover: tuple[NDArray, NDArray, NDArray] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """The beads of size ``f`` in one frame: ``(x, y, score)``, px, best first. Their
         candidates are scored on the whole template, and again on their outline where their
         faces differ from bead to bead (:meth:`_faces_vary`; not while learning), which is
-        then recorded as ``outline[f.label] = True``."""
+        then recorded as ``outline[f.label] = True``. Dark beads (backlight) that just miss
+        the score are scored again on their taps outside the large beads ``cover``
+        (``(x, y, score)``; :func:`_covered_score`, ``_COVERED_RESCORE``)."""
         iy, ix = local_maxima(resp, self.min_contrast, 1)
         empty = np.empty(0)
         if iy.size == 0:
@@ -721,6 +730,19 @@ class Detector:
             keep = self._accept(iy, ix, score, f, min_score)
             if outline is not None:
                 outline[f.label] = True
+        if cover is not None and cover[0].size and f.polarity < 0:
+            # in backlight the shadows multiply: a bead that another's shadow covers in part is
+            # darker there than its template, and may just miss the score; scored again on
+            # its taps outside the large beads accepted (backlit, 6 frames: 2 of 254 small
+            # beads missed at 0.489 and 0.498, 0.71 and 0.83 on their uncovered taps)
+            near = np.flatnonzero((score < min_score) & (score >= _COVERED_RESCORE * min_score))
+            if near.size:
+                flat = outline is not None and outline.get(f.label, False)
+                score = score.copy()
+                taps = f.flat if flat else (f.disc_dy, f.disc_dx, f.disc_val)
+                score[near] = np.maximum(score[near], _covered_score(
+                    img, iy[near], ix[near], taps, cover[1], cover[0], 0.5 * self.d_large_px))
+                keep = self._accept(iy, ix, score, f, min_score)
         iy, ix, score = iy[keep], ix[keep], score[keep]
         y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
         todo = np.arange(y.size)
@@ -1115,6 +1137,51 @@ def _ring_table(r_px: float, sigma_px: float
     """:func:`ring_weight_table` on the detector's grid, once per radius and width (it takes
     ~50 ms, and the learning builds several detectors)."""
     return ring_weight_table(r_px, sigma_px, _GRID_STEP)
+
+
+def _covered_score(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
+                   taps: tuple[NDArray, ...], cy: NDArray[np.float64], cx: NDArray[np.float64],
+                   r_cover_px: float) -> NDArray[np.float64]:
+    """The score of each candidate ``(iy, ix)`` (px) on its taps outside the discs of radius
+    ``r_cover_px`` about ``(cy, cx)`` (the beads that cover it in part): the Pearson
+    correlation of the template's values there with the image's, the face (where ``taps``
+    has a fourth, the face's mask) replaced by its mean grey level as in
+    :func:`_flat_face_ncc`. 0 where fewer than half of the taps inside the frame are left.
+    Readable numpy, a few dozen candidates a frame."""
+    dy, dx, val = taps[0], taps[1], np.asarray(taps[2], np.float64)
+    face = taps[3] if len(taps) > 3 else np.zeros(dy.size, bool)
+    out = np.zeros(iy.size)
+    if iy.size == 0:
+        return out
+    py = iy[:, None] + dy[None, :]
+    px = ix[:, None] + dx[None, :]
+    inside = (py >= 0) & (px >= 0) & (py < img.shape[0]) & (px < img.shape[1])
+    covered = np.zeros(py.shape, bool)
+    if cy.size:
+        reach = r_cover_px + float(np.hypot(dy, dx).max())
+        near = cKDTree(np.c_[cy, cx]).query_ball_point(np.c_[iy, ix], reach)
+        k = np.repeat(np.arange(iy.size), [len(n) for n in near])
+        if k.size:
+            j = np.concatenate([np.asarray(n, np.int64) for n in near])
+            hit = ((py[k] - cy[j, None]) ** 2 + (px[k] - cx[j, None]) ** 2
+                   < r_cover_px * r_cover_px)
+            np.logical_or.at(covered, k, hit)
+    w = (inside & ~covered).astype(float)
+    v = img[np.clip(py, 0, img.shape[0] - 1), np.clip(px, 0, img.shape[1] - 1)].astype(float)
+    # the face's samples at their mean (over the samples kept)
+    wf = w * face[None, :]
+    nf = wf.sum(axis=1, keepdims=True)
+    fmean = (v * wf).sum(axis=1, keepdims=True) / np.maximum(nf, 1.0)
+    v = np.where(face[None, :], fmean, v)
+    n = w.sum(axis=1, keepdims=True)
+    t = val[None, :] - (w * val[None, :]).sum(axis=1, keepdims=True) / np.maximum(n, 1.0)
+    a = v - (w * v).sum(axis=1, keepdims=True) / np.maximum(n, 1.0)
+    num = (w * a * t).sum(axis=1)
+    den = np.sqrt((w * a * a).sum(axis=1) * (w * t * t).sum(axis=1))
+    enough = n[:, 0] >= 0.5 * inside.sum(axis=1)
+    ok = enough & (den > 0)
+    out[ok] = num[ok] / den[ok]
+    return out
 
 
 def _not_ringed(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, NDArray, NDArray],
