@@ -194,3 +194,112 @@ def test_mostly_covered_or_cut_beads_are_aligned_as_before(rng):
         np.testing.assert_array_equal(p, c)
     assert AK.align_covered(img, np.empty(0), np.empty(0), tab, R_S, ly, lx,
                             np.full(ly.size, R_L))[0].size == 0
+
+
+# --- the alignment's samples end at the beads' silhouette -----------------------------------
+
+
+def _backlit_lens(shape, cy, cx, r=R_L, gap=0.35, gap_amp=0.0, gap_phase=0.3, blur_px=1.2):
+    """A glass sphere in backlight (a bright lens falling to a dark rim at its silhouette,
+    radius ``r``) on a gap whose brightness varies round it as ``gap + gap_amp cos(theta -
+    gap_phase)`` (beads behind seen through the gaps, gaps of other widths), 4 x 4
+    supersampled and blurred, px."""
+    sub = 4
+    yy, xx = (np.mgrid[0:shape[0] * sub, 0:shape[1] * sub] + 0.5) / sub - 0.5
+    rho = np.hypot(yy - cy, xx - cx)
+    img = gap + gap_amp * np.cos(np.arctan2(yy - cy, xx - cx) - gap_phase)
+    lens = 0.1 + 0.75 * np.clip(1 - rho / (0.8 * r), 0, 1) ** 1.5
+    img = np.where(rho <= r, lens, img).reshape(shape[0], sub, shape[1], sub).mean((1, 3))
+    from scipy import ndimage
+
+    return ndimage.gaussian_filter(img, blur_px).astype(np.float32)
+
+
+def test_a_bead_aligned_inside_its_silhouette_is_not_pulled_by_what_lies_beyond():
+    # backlit glass: the mean bead (its neighbours masked) has the bright gap just outside its
+    # dark rim, and the outline's outer blur, inside the given radius, holds that gap's light.
+    # Round a real bead the gaps differ (beads behind, gaps of other widths): aligned on
+    # the whole disc a bead moved 0.40-0.79 px away from the brighter gaps here (large beads
+    # 0.45 px RMS on the rendered backlit glass, 3 frames), on the pixels inside its
+    # silhouette (1 px in) 0.001 px
+    h = 36
+    tmpl = _backlit_lens((2 * h + 1, 2 * h + 1), h, h)
+    cy, cx = 100.3, 100.6
+    start = (np.array([cy + 0.7]), np.array([cx - 0.6]))
+    for amp, pulled in ((0.1, 0.3), (0.2, 0.6)):
+        img = _backlit_lens((200, 260), cy, cx, gap_amp=amp)
+        whole = AK.align_centres(img, *start, AK.align_table(tmpl, R_L), steps=8, robust=True)
+        inside = AK.align_centres(img, *start, AK.align_table(tmpl, R_L, r_mask=29.0 / R_L),
+                                  steps=8, robust=True)
+        assert whole[2][0] and inside[2][0]
+        assert np.hypot(whole[0][0] - cy, whole[1][0] - cx) > pulled  # measured 0.41, 0.82
+        assert np.hypot(inside[0][0] - cy, inside[1][0] - cx) < 0.02  # measured 0.001
+
+
+def test_the_detector_aligns_inside_the_silhouette_the_appearance_gives(tmp_path):
+    from shearseg.imaging.detect import Detector, load_appearance
+    from shearseg.imaging.detect.templates import Appearance
+
+    h = {"S": 19, "L": 36}
+    t = {s: _backlit_lens((2 * h[s] + 1, 2 * h[s] + 1), h[s], h[s], r=r)
+         for s, r in (("S", R_S), ("L", R_L))}
+    kw = dict(d_small_px=2 * R_S, d_large_px=2 * R_L, templates=t,
+              polarity={"S": 1, "L": 1}, r_fit_px={"S": R_S, "L": R_L},
+              n_beads={"S": 100, "L": 50}, method={"S": "learned", "L": "learned"})
+    plain = Appearance(**kw)
+    app = Appearance(**kw, align_radius_px={"L": 29.0})
+    assert app.digest != plain.digest  # (the detectors' cache tells them apart)
+    back = load_appearance(app.save(tmp_path / "t.npz"))
+    assert back.align_radius_px == {"L": 29.0} and back.digest == app.digest
+    assert app.to_dict()["align_radius_px"] == {"L": 29.0}
+    for a, r_max in ((plain, {"S": R_S, "L": R_L}), (back, {"S": R_S, "L": 29.0})):
+        det = Detector(2 * R_S, 2 * R_L, (200, 300), appearance=a)
+        for s in "SL":
+            tab = det._filters[s].align
+            rho = np.hypot(tab.dy, tab.dx)
+            assert rho.max() <= r_max[s] and rho.max() > r_max[s] - 1.0, (s, rho.max())
+
+
+def test_the_point_of_symmetry_of_a_bead_is_sought_inside_its_silhouette():
+    # the mean backlit lens (point-symmetric) whose learned surround is brighter on one side
+    # (the gaps round the beads that had one there): over the disc of 1.1 r the point of
+    # symmetry moves with the surround, over the bead's own pixels it does not
+    from shearseg.imaging.detect.outline import symmetry_centre
+
+    h = 36
+    t = _backlit_lens((2 * h + 1, 2 * h + 1), h, h, gap_amp=0.1)
+    wide = symmetry_centre(t, R_L)
+    own = symmetry_centre(t, R_L, disc_px=29.0)
+    assert np.hypot(wide[0], wide[1]) > 0.4, wide  # px; measured 0.68
+    assert np.hypot(own[0], own[1]) < 0.1, own  # measured 0.054 (the blur reaches 1 px in)
+
+
+def test_a_shadow_covered_in_part_is_scored_on_what_is_not_covered():
+    # backlight: a large bead's shadow over part of a small one darkens it there (the
+    # shadows multiply), and its correlation with the template falls; on the taps outside the
+    # large bead it is the template's again. With nothing covering, the score is the plain
+    # correlation (patch_ncc) and, with a face, the flat-face one (_flat_face_ncc)
+    from shearseg.imaging.detect._kernels import patch_ncc
+    from shearseg.imaging.detect.detector import _covered_score, _flat_face_ncc, _flat_taps
+
+    h = 19
+    tmpl = _shadows((2 * h + 1, 2 * h + 1), [(h, h, R_S, 0.45)])
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    disc = np.hypot(yy, xx) <= R_S + 3
+    taps = (yy[disc].astype(np.int64), xx[disc].astype(np.int64), tmpl[disc].astype(float))
+    cy, cx = 60.0, 70.0
+    ly, lx = cy, cx + R_S + R_L - 5.0  # overlapping it by 5 px
+    img = _shadows((120, 160), [(cy, cx, R_S, 0.45), (ly, lx, R_L, 0.5)]).astype(np.float32)
+    iy, ix = np.array([60]), np.array([70])
+    whole = patch_ncc(img, iy, ix, *taps)[0]
+    cov = _covered_score(img, iy, ix, taps, np.array([ly]), np.array([lx]), R_L)[0]
+    assert whole < 0.85 and cov > 0.99, (whole, cov)  # measured 0.81, 0.993
+    none = np.empty(0)
+    np.testing.assert_allclose(_covered_score(img, iy, ix, taps, none, none, R_L),
+                               patch_ncc(img, iy, ix, *taps), atol=1e-9)
+    flat = _flat_taps(*taps, 0.8 * R_S)
+    np.testing.assert_allclose(_covered_score(img, iy, ix, flat, none, none, R_L),
+                               _flat_face_ncc(img, iy, ix, *flat), atol=1e-9)
+    # mostly covered: no score
+    deep = _covered_score(img, iy, ix, taps, np.array([cy]), np.array([cx + 12.0]), R_L)
+    assert deep[0] == 0.0
