@@ -283,3 +283,88 @@ def test_fringed_beads_are_centred_on_their_outline(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(det, "_align_outline", lambda img, beads, f: beads)
     whole = errors()
     assert rms(whole["S"]) > 0.4 and rms(whole["L"]) > 0.25
+
+
+def _crowded_frame(seed: int = 5) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, np.ndarray]]]:
+    """Fringed beads of both sizes on a dark gap (0.05): 2 rows of 10 large ones above a
+    hexagonal packing of small ones 30.5 px apart (touching all round), whose gaps are filled
+    by beads behind (a grey of 0.2); faces 0.2-0.5 (stripes of period 8-16 px, large, 5-10 px,
+    small, random orientation), blurred 0.8 px, noise 0.01; the truth ``{size: (y, x)}``."""
+    rng = np.random.default_rng(seed)
+    yl, xl = (a.ravel().astype(float) for a in np.mgrid[45:112:66, 45:640:66])
+    pitch = 30.5
+    rows_s = [(y, np.arange(25 + (0.5 * pitch if i % 2 else 0.0), 680, pitch))
+              for i, y in enumerate(np.arange(175, 340, 0.87 * pitch))]
+    ys = np.concatenate([np.full(x.size, y) for y, x in rows_s])
+    xs = np.concatenate([x for _, x in rows_s])
+    truth = {"L": (yl + rng.uniform(-0.5, 0.5, yl.size), xl + rng.uniform(-0.5, 0.5, xl.size)),
+             "S": (ys + rng.uniform(-0.5, 0.5, ys.size), xs + rng.uniform(-0.5, 0.5, xs.size))}
+    rows, cols = np.mgrid[0:SHAPE_2[0], 0:SHAPE_2[1]].astype(float)
+    img = np.full(SHAPE_2, 0.05)
+    img[150:] = 0.2
+    for size, d_px, period in (("L", D_L, (8.0, 16.0)), ("S", D_S, (5.0, 10.0))):
+        for y, x in zip(*truth[size], strict=True):
+            inside = np.hypot(rows - y, cols - x) <= 0.5 * d_px
+            ang, per, ph = rng.uniform(0, np.pi), rng.uniform(*period), np.pi * rng.integers(2)
+            u = (cols[inside] - x) * np.cos(ang) + (rows[inside] - y) * np.sin(ang)
+            img[inside] = 0.35 + 0.15 * np.cos(2 * np.pi * u / per + ph)
+    img = ndimage.gaussian_filter(img, 0.8) + rng.normal(0, 0.01, SHAPE_2)
+    return np.clip(img, 0, 1).astype(np.float32), truth
+
+
+def test_crowded_fringed_beads_found_by_their_outline(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the faces differ from bead to bead, a front bead ringed by touching neighbours
+    and beads behind has no dark surround, and scores below the floor; its outline running
+    all round it, clear of the beads found, makes it a bead (``Detector._add_outlined``).
+    Measured: 132 of the 151 small beads found (105 without the rule), no false detection
+    either way, every large bead found."""
+    img, truth = _crowded_frame()
+    det = Detector(D_S, D_L, SHAPE_2, appearance=_appearance())
+
+    def found() -> tuple[int, int, int]:
+        """Small and large beads found within 3 px, and detections 3 px or more from any."""
+        f = det.detect(img)
+        n = []
+        for size, (y, x) in truth.items():
+            s = f[f["size"] == size]
+            n.append(int((cKDTree(np.c_[s.x_px, s.y_px]).query(np.c_[x, y])[0] < 3.0).sum()))
+        every = np.concatenate([np.c_[x, y] for y, x in truth.values()])
+        false = int((cKDTree(every).query(np.c_[f.x_px, f.y_px])[0] >= 3.0).sum())
+        return n[1], n[0], false
+
+    small, large, false = found()
+    assert small >= 125 and large == truth["L"][0].size and false == 0
+    monkeypatch.setattr(det, "_add_outlined", lambda img, large, small, faint: (large, small))
+    small_before, _, false_before = found()
+    assert small_before <= 112 and false_before == 0
+
+
+def test_add_outlined_rules() -> None:
+    """A faint candidate is added where its outline runs all round it and it overlaps no bead
+    found, nor one added before it, more than front-layer beads do; a large one is added
+    before the small ones inside it."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    discs = [(100.0, 60.0, D_S), (100.0, 160.0, D_S), (100.0, 200.0, D_S), (100.0, 400.0, D_L)]
+    for y, x, d in discs:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * d] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    accepted = (np.array([183.0]), np.array([100.0]), np.array([0.8]))  # (x, y, score)
+    faint = {"S": (np.array([60.0, 160.0, 300.0, 400.0]), np.array([100.0] * 4),
+                   np.array([0.45, 0.4, 0.35, 0.3])),
+             "L": (np.array([400.0]), np.array([100.0]), np.array([0.4]))}
+    large, small = det._add_outlined(img, none, accepted, faint)
+    # the disc at 60 px: added; at 160 px: 23 px from the bead found at 183 px, within
+    # (1 - 0.15) d_S of it; at 300 px: no outline (the gap); at 400 px: the large bead's
+    # face, inside the large bead added first
+    np.testing.assert_allclose(np.sort(small[0]), [60.0, 183.0], atol=0.5)
+    np.testing.assert_allclose(large[0], [400.0], atol=0.5)
+    # ... which is added where the bead found is 40 px away (at the disc at 200 px)
+    far = (np.array([200.0]), np.array([100.0]), np.array([0.8]))
+    _, small = det._add_outlined(img, none, far, faint)
+    np.testing.assert_allclose(np.sort(small[0]), [60.0, 160.0, 200.0], atol=0.5)
+    # nothing faint: nothing added
+    large, small = det._add_outlined(img, none, accepted, {})
+    assert large[0].size == 0 and small[0].size == 1

@@ -151,6 +151,13 @@ _ALIGN_SAMPLES = 400
 #: 8 moves gave the same figures).
 _OUTLINE_CLIMB_STEPS = 4
 _ROUND_SAMPLES = 2000
+#: ... and a candidate that scores below ``min_score`` but at least this fraction of it is a
+#: bead where its outline runs all round it and it overlaps no bead found more than beads of
+#: a front layer overlap (:meth:`Detector._add_outlined`): a bead whose neighbours touch it all
+#: round, beads behind filling the gaps, has no dark surround for the score to find.
+#: Photoelastic, 3 frames: 0.28-0.50 for the front beads so found, none of the candidates
+#: that are no bead has its outline all round and lies clear of the beads found.
+_OUTLINED_SCORE = 0.5
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -586,13 +593,16 @@ class Detector:
         resp = self._responses(img)
         out: dict[str, list[NDArray]] = {"x_px": [], "y_px": [], "score": [], "size": []}
         outline: dict[str, bool] = {}
-        large = self._find(resp["L"], img, self._filters["L"], None, outline=outline)
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]] = {}
+        large = self._find(resp["L"], img, self._filters["L"], None, outline=outline,
+                           faint=faint)
         if self.appearance is None:
             small = self._find(resp["S"], img, self._filters["S"], large)
         else:
             # small candidates deep inside a large bead (its highlight, its face) are dropped
             # before scoring; those that may be one of a pair are scored, for the competition
-            small = self._find(resp["S"], img, self._filters["S"], None, outline=outline)
+            small = self._find(resp["S"], img, self._filters["S"], None, outline=outline,
+                               faint=faint)
             if not self.learning:
                 # the gap between beads and overlapping shadows match a template by the rims
                 # around them, not by their face
@@ -606,6 +616,7 @@ class Detector:
                 # one thing the beads share
                 large = self._align_outline(img, large, self._filters["L"])
                 small = self._align_outline(img, small, self._filters["S"])
+                large, small = self._add_outlined(img, large, small, faint)
             if not self.learning:
                 # beads of one size that the other's cover in part (beads at other depths,
                 # their shadows), aligned again without the samples covered
@@ -692,11 +703,14 @@ class Detector:
         large: tuple[NDArray, NDArray, NDArray] | None,
         inside: float | None = None,
         outline: dict[str, bool] | None = None,
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """The beads of size ``f`` in one frame: ``(x, y, score)``, px, best first. Their
         candidates are scored on the whole template, and again on their outline where their
         faces differ from bead to bead (:meth:`_faces_vary`; not while learning), which is
-        then recorded as ``outline[f.label] = True``."""
+        then recorded as ``outline[f.label] = True``, and the candidates that score below
+        ``min_score`` but at least ``_OUTLINED_SCORE`` of it as ``faint[f.label]``
+        ``(x, y, score)`` (px at their peak pixel, best first; :meth:`_add_outlined`)."""
         iy, ix = local_maxima(resp, self.min_contrast, 1)
         empty = np.empty(0)
         if iy.size == 0:
@@ -739,6 +753,11 @@ class Detector:
             keep = self._accept(iy, ix, score, f, min_score)
             if outline is not None:
                 outline[f.label] = True
+            if faint is not None:
+                low = np.flatnonzero((score >= _OUTLINED_SCORE * min_score) & (score < min_score))
+                low = low[np.argsort(-score[low], kind="mergesort")]
+                faint[f.label] = (ix[low].astype(np.float64), iy[low].astype(np.float64),
+                                  score[low])
         iy, ix, score = iy[keep], ix[keep], score[keep]
         y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
         todo = np.arange(y.size)
@@ -803,6 +822,53 @@ class Detector:
                                    steps=_ALIGN_KW["steps"], uncovered=False)
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         return np.where(ok, xa, x), np.where(ok, ya, y), s
+
+    def _add_outlined(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]],
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px, best first) with the ``faint``
+        candidates of each size (:meth:`_find`: scoring below ``min_score`` on the outline)
+        that are beads by their outline: it runs all round them (:func:`outline_all_round`)
+        at their peak pixel and again once re-centred on it (:meth:`_align_outline`), and
+        there they overlap no bead found (nor one added before them, best first; the large ones
+        first) more than beads of a front layer overlap: two beads of one size by
+        ``_PAIR_OVERLAP`` of their diameter, a small one a large one by ``_MAX_OVERLAP`` of the
+        small diameter (the limit of :meth:`_compete`).
+
+        Where the faces differ from bead to bead, the score is the outline's and the surround's
+        (:func:`_flat_face_ncc`), and a front bead whose neighbours touch it all round, with
+        beads behind filling the gaps between them, has no dark surround to show; its outline
+        is still there, and a gap between beads, or a bead's fringes, has no outline of a
+        bead's radius all round that clears the beads found.
+        """
+        r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
+        lim_ls = max(self.inside_factor * r["L"], r["L"] + r["S"] - 2 * _MAX_OVERLAP * r["S"])
+        found = {"L": large, "S": small}
+        px = np.concatenate([large[0], small[0]])
+        py = np.concatenate([large[1], small[1]])
+        p_large = np.concatenate([np.ones(large[0].size, bool), np.zeros(small[0].size, bool)])
+        for label in ("L", "S"):
+            cand = faint.get(label)
+            if cand is None or cand[0].size == 0:
+                continue
+            f = self._filters[label]
+            ok = outline_all_round(img, cand[1], cand[0], r[label], f.polarity)
+            cx, cy, cs = self._align_outline(img, tuple(c[ok] for c in cand), f)  # type: ignore[arg-type]
+            ok = outline_all_round(img, cy, cx, r[label], f.polarity)
+            same = (1 - _PAIR_OVERLAP) * 2 * r[label]
+            added = []
+            for j in np.flatnonzero(ok):
+                lim = np.where(p_large == (label == "L"), same, lim_ls)
+                if np.all(np.hypot(px - cx[j], py - cy[j]) >= lim):
+                    added.append(j)
+                    px, py = np.append(px, cx[j]), np.append(py, cy[j])
+                    p_large = np.append(p_large, label == "L")
+            if added:
+                found[label] = tuple(np.concatenate([a, c[added]])  # type: ignore[assignment]
+                                     for a, c in zip(found[label], (cx, cy, cs), strict=True))
+        return found["L"], found["S"]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
