@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 
 from shearseg.errors import InputError
 from shearseg.imaging.detect import Detector
+from shearseg.imaging.detect import detector as detector_module
 from shearseg.imaging.detect.detector import (
     _flat_face_ncc,
     _flat_face_ncc_py,
@@ -365,6 +366,37 @@ def test_add_outlined_rules() -> None:
     far = (np.array([200.0]), np.array([100.0]), np.array([0.8]))
     _, small = det._add_outlined(img, none, far, faint)
     np.testing.assert_allclose(np.sort(small[0]), [60.0, 160.0, 200.0], atol=0.5)
+    # a small bead found at the large one's centre is its fringes: the large one is added in
+    # its place; one found 10 px off the centre stays, and keeps the large one out
+    for x_s, n_large in ((401.0, 1), (410.0, 0)):
+        at = (np.array([183.0, x_s]), np.array([100.0, 100.0]), np.array([0.8, 0.8]))
+        large, small = det._add_outlined(img, none, at, faint)
+        assert large[0].size == n_large and (x_s in small[0]) == (n_large == 0)
     # nothing faint: nothing added
     large, small = det._add_outlined(img, none, accepted, {})
     assert large[0].size == 0 and small[0].size == 1
+
+
+def test_weak_peaks_are_candidates_on_fringed_faces(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Where the faces differ from bead to bead, the candidates are the response's peaks
+    above ``_TEXTURED_MIN_CONTRAST``, not ``min_contrast``: a bead's fringes correlate with
+    the mean bead's by chance. With ``min_contrast`` 1.03 (above 70 % of the small beads'
+    peaks, which are 0.85-1.18 here, and every large one's), the small beads are still
+    found (the third found are enough to tell that their faces vary); without the rule, most
+    are not."""
+    img, truth = _two_size_frame()
+    det = Detector(D_S, D_L, SHAPE_2, appearance=_appearance(), min_contrast=1.03)
+
+    def recall() -> dict[str, float]:
+        f = det.detect(img)
+        out = {}
+        for size, (y, x) in truth.items():
+            s = f[f["size"] == size]
+            d = cKDTree(np.c_[s.x_px, s.y_px]).query(np.c_[x, y])[0] if len(s) else np.inf
+            out[size] = float(np.mean(d < 3.0))
+        return out
+
+    got = recall()
+    monkeypatch.setattr(detector_module, "_TEXTURED_MIN_CONTRAST", 2.0)
+    before = recall()
+    assert got["S"] >= 0.97 and before["S"] < 0.5

@@ -158,6 +158,11 @@ _ROUND_SAMPLES = 2000
 #: Photoelastic, 3 frames: 0.28-0.50 for the front beads so found, none of the candidates
 #: that are no bead has its outline all round and lies clear of the beads found.
 _OUTLINED_SCORE = 0.5
+#: ... and the candidates are the peaks of the response above this (not ``min_contrast``): a
+#: bead's fringes correlate with those the mean bead kept by chance (photoelastic, 3 frames:
+#: 20 of the 59 small beads missed and 3 of the 10 large ones had a peak within 1.6 px of
+#: their centre of -0.1 to 0.197, below the 0.2 of ``min_contrast``).
+_TEXTURED_MIN_CONTRAST = 0.0
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -749,6 +754,20 @@ class Detector:
         if not self.learning and self._faces_vary(img, iy[keep], ix[keep], f):
             # the face is no signature of these beads, their outline is: scored again with
             # the face's pattern left out
+            if large is None and _TEXTURED_MIN_CONTRAST < self.min_contrast:
+                # ... and a bead's fringes correlate with the mean bead's by chance: the peaks
+                # of a weaker response are candidates too
+                ly, lx = local_maxima(resp, _TEXTURED_MIN_CONTRAST, 1)
+                weak = resp[ly, lx] <= self.min_contrast
+                ly, lx = ly[weak], lx[weak]
+                if b > 1:
+                    wy, wx = _refine(resp, ly, lx)
+                    wy, wx = b * wy + 0.5 * (b - 1), b * wx + 0.5 * (b - 1)
+                    ly = np.clip(np.floor(wy + 0.5), 0, self.shape[0] - 1).astype(np.int64)
+                    lx = np.clip(np.floor(wx + 0.5), 0, self.shape[1] - 1).astype(np.int64)
+                    if seed is not None:
+                        seed = (np.concatenate([seed[0], wy]), np.concatenate([seed[1], wx]))
+                iy, ix = np.concatenate([iy, ly]), np.concatenate([ix, lx])
             score = self._score(img, iy, ix, f, min_score, outline=True)
             keep = self._accept(iy, ix, score, f, min_score)
             if outline is not None:
@@ -835,7 +854,10 @@ class Detector:
         there they overlap no bead found (nor one added before them, best first; the large ones
         first) more than beads of a front layer overlap: two beads of one size by
         ``_PAIR_OVERLAP`` of their diameter, a small one a large one by ``_MAX_OVERLAP`` of the
-        small diameter (the limit of :meth:`_compete`).
+        small diameter (the limit of :meth:`_compete`); but a small bead found within half
+        the small radius of a large one's centre is its fringes, as in :meth:`_compete`, and
+        gives way to it (a large disc of low fringe order, a bright face darkening towards its
+        outline, looks like a small bead at its centre to the small outline score).
 
         Where the faces differ from bead to bead, the score is the outline's and the surround's
         (:func:`_flat_face_ncc`), and a front bead whose neighbours touch it all round, with
@@ -849,6 +871,9 @@ class Detector:
         px = np.concatenate([large[0], small[0]])
         py = np.concatenate([large[1], small[1]])
         p_large = np.concatenate([np.ones(large[0].size, bool), np.zeros(small[0].size, bool)])
+        # the small beads found, by their index in ``small`` (the others -1)
+        p_small = np.concatenate([np.full(large[0].size, -1), np.arange(small[0].size)])
+        drop_s = np.zeros(small[0].size, bool)
         for label in ("L", "S"):
             cand = faint.get(label)
             if cand is None or cand[0].size == 0:
@@ -861,13 +886,22 @@ class Detector:
             added = []
             for j in np.flatnonzero(ok):
                 lim = np.where(p_large == (label == "L"), same, lim_ls)
-                if np.all(np.hypot(px - cx[j], py - cy[j]) >= lim):
+                d = np.hypot(px - cx[j], py - cy[j])
+                # a small bead found at a large one's centre is its fringes (_compete)
+                centre = (d < 0.5 * r["S"]) & (p_small >= 0) if label == "L" else d < 0
+                if np.all((d >= lim) | centre):
                     added.append(j)
+                    drop_s[p_small[centre]] = True
                     px, py = np.append(px, cx[j]), np.append(py, cy[j])
                     p_large = np.append(p_large, label == "L")
+                    p_small = np.append(p_small, -1)
             if added:
                 found[label] = tuple(np.concatenate([a, c[added]])  # type: ignore[assignment]
                                      for a, c in zip(found[label], (cx, cy, cs), strict=True))
+        if drop_s.any():
+            keep = np.ones(found["S"][0].size, bool)
+            keep[:drop_s.size] = ~drop_s
+            found["S"] = tuple(a[keep] for a in found["S"])  # type: ignore[assignment]
         return found["L"], found["S"]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
