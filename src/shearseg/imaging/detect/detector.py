@@ -874,14 +874,15 @@ class Detector:
         # the small beads found, by their index in ``small`` (the others -1)
         p_small = np.concatenate([np.full(large[0].size, -1), np.arange(small[0].size)])
         drop_s = np.zeros(small[0].size, bool)
+        img64 = img.astype(np.float64)  # (outline_all_round samples it in float64, twice a call)
         for label in ("L", "S"):
             cand = faint.get(label)
             if cand is None or cand[0].size == 0:
                 continue
             f = self._filters[label]
-            ok = outline_all_round(img, cand[1], cand[0], r[label], f.polarity)
+            ok = outline_all_round(img64, cand[1], cand[0], r[label], f.polarity)
             cx, cy, cs = self._align_outline(img, tuple(c[ok] for c in cand), f)  # type: ignore[arg-type]
-            ok = outline_all_round(img, cy, cx, r[label], f.polarity)
+            ok = outline_all_round(img64, cy, cx, r[label], f.polarity)
             same = (1 - _PAIR_OVERLAP) * 2 * r[label]
             added = []
             for j in np.flatnonzero(ok):
