@@ -38,7 +38,12 @@ double-detections". This module does exactly that, in pixels:
    surround and the face's mean brightness are compared, the pattern inside is not). Where both
    sizes are so scored, a small detection at a large one's centre is its fringes, and one off
    its centre that scores clearly better makes it a cluster of small beads
-   (:meth:`Detector._compete`).
+   (:meth:`Detector._compete`). A size so scored takes the response's weaker peaks (above 0)
+   as candidates too (a bead's fringes correlate with the mean bead's by chance), and where
+   both sizes are, a candidate below ``min_score`` (but at least half of it) whose outline
+   runs all round it and which overlaps no bead found more than front-layer beads do is a
+   bead: a front bead ringed by neighbours has no dark surround to score
+   (:meth:`Detector._add_outlined`).
 4. **Sub-pixel centre.** A three-point Gaussian (log-parabola) fit to the response along x and
    y around the peak, then Newton steps on the continuous ring kernel in the full-resolution
    frame until a step is shorter than 0.02 px (``_detect_kernels``: exact gradient and Hessian,
