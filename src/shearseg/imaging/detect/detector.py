@@ -160,9 +160,10 @@ _ROUND_SAMPLES = 2000
 #: bead where its outline runs all round it and it overlaps no bead found more than beads of
 #: a front layer overlap (:meth:`Detector._add_outlined`): a bead whose neighbours touch it all
 #: round, beads behind filling the gaps, has no dark surround for the score to find.
-#: Photoelastic, 3 frames: 0.28-0.50 for the front beads so found, none of the candidates
-#: that are no bead has its outline all round and lies clear of the beads found.
-_OUTLINED_SCORE = 0.5
+#: The outline decides, the floor only spares work: photoelastic small recall at 2 / 3 / 6
+#: frames 0.953 / 0.948 / 0.949 with 0.5, 0.959 / 0.954 / 0.954 with 0.3 (the precision the
+#: same), and 0 adds nothing to 0.3 (but 8 % more time).
+_OUTLINED_SCORE = 0.3
 #: ... and the candidates are the peaks of the response above this (not ``min_contrast``): a
 #: bead's fringes correlate with those the mean bead kept by chance (photoelastic, 3 frames:
 #: 20 of the 59 small beads missed and 3 of the 10 large ones had a peak within 1.6 px of
