@@ -317,7 +317,7 @@ def test_crowded_fringed_beads_found_by_their_outline(monkeypatch: pytest.Monkey
     """Where the faces differ from bead to bead, a front bead ringed by touching neighbours
     and beads behind has no dark surround, and scores below the floor; its outline running
     all round it, clear of the beads found, makes it a bead (``Detector._add_outlined``).
-    Measured: 132 of the 151 small beads found (105 without the rule), no false detection
+    Measured: 144 of the 151 small beads found (105 without the rule), no false detection
     either way, every large bead found."""
     img, truth = _crowded_frame()
     det = Detector(D_S, D_L, SHAPE_2, appearance=_appearance())
@@ -334,7 +334,7 @@ def test_crowded_fringed_beads_found_by_their_outline(monkeypatch: pytest.Monkey
         return n[1], n[0], false
 
     small, large, false = found()
-    assert small >= 125 and large == truth["L"][0].size and false == 0
+    assert small >= 135 and large == truth["L"][0].size and false == 0
     monkeypatch.setattr(det, "_add_outlined", lambda img, large, small, faint: (large, small))
     small_before, _, false_before = found()
     assert small_before <= 112 and false_before == 0

@@ -164,6 +164,13 @@ _ROUND_SAMPLES = 2000
 #: frames 0.953 / 0.948 / 0.949 with 0.5, 0.959 / 0.954 / 0.954 with 0.3 (the precision the
 #: same), and 0 adds nothing to 0.3 (but 8 % more time).
 _OUTLINED_SCORE = 0.3
+#: ... where its outline shows in this many of 8 sectors (:func:`outline_all_round`): more
+#: than the 4 that two touching beads of half the radius show along their axis, fewer than the
+#: 6 asked of a large detection that lost to small ones (a front bead ringed by touching
+#: neighbours loses its outline where one's rim is as bright as its own). Photoelastic
+#: small / large recall at 3 frames 0.954 / 0.956 with 6, 0.954 / 0.969 with 5 (large beads
+#: confused 4 -> 2, small precision 0.979 -> 0.982); 6 frames 0.954 / 0.957 -> 0.964 / 0.964.
+_OUTLINED_SECTORS = 5
 #: ... and the candidates are the peaks of the response above this (not ``min_contrast``): a
 #: bead's fringes correlate with those the mean bead kept by chance (photoelastic, 3 frames:
 #: 20 of the 59 small beads missed and 3 of the 10 large ones had a peak within 1.6 px of
@@ -886,9 +893,11 @@ class Detector:
             if cand is None or cand[0].size == 0:
                 continue
             f = self._filters[label]
-            ok = outline_all_round(img64, cand[1], cand[0], r[label], f.polarity)
+            ok = outline_all_round(img64, cand[1], cand[0], r[label], f.polarity,
+                                   min_sectors=_OUTLINED_SECTORS)
             cx, cy, cs = self._align_outline(img, tuple(c[ok] for c in cand), f)  # type: ignore[arg-type]
-            ok = outline_all_round(img64, cy, cx, r[label], f.polarity)
+            ok = outline_all_round(img64, cy, cx, r[label], f.polarity,
+                                   min_sectors=_OUTLINED_SECTORS)
             same = (1 - _PAIR_OVERLAP) * 2 * r[label]
             added = []
             for j in np.flatnonzero(ok):
