@@ -38,7 +38,12 @@ double-detections". This module does exactly that, in pixels:
    surround and the face's mean brightness are compared, the pattern inside is not). Where both
    sizes are so scored, a small detection at a large one's centre is its fringes, and one off
    its centre that scores clearly better makes it a cluster of small beads
-   (:meth:`Detector._compete`).
+   (:meth:`Detector._compete`). A size so scored takes the response's weaker peaks (above 0)
+   as candidates too (a bead's fringes correlate with the mean bead's by chance), and where
+   both sizes are, a candidate below ``min_score`` (but at least half of it) whose outline
+   runs all round it and which overlaps no bead found more than front-layer beads do is a
+   bead: a front bead ringed by neighbours has no dark surround to score
+   (:meth:`Detector._add_outlined`).
 4. **Sub-pixel centre.** A three-point Gaussian (log-parabola) fit to the response along x and
    y around the peak, then Newton steps on the continuous ring kernel in the full-resolution
    frame until a step is shorter than 0.02 px (``_detect_kernels``: exact gradient and Hessian,
@@ -161,6 +166,26 @@ _ALIGN_SAMPLES = 400
 #: 8 moves gave the same figures).
 _OUTLINE_CLIMB_STEPS = 4
 _ROUND_SAMPLES = 2000
+#: ... and a candidate that scores below ``min_score`` but at least this fraction of it is a
+#: bead where its outline runs all round it and it overlaps no bead found more than beads of
+#: a front layer overlap (:meth:`Detector._add_outlined`): a bead whose neighbours touch it all
+#: round, beads behind filling the gaps, has no dark surround for the score to find.
+#: The outline decides, the floor only spares work: photoelastic small recall at 2 / 3 / 6
+#: frames 0.953 / 0.948 / 0.949 with 0.5, 0.959 / 0.954 / 0.954 with 0.3 (the precision the
+#: same), and 0 adds nothing to 0.3 (but 8 % more time).
+_OUTLINED_SCORE = 0.3
+#: ... where its outline shows in this many of 8 sectors (:func:`outline_all_round`): more
+#: than the 4 that two touching beads of half the radius show along their axis, fewer than the
+#: 6 asked of a large detection that lost to small ones (a front bead ringed by touching
+#: neighbours loses its outline where one's rim is as bright as its own). Photoelastic
+#: small / large recall at 3 frames 0.954 / 0.956 with 6, 0.954 / 0.969 with 5 (large beads
+#: confused 4 -> 2, small precision 0.979 -> 0.982); 6 frames 0.954 / 0.957 -> 0.964 / 0.964.
+_OUTLINED_SECTORS = 5
+#: ... and the candidates are the peaks of the response above this (not ``min_contrast``): a
+#: bead's fringes correlate with those the mean bead kept by chance (photoelastic, 3 frames:
+#: 20 of the 59 small beads missed and 3 of the 10 large ones had a peak within 1.6 px of
+#: their centre of -0.1 to 0.197, below the 0.2 of ``min_contrast``).
+_TEXTURED_MIN_CONTRAST = 0.0
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -598,14 +623,16 @@ class Detector:
         resp = self._responses(img)
         out: dict[str, list[NDArray]] = {"x_px": [], "y_px": [], "score": [], "size": []}
         outline: dict[str, bool] = {}
-        large = self._find(resp["L"], img, self._filters["L"], None, outline=outline)
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]] = {}
+        large = self._find(resp["L"], img, self._filters["L"], None, outline=outline,
+                           faint=faint)
         if self.appearance is None:
             small = self._find(resp["S"], img, self._filters["S"], large)
         else:
             # small candidates deep inside a large bead (its highlight, its face) are dropped
             # before scoring; those that may be one of a pair are scored, for the competition
             small = self._find(resp["S"], img, self._filters["S"], None, outline=outline,
-                               cover=None if self.learning else large)
+                               cover=None if self.learning else large, faint=faint)
             if not self.learning:
                 # the gap between beads and overlapping shadows match a template by the rims
                 # around them, not by their face
@@ -619,6 +646,7 @@ class Detector:
                 # one thing the beads share
                 large = self._align_outline(img, large, self._filters["L"])
                 small = self._align_outline(img, small, self._filters["S"])
+                large, small = self._add_outlined(img, large, small, faint)
             if not self.learning:
                 small = _not_ringed(small, large, 0.5 * self.d_small_px, 0.5 * self.d_large_px)
                 # beads of one size that the other's cover in part (beads at other depths,
@@ -707,13 +735,17 @@ class Detector:
         inside: float | None = None,
         outline: dict[str, bool] | None = None,
         cover: tuple[NDArray, NDArray, NDArray] | None = None,
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """The beads of size ``f`` in one frame: ``(x, y, score)``, px, best first. Their
         candidates are scored on the whole template, and again on their outline where their
         faces differ from bead to bead (:meth:`_faces_vary`; not while learning), which is
-        then recorded as ``outline[f.label] = True``. Dark beads (backlight) that just miss
-        the score are scored again on their taps outside the large beads ``cover``
-        (``(x, y, score)``; :func:`_covered_score`, ``_COVERED_RESCORE``)."""
+        then recorded as ``outline[f.label] = True``, and the candidates that score below
+        ``min_score`` but at least ``_OUTLINED_SCORE`` of it as ``faint[f.label]``
+        ``(x, y, score)`` (px at their peak pixel, best first; :meth:`_add_outlined`). Dark
+        beads (backlight) that just miss the score are scored again on their taps outside the
+        large beads ``cover`` (``(x, y, score)``; :func:`_covered_score`,
+        ``_COVERED_RESCORE``)."""
         iy, ix = local_maxima(resp, self.min_contrast, 1)
         empty = np.empty(0)
         if iy.size == 0:
@@ -752,10 +784,29 @@ class Detector:
         if not self.learning and self._faces_vary(img, iy[keep], ix[keep], f):
             # the face is no signature of these beads, their outline is: scored again with
             # the face's pattern left out
+            if large is None and _TEXTURED_MIN_CONTRAST < self.min_contrast:
+                # ... and a bead's fringes correlate with the mean bead's by chance: the peaks
+                # of a weaker response are candidates too
+                ly, lx = local_maxima(resp, _TEXTURED_MIN_CONTRAST, 1)
+                weak = resp[ly, lx] <= self.min_contrast
+                ly, lx = ly[weak], lx[weak]
+                if b > 1:
+                    wy, wx = _refine(resp, ly, lx)
+                    wy, wx = b * wy + 0.5 * (b - 1), b * wx + 0.5 * (b - 1)
+                    ly = np.clip(np.floor(wy + 0.5), 0, self.shape[0] - 1).astype(np.int64)
+                    lx = np.clip(np.floor(wx + 0.5), 0, self.shape[1] - 1).astype(np.int64)
+                    if seed is not None:
+                        seed = (np.concatenate([seed[0], wy]), np.concatenate([seed[1], wx]))
+                iy, ix = np.concatenate([iy, ly]), np.concatenate([ix, lx])
             score = self._score(img, iy, ix, f, min_score, outline=True)
             keep = self._accept(iy, ix, score, f, min_score)
             if outline is not None:
                 outline[f.label] = True
+            if faint is not None:
+                low = np.flatnonzero((score >= _OUTLINED_SCORE * min_score) & (score < min_score))
+                low = low[np.argsort(-score[low], kind="mergesort")]
+                faint[f.label] = (ix[low].astype(np.float64), iy[low].astype(np.float64),
+                                  score[low])
         if cover is not None and cover[0].size and f.polarity < 0:
             # in backlight the shadows multiply: a bead that another's shadow covers in part is
             # darker there than its template, and may just miss the score; scored again on
@@ -833,6 +884,71 @@ class Detector:
                                    steps=_ALIGN_KW["steps"], uncovered=False)
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         return np.where(ok, xa, x), np.where(ok, ya, y), s
+
+    def _add_outlined(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]],
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px, best first) with the ``faint``
+        candidates of each size (:meth:`_find`: scoring below ``min_score`` on the outline)
+        that are beads by their outline: it runs all round them (:func:`outline_all_round`)
+        at their peak pixel and again once re-centred on it (:meth:`_align_outline`), and
+        there they overlap no bead found (nor one added before them, best first; the large ones
+        first) more than beads of a front layer overlap: two beads of one size by
+        ``_PAIR_OVERLAP`` of their diameter, a small one a large one by ``_MAX_OVERLAP`` of the
+        small diameter (the limit of :meth:`_compete`); but a small bead found within half
+        the small radius of a large one's centre is its fringes, as in :meth:`_compete`, and
+        gives way to it (a large disc of low fringe order, a bright face darkening towards its
+        outline, looks like a small bead at its centre to the small outline score).
+
+        Where the faces differ from bead to bead, the score is the outline's and the surround's
+        (:func:`_flat_face_ncc`), and a front bead whose neighbours touch it all round, with
+        beads behind filling the gaps between them, has no dark surround to show; its outline
+        is still there, and a gap between beads, or a bead's fringes, has no outline of a
+        bead's radius all round that clears the beads found.
+        """
+        r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
+        lim_ls = max(self.inside_factor * r["L"], r["L"] + r["S"] - 2 * _MAX_OVERLAP * r["S"])
+        found = {"L": large, "S": small}
+        px = np.concatenate([large[0], small[0]])
+        py = np.concatenate([large[1], small[1]])
+        p_large = np.concatenate([np.ones(large[0].size, bool), np.zeros(small[0].size, bool)])
+        # the small beads found, by their index in ``small`` (the others -1)
+        p_small = np.concatenate([np.full(large[0].size, -1), np.arange(small[0].size)])
+        drop_s = np.zeros(small[0].size, bool)
+        img64 = img.astype(np.float64)  # (outline_all_round samples it in float64, twice a call)
+        for label in ("L", "S"):
+            cand = faint.get(label)
+            if cand is None or cand[0].size == 0:
+                continue
+            f = self._filters[label]
+            ok = outline_all_round(img64, cand[1], cand[0], r[label], f.polarity,
+                                   min_sectors=_OUTLINED_SECTORS)
+            cx, cy, cs = self._align_outline(img, tuple(c[ok] for c in cand), f)  # type: ignore[arg-type]
+            ok = outline_all_round(img64, cy, cx, r[label], f.polarity,
+                                   min_sectors=_OUTLINED_SECTORS)
+            same = (1 - _PAIR_OVERLAP) * 2 * r[label]
+            added = []
+            for j in np.flatnonzero(ok):
+                lim = np.where(p_large == (label == "L"), same, lim_ls)
+                d = np.hypot(px - cx[j], py - cy[j])
+                # a small bead found at a large one's centre is its fringes (_compete)
+                centre = (d < 0.5 * r["S"]) & (p_small >= 0) if label == "L" else d < 0
+                if np.all((d >= lim) | centre):
+                    added.append(j)
+                    drop_s[p_small[centre]] = True
+                    px, py = np.append(px, cx[j]), np.append(py, cy[j])
+                    p_large = np.append(p_large, label == "L")
+                    p_small = np.append(p_small, -1)
+            if added:
+                found[label] = tuple(np.concatenate([a, c[added]])  # type: ignore[assignment]
+                                     for a, c in zip(found[label], (cx, cy, cs), strict=True))
+        if drop_s.any():
+            keep = np.ones(found["S"][0].size, bool)
+            keep[:drop_s.size] = ~drop_s
+            found["S"] = tuple(a[keep] for a in found["S"])  # type: ignore[assignment]
+        return found["L"], found["S"]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
