@@ -280,7 +280,7 @@ def test_a_shadow_covered_in_part_is_scored_on_what_is_not_covered():
     # large bead it is the template's again. With nothing covering, the score is the plain
     # correlation (patch_ncc) and, with a face, the flat-face one (_flat_face_ncc)
     from shearseg.imaging.detect._kernels import patch_ncc
-    from shearseg.imaging.detect.detector import _covered_score, _flat_face_ncc, _flat_taps
+    from shearseg.imaging.detect.faces import _covered_score, _flat_face_ncc, _flat_taps
 
     h = 19
     tmpl = _shadows((2 * h + 1, 2 * h + 1), [(h, h, R_S, 0.45)])

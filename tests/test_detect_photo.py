@@ -16,7 +16,7 @@ from scipy.spatial import cKDTree
 from shearseg.errors import InputError
 from shearseg.imaging.detect import Detector
 from shearseg.imaging.detect import detector as detector_module
-from shearseg.imaging.detect.detector import (
+from shearseg.imaging.detect.faces import (
     _flat_face_ncc,
     _flat_face_ncc_py,
     _flat_taps,

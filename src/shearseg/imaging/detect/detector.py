@@ -40,7 +40,7 @@ double-detections". This module does exactly that, in pixels:
    its centre that scores clearly better makes it a cluster of small beads
    (:meth:`Detector._compete`). A size so scored takes the response's weaker peaks (above 0)
    as candidates too (a bead's fringes correlate with the mean bead's by chance), and where
-   both sizes are, a candidate below ``min_score`` (but at least half of it) whose outline
+   both sizes are, a candidate below ``min_score`` (but at least 0.3 of it) whose outline
    runs all round it and which overlaps no bead found more than front-layer beads do is a
    bead: a front bead ringed by neighbours has no dark surround to score
    (:meth:`Detector._add_outlined`).
@@ -57,14 +57,12 @@ frames.
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
-import numba
 import numpy as np
 import pandas as pd
 import scipy.fft as sfft
@@ -89,14 +87,21 @@ from ._kernels import (
     neighbours_within,
     patch_ncc,
     refine_table_steps,
-    ring_weight_table,
 )
 from .cell import PackingBounds, inside_packing, packing_bounds
+from .faces import (
+    _GRID_STEP,
+    _covered_score,
+    _face_radius,
+    _face_taps,
+    _flat_face_ncc,
+    _flat_taps,
+    _ring_table,
+    _rotational_mean,
+)
 from .outline import outline_all_round
 from .templates import Appearance
 
-#: Sub-pixel grid (px) of the tabulated Newton step (see ``_detect_kernels.ring_weight_table``).
-_GRID_STEP = 0.1
 #: Smallest score of a size whose template was rescaled from the other's (never seen).
 _SCALED_MIN_SCORE = 0.5
 #: Smallest correlation with the learned template of a detection (a bead correlates at 0.9 or
@@ -124,9 +129,6 @@ _COVERED_RESCORE = 0.9
 #: ``_MAX_OVERLAP`` of its diameter lies in the space they ring: the gap between them, or a
 #: bead behind seen through it (issue 11: the gap between three beads is never a bead).
 _RINGED = 3
-#: A bead's face: the disc within this fraction of its radius (what no neighbour covers in a
-#: front layer where outlines overlap by at most ``_MAX_OVERLAP``).
-_FACE = 0.8
 #: Where the faces of a size's detections in a frame correlate with its template's face at a
 #: median of at least this (every look but textured faces: 0.94-1.00), the face is the bead's
 #: signature: a detection whose face correlates less than ``_FACE_MADS`` robust deviations
@@ -1158,266 +1160,6 @@ class Detector:
         face = np.zeros(ring.shape)
         face[todo] = patch_ncc(img, iy[todo], ix[todo], f.disc_dy, f.disc_dx, f.disc_val)
         return np.sqrt(ring * np.clip(face, 0.0, None))
-
-
-def _rotational_mean(template: NDArray[np.floating], bin_px: float = 0.5) -> NDArray[np.float64]:
-    """The rotational mean of a square ``template`` about its middle pixel.
-
-    Each pixel takes the mean grey level of the template's finite pixels whose distance from
-    the middle falls in its own ``bin_px`` wide ring, interpolated linearly in the distance
-    between the rings' mean distances.
-
-    Examples
-    --------
-    >>> yy, xx = np.mgrid[-3:4, -3:4]
-    >>> t = np.hypot(yy, xx) + 0.1 * xx
-    >>> r = _rotational_mean(t)
-    >>> bool(np.allclose(r, r[::-1, ::-1]) and np.allclose(r, r.T)), round(float(r[3, 3]), 3)
-    (True, 0.0)
-    """
-    t = np.asarray(template, np.float64)
-    if t.ndim != 2 or t.shape[0] != t.shape[1] or t.shape[0] % 2 == 0:
-        raise InputError(f"template of shape {t.shape}: expected a square of odd side")
-    if not bin_px > 0:
-        raise InputError(f"bin_px = {bin_px!r}: expected > 0")
-    h = t.shape[0] // 2
-    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
-    rho = np.hypot(yy, xx)
-    ok = np.isfinite(t)
-    if not ok.any():
-        raise InputError("template has no finite pixel")
-    ring = np.floor(rho / bin_px).astype(np.int64)
-    n = np.bincount(ring[ok], minlength=ring.max() + 1)
-    have = n > 0
-    mean_level = np.bincount(ring[ok], t[ok], minlength=n.size)[have] / n[have]
-    mean_rho = np.bincount(ring[ok], rho[ok], minlength=n.size)[have] / n[have]
-    return np.interp(rho, mean_rho, mean_level)
-
-
-def _face_radius(r_px: float, blur_px: float | None = 0.0) -> float:
-    """Radius of a bead's face, px: within ``_FACE r_px`` of the centre and two outline blurs
-    ``blur_px`` inside the outline (a blurred outline is steep there: a pixel's rounding of the
-    centre and the neighbours' blur would change it), but never less than half the radius."""
-    blur = float(blur_px) if blur_px is not None and math.isfinite(blur_px) else 0.0
-    return max(min(_FACE * r_px, r_px - 2.0 * blur), 0.5 * r_px)
-
-
-def _face_taps(template: NDArray[np.floating], r_px: float, blur_px: float = 0.0
-               ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
-    """The template's face as patch_ncc taps: its known pixels within :func:`_face_radius`
-    of the centre."""
-    t = np.asarray(template, float)
-    h = t.shape[0] // 2
-    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
-    m = (np.hypot(yy, xx) < _face_radius(r_px, blur_px)) & np.isfinite(t)
-    return (yy[m].astype(np.int64), xx[m].astype(np.int64), t[m] - t[m].mean())
-
-
-def _flat_taps(dy: NDArray[np.integer], dx: NDArray[np.integer], val: NDArray[np.floating],
-               rho_face_px: float
-               ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
-                          NDArray[np.bool_]]:
-    """The score's taps ``(dy, dx, val)`` with the face (the taps within ``rho_face_px`` of the
-    centre) set to its mean: the template as the outline, the surround and the face's mean
-    grey level, for :func:`_flat_face_ncc`; and the face's mask."""
-    oy: NDArray[np.int64] = np.asarray(dy).astype(np.int64)
-    ox: NDArray[np.int64] = np.asarray(dx).astype(np.int64)
-    v: NDArray[np.float64] = np.asarray(val, np.float64).copy()
-    face: NDArray[np.bool_] = np.hypot(oy, ox) < rho_face_px
-    if face.any():
-        v[face] = v[face].mean()
-    return oy, ox, v - v.mean(), face
-
-
-@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def _flat_face_ncc(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
-                   dy: NDArray[np.int64], dx: NDArray[np.int64], val: NDArray[np.float64],
-                   face: NDArray[np.bool_]) -> NDArray[np.float64]:  # pragma: no cover
-    """Pearson correlation of ``val`` with the patch at each ``(iy, ix)`` whose face (the taps
-    ``face``) is replaced by its mean grey level: what the face holds beyond its mean (fringes,
-    texture: bead to bead different) neither adds to the score nor dilutes it. Taps outside
-    the frame are left out (0 where fewer than two taps, or a flat patch, remain).
-
-    Compiled, one pass of sums per candidate (the flattened face's sums follow from its mean
-    and count; sums of squares minus squared sums are safe for grey levels in [0, 1] and a
-    few thousand taps); :func:`_flat_face_ncc_py` is its readable reference.
-    """
-    rows, cols = img.shape
-    m = dy.shape[0]
-    out = np.zeros(iy.shape[0])
-    if m == 0:
-        return out
-    flat = img.ravel()
-    # the taps as flat offsets, the face's first; the kernel's sums over all of them
-    order = np.concatenate((np.flatnonzero(face), np.flatnonzero(~face)))
-    n_face = int(face.sum())
-    off = dy[order] * cols + dx[order]
-    k_ord = val[order]
-    kf_all = k_ord[:n_face].sum()
-    sk_all = k_ord.sum()
-    skk_all = (k_ord * k_ord).sum()
-    dy_lo, dy_hi, dx_lo, dx_hi = dy.min(), dy.max(), dx.min(), dx.max()
-    # ... as runs of consecutive pixels of one row (contiguous reads, which vectorise): the
-    # taps of each part in row-major order make one or two runs a row
-    dyo = dy[order]
-    dxo = dx[order]
-    run_j = np.empty(m + 1, np.int64)
-    n_runs = 0
-    n_face_runs = 0
-    for j in range(m):
-        if j == 0 or j == n_face or dyo[j] != dyo[j - 1] or dxo[j] != dxo[j - 1] + 1:
-            run_j[n_runs] = j
-            n_runs += 1
-            if j < n_face:
-                n_face_runs = n_runs
-    run_j[n_runs] = m
-    for c in range(iy.shape[0]):
-        r0 = iy[c]
-        c0 = ix[c]
-        n_f = 0
-        n_o = 0
-        sf = 0.0  # the face's grey levels and kernel
-        kf = 0.0
-        so = 0.0  # outside the face: grey levels, their squares, products with the kernel
-        soo = 0.0
-        sok = 0.0
-        sk = 0.0  # the kernel on the taps inside the frame
-        skk = 0.0
-        if r0 + dy_lo >= 0 and r0 + dy_hi < rows and c0 + dx_lo >= 0 and c0 + dx_hi < cols:
-            base = r0 * cols + c0
-            for q in range(n_face_runs):
-                j0 = run_j[q]
-                seg = flat[base + off[j0]:base + off[j0] + run_j[q + 1] - j0]
-                for u in range(seg.shape[0]):
-                    sf += np.float64(seg[u])
-            for q in range(n_face_runs, n_runs):
-                j0 = run_j[q]
-                seg = flat[base + off[j0]:base + off[j0] + run_j[q + 1] - j0]
-                kseg = k_ord[j0:run_j[q + 1]]
-                for u in range(seg.shape[0]):
-                    v = np.float64(seg[u])
-                    so += v
-                    soo += v * v
-                    sok += v * kseg[u]
-            n_f = n_face
-            n_o = m - n_face
-            kf = kf_all
-            sk = sk_all
-            skk = skk_all
-        else:  # cut by the frame edge: the taps inside it
-            for j in range(m):
-                t = order[j]
-                r = r0 + dy[t]
-                q = c0 + dx[t]
-                if r < 0 or r >= rows or q < 0 or q >= cols:
-                    continue
-                v = np.float64(img[r, q])
-                k = val[t]
-                sk += k
-                skk += k * k
-                if j < n_face:
-                    n_f += 1
-                    sf += v
-                    kf += k
-                else:
-                    n_o += 1
-                    so += v
-                    soo += v * v
-                    sok += v * k
-        n = n_f + n_o
-        if n < 2:
-            continue
-        m_f = sf / n_f if n_f else 0.0
-        sq = so + n_f * m_f
-        sqq = soo + n_f * m_f * m_f
-        sqk = sok + m_f * kf
-        var_q = sqq - sq * sq / n
-        var_k = skk - sk * sk / n
-        if var_q <= 1e-12 * sqq or var_k <= 1e-12 * skk:  # a flat patch (to rounding)
-            continue
-        out[c] = (sqk - sq * sk / n) / math.sqrt(var_q * var_k)
-    return out
-
-
-def _flat_face_ncc_py(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
-                      dy: NDArray[np.int64], dx: NDArray[np.int64], val: NDArray[np.float64],
-                      face: NDArray[np.bool_], chunk: int = 256) -> NDArray[np.float64]:
-    """Readable reference of :func:`_flat_face_ncc` (numpy, ``chunk`` candidates at a time)."""
-    rows, cols = img.shape
-    out = np.zeros(iy.size)
-    for j in range(0, iy.size, chunk):
-        r = iy[j:j + chunk, None] + dy[None, :]
-        c = ix[j:j + chunk, None] + dx[None, :]
-        ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-        p = np.where(ok, img[np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1)], 0.0
-                     ).astype(np.float64)
-        inface = ok & face[None, :]
-        n_face = inface.sum(axis=1)
-        m_face = (p * inface).sum(axis=1) / np.maximum(n_face, 1)
-        p = np.where(face[None, :], m_face[:, None], p)
-        n = ok.sum(axis=1)
-        pc = np.where(ok, p - (p * ok).sum(axis=1, keepdims=True) / np.maximum(n, 1)[:, None],
-                      0.0)
-        kc = np.where(ok, val[None, :] - (val[None, :] * ok).sum(axis=1, keepdims=True)
-                      / np.maximum(n, 1)[:, None], 0.0)
-        den = np.sqrt((pc * pc).sum(axis=1) * (kc * kc).sum(axis=1))
-        num = (pc * kc).sum(axis=1)
-        out[j:j + chunk] = np.where((den > 0) & (n >= 2), num / np.where(den > 0, den, 1.0),
-                                    0.0)
-    return out
-
-
-@functools.lru_cache(maxsize=16)
-def _ring_table(r_px: float, sigma_px: float
-                ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64]]:
-    """:func:`ring_weight_table` on the detector's grid, once per radius and width (it takes
-    ~50 ms, and the learning builds several detectors)."""
-    return ring_weight_table(r_px, sigma_px, _GRID_STEP)
-
-
-def _covered_score(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
-                   taps: tuple[NDArray, ...], cy: NDArray[np.float64], cx: NDArray[np.float64],
-                   r_cover_px: float) -> NDArray[np.float64]:
-    """The score of each candidate ``(iy, ix)`` (px) on its taps outside the discs of radius
-    ``r_cover_px`` about ``(cy, cx)`` (the beads that cover it in part): the Pearson
-    correlation of the template's values there with the image's, the face (where ``taps``
-    has a fourth, the face's mask) replaced by its mean grey level as in
-    :func:`_flat_face_ncc`. 0 where fewer than half of the taps inside the frame are left.
-    Readable numpy, a few dozen candidates a frame."""
-    dy, dx, val = taps[0], taps[1], np.asarray(taps[2], np.float64)
-    face = taps[3] if len(taps) > 3 else np.zeros(dy.size, bool)
-    out = np.zeros(iy.size)
-    if iy.size == 0:
-        return out
-    py = iy[:, None] + dy[None, :]
-    px = ix[:, None] + dx[None, :]
-    inside = (py >= 0) & (px >= 0) & (py < img.shape[0]) & (px < img.shape[1])
-    covered = np.zeros(py.shape, bool)
-    if cy.size:
-        reach = r_cover_px + float(np.hypot(dy, dx).max())
-        near = cKDTree(np.c_[cy, cx]).query_ball_point(np.c_[iy, ix], reach)
-        k = np.repeat(np.arange(iy.size), [len(n) for n in near])
-        if k.size:
-            j = np.concatenate([np.asarray(n, np.int64) for n in near])
-            hit = ((py[k] - cy[j, None]) ** 2 + (px[k] - cx[j, None]) ** 2
-                   < r_cover_px * r_cover_px)
-            np.logical_or.at(covered, k, hit)
-    w = (inside & ~covered).astype(float)
-    v = img[np.clip(py, 0, img.shape[0] - 1), np.clip(px, 0, img.shape[1] - 1)].astype(float)
-    # the face's samples at their mean (over the samples kept)
-    wf = w * face[None, :]
-    nf = wf.sum(axis=1, keepdims=True)
-    fmean = (v * wf).sum(axis=1, keepdims=True) / np.maximum(nf, 1.0)
-    v = np.where(face[None, :], fmean, v)
-    n = w.sum(axis=1, keepdims=True)
-    t = val[None, :] - (w * val[None, :]).sum(axis=1, keepdims=True) / np.maximum(n, 1.0)
-    a = v - (w * v).sum(axis=1, keepdims=True) / np.maximum(n, 1.0)
-    num = (w * a * t).sum(axis=1)
-    den = np.sqrt((w * a * a).sum(axis=1) * (w * t * t).sum(axis=1))
-    enough = n[:, 0] >= 0.5 * inside.sum(axis=1)
-    ok = enough & (den > 0)
-    out[ok] = num[ok] / den[ok]
-    return out
 
 
 def _not_ringed(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, NDArray, NDArray],

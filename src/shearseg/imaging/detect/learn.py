@@ -42,7 +42,8 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from ...errors import InputError
 from ._kernels import bead_patches, compact_weight_table, refine_table
 from .bootstrap import _bootstrap, _bootstrap_gradient, _vote
-from .detector import Detector, _ring_table
+from .detector import Detector
+from .faces import _ring_table
 from .outline import outline_centres, scale_offset, silhouette_centre, symmetry_centre
 from .templates import (
     SIZES,
