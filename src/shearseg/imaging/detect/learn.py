@@ -51,6 +51,7 @@ from .templates import (
     choose_ring,
     edge_sigma_px,
     outline_radius_px,
+    radial_profile,
     support_radius_px,
 )
 
@@ -730,8 +731,6 @@ def _rim_far_side_px(template: NDArray[np.floating], r_px: float, polarity: int,
     A glass sphere in backlight is a bright lens inside a dark rim: its outline (where the
     lens's fall ends) is 27-28 % inside its diameter, and the bead ends where the rim meets the
     bright gap (backlit glass: 14.5-15 and 29.5 px for 15 and 30 px beads)."""
-    from .templates import radial_profile
-
     rho, prof = radial_profile(template, 0.5)
     ok = np.isfinite(prof)
     rho, prof = rho[ok], polarity * prof[ok]  # the bead's side up
