@@ -295,6 +295,17 @@ def test_hydrogel_frames_meet_the_issue_targets():
         assert c.recall >= 0.99 and c.precision >= 0.99, (f, c)
 
 
+def test_hydrogel_given_radii_warns_that_the_small_size_is_never_found():
+    # one size, 29 px, given as radii (14.5 / 29): every bead is "large", which is only right
+    # if the movie holds one size, so it is warned; before, the learning's last pass counted 10
+    # "small" detections of 648 (1.5 %, over the 1 % limit) that the final screening drops
+    _frames, imgs, _truth = _hydrogel()
+    with pytest.warns(UserWarning, match="d_small_px = 14.5: beads of this size were almost "
+                      "never found"):
+        res = detect_frames(imgs[:1], 14.5, 29.0, progress=False)
+    assert set(res.features["size"]) == {"L"}
+
+
 def test_hydrogel_centres_are_within_half_a_pixel():
     # each bead aligned to the learned template (Tukey-weighted Lucas-Kanade): measured bias
     # -0.14 / +0.02 px, scatter 0.31 / 0.12 px in x / y, RMS 0.36 px. Before, on the ring of

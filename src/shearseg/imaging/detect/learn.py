@@ -519,6 +519,15 @@ def learn_appearance(
             app = choose_ring(dataclasses.replace(app, templates=templates, r_fit_px=r_fit,
                                                   edge_sigma_px=blur, ring_sigma_px=None),
                               probe.sigma_px)
+    # whether a size is found is judged on what the user gets: the final detector, screening
+    # by the face (the learning's keeps what looks like a template not yet right: the hydrogel
+    # given radii, 14.5 / 29 px, had 10 "small" beads of 648 in the last pass and none after)
+    final = Detector(d["S"], d["L"], imgs[0].shape, appearance=app, **detector_kw)
+    found = {s: 0 for s in SIZES}
+    for img in imgs:
+        sizes = final.detect_arrays(img)["size"]
+        for s in SIZES:
+            found[s] += int(np.count_nonzero(sizes == s))
     _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
                                    for s, v in spacing.items()}, sil_d)
     return app
