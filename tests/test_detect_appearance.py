@@ -804,3 +804,28 @@ def test_a_lens_inside_a_dark_rim_is_not_warned_when_the_rim_ends_at_the_diamete
     with pytest.warns(UserWarning) as rec:
         _check(plain, {"S": 500, "L": 100}, 6, None, {"S": 28.3, "L": 58.4})
     assert len(rec) == 2
+
+
+def test_a_large_detection_cut_by_the_border_loses_to_a_whole_front_bead():
+    # d_S = 30, d_L = 66 px: a small detection 36 px from a large one overlaps it by 12 px
+    # (0.4 d_S), more than a front bead can, and normally goes; but where the large one's
+    # centre lies 4 px from the border (a cut disc), the whole small one that scores better
+    # is the bead, and the large detection goes
+    d_s, d_l = 30.0, 66.0
+    shape = (200, 300)
+    img = np.random.default_rng(7).normal(0.5, 0.01, shape).astype(np.float32)
+    det = Detector(d_s, d_l, shape, appearance=_lens_appearance(d_s, d_l))
+    for y_large, y_small, cut in ((4.0, 40.0, True), (60.0, 96.0, False)):
+        large = (np.array([150.0]), np.array([y_large]), np.array([0.6]))
+        small = (np.array([150.0]), np.array([y_small]), np.array([0.8]))
+        (lx, _, _), (sx, sy, _) = det._compete(large, small, img)
+        assert (lx.size, sx.size) == ((0, 1) if cut else (1, 0))
+        # a worse-scoring small one does not win over the cut disc
+        (lx, _, _), (sx, _, _) = det._compete(large, (small[0], small[1], np.array([0.5])), img)
+        assert (lx.size, sx.size) == (1, 0)
+    # a small detection overlapping another small one by more than a quarter of d_S (20 px
+    # apart) is a gap they ring, no front bead: the cut large detection stays
+    large = (np.array([150.0]), np.array([4.0]), np.array([0.6]))
+    small = (np.array([150.0, 170.0]), np.array([40.0, 40.0]), np.array([0.8, 0.7]))
+    (lx, _, _), (sx, _, _) = det._compete(large, small, img)
+    assert lx.size == 1 and sx.tolist() == [170.0]

@@ -1023,7 +1023,11 @@ class Detector:
         ``0.3 d_S / 2`` of its centre; but never when its outline runs all round it (the two
         lobes of a fringed disc are no pair of beads: a pair's outline is no circle of the
         large radius); then a small detection inside an accepted large bead (its highlight,
-        its texture) is dropped. With ``outline`` (both sizes scored on their outline in this
+        its texture) is dropped, unless the large one's centre lies within ``d_S / 2`` of the
+        frame's border and the small one, outside it (beyond ``inside_factor`` of its
+        radius), scores better, lies whole in the frame and overlaps
+        no other small detection by more than ``_MAX_OVERLAP`` of ``d_S``: then the large
+        detection goes. With ``outline`` (both sizes scored on their outline in this
         frame, :meth:`_faces_vary`), the rule of one small bead at the same place gives way to
         its converse: a large detection with a small one off its centre (beyond ``d_S / 4``)
         that scores better by ``_CLUSTER_MARGIN`` is a cluster of small beads, even with an
@@ -1082,6 +1086,34 @@ class Detector:
             # the nearest large bead where it is about as close as the limit below, else inf
             # (the same test as on the exact nearest distance)
             lim = max(self.inside_factor * r_l, r_l + r_s - 2 * _MAX_OVERLAP * r_s)
+            if img is not None and not self.learning:
+                # ... but a large detection whose centre lies within r_s of the frame's border
+                # (a fifth or more of its disc outside: d_L = 2.2 d_S) is measured on a cut
+                # disc, and it loses to a better-scoring small one that the frame shows whole
+                # and that overlaps no other small detection by more than _MAX_OVERLAP of d_S,
+                # as a front bead (a gap ringed by small beads does: backlit glass with 6
+                # frames: 4 front beads lost to false large detections 3-6 px from the border)
+                h_px, w_px = img.shape
+                cut = ((lx < r_s - 0.5) | (lx > w_px - 0.5 - r_s)
+                       | (ly < r_s - 0.5) | (ly > h_px - 0.5 - r_s))
+                if cut.any():
+                    whole = ((sx >= r_s - 0.5) & (sx <= w_px - 0.5 - r_s)
+                             & (sy >= r_s - 0.5) & (sy <= h_px - 0.5 - r_s))
+                    # the nearest other small detection (the first neighbour is itself)
+                    d_own = neighbours_within(sx, sy, sx, sy, 2, 2 * r_s)[0][:, 1]
+                    whole &= d_own >= 2 * r_s - 2 * _MAX_OVERLAP * r_s
+                    ci = np.flatnonzero(cut)
+                    dc, jc = neighbours_within(lx[ci], ly[ci], sx, sy, k, lim)
+                    rival = np.isfinite(dc)
+                    jc = np.where(rival, jc, 0)
+                    # (one inside the cut disc is still its highlight or texture: the lobes of
+                    # a fringed disc)
+                    rival &= (whole[jc] & (ss[jc] > ls[ci, None])
+                              & (dc >= self.inside_factor * r_l))
+                    keep_cut = np.ones(lx.size, bool)
+                    keep_cut[ci[rival.any(axis=1)]] = False
+                    lx, ly, ls = lx[keep_cut], ly[keep_cut], ls[keep_cut]
+        if lx.size:
             d = neighbours_within(sx, sy, lx, ly, 1, lim * (1.0 + 1e-9))[0][:, 0]
             # a small bead does not overlap a large one by more than _MAX_OVERLAP of its
             # diameter (in the front layer they at most touch): closer, it is the large bead's
