@@ -263,11 +263,11 @@ def _contact_distance(y_px: NDArray, x_px: NDArray, d_px: float) -> float | None
     if y_px.size < _CONTACT_MIN_BEADS:
         return None
     nn = cKDTree(np.c_[y_px, x_px]).query(np.c_[y_px, x_px], 2)[0][:, 1]
-    lo, hi = math.log(0.7 * d_px), math.log(1.6 * d_px)
-    x = np.log(nn[(nn > 0.7 * d_px) & (nn < 1.6 * d_px)])
+    lo_px, hi_px = 0.7 * d_px, 1.6 * d_px
+    x = np.log(nn[(nn > lo_px) & (nn < hi_px)])
     if x.size < _CONTACT_MIN_BEADS:
         return None
-    grid = np.arange(lo, hi, 0.005)
+    grid = np.arange(math.log(lo_px), math.log(hi_px), 0.005)
     density = np.exp(-0.5 * ((grid[:, None] - x[None, :]) / 0.03) ** 2).sum(axis=1)
     mode = float(np.exp(grid[int(np.argmax(density))]))
     if np.mean(np.abs(np.log(nn / mode)) < 0.07) < _CONTACT_MIN_FRACTION:

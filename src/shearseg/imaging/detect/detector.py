@@ -756,11 +756,7 @@ class Detector:
         seed: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         if b > 1:
             # the peak on the search grid, in frame pixels; scored at the nearest frame pixel
-            sy, sx = _refine(resp, iy, ix)
-            sy = b * sy + 0.5 * (b - 1)
-            sx = b * sx + 0.5 * (b - 1)
-            iy = np.clip(np.floor(sy + 0.5), 0, self.shape[0] - 1).astype(np.int64)
-            ix = np.clip(np.floor(sx + 0.5), 0, self.shape[1] - 1).astype(np.int64)
+            sy, sx, iy, ix = _grid_peaks_px(resp, iy, ix, b, self.shape)
             seed = (sy, sx)
         if large is not None and large[0].size and (inside is not None
                                                     or self.appearance is None):
@@ -793,10 +789,7 @@ class Detector:
                 weak = resp[ly, lx] <= self.min_contrast
                 ly, lx = ly[weak], lx[weak]
                 if b > 1:
-                    wy, wx = _refine(resp, ly, lx)
-                    wy, wx = b * wy + 0.5 * (b - 1), b * wx + 0.5 * (b - 1)
-                    ly = np.clip(np.floor(wy + 0.5), 0, self.shape[0] - 1).astype(np.int64)
-                    lx = np.clip(np.floor(wx + 0.5), 0, self.shape[1] - 1).astype(np.int64)
+                    wy, wx, ly, lx = _grid_peaks_px(resp, ly, lx, b, self.shape)
                     if seed is not None:
                         seed = (np.concatenate([seed[0], wy]), np.concatenate([seed[1], wx]))
                 iy, ix = np.concatenate([iy, ly]), np.concatenate([ix, lx])
@@ -887,6 +880,13 @@ class Detector:
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         return np.where(ok, xa, x), np.where(ok, ya, y), s
 
+    def _small_in_large_px(self) -> float:
+        """Closest a small bead's centre comes to a large one's (px) without being part of it
+        (its highlight, its texture): ``inside_factor`` of the large radius, and never closer
+        than beads of a front layer that overlap by ``_MAX_OVERLAP`` of the small diameter."""
+        r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
+        return max(self.inside_factor * r_l, r_l + r_s - 2 * _MAX_OVERLAP * r_s)
+
     def _add_outlined(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray],
@@ -911,7 +911,7 @@ class Detector:
         bead's radius all round that clears the beads found.
         """
         r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
-        lim_ls = max(self.inside_factor * r["L"], r["L"] + r["S"] - 2 * _MAX_OVERLAP * r["S"])
+        lim_ls = self._small_in_large_px()
         found = {"L": large, "S": small}
         px = np.concatenate([large[0], small[0]])
         py = np.concatenate([large[1], small[1]])
@@ -976,14 +976,8 @@ class Detector:
         if f.align_round is None or f.flat_round is None or x0.size == 0:
             return beads
         rows, cols = img.shape
-
-        def nearest(y: NDArray[np.float64], x: NDArray[np.float64]
-                    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
-            return (np.clip(np.floor(y + 0.5), 0, rows - 1).astype(np.int64),
-                    np.clip(np.floor(x + 0.5), 0, cols - 1).astype(np.int64))
-
         taps = f.flat_round
-        iy0, ix0 = nearest(y0, x0)
+        iy0, ix0 = _nearest_pixel(y0, x0, img.shape)
         iy, ix = iy0.copy(), ix0.copy()
         start = _flat_face_ncc(img, iy, ix, *taps)
         best = start.copy()
@@ -1007,7 +1001,7 @@ class Detector:
         ya, xa, ok = align_centres(img, y, x, f.align_round, **_ALIGN_KW)
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         y, x = np.where(ok, ya, y), np.where(ok, xa, x)
-        worse = _flat_face_ncc(img, *nearest(y, x), *taps) < start
+        worse = _flat_face_ncc(img, *_nearest_pixel(y, x, img.shape), *taps) < start
         y, x = np.where(worse, y0, y), np.where(worse, x0, x)
         keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
         return x[keep], y[keep], s[keep]
@@ -1085,7 +1079,7 @@ class Detector:
         if lx.size:
             # the nearest large bead where it is about as close as the limit below, else inf
             # (the same test as on the exact nearest distance)
-            lim = max(self.inside_factor * r_l, r_l + r_s - 2 * _MAX_OVERLAP * r_s)
+            lim = self._small_in_large_px()
             if img is not None and not self.learning:
                 # ... but a large detection whose centre lies within r_s of the frame's border
                 # (a fifth or more of its disc outside: d_L = 2.2 d_S) is measured on a cut
@@ -1151,8 +1145,7 @@ class Detector:
             f = self._filters[s]
             if f.face is None or x.size == 0:
                 continue
-            iy = np.clip(np.floor(y + 0.5), 0, img.shape[0] - 1).astype(np.int64)
-            ix = np.clip(np.floor(x + 0.5), 0, img.shape[1] - 1).astype(np.int64)
+            iy, ix = _nearest_pixel(y, x, img.shape)
             corr[s] = c = patch_ncc(img, iy, ix, *f.face)
             if f.learned and c.size >= _FACE_MIN_BEADS:
                 med = float(np.median(c))
@@ -1255,6 +1248,25 @@ def _bin(img: NDArray[np.float32], b: int, rows: int, cols: int) -> NDArray[np.f
     strided views (``bin_mean_py``), four times faster.
     """
     return bin_mean(img, b, rows, cols)
+
+
+def _nearest_pixel(y: NDArray[np.float64], x: NDArray[np.float64], shape: tuple[int, ...]
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The frame pixel ``(iy, ix)`` nearest each point ``(y, x)`` (px), clipped to ``shape``."""
+    return (np.clip(np.floor(y + 0.5), 0, shape[0] - 1).astype(np.int64),
+            np.clip(np.floor(x + 0.5), 0, shape[1] - 1).astype(np.int64))
+
+
+def _grid_peaks_px(resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
+                   b: int, shape: tuple[int, ...]
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64],
+                              NDArray[np.int64]]:
+    """Peaks ``(iy, ix)`` of a response on the search grid of ``b x b`` px blocks: their
+    sub-pixel positions in frame px (:func:`_refine`) and the nearest frame pixels,
+    ``(y, x, iy, ix)``."""
+    y, x = _refine(resp, iy, ix)
+    y, x = b * y + 0.5 * (b - 1), b * x + 0.5 * (b - 1)
+    return (y, x, *_nearest_pixel(y, x, shape))
 
 
 def _refine(
