@@ -67,6 +67,7 @@ import numpy as np
 import pandas as pd
 import scipy.fft as sfft
 from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import pdist
 
@@ -100,6 +101,7 @@ from .faces import (
     _rotational_mean,
 )
 from .outline import outline_all_round
+from .silhouette import SMOOTH_SIGMA_PX, silhouette_centres, silhouette_levels
 from .templates import Appearance
 
 #: Smallest score of a size whose template was rescaled from the other's (never seen).
@@ -657,6 +659,8 @@ class Detector:
                                             self.d_small_px)
                 small = self._align_covered(img, small, self._filters["S"], large,
                                             self.d_large_px)
+                if outline.get("L", False) and outline.get("S", False):
+                    large, small = self._centre_on_silhouette(img, large, small)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
         # small precision 0.991 -> 1.000)
@@ -879,6 +883,33 @@ class Detector:
                                    steps=_ALIGN_KW["steps"], uncovered=False)
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         return np.where(ok, xa, x), np.where(ok, ya, y), s
+
+    def _centre_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px) re-centred on their silhouette
+        against the gap (:mod:`~shearseg.imaging.detect.silhouette`), where both sizes' faces
+        vary and the faces have a floor well above the gap (bright discs only); otherwise as
+        given. The fringes near a disc's rim and its neighbours pull the alignment to the
+        round mean bead (:meth:`_align_outline`); the silhouette, read ray by ray where the
+        gap shows, does not depend on the face."""
+        if self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0:
+            return large, small
+        img64 = img.astype(np.float64)
+        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
+        levels = silhouette_levels(
+            smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
+            np.concatenate([np.full(large[0].size, r["L"]), np.full(small[0].size, r["S"])]))
+        if not levels.usable:
+            return large, small
+        out = []
+        for label, (x, y, s) in (("L", large), ("S", small)):
+            yn, xn, _ = silhouette_centres(img64, y, x, r[label], levels, smooth=smooth,
+                                           max_shift_px=max(1.5, _ALIGN_REACH * 2 * r[label]))
+            out.append((xn, yn, s))
+        return out[0], out[1]
 
     def _small_in_large_px(self) -> float:
         """Closest a small bead's centre comes to a large one's (px) without being part of it

@@ -1,0 +1,448 @@
+r"""Centres of bright discs on a dark gap from their silhouette, ray by ray.
+
+Where the faces differ from bead to bead (photoelastic fringes), the face says nothing about a
+bead's centre, and the mean bead's outline (:meth:`Detector._align_outline
+<shearseg.imaging.detect.detector.Detector._align_outline>`) is pulled by the fringes near the
+rim and by the neighbours. What every disc does share is its silhouette against the gap, and
+that can be read ray by ray where the faces have a *floor*: their darkest fringes stay well
+above the gap's grey level.
+
+The method, for the beads of one size (radius ``r``) in one frame:
+
+1. *Levels* (:func:`silhouette_levels`): the gap's grey level ``g`` (the 5th percentile of the
+   frame, as the detector's margin fill), the faces' floor ``f`` (the 5th percentile of the
+   detected beads' faces, within ``0.85 r``) and their median ``m``. The silhouette is read only
+   where ``f - g >= 0.25 (m - g)`` (:attr:`SilhouetteLevels.usable`).
+2. *Edges* (:func:`silhouette_edges`): along ``n_rays`` rays from the current centre, the frame
+   (smoothed, ``sigma = 0.7`` px) is sampled every ``step_px`` over ``r +- band_px``. A ray
+   reaches the gap where it first falls below ``L = g + 0.4 (f - g)`` going outward: a fringe
+   never does, a bead behind that is brighter than ``L`` just outside the rim is no gap and the
+   ray is not used (it crosses late, or not at all within the band). The edge is then put
+   where the ray crosses *its own* half level, half-way between the gap and the ray's grey level
+   ``inset_px`` inside that crossing (at least ``L``; ``HALF_LEVEL_PASSES`` passes, each the
+   last crossing inward of where the ray reached the gap). A blurred step is crossed at its
+   half level at the step whatever its height, so a rim bright on one side and dim on the other
+   moves no centre (at a fixed level the bright side's edge lies up to 1 px further out);
+   fringes that reach the rim still move each ray's edge by their slope there (tests: up to
+   0.4 px on a disc whose fringes are one-sided at the rim).
+3. *Fit* (:func:`fit_shifts`): the shift ``dc`` of the centre solves
+   ``min sum_k w_k (rho_k - R - dc . u_k)^2 + lambda |dc|^2`` over the rays found
+   (``u_k`` their directions), with Tukey's biweight (4.685 robust deviations, at least
+   0.15 px) against rays that met something else; ``R`` is the frame's own silhouette radius
+   (the median free fit of the beads with most of their rays found) and ``lambda`` a prior
+   worth ``prior_rays`` rays on the current centre, so that a bead whose gap shows on one side
+   only moves along that side's normal, by as much as those rays say.
+4. Steps 2-3 are repeated from the new centre (``n_pass`` passes).
+
+Why it holds for a real camera: the rule is used only where the frame itself shows a floor
+(step 1). A disc seen through a polariscope with imperfect extinction, white light or light
+scattered in the disc (as in render3d, whose faces carry a constant 0.15) has one; a dark-field
+polariscope whose dark fringes are as dark as the gap has none, and its beads keep their
+previous centres. Nothing assumes point symmetry of the fringes: each ray is read on its own,
+and the fit is a circle of the frame's radius.
+
+Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from ...errors import InputError
+
+__all__ = ["SilhouetteLevels", "fit_shifts", "silhouette_centres", "silhouette_edges",
+           "silhouette_levels"]
+
+#: Percentile of the frame taken for the gap's grey level (as :meth:`Detector._responses`).
+GAP_PERCENTILE = 5.0
+#: Percentile of the faces' pixels taken for their floor, and the faces' radius (of ``r``).
+FLOOR_PERCENTILE = 5.0
+FACE_FRACTION = 0.85
+#: The floor must stand this fraction of the faces' median above the gap.
+MIN_FLOOR_CONTRAST = 0.25
+#: The gap is reached below ``gap + REACH_FRACTION (floor - gap)``.
+REACH_FRACTION = 0.4
+#: Smoothing of the frame before it is sampled (noise, JPEG blocks), px.
+SMOOTH_SIGMA_PX = 0.7
+#: Passes of the ray's own half level (each from the last crossing): on a disc whose rim is 4
+#: times as bright on one side as on the other (tests), the centre is off by 0.09-0.16 px
+#: after 2 passes, 0.01-0.10 px after 4.
+HALF_LEVEL_PASSES = 4
+#: Beads whose free fit defines the frame's silhouette radius: at least this fraction of rays.
+RADIUS_MIN_RAYS = 0.6
+
+
+@dataclass(frozen=True)
+class SilhouetteLevels:
+    """Grey levels of one frame's gap and faces (:func:`silhouette_levels`).
+
+    Attributes
+    ----------
+    gap : float
+        Grey level of the gap between beads.
+    floor : float
+        The faces' floor (their darkest fringes).
+    face : float
+        The faces' median grey level.
+    """
+
+    gap: float
+    floor: float
+    face: float
+
+    @property
+    def usable(self) -> bool:
+        """Whether the faces' floor stands clear of the gap (``MIN_FLOOR_CONTRAST``)."""
+        return bool(self.face > self.gap
+                    and self.floor - self.gap >= MIN_FLOOR_CONTRAST * (self.face - self.gap))
+
+    @property
+    def reach(self) -> float:
+        """Grey level below which a ray has reached the gap."""
+        return self.gap + REACH_FRACTION * (self.floor - self.gap)
+
+
+def _check_centres(img: NDArray, y_px: NDArray, x_px: NDArray, r_px: float
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    img = np.asarray(img)
+    if img.ndim != 2:
+        raise InputError(f"expected a 2-D grey-level image, got shape {img.shape}")
+    y = np.atleast_1d(np.asarray(y_px, np.float64))
+    x = np.atleast_1d(np.asarray(x_px, np.float64))
+    if y.shape != x.shape or y.ndim != 1:
+        raise InputError(f"y_px and x_px must be 1-D of one length, got {y.shape} and {x.shape}")
+    if not (np.isfinite(r_px) and r_px >= 2.0):
+        raise InputError(f"r_px = {r_px!r}: a bead radius must be at least 2 px")
+    return img.astype(np.float64, copy=False), y, x
+
+
+def silhouette_levels(img: NDArray[np.floating], y_px: NDArray[np.float64],
+                      x_px: NDArray[np.float64], r_px: NDArray[np.float64]) -> SilhouetteLevels:
+    """The gap's and the faces' grey levels of a frame (module docstring, step 1).
+
+    Parameters
+    ----------
+    img : ndarray (rows, cols)
+        The frame.
+    y_px, x_px : ndarray
+        Centres of the beads detected in it (any size), px.
+    r_px : ndarray or float
+        Their radii, px.
+
+    Returns
+    -------
+    SilhouetteLevels
+        ``face`` and ``floor`` are NaN (so not usable) where no face pixel lies in the frame.
+    """
+    img, y, x = _check_centres(img, y_px, x_px, 2.0)
+    r = np.broadcast_to(np.asarray(r_px, np.float64), y.shape)
+    sub = img[::4, ::4].ravel()
+    gap = float(np.percentile(sub, GAP_PERCENTILE))
+    vals = []
+    rows, cols = img.shape
+    for rv in np.unique(r):
+        sel = r == rv
+        h = int(FACE_FRACTION * rv)
+        dy, dx = np.mgrid[-h:h + 1, -h:h + 1]
+        inner = np.hypot(dy, dx) <= FACE_FRACTION * rv
+        iy = np.rint(y[sel])[:, None].astype(np.int64) + dy[inner]
+        ix = np.rint(x[sel])[:, None].astype(np.int64) + dx[inner]
+        ok = (iy >= 0) & (iy < rows) & (ix >= 0) & (ix < cols)
+        vals.append(img[iy[ok], ix[ok]])
+    face = np.concatenate(vals) if vals else np.zeros(0)
+    if face.size == 0:
+        return SilhouetteLevels(gap, float("nan"), float("nan"))
+    return SilhouetteLevels(gap, float(np.percentile(face, FLOOR_PERCENTILE)),
+                            float(np.median(face)))
+
+
+def _directions(n_rays: int) -> NDArray[np.float64]:
+    th = 2 * np.pi * np.arange(n_rays) / n_rays
+    return np.stack([np.cos(th), np.sin(th)], axis=1)  # (x, y) per ray
+
+
+def _first_below(p: NDArray[np.float64], lev: NDArray[np.float64], rr: NDArray[np.float64]
+                 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Where each profile ``p[..., :]`` (sampled at radii ``rr``) first falls below ``lev``
+    (linear interpolation), and whether it does after its first sample."""
+    below = p < lev[..., None]
+    j = np.argmax(below, axis=-1)
+    has = below.any(axis=-1) & (j > 0)
+    j = np.maximum(j, 1)
+    p0 = np.take_along_axis(p, (j - 1)[..., None], axis=-1)[..., 0]
+    p1 = np.take_along_axis(p, j[..., None], axis=-1)[..., 0]
+    step = rr[1] - rr[0]
+    frac = np.clip((p0 - lev) / np.maximum(p0 - p1, 1e-12), 0.0, 1.0)
+    return rr[j - 1] + frac * step, has
+
+
+def _last_above(p: NDArray[np.float64], lev: NDArray[np.float64], j_end: NDArray[np.int64],
+                rr: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Where each profile ``p[..., :]`` (sampled at radii ``rr``) last falls below ``lev``
+    before its sample ``j_end`` (which is below it), and whether it is above ``lev`` anywhere
+    before."""
+    idx = np.arange(rr.size)
+    above = (p >= lev[..., None]) & (idx < j_end[..., None])
+    has = above.any(axis=-1)
+    k = np.minimum(rr.size - 1 - np.argmax(above[..., ::-1], axis=-1), rr.size - 2)
+    p0 = np.take_along_axis(p, k[..., None], axis=-1)[..., 0]
+    p1 = np.take_along_axis(p, (k + 1)[..., None], axis=-1)[..., 0]
+    frac = np.clip((p0 - lev) / np.maximum(p0 - p1, 1e-12), 0.0, 1.0)
+    return rr[k] + frac * (rr[1] - rr[0]), has
+
+
+def silhouette_edges(
+    smooth: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+    r_px: float, gap: float, reach: float, n_rays: int = 72, band_px: float = 2.0,
+    step_px: float = 0.25, inset_px: float = 1.0,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Silhouette radius along each ray about each centre (module docstring, step 2).
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The frame, smoothed (``SMOOTH_SIGMA_PX``).
+    y_px, x_px : ndarray (n,)
+        Centres, px.
+    r_px : float
+        Radius about which the edge is sought, px.
+    gap, reach : float
+        Grey level of the gap, and the level below which a ray has reached it
+        (:class:`SilhouetteLevels`).
+    n_rays : int
+        Rays, evenly spaced from the +x axis towards +y.
+    band_px : float
+        The edge is sought within ``r_px +- band_px``, px.
+    step_px : float
+        Sampling step along the rays, px.
+    inset_px : float
+        The ray's own level is read this far inside its first crossing of ``reach``, px.
+
+    Returns
+    -------
+    rho_px : ndarray (n, n_rays)
+        Edge radius, px (meaningless where ``found`` is False).
+    found : ndarray of bool (n, n_rays)
+        The ray reaches the gap within the band and stays inside the frame.
+    """
+    smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
+    u = _directions(n_rays)
+    rr = np.arange(r_px - band_px - inset_px - step_px, r_px + band_px + 1e-9, step_px)
+    py = y[:, None, None] + u[None, :, 1, None] * rr
+    px = x[:, None, None] + u[None, :, 0, None] * rr
+    rows, cols = smooth.shape
+    inside = ((py >= 0) & (py <= rows - 1) & (px >= 0) & (px <= cols - 1)).all(axis=2)
+    p = ndimage.map_coordinates(smooth, [py, px], order=1, mode="nearest")
+    # the search starts at r - band: the samples further in only give the ray's own level
+    k0 = int(round((inset_px + step_px) / step_px))
+    q, rq = p[..., k0:], rr[k0:]
+    rho, found = _first_below(q, np.full(p.shape[:2], reach), rq)
+    found &= inside
+    j_reach = np.clip(np.round((rho - rr[0]) / step_px).astype(np.int64), 1, rr.size - 1)
+    for _ in range(HALF_LEVEL_PASSES):
+        # the ray's own half level: a blurred step is crossed there at the step, whatever its
+        # height (a fixed level is crossed further out where the rim is brighter); the
+        # crossing sought is the last one inward of where the ray reaches the gap (a fringe
+        # just inside the rim may dip below the half level too)
+        t = (rho - inset_px - rr[0]) / step_px
+        k = np.clip(np.floor(t).astype(np.int64), 0, rr.size - 2)
+        w = np.clip(t - k, 0.0, 1.0)
+        a = (np.take_along_axis(p, k[..., None], axis=-1)[..., 0] * (1 - w)
+             + np.take_along_axis(p, (k + 1)[..., None], axis=-1)[..., 0] * w)
+        lev = np.maximum(gap + 0.5 * (a - gap), reach)
+        rho, has = _last_above(p, lev, j_reach, rr)
+        found &= has
+    return rho, found
+
+
+def _edges_reference(smooth: NDArray[np.floating], y: float, x: float, r_px: float, gap: float,
+                     reach: float, n_rays: int = 72, band_px: float = 2.0, step_px: float = 0.25,
+                     inset_px: float = 1.0) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`silhouette_edges` for one centre, ray by ray (the readable reference)."""
+    rows, cols = smooth.shape
+    rr = np.arange(r_px - band_px - inset_px - step_px, r_px + band_px + 1e-9, step_px)
+    k0 = int(round((inset_px + step_px) / step_px))
+    rho = np.zeros(n_rays)
+    found = np.zeros(n_rays, bool)
+
+    def sample(yy: float, xx: float) -> float:
+        return float(ndimage.map_coordinates(smooth, [[yy], [xx]], order=1, mode="nearest")[0])
+
+    def first_below(prof: list[float], lev: float) -> float | None:
+        for j in range(k0 + 1, rr.size):
+            if prof[j] < lev:
+                p0, p1 = prof[j - 1], prof[j]
+                if p0 < lev:  # below from the band's first sample: no crossing
+                    return None
+                return float(rr[j - 1] + (p0 - lev) / max(p0 - p1, 1e-12) * step_px)
+        return None
+
+    for k in range(n_rays):
+        th = 2 * np.pi * k / n_rays
+        c, s = np.cos(th), np.sin(th)
+        ys, xs = y + s * rr, x + c * rr
+        if ys.min() < 0 or ys.max() > rows - 1 or xs.min() < 0 or xs.max() > cols - 1:
+            continue
+        prof = [sample(a, b) for a, b in zip(ys, xs, strict=True)]
+        edge = first_below(prof, reach)
+        if edge is None:
+            continue
+        j_reach = min(max(int(round((edge - rr[0]) / step_px)), 1), rr.size - 1)
+        for _ in range(HALF_LEVEL_PASSES):
+            a = float(np.interp(edge - inset_px, rr, prof))  # the profile's, between samples
+            lev = max(gap + 0.5 * (a - gap), reach)
+            last = [j for j in range(j_reach) if prof[j] >= lev]
+            if not last:
+                edge = None
+                break
+            j = min(last[-1], rr.size - 2)
+            edge = float(rr[j] + min(max((prof[j] - lev) / max(prof[j] - prof[j + 1], 1e-12),
+                                         0.0), 1.0) * step_px)
+        if edge is not None:
+            rho[k], found[k] = edge, True
+    return rho, found
+
+
+def fit_shifts(rho_px: NDArray[np.float64], found: NDArray[np.bool_], r_px: float | NDArray,
+               prior_rays: float = 3.0, n_iter: int = 6, min_scale_px: float = 0.15
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Shift of each centre that puts a circle of radius ``r_px`` through its edges (step 3).
+
+    Parameters
+    ----------
+    rho_px, found : ndarray (n, n_rays)
+        Edge radii along evenly spaced rays, px, and which are found (:func:`silhouette_edges`).
+    r_px : float or ndarray (n,)
+        The circle's radius, px.
+    prior_rays : float
+        Weight of the current centre, in rays (``lambda``).
+    n_iter : int
+        Reweighting passes (Tukey's biweight, 4.685 robust deviations).
+    min_scale_px : float
+        Least robust deviation of the rays, px (the edges' own scatter on clean discs).
+
+    Returns
+    -------
+    dy_px, dx_px : ndarray (n,)
+        Shifts, px (0 where no ray is found).
+    weight : ndarray (n,)
+        Sum of the rays' final weights (the rays the fit stands on).
+    """
+    rho = np.asarray(rho_px, np.float64)
+    ok = np.asarray(found, bool)
+    if rho.ndim != 2 or ok.shape != rho.shape:
+        raise InputError(f"rho_px and found must be 2-D of one shape (beads, rays), got "
+                         f"{rho.shape} and {ok.shape}")
+    if not prior_rays >= 0:
+        raise InputError(f"prior_rays = {prior_rays!r}: the prior's weight must be >= 0 (rays)")
+    n, k = rho.shape
+    u = _directions(k)
+    r = np.broadcast_to(np.asarray(r_px, np.float64), (n,))
+    res0 = np.where(ok, rho - r[:, None], 0.0)
+    w0 = ok.astype(np.float64)
+    w = w0.copy()
+    dc = np.zeros((n, 2))
+    uu = np.einsum("ki,kj->kij", u, u)
+    res = res0
+    for _ in range(n_iter):
+        # the weights of the residuals about the current centre first (not about a plain
+        # least-squares fit, which a neighbour's rays would already have pulled)
+        scale = np.maximum(1.4826 * _masked_median(np.abs(res), ok), min_scale_px)
+        t = np.clip(res / (4.685 * scale[:, None]), -1.0, 1.0)
+        w = w0 * (1 - t**2) ** 2
+        # (a bead with no ray found and no prior stays put rather than being singular)
+        a = np.einsum("nk,kij->nij", w, uu) + max(prior_rays, 1e-9) * np.eye(2)
+        b = np.einsum("nk,ki->ni", w * res0, u)
+        dc = np.linalg.solve(a, b[..., None])[..., 0]
+        res = res0 - dc @ u.T
+    return dc[:, 1], dc[:, 0], w.sum(axis=1)
+
+
+def _masked_median(v: NDArray[np.float64], ok: NDArray[np.bool_]) -> NDArray[np.float64]:
+    """Median of each row of ``v`` over its entries where ``ok`` (1 where there are none)."""
+    m = ok.sum(axis=1)
+    srt = np.sort(np.where(ok, v, np.inf), axis=1)
+    lo = np.take_along_axis(srt, np.maximum((m - 1) // 2, 0)[:, None], axis=1)[:, 0]
+    hi = np.take_along_axis(srt, np.maximum(m // 2, 0)[:, None], axis=1)[:, 0]
+    return np.where(m > 0, 0.5 * (np.where(m > 0, lo, 0.0) + np.where(m > 0, hi, 0.0)), 1.0)
+
+
+def silhouette_centres(
+    img: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+    r_px: float, levels: SilhouetteLevels, n_rays: int = 72, n_pass: int = 3,
+    prior_rays: float = 3.0, band_px: float = 2.0, max_shift_px: float = 1.5,
+    smooth: NDArray[np.floating] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Centres of beads of one size re-centred on their silhouette (module docstring).
+
+    Parameters
+    ----------
+    img : ndarray (rows, cols)
+        The frame (bright beads on a dark gap).
+    y_px, x_px : ndarray (n,)
+        Current centres, px.
+    r_px : float
+        Nominal radius, px.
+    levels : SilhouetteLevels
+        The frame's levels (:func:`silhouette_levels`); not usable: the centres are returned.
+    n_rays, n_pass, prior_rays, band_px
+        As :func:`silhouette_edges` and :func:`fit_shifts`; ``n_pass`` edge-and-fit passes.
+    max_shift_px : float
+        A bead whose centre would move further than this keeps its centre, px.
+    smooth : ndarray, optional
+        The frame already smoothed by ``SMOOTH_SIGMA_PX`` (shared between sizes).
+
+    Returns
+    -------
+    y_px, x_px : ndarray (n,)
+        New centres, px.
+    n_found : ndarray of int (n,)
+        Rays found at the last pass (0: kept).
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[0:60, 0:60]
+    >>> img = np.where(np.hypot(yy - 30.3, xx - 29.6) <= 15, 0.4, 0.05)
+    >>> img = ndimage.gaussian_filter(img, 0.8)
+    >>> lev = SilhouetteLevels(0.05, 0.4, 0.4)
+    >>> y, x, n = silhouette_centres(img, np.array([31.0]), np.array([29.0]), 15.0, lev)
+    >>> print(f"{y[0]:.1f} {x[0]:.1f} {n[0]}")
+    30.3 29.6 72
+    """
+    img, y0, x0 = _check_centres(img, y_px, x_px, r_px)
+    n_found = np.zeros(y0.size, np.int64)
+    if y0.size == 0 or not levels.usable:
+        return y0.copy(), x0.copy(), n_found
+    if smooth is None:
+        smooth = ndimage.gaussian_filter(img, SMOOTH_SIGMA_PX)
+    y, x = y0.copy(), x0.copy()
+    radius = None
+    for _ in range(n_pass):
+        rho, found = silhouette_edges(smooth, y, x, r_px, levels.gap, levels.reach, n_rays,
+                                      band_px)
+        if radius is None:
+            radius = _frame_radius(rho, found, r_px)
+        dy, dx, _ = fit_shifts(rho, found, radius, prior_rays)
+        y, x = y + dy, x + dx
+        n_found = found.sum(axis=1)
+    far = np.hypot(y - y0, x - x0) > max_shift_px
+    n_found[far] = 0
+    return np.where(far, y0, y), np.where(far, x0, x), n_found
+
+
+def _frame_radius(rho: NDArray[np.float64], found: NDArray[np.bool_], r_px: float) -> float:
+    """The silhouette radius of a size in this frame, px: the median over the beads with at
+    least ``RADIUS_MIN_RAYS`` of their rays found of each one's free circle fit (radius and
+    centre, least squares); ``r_px`` where fewer than 3 beads are."""
+    u = _directions(rho.shape[1])
+    radii = []
+    for rk, ok in zip(rho, found, strict=True):
+        if ok.mean() < RADIUS_MIN_RAYS:
+            continue
+        a = np.column_stack([np.ones(int(ok.sum())), u[ok]])
+        radii.append(np.linalg.lstsq(a, rk[ok], rcond=None)[0][0])
+    return float(np.median(radii)) if len(radii) >= 3 else float(r_px)

@@ -1,0 +1,189 @@
+"""Centres from the silhouette against the gap (``shearseg.imaging.detect.silhouette``).
+
+Scenes are made here: discs on a dark gap (0.04) whose faces carry fringes that are *not*
+point-symmetric and have a floor (0.2) well above the gap, blurred 0.8 px, with known
+sub-pixel centres. Units: px.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from shearseg.errors import InputError
+from shearseg.imaging.detect import silhouette as sil
+from shearseg.imaging.detect.silhouette import (
+    SilhouetteLevels,
+    fit_shifts,
+    silhouette_centres,
+    silhouette_edges,
+    silhouette_levels,
+)
+
+GAP = 0.04
+R_PX = 15.0
+
+
+def _fringed(shape: tuple[int, int], centres: list[tuple[float, float]], r_px: float,
+             seed: int = 0, behind: tuple[float, float, float] | None = None,
+             floor: float = 0.2, rim_fringes: bool = True) -> np.ndarray:
+    """Discs at ``centres`` ``(y, x)`` px on the gap, supersampled 4 x 4, blurred 0.8 px: a
+    face of ``floor`` plus fringes ``0.4 g (1 + cos(2 pi N rho^2 + a cos(theta - phi))) / 2``
+    (``rim_fringes`` False: fading out over ``0.7-0.85 r`` to their mean) with a gain
+    ``g = 1 + 0.6 cos(theta - phi) rho`` (a load from one side: no point symmetry; at the rim
+    one side 4 times as bright as the other above the floor); ``behind`` ``(y, x, grey)``: a
+    plain disc of the same radius behind them (drawn first), of that grey."""
+    rng = np.random.default_rng(seed)
+    rows, cols = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    ss = 4  # supersampled, then box-filtered to pixels
+    rs, cs = np.mgrid[0:shape[0] * ss, 0:shape[1] * ss].astype(float)
+    rs, cs = (rs + 0.5) / ss - 0.5, (cs + 0.5) / ss - 0.5
+    img = np.full(rs.shape, GAP)
+    if behind is not None:
+        img[np.hypot(rs - behind[0], cs - behind[1]) <= r_px] = behind[2]
+    for y, x in centres:
+        rho = np.hypot(rs - y, cs - x) / r_px
+        th = np.arctan2(rs - y, cs - x)
+        inside = rho <= 1
+        n, a, phi = rng.uniform(0.5, 2.5), rng.uniform(1, 3), rng.uniform(0, 2 * np.pi)
+        fr = 0.5 * (1 + np.cos(2 * np.pi * n * rho**2 + a * np.cos(th - phi)))
+        if not rim_fringes:  # the fringes fade out over 0.7-0.85 r: a plain rim
+            fr = 0.5 + (fr - 0.5) * np.clip((0.85 - rho) / 0.15, 0.0, 1.0)
+        gain = 1 + 0.6 * np.cos(th - phi) * rho
+        img[inside] = (floor + 0.4 * fr * gain)[inside]
+    img = img.reshape(shape[0], ss, shape[1], ss).mean(axis=(1, 3))
+    del rows, cols
+    return ndimage.gaussian_filter(img, 0.8) + rng.normal(0, 0.005, shape)
+
+
+def _levels(img: np.ndarray, ys: list[float], xs: list[float]) -> SilhouetteLevels:
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    return silhouette_levels(sm, np.array(ys), np.array(xs), R_PX)
+
+
+def test_fit_shifts_exact_and_robust() -> None:
+    """Edges on a circle shifted by ``dc`` give ``dc`` (the model is linear in it); a sixth of
+    the rays, side by side, off by 3 px (a neighbour) do not move it; with the gap on one side
+    only, the centre moves along that side's normal and not across it."""
+    k = 72
+    th = 2 * np.pi * np.arange(k) / k
+    dy, dx = 0.4, -0.7
+    rho = 14.6 + dx * np.cos(th) + dy * np.sin(th)
+    found = np.ones((1, k), bool)
+    gy, gx, w = fit_shifts(rho[None], found, 14.6, prior_rays=0.0)
+    np.testing.assert_allclose([gy[0], gx[0]], [dy, dx], atol=1e-9)  # px
+    assert w[0] == pytest.approx(k)
+    bad = rho.copy()
+    bad[:12] += 3.0
+    gy, gx, _ = fit_shifts(bad[None], found, 14.6, prior_rays=0.0)
+    np.testing.assert_allclose([gy[0], gx[0]], [dy, dx], atol=0.02)  # px
+    # the gap shows only within 30 degrees of +x: the fit learns dx, and dy stays near 0
+    side = (np.abs(np.angle(np.exp(1j * th))) < np.radians(30))[None]
+    gy, gx, _ = fit_shifts(rho[None], side, 14.6, prior_rays=3.0)
+    assert abs(gx[0] - dx) < 0.15 and abs(gy[0]) < abs(dy)
+    # the prior weighs like rays: the more rays, the nearer the shift to the data's
+    gy0, gx0, _ = fit_shifts(rho[None], found, 14.6, prior_rays=3.0)
+    assert gx0[0] == pytest.approx(dx * (k / 2) / (k / 2 + 3), rel=0.01)
+
+
+def test_edges_match_reference() -> None:
+    """The vectorised edges equal the ray-by-ray reference, rays leaving the frame too."""
+    img = _fringed((70, 90), [(34.3, 40.6), (20.0, 80.0)], R_PX, seed=3)
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    ys, xs = np.array([34.9, 20.0]), np.array([40.1, 79.0])
+    rho, found = silhouette_edges(sm, ys, xs, R_PX, GAP, 0.1)
+    assert found[0].sum() > 48 and 0 < found[1].sum() < 60
+    assert not found[1][:8].any()  # rays along +x leave the frame
+    for i in range(ys.size):
+        r_ref, f_ref = sil._edges_reference(sm, ys[i], xs[i], R_PX, GAP, 0.1)
+        np.testing.assert_array_equal(found[i], f_ref)
+        np.testing.assert_allclose(rho[i][f_ref], r_ref[f_ref], rtol=1e-12)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_disc_bright_on_one_side_centred_on_its_silhouette(seed: int) -> None:
+    """A fringed disc whose rim is 4 times as bright (above the floor) on one side as on the
+    other, started 1.2 px off: re-centred within 0.12 px (each ray's own half level), where
+    the edges at one fixed level, even about the true centre, put it 0.25 px or more off
+    (the bright side's edge lies further out)."""
+    y0, x0 = 40.37, 41.71
+    img = _fringed((80, 84), [(y0, x0)], R_PX, seed=seed, rim_fringes=False)
+    lev = _levels(img, [y0], [x0])
+    assert lev.usable
+    y, x, n = silhouette_centres(img, np.array([y0 + 0.8]), np.array([x0 - 0.9]), R_PX, lev)
+    assert n[0] == 72
+    assert np.hypot(y[0] - y0, x[0] - x0) < 0.12  # px
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    th = 2 * np.pi * np.arange(72) / 72
+    rr = np.arange(R_PX - 3, R_PX + 3, 0.25)
+    prof = ndimage.map_coordinates(sm, [y0 + np.sin(th)[:, None] * rr,
+                                        x0 + np.cos(th)[:, None] * rr], order=1)
+    rho, found = sil._first_below(prof, np.full(72, lev.reach), rr)
+    assert found.all()
+    a = np.column_stack([np.ones(72), np.cos(th), np.sin(th)])
+    assert np.hypot(*np.linalg.lstsq(a, rho, rcond=None)[0][1:]) > 0.25  # px
+
+
+def test_fringes_up_to_the_rim() -> None:
+    """Fringes that reach the rim, one-sided (no point symmetry): within 0.5 r of a fringe
+    period of the rim, the blurred edge is moved by the fringe's slope, ray by ray; the
+    centre still comes from 1.2 px off to within 0.45 px (render3d's discs, whose fringes at
+    the rim are point-symmetric: 0.17 / 0.36 px RMS, large / small, docs/validation.md)."""
+    errs = []
+    for seed in range(4):
+        y0, x0 = 40.37, 41.71
+        img = _fringed((80, 84), [(y0, x0)], R_PX, seed=seed)
+        lev = _levels(img, [y0], [x0])
+        y, x, _ = silhouette_centres(img, np.array([y0 + 0.8]), np.array([x0 - 0.9]), R_PX,
+                                     lev)
+        errs.append(np.hypot(y[0] - y0, x[0] - x0))
+    assert max(errs) < 0.45  # px
+
+
+def test_occluded_sector() -> None:
+    """A disc that covers a brighter bead behind it over a quarter of its outline (no gap
+    there): the rays into that bead find no gap and the rest centre it within 0.15 px."""
+    y0, x0 = 45.2, 44.6
+    img = _fringed((90, 110), [(y0, x0)], R_PX, seed=5, behind=(y0 + 4.0, x0 + 24.0, 0.3))
+    lev = _levels(img, [y0], [x0])
+    y, x, n = silhouette_centres(img, np.array([y0 - 0.7]), np.array([x0 + 0.9]), R_PX, lev)
+    assert 30 < n[0] < 62
+    assert np.hypot(y[0] - y0, x[0] - x0) < 0.15  # px
+
+
+def test_no_floor_keeps_the_centres() -> None:
+    """Where the dark fringes are as dark as the gap (a dark-field polariscope), the faces
+    have no floor: the levels say so and every centre is returned as given."""
+    y0, x0 = 40.0, 40.0
+    img = _fringed((80, 80), [(y0, x0)], R_PX, seed=1, floor=GAP - 0.1)
+    lev = _levels(img, [y0], [x0])
+    assert not lev.usable
+    ys, xs = np.array([40.6]), np.array([39.5])
+    y, x, n = silhouette_centres(img, ys, xs, R_PX, lev)
+    np.testing.assert_array_equal(y, ys)
+    np.testing.assert_array_equal(x, xs)
+    assert n[0] == 0
+
+
+def test_levels() -> None:
+    """The gap is the frame's low percentile, the floor the faces' darkest fringes."""
+    img = _fringed((80, 200), [(40.0, 40.0), (40.0, 100.0), (40.0, 160.0)], R_PX, seed=2)
+    lev = _levels(img, [40.0, 40.0, 40.0], [40.0, 100.0, 160.0])
+    assert lev.gap == pytest.approx(GAP, abs=0.01)
+    assert 0.18 < lev.floor < 0.3 and lev.floor < lev.face
+    assert lev.gap < lev.reach < lev.floor
+
+
+def test_bad_input() -> None:
+    img = np.zeros((20, 20))
+    with pytest.raises(InputError, match="2-D"):
+        silhouette_edges(np.zeros(5), np.zeros(1), np.zeros(1), 5.0, 0.0, 0.1)
+    with pytest.raises(InputError, match="one length"):
+        silhouette_edges(img, np.zeros(2), np.zeros(3), 5.0, 0.0, 0.1)
+    with pytest.raises(InputError, match="r_px"):
+        silhouette_edges(img, np.zeros(1), np.zeros(1), 1.0, 0.0, 0.1)
+    with pytest.raises(InputError, match="prior_rays"):
+        fit_shifts(np.zeros((1, 8)), np.ones((1, 8), bool), 5.0, prior_rays=-1.0)
+    with pytest.raises(InputError, match="one shape"):
+        fit_shifts(np.zeros((1, 8)), np.ones((1, 7), bool), 5.0)
