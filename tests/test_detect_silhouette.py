@@ -87,6 +87,17 @@ def test_fit_shifts_exact_and_robust() -> None:
     assert gx0[0] == pytest.approx(dx * (k / 2) / (k / 2 + 3), rel=0.01)
 
 
+def test_ray_profiles_match_reference(rng: np.random.Generator) -> None:
+    """The compiled ray sampler equals scipy's bilinear interpolation, beyond the frame too
+    (clamped, as ``mode="nearest"``)."""
+    img = rng.random((30, 41))
+    y, x = np.array([0.0, 14.3, 29.0, 3.7]), np.array([0.0, 20.6, 40.0, 38.2])
+    u = sil._directions(24)
+    rr = np.arange(-2.0, 9.0, 0.25)
+    np.testing.assert_allclose(sil._ray_profiles(img, y, x, u, rr),
+                               sil._ray_profiles_py(img, y, x, u, rr), rtol=1e-12, atol=1e-14)
+
+
 def test_edges_match_reference() -> None:
     """The vectorised edges equal the ray-by-ray reference, rays leaving the frame too."""
     img = _fringed((70, 90), [(34.3, 40.6), (20.0, 80.0)], R_PX, seed=3)
