@@ -12,6 +12,7 @@ import pytest
 from scipy import ndimage
 
 from shearseg.errors import InputError
+from shearseg.imaging.detect import Detector
 from shearseg.imaging.detect import silhouette as sil
 from shearseg.imaging.detect.silhouette import (
     SilhouetteLevels,
@@ -20,12 +21,13 @@ from shearseg.imaging.detect.silhouette import (
     silhouette_edges,
     silhouette_levels,
 )
+from shearseg.imaging.detect.templates import Appearance
 
 GAP = 0.04
 R_PX = 15.0
 
 
-def _fringed(shape: tuple[int, int], centres: list[tuple[float, float]], r_px: float,
+def _fringed(shape: tuple[int, int], centres: list[tuple[float, float]], r_px: float | list,
              seed: int = 0, behind: tuple[float, float, float] | None = None,
              floor: float = 0.2, rim_fringes: bool = True) -> np.ndarray:
     """Discs at ``centres`` ``(y, x)`` px on the gap, supersampled 4 x 4, blurred 0.8 px: a
@@ -35,15 +37,15 @@ def _fringed(shape: tuple[int, int], centres: list[tuple[float, float]], r_px: f
     one side 4 times as bright as the other above the floor); ``behind`` ``(y, x, grey)``: a
     plain disc of the same radius behind them (drawn first), of that grey."""
     rng = np.random.default_rng(seed)
-    rows, cols = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
     ss = 4  # supersampled, then box-filtered to pixels
     rs, cs = np.mgrid[0:shape[0] * ss, 0:shape[1] * ss].astype(float)
     rs, cs = (rs + 0.5) / ss - 0.5, (cs + 0.5) / ss - 0.5
     img = np.full(rs.shape, GAP)
     if behind is not None:
-        img[np.hypot(rs - behind[0], cs - behind[1]) <= r_px] = behind[2]
-    for y, x in centres:
-        rho = np.hypot(rs - y, cs - x) / r_px
+        img[np.hypot(rs - behind[0], cs - behind[1]) <= _first_radius(r_px)] = behind[2]
+    radii = np.broadcast_to(np.asarray(r_px, float), (len(centres),))
+    for (y, x), rad in zip(centres, radii, strict=True):
+        rho = np.hypot(rs - y, cs - x) / rad
         th = np.arctan2(rs - y, cs - x)
         inside = rho <= 1
         n, a, phi = rng.uniform(0.5, 2.5), rng.uniform(1, 3), rng.uniform(0, 2 * np.pi)
@@ -53,8 +55,12 @@ def _fringed(shape: tuple[int, int], centres: list[tuple[float, float]], r_px: f
         gain = 1 + 0.6 * np.cos(th - phi) * rho
         img[inside] = (floor + 0.4 * fr * gain)[inside]
     img = img.reshape(shape[0], ss, shape[1], ss).mean(axis=(1, 3))
-    del rows, cols
     return ndimage.gaussian_filter(img, 0.8) + rng.normal(0, 0.005, shape)
+
+
+def _first_radius(r_px: float | list) -> float:
+    """The first disc's radius, px."""
+    return float(np.ravel(r_px)[0])
 
 
 def _levels(img: np.ndarray, ys: list[float], xs: list[float]) -> SilhouetteLevels:
@@ -198,3 +204,57 @@ def test_bad_input() -> None:
         fit_shifts(np.zeros((1, 8)), np.ones((1, 8), bool), 5.0, prior_rays=-1.0)
     with pytest.raises(InputError, match="one shape"):
         fit_shifts(np.zeros((1, 8)), np.ones((1, 7), bool), 5.0)
+
+
+def _plain_disc(d_px: float) -> np.ndarray:
+    """The mean of fringed discs on the gap: a blurred disc of their mean grey (0.4)."""
+    h = int(np.ceil(0.5 * d_px + max(3.0, 0.075 * d_px))) + 1
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    t = np.where(np.hypot(yy, xx) <= 0.5 * d_px, 0.4, GAP)
+    return ndimage.gaussian_filter(t, 0.8).astype(np.float32)
+
+
+def test_detector_centres_fringed_discs_on_their_silhouette(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """The detector's fringed path: discs of both sizes (not touching) whose faces have a
+    floor and one-sided fringes (a load from one side), centred on their silhouette;
+    without it (the round mean bead's alignment alone) they are placed worse."""
+    rng = np.random.default_rng(7)
+    d_s, d_l, shape = 30.0, 60.0, (250, 580)
+    centres, radii, size = [], [], []
+    for y in (40.0, 110.0):
+        for x in np.arange(40.0 + (y > 50) * 35.0, 545.0, 70.0):
+            centres.append((y + rng.uniform(-0.5, 0.5), x + rng.uniform(-0.5, 0.5)))
+            radii.append(0.5 * d_l)
+            size.append("L")
+    for y in (175.0, 220.0):
+        for x in np.arange(25.0, 540.0, 40.0):
+            centres.append((y + rng.uniform(-0.5, 0.5), x + rng.uniform(-0.5, 0.5)))
+            radii.append(0.5 * d_s)
+            size.append("S")
+    img = _fringed(shape, centres, radii, seed=11, rim_fringes=False).astype(np.float32)
+    app = Appearance(d_s, d_l, {"S": _plain_disc(d_s), "L": _plain_disc(d_l)},
+                     {"S": 1, "L": 1}, {"S": 0.5 * d_s, "L": 0.5 * d_l}, {"S": 90, "L": 90},
+                     {"S": "learned", "L": "learned"}, "test")
+    det = Detector(d_s, d_l, shape, appearance=app)
+    truth = np.array(centres)
+    size = np.array(size)
+
+    def rms() -> dict[str, float]:
+        f = det.detect(img)
+        out = {}
+        for k in "SL":
+            t = truth[size == k]
+            s = f[f["size"] == k]
+            d = np.hypot(s.y_px.to_numpy()[None] - t[:, :1], s.x_px.to_numpy()[None] - t[:, 1:])
+            dmin = d.min(axis=1)
+            assert (dmin < 3.0).mean() >= 0.9  # (finding them is not what is tested here)
+            out[k] = float(np.sqrt(np.mean(dmin[dmin < 3.0] ** 2)))
+        return out
+
+    with_sil = rms()
+    monkeypatch.setattr(det, "_centre_on_silhouette", lambda img, large, small: (large, small))
+    without = rms()
+    assert with_sil["S"] < 0.1 and with_sil["L"] < 0.1  # px (measured 0.05 / 0.04)
+    # the round mean bead's alignment is pulled by the brighter side (measured 0.71 / 0.81 px)
+    assert without["S"] > 0.4 and without["L"] > 0.4
