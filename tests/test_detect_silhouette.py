@@ -121,8 +121,8 @@ def test_edges_match_reference() -> None:
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_disc_bright_on_one_side_centred_on_its_silhouette(seed: int) -> None:
     """A fringed disc whose rim is 4 times as bright (above the floor) on one side as on the
-    other, started 1.2 px off: re-centred within 0.12 px (each ray's own half level), where
-    the edges at one fixed level, even about the true centre, put it 0.25 px or more off
+    other, started 1.2 px off: re-centred within 0.08 px (each ray's own half level), where
+    the edges at one fixed level, even about the true centre, put it 0.2 px or more off
     (the bright side's edge lies further out)."""
     y0, x0 = 40.37, 41.71
     img = _fringed((80, 84), [(y0, x0)], R_PX, seed=seed, rim_fringes=False)
@@ -130,7 +130,7 @@ def test_disc_bright_on_one_side_centred_on_its_silhouette(seed: int) -> None:
     assert lev.usable
     y, x, n = silhouette_centres(img, np.array([y0 + 0.8]), np.array([x0 - 0.9]), R_PX, lev)
     assert n[0] == 72
-    assert np.hypot(y[0] - y0, x[0] - x0) < 0.12  # px
+    assert np.hypot(y[0] - y0, x[0] - x0) < 0.08  # px (measured 0.01-0.04)
     sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
     th = 2 * np.pi * np.arange(72) / 72
     rr = np.arange(R_PX - 3, R_PX + 3, 0.25)
@@ -139,14 +139,14 @@ def test_disc_bright_on_one_side_centred_on_its_silhouette(seed: int) -> None:
     rho, found = sil._first_below(prof, np.full(72, lev.reach), rr)
     assert found.all()
     a = np.column_stack([np.ones(72), np.cos(th), np.sin(th)])
-    assert np.hypot(*np.linalg.lstsq(a, rho, rcond=None)[0][1:]) > 0.25  # px
+    assert np.hypot(*np.linalg.lstsq(a, rho, rcond=None)[0][1:]) > 0.2  # px (measured 0.25-0.27)
 
 
 def test_fringes_up_to_the_rim() -> None:
-    """Fringes that reach the rim, one-sided (no point symmetry): within 0.5 r of a fringe
-    period of the rim, the blurred edge is moved by the fringe's slope, ray by ray; the
+    """Fringes that reach the rim, one-sided (no point symmetry): within half a fringe period
+    of the rim, the blurred edge is moved by the fringe's slope, ray by ray; the
     centre still comes from 1.2 px off to within 0.45 px (render3d's discs, whose fringes at
-    the rim are point-symmetric: 0.17 / 0.36 px RMS, large / small, docs/validation.md)."""
+    the rim are point-symmetric: 0.15 / 0.36 px RMS, large / small, within 2 px, 3 frames)."""
     errs = []
     for seed in range(4):
         y0, x0 = 40.37, 41.71

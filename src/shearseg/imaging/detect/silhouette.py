@@ -14,7 +14,7 @@ The method, for the beads of one size (radius ``r``) in one frame:
    detected beads' faces, within ``0.85 r``) and their median ``m``. The silhouette is read only
    where ``f - g >= 0.25 (m - g)`` (:attr:`SilhouetteLevels.usable`).
 2. *Edges* (:func:`silhouette_edges`): along ``n_rays`` rays from the current centre, the frame
-   (smoothed, ``sigma = 0.7`` px) is sampled every ``step_px`` over ``r +- band_px``. A ray
+   (smoothed, ``sigma = 0.5`` px) is sampled every ``step_px`` over ``r +- band_px``. A ray
    reaches the gap where it first falls below ``L = g + 0.4 (f - g)`` going outward: a fringe
    never does, a bead behind that is brighter than ``L`` just outside the rim is no gap and the
    ray is not used (it crosses late, or not at all within the band). The edge is then put
@@ -67,11 +67,14 @@ FACE_FRACTION = 0.85
 MIN_FLOOR_CONTRAST = 0.25
 #: The gap is reached below ``gap + REACH_FRACTION (floor - gap)``.
 REACH_FRACTION = 0.4
-#: Smoothing of the frame before it is sampled (noise, JPEG blocks), px.
-SMOOTH_SIGMA_PX = 0.7
+#: Smoothing of the frame before it is sampled (noise, JPEG blocks), px: the more, the more a
+#: fringe's slope at the rim moves the blurred edge (photoelastic, 3 frames, RMS small / large
+#: of the beads within 2 px: 0.36 / 0.15 px with 0.5, 0.37 / 0.18 with 0.7, 0.41 / 0.25 with 1;
+#: 0.3 or none: 0.35 / 0.14).
+SMOOTH_SIGMA_PX = 0.5
 #: Passes of the ray's own half level (each from the last crossing): on a disc whose rim is 4
-#: times as bright on one side as on the other (tests), the centre is off by 0.09-0.16 px
-#: after 2 passes, 0.01-0.10 px after 4.
+#: times as bright on one side as on the other (tests), the centre is off by 0.05-0.09 px
+#: after 2 passes, 0.01-0.04 px after 4.
 HALF_LEVEL_PASSES = 4
 #: Beads whose free fit defines the frame's silhouette radius: at least this fraction of rays.
 RADIUS_MIN_RAYS = 0.6
