@@ -377,6 +377,38 @@ def test_add_outlined_rules() -> None:
     assert large[0].size == 0 and small[0].size == 1
 
 
+def test_small_at_a_dim_large_disc_centre_gives_way(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A large disc of low fringe contrast, darker than the bright small discs touching it,
+    whose one dark fringe rings its centre at the small radius, was reported as a small bead
+    at its centre; its outline, a circle of the large radius shown all round but where the
+    neighbours touch it, makes it the large bead (``Detector._large_at_small``). A small disc
+    alone on the gap, with no large outline about it, and the neighbours stay small."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    rho = np.hypot(rows - 100.0, cols - 200.0)
+    img[rho <= 0.5 * D_L] = 0.25
+    img[(rho >= 13.0) & (rho <= 17.0)] = 0.12  # the dark fringe at the small radius
+    # two bright neighbours touching it (each over one of the outline test's 8 sectors), and
+    # a disc alone on the gap
+    a = np.radians(22.5)
+    xs = np.array([200.0, 200.0 - 45.0 * np.cos(a), 200.0 + 45.0 * np.cos(a), 450.0])
+    ys = np.array([100.0, 100.0 - 45.0 * np.sin(a), 100.0 + 45.0 * np.sin(a), 100.0])
+    for y, x in zip(ys[1:], xs[1:], strict=True):
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.6
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    small = (xs, ys, np.full(4, 0.8))
+    large, small_out = det._add_outlined(img, none, small, {})
+    np.testing.assert_allclose(large[0], [200.0], atol=1.0)
+    np.testing.assert_allclose(large[1], [100.0], atol=1.0)
+    np.testing.assert_allclose(np.sort(small_out[0]), np.sort(xs[1:]), atol=1.0)
+    # without the rule the large disc stays a small bead
+    monkeypatch.setattr(det, "_large_at_small", lambda img, small: none)
+    large, small_out = det._add_outlined(img, none, small, {})
+    assert large[0].size == 0 and small_out[0].size == 4
+
+
 def test_weak_peaks_are_candidates_on_fringed_faces(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where the faces differ from bead to bead, the candidates are the response's peaks
     above ``_TEXTURED_MIN_CONTRAST``, not ``min_contrast``: a bead's fringes correlate with

@@ -902,7 +902,9 @@ class Detector:
         small diameter (the limit of :meth:`_compete`); but a small bead found within half
         the small radius of a large one's centre is its fringes, as in :meth:`_compete`, and
         gives way to it (a large disc of low fringe order, a bright face darkening towards its
-        outline, looks like a small bead at its centre to the small outline score).
+        outline, looks like a small bead at its centre to the small outline score). The small
+        beads found are large candidates too, after the faint large ones
+        (:meth:`_large_at_small`): a dim large disc may score nothing on the large outline.
 
         Where the faces differ from bead to bead, the score is the outline's and the surround's
         (:func:`_flat_face_ncc`), and a front bead whose neighbours touch it all round, with
@@ -920,8 +922,9 @@ class Detector:
         p_small = np.concatenate([np.full(large[0].size, -1), np.arange(small[0].size)])
         drop_s = np.zeros(small[0].size, bool)
         img64 = img.astype(np.float64)  # (outline_all_round samples it in float64, twice a call)
-        for label in ("L", "S"):
-            cand = faint.get(label)
+        passes = (("L", faint.get("L")), ("L", self._large_at_small(img, small)),
+                  ("S", faint.get("S")))
+        for label, cand in passes:
             if cand is None or cand[0].size == 0:
                 continue
             f = self._filters[label]
@@ -951,6 +954,39 @@ class Detector:
             keep[:drop_s.size] = ~drop_s
             found["S"] = tuple(a[keep] for a in found["S"])  # type: ignore[assignment]
         return found["L"], found["S"]
+
+    def _large_at_small(self, img: NDArray[np.float32], small: tuple[NDArray, NDArray, NDArray]
+                        ) -> tuple[NDArray, NDArray, NDArray]:
+        """The ``small`` detections ``(x, y, score)`` (px) as large candidates ``(x, y, score on
+        the large outline)`` for :meth:`_add_outlined`, where a large disc about them lies whole
+        in the frame.
+
+        A large fringed disc of low fringe contrast, a grey face darker than its bright
+        neighbours, scores nothing on the large outline (its face is darker than their faces
+        around it, the mean bead's brighter than its gaps), and its concentric fringes make a
+        small disc at its centre that the small score takes. What tells the two apart is the
+        large bead's outline, a circle of its radius: :meth:`_add_outlined` takes the large
+        one where that outline runs all round, as for a faint large candidate, and where it
+        overlaps no other bead beyond front-layer limits (a small bead in a hole has the gap
+        about it, no large outline); the small one at its centre then gives way. Only where
+        the frame shows the whole large circle: beyond the border the outline test samples
+        the border's pixels repeated, not the outline (a precaution: on render3d the same
+        figures without it). Photoelastic, large beads labelled small: 2 frames 3 -> 0, 3
+        frames 2 -> 1, 6 frames 7 -> 6.
+        """
+        x, y = small[0], small[1]
+        f = self._filters["L"]
+        r = 0.5 * self.d_large_px
+        h_px, w_px = img.shape
+        # (the outline test samples up to 1.2 r)
+        m = 1.2 * r
+        whole = (x >= m) & (x <= w_px - 1 - m) & (y >= m) & (y <= h_px - 1 - m)
+        if f.flat is None or not whole.any():
+            return np.empty(0), np.empty(0), np.empty(0)
+        iy, ix = _nearest_pixel(y[whole], x[whole], img.shape)
+        score = np.clip(_flat_face_ncc(img, iy, ix, *f.flat), 0.0, None)
+        order = np.argsort(-score, kind="mergesort")
+        return x[whole][order], y[whole][order], score[order]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
