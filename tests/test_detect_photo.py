@@ -409,6 +409,33 @@ def test_small_at_a_dim_large_disc_centre_gives_way(monkeypatch: pytest.MonkeyPa
     assert large[0].size == 0 and small_out[0].size == 4
 
 
+def test_front_disc_merged_with_one_behind(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A small bead found between a front disc and the dimmer disc 9 px behind it (the blob
+    they make) is moved to a faint candidate at the front disc's centre, whose outline runs
+    round more of it (``_SAME_BLOB``, ``_FRONT_SECTORS``); found at the front disc, it stays
+    there, whatever faint candidate lies on the disc behind."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 209.0) <= 0.5 * D_S] = 0.25  # behind
+    img[np.hypot(rows - 100.0, cols - 200.0) <= 0.5 * D_S] = 0.4  # in front
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+
+    def placed(x_found: float, x_faint: float) -> np.ndarray:
+        found = (np.array([x_found]), np.array([100.0]), np.array([0.7]))
+        faint = {"S": (np.array([x_faint]), np.array([100.0]), np.array([0.4]))}
+        large, small = det._add_outlined(img, none, found, faint)
+        assert large[0].size == 0 and small[0].size == 1
+        return np.array([small[0][0], small[1][0]])
+
+    np.testing.assert_allclose(placed(205.0, 200.0), [200.0, 100.0], atol=1.0)
+    np.testing.assert_allclose(placed(200.0, 209.0), [200.0, 100.0], atol=0.01)
+    # without the rule the bead stays on the blob
+    monkeypatch.setattr(detector_module, "_FRONT_SECTORS", 17)
+    np.testing.assert_allclose(placed(205.0, 200.0), [205.0, 100.0], atol=0.01)
+
+
 def test_weak_peaks_are_candidates_on_fringed_faces(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where the faces differ from bead to bead, the candidates are the response's peaks
     above ``_TEXTURED_MIN_CONTRAST``, not ``min_contrast``: a bead's fringes correlate with

@@ -99,7 +99,7 @@ from .faces import (
     _ring_table,
     _rotational_mean,
 )
-from .outline import outline_all_round
+from .outline import outline_all_round, outline_sectors
 from .templates import Appearance
 
 #: Smallest score of a size whose template was rescaled from the other's (never seen).
@@ -188,6 +188,21 @@ _OUTLINED_SECTORS = 5
 #: 20 of the 59 small beads missed and 3 of the 10 large ones had a peak within 1.6 px of
 #: their centre of -0.1 to 0.197, below the 0.2 of ``min_contrast``).
 _TEXTURED_MIN_CONTRAST = 0.0
+#: A faint candidate whose outline runs all round it (:meth:`Detector._add_outlined`) within
+#: this many small diameters of a small bead found is the same blob (two beads of a front
+#: layer lie at least (1 - ``_PAIR_OVERLAP``) d_S apart, and a disc this close behind a front
+#: one shows a thin crescent at most): a front disc, or the front disc merged with the one
+#: behind it, which the outline score prefers. Of the two places the bead's centre is the one
+#: whose circle of the bead's radius has the outline in at least ``_FRONT_SECTORS`` more of 16
+#: sectors (:func:`~shearseg.imaging.detect.outline.outline_sectors`): a front disc occludes
+#: what lies behind it, so its outline runs all round it, while the merged place's circle cuts
+#: across the front disc's face on one side and the disc behind's on the other. Photoelastic
+#: small P / R / RMS at 3 frames: 0.983 / 0.954 / 1.05 -> 0.983 / 0.956 / 1.01 px with 0.45
+#: and 3; with 0.3, R 0.955; with 0.85 (any overlap beyond a front layer's) R 0.948 (a front
+#: bead moved onto the visible crescent of a disc 14-25 px behind it); 2 sectors, 6 frames:
+#: P 0.983 -> 0.982.
+_SAME_BLOB = 0.45
+_FRONT_SECTORS = 3
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -905,6 +920,10 @@ class Detector:
         outline, looks like a small bead at its centre to the small outline score). The small
         beads found are large candidates too, after the faint large ones
         (:meth:`_large_at_small`): a dim large disc may score nothing on the large outline.
+        A faint small candidate within ``_SAME_BLOB`` d_S of one small bead found, and
+        overlapping nothing else, is the same blob: the bead moves there where the outline
+        runs round ``_FRONT_SECTORS`` more of 16 sectors about it (a front disc merged with
+        the disc behind it).
 
         Where the faces differ from bead to bead, the score is the outline's and the surround's
         (:func:`_flat_face_ncc`), and a front bead whose neighbours touch it all round, with
@@ -921,6 +940,9 @@ class Detector:
         # the small beads found, by their index in ``small`` (the others -1)
         p_small = np.concatenate([np.full(large[0].size, -1), np.arange(small[0].size)])
         drop_s = np.zeros(small[0].size, bool)
+        # small beads found moved to a faint candidate of their blob: index -> (x, y)
+        moved: dict[int, tuple[float, float]] = {}
+        sec_s: NDArray[np.int64] | None = None
         img64 = img.astype(np.float64)  # (outline_all_round samples it in float64, twice a call)
         passes = (("L", faint.get("L")), ("L", self._large_at_small(img, small)),
                   ("S", faint.get("S")))
@@ -934,12 +956,26 @@ class Detector:
             ok = outline_all_round(img64, cy, cx, r[label], f.polarity,
                                    min_sectors=_OUTLINED_SECTORS)
             same = (1 - _PAIR_OVERLAP) * 2 * r[label]
+            if label == "S":
+                sec_c = outline_sectors(img64, cy, cx, r["S"], f.polarity, 16)
+                if sec_s is None:
+                    sec_s = outline_sectors(img64, small[1], small[0], r["S"], f.polarity, 16)
             added = []
             for j in np.flatnonzero(ok):
                 lim = np.where(p_large == (label == "L"), same, lim_ls)
                 d = np.hypot(px - cx[j], py - cy[j])
                 # a small bead found at a large one's centre is its fringes (_compete)
                 centre = (d < 0.5 * r["S"]) & (p_small >= 0) if label == "L" else d < 0
+                blk = np.flatnonzero((d < lim) & ~centre)
+                if (label == "S" and blk.size == 1 and p_small[blk[0]] >= 0
+                        and d[blk[0]] < _SAME_BLOB * self.d_small_px):
+                    # one blob: its centre is where the outline runs round more of it
+                    k = int(p_small[blk[0]])
+                    if sec_c[j] >= sec_s[k] + _FRONT_SECTORS:
+                        moved[k] = (cx[j], cy[j])
+                        sec_s[k] = sec_c[j]
+                        px[blk[0]], py[blk[0]] = cx[j], cy[j]
+                    continue
                 if np.all((d >= lim) | centre):
                     added.append(j)
                     drop_s[p_small[centre]] = True
@@ -949,6 +985,11 @@ class Detector:
             if added:
                 found[label] = tuple(np.concatenate([a, c[added]])  # type: ignore[assignment]
                                      for a, c in zip(found[label], (cx, cy, cs), strict=True))
+        if moved:
+            sx, sy = found["S"][0].copy(), found["S"][1].copy()
+            for k, (x_m, y_m) in moved.items():
+                sx[k], sy[k] = x_m, y_m
+            found["S"] = (sx, sy, found["S"][2])
         if drop_s.any():
             keep = np.ones(found["S"][0].size, bool)
             keep[:drop_s.size] = ~drop_s

@@ -22,8 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
-__all__ = ["outline_all_round", "outline_centres", "outline_points", "scale_offset",
-           "silhouette_centre", "symmetry_centre"]
+__all__ = ["outline_all_round", "outline_centres", "outline_points", "outline_sectors",
+           "scale_offset", "silhouette_centre", "symmetry_centre"]
 
 
 def outline_points(
@@ -184,10 +184,17 @@ def outline_all_round(img: NDArray[np.floating], y: NDArray[np.float64], x: NDAr
     strongest sector's. A bead has it in at least ``min_sectors`` of ``n_sectors`` (the rest:
     touching neighbours); two touching beads of half the radius have it only along their axis.
     """
+    return outline_sectors(img, y, x, r_px, polarity, n_sectors) >= min_sectors
+
+
+def outline_sectors(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
+                    r_px: float, polarity: int, n_sectors: int = 8) -> NDArray[np.int64]:
+    """In how many of ``n_sectors`` sectors a bead of radius ``r_px`` at each ``(y, x)`` has
+    its outline (:func:`outline_all_round`)."""
     y = np.asarray(y, float)
     x = np.asarray(x, float)
     if y.size == 0:
-        return np.zeros(0, bool)
+        return np.zeros(0, np.int64)
     n_rays = 6 * n_sectors
     th = (np.arange(n_rays) + 0.5) * 2 * np.pi / n_rays
     inner = np.linspace(0.8, 0.9, 3) * r_px
@@ -203,7 +210,7 @@ def outline_all_round(img: NDArray[np.floating], y: NDArray[np.float64], x: NDAr
     step = polarity * (ring(inner) - ring(outer))  # > 0: the bead's side is inside
     sec = step.reshape(y.size, n_sectors, 6).mean(axis=2)
     top = np.abs(sec).max(axis=1, keepdims=True)
-    return ((sec > 0.25 * top) & (top > 0)).sum(axis=1) >= min_sectors
+    return ((sec > 0.25 * top) & (top > 0)).sum(axis=1)
 
 
 def scale_offset(t_small: NDArray[np.floating], t_large: NDArray[np.floating], r_small: float,
