@@ -190,9 +190,9 @@ _OUTLINED_SECTORS = 5
 _TEXTURED_MIN_CONTRAST = 0.0
 #: A faint candidate whose outline runs all round it (:meth:`Detector._add_outlined`) within
 #: this many small diameters of a small bead found is the same blob (two beads of a front
-#: layer lie at least (1 - ``_PAIR_OVERLAP``) d_S apart, and a disc this close behind a front
-#: one shows a thin crescent at most): a front disc, or the front disc merged with the one
-#: behind it, which the outline score prefers. Of the two places the bead's centre is the one
+#: layer lie at least (1 - ``_PAIR_OVERLAP``) d_S apart, and circles this close overlap by more
+#: than half their diameter): a front disc, or the front disc merged with the one behind it,
+#: which the outline score prefers. Of the two places the bead's centre is the one
 #: whose circle of the bead's radius has the outline in at least ``_FRONT_SECTORS`` more of 16
 #: sectors (:func:`~shearseg.imaging.detect.outline.outline_sectors`): a front disc occludes
 #: what lies behind it, so its outline runs all round it, while the merged place's circle cuts
@@ -200,7 +200,8 @@ _TEXTURED_MIN_CONTRAST = 0.0
 #: small P / R / RMS at 3 frames: 0.983 / 0.954 / 1.05 -> 0.983 / 0.956 / 1.01 px with 0.45
 #: and 3; with 0.3, R 0.955; with 0.85 (any overlap beyond a front layer's) R 0.948 (a front
 #: bead moved onto the visible crescent of a disc 14-25 px behind it); 2 sectors, 6 frames:
-#: P 0.983 -> 0.982.
+#: P 0.983 -> 0.982. It can fail: at 3 frames one front bead, touching a neighbour as bright
+#: as itself, went to the brighter disc 9 px behind it (3 beads recovered, 1 lost).
 _SAME_BLOB = 0.45
 _FRONT_SECTORS = 3
 
