@@ -436,6 +436,38 @@ def test_front_disc_merged_with_one_behind(monkeypatch: pytest.MonkeyPatch) -> N
     np.testing.assert_allclose(placed(205.0, 200.0), [205.0, 100.0], atol=0.01)
 
 
+def test_dim_disc_found_by_its_outline(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A dim disc (a dark fringe over its face) whose response peaks below 0 is a candidate
+    where its outline shows in 7 of 8 sectors (``Detector._dim_candidates``), and is added
+    clear of the beads found; a negative peak in the gap ringed by three touching beads is
+    none (the step at the small radius runs the other way there)."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    f = det._filters["S"]
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 150.0) <= 0.5 * D_S] = 0.1  # the dim disc
+    ring = [(100.0 + 17.3 * np.sin(a), 400.0 + 17.3 * np.cos(a))
+            for a in np.radians([90.0, 210.0, 330.0])]  # three touching beads about (100, 400)
+    for y, x in ring:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    rs, cs = det.search_shape
+    resp = np.full((rs, cs), -0.5, np.float32)  # the binned response: two negative peaks
+    b = det.binning
+    resp[100 // b, 150 // b] = -0.05
+    resp[100 // b, 400 // b] = -0.05
+    none = np.zeros(0, np.int64)
+    x, y, _ = det._dim_candidates(img, resp, none, none, np.zeros(0), f, 0.15)
+    assert x.size == 1 and abs(x[0] - 150.0) <= b and abs(y[0] - 100.0) <= b
+    found = (np.array([x_ for _, x_ in ring]), np.array([y_ for y_, _ in ring]), np.full(3, 0.8))
+    empty = (np.zeros(0), np.zeros(0), np.zeros(0))
+    _, small = det._add_outlined(img, empty, found, {detector_module._DIM: (x, y, np.zeros(1))})
+    assert small[0].size == 4 and np.hypot(small[0] - 150.0, small[1] - 100.0).min() < 1.0
+    # asked of more sectors than there are, nothing
+    monkeypatch.setattr(detector_module, "_DIM_SECTORS", 9)
+    assert det._dim_candidates(img, resp, none, none, np.zeros(0), f, 0.15)[0].size == 0
+
+
 def test_weak_peaks_are_candidates_on_fringed_faces(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where the faces differ from bead to bead, the candidates are the response's peaks
     above ``_TEXTURED_MIN_CONTRAST``, not ``min_contrast``: a bead's fringes correlate with

@@ -204,6 +204,10 @@ _TEXTURED_MIN_CONTRAST = 0.0
 #: as itself, went to the brighter disc 9 px behind it (3 beads recovered, 1 lost).
 _SAME_BLOB = 0.45
 _FRONT_SECTORS = 3
+#: Sectors of 8 in which a dim small candidate (:meth:`Detector._dim_candidates`) shows its
+#: outline, at its peak and re-centred, and the key of those candidates in ``faint``.
+_DIM_SECTORS = 7
+_DIM = "S dim"
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -760,7 +764,8 @@ class Detector:
         faces differ from bead to bead (:meth:`_faces_vary`; not while learning), which is
         then recorded as ``outline[f.label] = True``, and the candidates that score below
         ``min_score`` but at least ``_OUTLINED_SCORE`` of it as ``faint[f.label]``
-        ``(x, y, score)`` (px at their peak pixel, best first; :meth:`_add_outlined`). Dark
+        ``(x, y, score)`` (px at their peak pixel, best first; :meth:`_add_outlined`), and for
+        the small size the dim candidates as ``faint[_DIM]`` (:meth:`_dim_candidates`). Dark
         beads (backlight) that just miss the score are scored again on their taps outside the
         large beads ``cover`` (``(x, y, score)``; :func:`_covered_score`,
         ``_COVERED_RESCORE``)."""
@@ -818,6 +823,9 @@ class Detector:
                 low = low[np.argsort(-score[low], kind="mergesort")]
                 faint[f.label] = (ix[low].astype(np.float64), iy[low].astype(np.float64),
                                   score[low])
+                if f.label == "S" and large is None:
+                    faint[_DIM] = self._dim_candidates(img, resp, iy, ix, score, f,
+                                                       _OUTLINED_SCORE * min_score)
         if cover is not None and cover[0].size and f.polarity < 0:
             # in backlight the shadows multiply: a bead that another's shadow covers in part is
             # darker there than its template, and may just miss the score; scored again on
@@ -924,7 +932,8 @@ class Detector:
         A faint small candidate within ``_SAME_BLOB`` d_S of one small bead found, and
         overlapping nothing else, is the same blob: the bead moves there where the outline
         runs round ``_FRONT_SECTORS`` more of 16 sectors about it (a front disc merged with
-        the disc behind it).
+        the disc behind it). Last, the dim small candidates (:meth:`_dim_candidates`, under
+        ``faint[_DIM]``), held to ``_DIM_SECTORS``.
 
         Where the faces differ from bead to bead, the score is the outline's and the surround's
         (:func:`_flat_face_ncc`), and a front bead whose neighbours touch it all round, with
@@ -945,17 +954,17 @@ class Detector:
         moved: dict[int, tuple[float, float]] = {}
         sec_s: NDArray[np.int64] | None = None
         img64 = img.astype(np.float64)  # (outline_all_round samples it in float64, twice a call)
-        passes = (("L", faint.get("L")), ("L", self._large_at_small(img, small)),
-                  ("S", faint.get("S")))
-        for label, cand in passes:
+        passes = (("L", faint.get("L"), _OUTLINED_SECTORS),
+                  ("L", self._large_at_small(img, small), _OUTLINED_SECTORS),
+                  ("S", faint.get("S"), _OUTLINED_SECTORS), ("S", faint.get(_DIM), _DIM_SECTORS))
+        for label, cand, n_sec in passes:
             if cand is None or cand[0].size == 0:
                 continue
             f = self._filters[label]
             ok = outline_all_round(img64, cand[1], cand[0], r[label], f.polarity,
-                                   min_sectors=_OUTLINED_SECTORS)
+                                   min_sectors=n_sec)
             cx, cy, cs = self._align_outline(img, tuple(c[ok] for c in cand), f)  # type: ignore[arg-type]
-            ok = outline_all_round(img64, cy, cx, r[label], f.polarity,
-                                   min_sectors=_OUTLINED_SECTORS)
+            ok = outline_all_round(img64, cy, cx, r[label], f.polarity, min_sectors=n_sec)
             same = (1 - _PAIR_OVERLAP) * 2 * r[label]
             if label == "S":
                 sec_c = outline_sectors(img64, cy, cx, r["S"], f.polarity, 16)
@@ -996,6 +1005,38 @@ class Detector:
             keep[:drop_s.size] = ~drop_s
             found["S"] = tuple(a[keep] for a in found["S"])  # type: ignore[assignment]
         return found["L"], found["S"]
+
+    def _dim_candidates(self, img: NDArray[np.float32], resp: NDArray[np.float32],
+                        iy: NDArray[np.int64], ix: NDArray[np.int64], score: NDArray[np.float64],
+                        f: _SizeFilter, floor: float) -> tuple[NDArray, NDArray, NDArray]:
+        """Small candidates ``(x, y, score)`` (px, best first) of a dim fringed disc, for
+        :meth:`_add_outlined`: the candidates ``(iy, ix)`` (px) scoring below ``floor`` on the
+        outline, and the peaks of the response below ``_TEXTURED_MIN_CONTRAST``, that show
+        their outline in ``_DIM_SECTORS`` of 8 sectors at their peak.
+
+        A disc whose fringes leave its face dark (a low fringe order near a dark fringe) is
+        darker than its bright neighbours: the outline score, which compares the face's mean
+        and the surround's with the mean bead's, gives it nothing (-0.1 to 0.16 on
+        photoelastic discs), and its response peaks below 0. Its outline is still there, a
+        step down from its face to the gaps about it; asked of more sectors than of a faint
+        candidate, since the score says nothing. Small beads only: a gap ringed by beads has
+        the opposite step at the small radius, while the large radius about a cluster of
+        small beads often shows a step in 6 or 7 sectors.
+        """
+        b = self.binning
+        ly, lx = local_maxima(resp, -np.inf, 1)
+        neg = resp[ly, lx] < _TEXTURED_MIN_CONTRAST
+        ly, lx = ly[neg], lx[neg]
+        if b > 1:
+            _, _, ly, lx = _grid_peaks_px(resp, ly, lx, b, self.shape)
+        dy = np.concatenate([iy[score < floor], ly])
+        dx = np.concatenate([ix[score < floor], lx])
+        ok = outline_sectors(img.astype(np.float64), dy.astype(np.float64), dx.astype(np.float64),
+                             0.5 * f.d_px, f.polarity) >= _DIM_SECTORS
+        dy, dx = dy[ok], dx[ok]
+        ds = np.clip(_flat_face_ncc(img, dy, dx, *f.flat), 0.0, None)
+        order = np.argsort(-ds, kind="mergesort")
+        return dx[order].astype(np.float64), dy[order].astype(np.float64), ds[order]
 
     def _large_at_small(self, img: NDArray[np.float32], small: tuple[NDArray, NDArray, NDArray]
                         ) -> tuple[NDArray, NDArray, NDArray]:
