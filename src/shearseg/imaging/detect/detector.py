@@ -823,7 +823,9 @@ class Detector:
                 low = low[np.argsort(-score[low], kind="mergesort")]
                 faint[f.label] = (ix[low].astype(np.float64), iy[low].astype(np.float64),
                                   score[low])
-                if f.label == "S" and large is None:
+                if f.label == "S" and large is None and outline is not None and outline.get("L"):
+                    # (only where both sizes are scored on their outline: the large size is
+                    # found first, and _add_outlined runs only then)
                     faint[_DIM] = self._dim_candidates(img, resp, iy, ix, score, f,
                                                        _OUTLINED_SCORE * min_score)
         if cover is not None and cover[0].size and f.polarity < 0:
