@@ -377,6 +377,97 @@ def test_add_outlined_rules() -> None:
     assert large[0].size == 0 and small[0].size == 1
 
 
+def test_small_at_a_dim_large_disc_centre_gives_way(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A large disc of low fringe contrast, darker than the bright small discs touching it,
+    whose one dark fringe rings its centre at the small radius, was reported as a small bead
+    at its centre; its outline, a circle of the large radius shown all round but where the
+    neighbours touch it, makes it the large bead (``Detector._large_at_small``). A small disc
+    alone on the gap, with no large outline about it, and the neighbours stay small."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    rho = np.hypot(rows - 100.0, cols - 200.0)
+    img[rho <= 0.5 * D_L] = 0.25
+    img[(rho >= 13.0) & (rho <= 17.0)] = 0.12  # the dark fringe at the small radius
+    # two bright neighbours touching it (each over one of the outline test's 8 sectors), and
+    # a disc alone on the gap
+    a = np.radians(22.5)
+    xs = np.array([200.0, 200.0 - 45.0 * np.cos(a), 200.0 + 45.0 * np.cos(a), 450.0])
+    ys = np.array([100.0, 100.0 - 45.0 * np.sin(a), 100.0 + 45.0 * np.sin(a), 100.0])
+    for y, x in zip(ys[1:], xs[1:], strict=True):
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.6
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    small = (xs, ys, np.full(4, 0.8))
+    large, small_out = det._add_outlined(img, none, small, {})
+    np.testing.assert_allclose(large[0], [200.0], atol=1.0)
+    np.testing.assert_allclose(large[1], [100.0], atol=1.0)
+    np.testing.assert_allclose(np.sort(small_out[0]), np.sort(xs[1:]), atol=1.0)
+    # without the rule the large disc stays a small bead
+    monkeypatch.setattr(det, "_large_at_small", lambda img, small: none)
+    large, small_out = det._add_outlined(img, none, small, {})
+    assert large[0].size == 0 and small_out[0].size == 4
+
+
+def test_front_disc_merged_with_one_behind(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A small bead found between a front disc and the dimmer disc 9 px behind it (the blob
+    they make) is moved to a faint candidate at the front disc's centre, whose outline runs
+    round more of it (``_SAME_BLOB``, ``_FRONT_SECTORS``); found at the front disc, it stays
+    there, whatever faint candidate lies on the disc behind."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 209.0) <= 0.5 * D_S] = 0.25  # behind
+    img[np.hypot(rows - 100.0, cols - 200.0) <= 0.5 * D_S] = 0.4  # in front
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+
+    def placed(x_found: float, x_faint: float) -> np.ndarray:
+        found = (np.array([x_found]), np.array([100.0]), np.array([0.7]))
+        faint = {"S": (np.array([x_faint]), np.array([100.0]), np.array([0.4]))}
+        large, small = det._add_outlined(img, none, found, faint)
+        assert large[0].size == 0 and small[0].size == 1
+        return np.array([small[0][0], small[1][0]])
+
+    np.testing.assert_allclose(placed(205.0, 200.0), [200.0, 100.0], atol=1.0)
+    np.testing.assert_allclose(placed(200.0, 209.0), [200.0, 100.0], atol=0.01)
+    # without the rule the bead stays on the blob
+    monkeypatch.setattr(detector_module, "_FRONT_SECTORS", 17)
+    np.testing.assert_allclose(placed(205.0, 200.0), [205.0, 100.0], atol=0.01)
+
+
+def test_dim_disc_found_by_its_outline(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A dim disc (a dark fringe over its face) whose response peaks below 0 is a candidate
+    where its outline shows in 7 of 8 sectors (``Detector._dim_candidates``), and is added
+    clear of the beads found; a negative peak in the gap ringed by three touching beads is
+    none (the step at the small radius runs the other way there)."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    f = det._filters["S"]
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 150.0) <= 0.5 * D_S] = 0.1  # the dim disc
+    ring = [(100.0 + 17.3 * np.sin(a), 400.0 + 17.3 * np.cos(a))
+            for a in np.radians([90.0, 210.0, 330.0])]  # three touching beads about (100, 400)
+    for y, x in ring:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    rs, cs = det.search_shape
+    resp = np.full((rs, cs), -0.5, np.float32)  # the binned response: two negative peaks
+    b = det.binning
+    resp[100 // b, 150 // b] = -0.05
+    resp[100 // b, 400 // b] = -0.05
+    none = np.zeros(0, np.int64)
+    x, y, _ = det._dim_candidates(img, resp, none, none, np.zeros(0), f, 0.15)
+    assert x.size == 1 and abs(x[0] - 150.0) <= b and abs(y[0] - 100.0) <= b
+    found = (np.array([x_ for _, x_ in ring]), np.array([y_ for y_, _ in ring]), np.full(3, 0.8))
+    empty = (np.zeros(0), np.zeros(0), np.zeros(0))
+    _, small = det._add_outlined(img, empty, found, {detector_module._DIM: (x, y, np.zeros(1))})
+    assert small[0].size == 4 and np.hypot(small[0] - 150.0, small[1] - 100.0).min() < 1.0
+    # asked of more sectors than there are, nothing
+    monkeypatch.setattr(detector_module, "_DIM_SECTORS", 9)
+    assert det._dim_candidates(img, resp, none, none, np.zeros(0), f, 0.15)[0].size == 0
+
+
 def test_weak_peaks_are_candidates_on_fringed_faces(monkeypatch: pytest.MonkeyPatch) -> None:
     """Where the faces differ from bead to bead, the candidates are the response's peaks
     above ``_TEXTURED_MIN_CONTRAST``, not ``min_contrast``: a bead's fringes correlate with

@@ -100,7 +100,7 @@ from .faces import (
     _ring_table,
     _rotational_mean,
 )
-from .outline import outline_all_round
+from .outline import outline_all_round, outline_sectors
 from .silhouette import SMOOTH_SIGMA_PX, silhouette_centres, silhouette_levels
 from .templates import Appearance
 
@@ -190,6 +190,26 @@ _OUTLINED_SECTORS = 5
 #: 20 of the 59 small beads missed and 3 of the 10 large ones had a peak within 1.6 px of
 #: their centre of -0.1 to 0.197, below the 0.2 of ``min_contrast``).
 _TEXTURED_MIN_CONTRAST = 0.0
+#: A faint candidate whose outline runs all round it (:meth:`Detector._add_outlined`) within
+#: this many small diameters of a small bead found is the same blob (two beads of a front
+#: layer lie at least (1 - ``_PAIR_OVERLAP``) d_S apart, and circles this close overlap by more
+#: than half their diameter): a front disc, or the front disc merged with the one behind it,
+#: which the outline score prefers. Of the two places the bead's centre is the one
+#: whose circle of the bead's radius has the outline in at least ``_FRONT_SECTORS`` more of 16
+#: sectors (:func:`~shearseg.imaging.detect.outline.outline_sectors`): a front disc occludes
+#: what lies behind it, so its outline runs all round it, while the merged place's circle cuts
+#: across the front disc's face on one side and the disc behind's on the other. Photoelastic
+#: small P / R / RMS at 3 frames: 0.983 / 0.954 / 1.05 -> 0.983 / 0.956 / 1.01 px with 0.45
+#: and 3; with 0.3, R 0.955; with 0.85 (any overlap beyond a front layer's) R 0.948 (a front
+#: bead moved onto the visible crescent of a disc 14-25 px behind it); 2 sectors, 6 frames:
+#: P 0.983 -> 0.982. It can fail: at 3 frames one front bead, touching a neighbour as bright
+#: as itself, went to the brighter disc 9 px behind it (3 beads recovered, 1 lost).
+_SAME_BLOB = 0.45
+_FRONT_SECTORS = 3
+#: Sectors of 8 in which a dim small candidate (:meth:`Detector._dim_candidates`) shows its
+#: outline, at its peak and re-centred, and the key of those candidates in ``faint``.
+_DIM_SECTORS = 7
+_DIM = "S dim"
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -748,7 +768,8 @@ class Detector:
         faces differ from bead to bead (:meth:`_faces_vary`; not while learning), which is
         then recorded as ``outline[f.label] = True``, and the candidates that score below
         ``min_score`` but at least ``_OUTLINED_SCORE`` of it as ``faint[f.label]``
-        ``(x, y, score)`` (px at their peak pixel, best first; :meth:`_add_outlined`). Dark
+        ``(x, y, score)`` (px at their peak pixel, best first; :meth:`_add_outlined`), and for
+        the small size the dim candidates as ``faint[_DIM]`` (:meth:`_dim_candidates`). Dark
         beads (backlight) that just miss the score are scored again on their taps outside the
         large beads ``cover`` (``(x, y, score)``; :func:`_covered_score`,
         ``_COVERED_RESCORE``)."""
@@ -806,6 +827,11 @@ class Detector:
                 low = low[np.argsort(-score[low], kind="mergesort")]
                 faint[f.label] = (ix[low].astype(np.float64), iy[low].astype(np.float64),
                                   score[low])
+                if f.label == "S" and large is None and outline is not None and outline.get("L"):
+                    # (only where both sizes are scored on their outline: the large size is
+                    # found first, and _add_outlined runs only then)
+                    faint[_DIM] = self._dim_candidates(img, resp, iy, ix, score, f,
+                                                       _OUTLINED_SCORE * min_score)
         if cover is not None and cover[0].size and f.polarity < 0:
             # in backlight the shadows multiply: a bead that another's shadow covers in part is
             # darker there than its template, and may just miss the score; scored again on
@@ -933,7 +959,14 @@ class Detector:
         small diameter (the limit of :meth:`_compete`); but a small bead found within half
         the small radius of a large one's centre is its fringes, as in :meth:`_compete`, and
         gives way to it (a large disc of low fringe order, a bright face darkening towards its
-        outline, looks like a small bead at its centre to the small outline score).
+        outline, looks like a small bead at its centre to the small outline score). The small
+        beads found are large candidates too, after the faint large ones
+        (:meth:`_large_at_small`): a dim large disc may score nothing on the large outline.
+        A faint small candidate within ``_SAME_BLOB`` d_S of one small bead found, and
+        overlapping nothing else, is the same blob: the bead moves there where the outline
+        runs round ``_FRONT_SECTORS`` more of 16 sectors about it (a front disc merged with
+        the disc behind it). Last, the dim small candidates (:meth:`_dim_candidates`, under
+        ``faint[_DIM]``), held to ``_DIM_SECTORS``.
 
         Where the faces differ from bead to bead, the score is the outline's and the surround's
         (:func:`_flat_face_ncc`), and a front bead whose neighbours touch it all round, with
@@ -950,24 +983,42 @@ class Detector:
         # the small beads found, by their index in ``small`` (the others -1)
         p_small = np.concatenate([np.full(large[0].size, -1), np.arange(small[0].size)])
         drop_s = np.zeros(small[0].size, bool)
+        # small beads found moved to a faint candidate of their blob: index -> (x, y)
+        moved: dict[int, tuple[float, float]] = {}
+        sec_s: NDArray[np.int64] | None = None
         img64 = img.astype(np.float64)  # (outline_all_round samples it in float64, twice a call)
-        for label in ("L", "S"):
-            cand = faint.get(label)
+        passes = (("L", faint.get("L"), _OUTLINED_SECTORS),
+                  ("L", self._large_at_small(img, small), _OUTLINED_SECTORS),
+                  ("S", faint.get("S"), _OUTLINED_SECTORS), ("S", faint.get(_DIM), _DIM_SECTORS))
+        for label, cand, n_sec in passes:
             if cand is None or cand[0].size == 0:
                 continue
             f = self._filters[label]
             ok = outline_all_round(img64, cand[1], cand[0], r[label], f.polarity,
-                                   min_sectors=_OUTLINED_SECTORS)
+                                   min_sectors=n_sec)
             cx, cy, cs = self._align_outline(img, tuple(c[ok] for c in cand), f)  # type: ignore[arg-type]
-            ok = outline_all_round(img64, cy, cx, r[label], f.polarity,
-                                   min_sectors=_OUTLINED_SECTORS)
+            ok = outline_all_round(img64, cy, cx, r[label], f.polarity, min_sectors=n_sec)
             same = (1 - _PAIR_OVERLAP) * 2 * r[label]
+            if label == "S":
+                sec_c = outline_sectors(img64, cy, cx, r["S"], f.polarity, 16)
+                if sec_s is None:
+                    sec_s = outline_sectors(img64, small[1], small[0], r["S"], f.polarity, 16)
             added = []
             for j in np.flatnonzero(ok):
                 lim = np.where(p_large == (label == "L"), same, lim_ls)
                 d = np.hypot(px - cx[j], py - cy[j])
                 # a small bead found at a large one's centre is its fringes (_compete)
                 centre = (d < 0.5 * r["S"]) & (p_small >= 0) if label == "L" else d < 0
+                blk = np.flatnonzero((d < lim) & ~centre)
+                if (label == "S" and blk.size == 1 and p_small[blk[0]] >= 0
+                        and d[blk[0]] < _SAME_BLOB * self.d_small_px):
+                    # one blob: its centre is where the outline runs round more of it
+                    k = int(p_small[blk[0]])
+                    if sec_c[j] >= sec_s[k] + _FRONT_SECTORS:
+                        moved[k] = (cx[j], cy[j])
+                        sec_s[k] = sec_c[j]
+                        px[blk[0]], py[blk[0]] = cx[j], cy[j]
+                    continue
                 if np.all((d >= lim) | centre):
                     added.append(j)
                     drop_s[p_small[centre]] = True
@@ -977,11 +1028,81 @@ class Detector:
             if added:
                 found[label] = tuple(np.concatenate([a, c[added]])  # type: ignore[assignment]
                                      for a, c in zip(found[label], (cx, cy, cs), strict=True))
+        if moved:
+            sx, sy = found["S"][0].copy(), found["S"][1].copy()
+            for k, (x_m, y_m) in moved.items():
+                sx[k], sy[k] = x_m, y_m
+            found["S"] = (sx, sy, found["S"][2])
         if drop_s.any():
             keep = np.ones(found["S"][0].size, bool)
             keep[:drop_s.size] = ~drop_s
             found["S"] = tuple(a[keep] for a in found["S"])  # type: ignore[assignment]
         return found["L"], found["S"]
+
+    def _dim_candidates(self, img: NDArray[np.float32], resp: NDArray[np.float32],
+                        iy: NDArray[np.int64], ix: NDArray[np.int64], score: NDArray[np.float64],
+                        f: _SizeFilter, floor: float) -> tuple[NDArray, NDArray, NDArray]:
+        """Small candidates ``(x, y, score)`` (px, best first) of a dim fringed disc, for
+        :meth:`_add_outlined`: the candidates ``(iy, ix)`` (px) scoring below ``floor`` on the
+        outline, and the peaks of the response below ``_TEXTURED_MIN_CONTRAST``, that show
+        their outline in ``_DIM_SECTORS`` of 8 sectors at their peak.
+
+        A disc whose fringes leave its face dark (a low fringe order near a dark fringe) is
+        darker than its bright neighbours: the outline score, which compares the face's mean
+        and the surround's with the mean bead's, gives it nothing (-0.1 to 0.16 on
+        photoelastic discs), and its response peaks below 0. Its outline is still there, a
+        step down from its face to the gaps about it; asked of more sectors than of a faint
+        candidate, since the score says nothing. Small beads only: a gap ringed by beads has
+        the opposite step at the small radius, while the large radius about a cluster of
+        small beads often shows a step in 6 or 7 sectors.
+        """
+        b = self.binning
+        ly, lx = local_maxima(resp, -np.inf, 1)
+        neg = resp[ly, lx] < _TEXTURED_MIN_CONTRAST
+        ly, lx = ly[neg], lx[neg]
+        if b > 1:
+            _, _, ly, lx = _grid_peaks_px(resp, ly, lx, b, self.shape)
+        dy = np.concatenate([iy[score < floor], ly])
+        dx = np.concatenate([ix[score < floor], lx])
+        ok = outline_sectors(img.astype(np.float64), dy.astype(np.float64), dx.astype(np.float64),
+                             0.5 * f.d_px, f.polarity) >= _DIM_SECTORS
+        dy, dx = dy[ok], dx[ok]
+        ds = np.clip(_flat_face_ncc(img, dy, dx, *f.flat), 0.0, None)
+        order = np.argsort(-ds, kind="mergesort")
+        return dx[order].astype(np.float64), dy[order].astype(np.float64), ds[order]
+
+    def _large_at_small(self, img: NDArray[np.float32], small: tuple[NDArray, NDArray, NDArray]
+                        ) -> tuple[NDArray, NDArray, NDArray]:
+        """The ``small`` detections ``(x, y, score)`` (px) as large candidates ``(x, y, score on
+        the large outline)`` for :meth:`_add_outlined`, where a large disc about them lies whole
+        in the frame.
+
+        A large fringed disc of low fringe contrast, a grey face darker than its bright
+        neighbours, scores nothing on the large outline (its face is darker than their faces
+        around it, the mean bead's brighter than its gaps), and its concentric fringes make a
+        small disc at its centre that the small score takes. What tells the two apart is the
+        large bead's outline, a circle of its radius: :meth:`_add_outlined` takes the large
+        one where that outline runs all round, as for a faint large candidate, and where it
+        overlaps no other bead beyond front-layer limits (a small bead in a hole has the gap
+        about it, no large outline); the small one at its centre then gives way. Only where
+        the frame shows the whole large circle: beyond the border the outline test samples
+        the border's pixels repeated, not the outline (a precaution: on render3d the same
+        figures without it). Photoelastic, large beads labelled small: 2 frames 3 -> 0, 3
+        frames 2 -> 1, 6 frames 7 -> 6.
+        """
+        x, y = small[0], small[1]
+        f = self._filters["L"]
+        r = 0.5 * self.d_large_px
+        h_px, w_px = img.shape
+        # (the outline test samples up to 1.2 r)
+        m = 1.2 * r
+        whole = (x >= m) & (x <= w_px - 1 - m) & (y >= m) & (y <= h_px - 1 - m)
+        if f.flat is None or not whole.any():
+            return np.empty(0), np.empty(0), np.empty(0)
+        iy, ix = _nearest_pixel(y[whole], x[whole], img.shape)
+        score = np.clip(_flat_face_ncc(img, iy, ix, *f.flat), 0.0, None)
+        order = np.argsort(-score, kind="mergesort")
+        return x[whole][order], y[whole][order], score[order]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
