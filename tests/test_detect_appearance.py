@@ -108,6 +108,54 @@ def test_estimate_diameters_of_a_packing_is_its_contact_distance():
     assert est.diameters_px[0] == pytest.approx(20.0, rel=0.03)
 
 
+def _front_and_behind(seed):
+    """A front layer of beads 20 px apart (a hexagonal packing with a third of its sites empty,
+    coherence 0.98) and beads behind seen through 60 % of the empty sites, 4 px off their
+    centre and so 16-20 px from the front beads around (coherence 0.75), px."""
+    rng = np.random.default_rng(seed)
+    a1, a2 = np.array([0.0, 20.0]), np.array([20 * np.sqrt(3) / 2, 10.0])
+    q, r = (g.ravel() for g in np.meshgrid(np.arange(-8, 24), np.arange(0, 12)))
+    p = q[:, None] * a1 + r[:, None] * a2
+    inside = (p[:, 1] >= 0) & (p[:, 1] <= 300)
+    empty = ((q - r) % 3 == 0) & inside
+    front = p[inside & ~empty]
+    seen = p[empty][rng.random(empty.sum()) < 0.6]
+    ang = rng.uniform(0, 2 * np.pi, len(seen))
+    behind = seen + 4.0 * np.c_[np.cos(ang), np.sin(ang)]
+    return front, behind
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_front_contact_distance_leaves_out_the_beads_seen_behind(seed):
+    from shearseg.imaging.detect.bootstrap import _contact_distance, _front_contact_distance
+
+    front, behind = _front_and_behind(seed)
+    p = np.r_[front, behind]
+    coh = np.r_[np.full(len(front), 0.98), np.full(len(behind), 0.75)]
+    # the nearest-neighbour mode of all beads is that of the beads behind (measured 16.3 px)
+    assert _contact_distance(p[:, 0], p[:, 1], 18.0) < 17.0
+    assert _front_contact_distance(p[:, 0], p[:, 1], 18.0, coh) == pytest.approx(20.0, rel=0.01)
+    # the more coherent beads are taken as the front: swapped, the beads behind hide the front
+    swapped = np.r_[np.full(len(front), 0.75), np.full(len(behind), 0.98)]
+    assert _front_contact_distance(p[:, 0], p[:, 1], 18.0, swapped) < 17.0
+    assert _front_contact_distance(front[:, 0], front[:, 1], 18.0,
+                                   np.ones(len(front))) == pytest.approx(20.0, rel=0.01)
+
+
+def test_remeasure_takes_the_trial_nearest_the_diameter():
+    from shearseg.imaging.detect.bootstrap import _remeasure, _Size
+
+    won = _Size(20.0, 28.0, 28.6, 300)
+    sizes = [won,
+             _Size(30.6, 30.0, 29.9, 200),   # nearest, 4.5 % off, 2/3 of the beads: taken
+             _Size(29.0, 34.0, 33.0, 300),   # nearer, but 14 % off: another size
+             _Size(30.0, 29.0, 29.0, 100),   # nearest, but a third of the beads
+             _Size(26.0, None, None, 400)]   # not in contact
+    assert _remeasure(won, 300, sizes) == 29.9
+    assert _remeasure(won, 300, [won]) == 28.6
+    assert _remeasure(_Size(20.0, 28.0, None, 300), 300, [won]) == 28.6
+
+
 def test_estimate_diameters_rejects_bad_input():
     with pytest.raises(InputError, match="2-D"):
         estimate_diameters(np.zeros((4, 4, 3)))

@@ -22,7 +22,8 @@ neither is within 30 %. The movie's polarity is the one under which more beads a
 over all the sample frames (:mod:`~shearseg.imaging.detect.learn`), and every frame is
 bootstrapped with it.
 
-**Diameters** (:func:`estimate_diameters`): the coherence scanned over trial diameters.
+**Diameters** (:func:`estimate_diameters`): the coherence scanned over trial diameters, and the
+contact distance of the front beads of each size.
 
 Units: pixels.
 """
@@ -203,12 +204,19 @@ _TRIAL_RATIOS = (1.5, 2.0, 2.5)
 #: neighbours within 7 % of it (beads in contact, not spread apart).
 _CONTACT_MIN_BEADS = 10
 _CONTACT_MIN_FRACTION = 0.3
+_CONTACT_TOL = 0.07
+#: A bead within this fraction of the contact distance of a more coherent one is hidden by it.
+_HIDDEN = 0.9
+#: A size's diameter is re-measured on the trial nearest it that found at least this fraction
+#: of the winning trial's beads of that size.
+_REMEASURE_MIN_BEADS = 0.5
 
 
 def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: float
-                     ) -> dict[str, tuple[NDArray, NDArray]]:
-    """The bootstrap's beads ``{size: (y, x)}``, px, with the diameters ``d``, under the
-    polarity that accepts more of them."""
+                     ) -> dict[str, tuple[NDArray, NDArray, NDArray]]:
+    """The bootstrap's beads ``{size: (y, x, coherence)}``, px, with the diameters ``d``, under
+    the polarity that accepts more of them; ``coherence`` is each bead's :math:`|C_r|` at its
+    size's radius."""
     b = 2 if d["S"] >= 16 else 1
     g = _bootstrap_gradient(img, d, b)
     best: tuple[float, dict[str, tuple[NDArray, NDArray]]] | None = None
@@ -218,21 +226,38 @@ def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: f
         if best is None or cov > best[0]:
             best = (cov, beads)
     assert best is not None
-    return best[1]
+    out = {}
+    for s in SIZES:
+        y, x = best[1][s]
+        iy = np.round((y - 0.5 * (b - 1)) / b).astype(int)  # back to the search grid
+        ix = np.round((x - 0.5 * (b - 1)) / b).astype(int)
+        out[s] = (y, x, np.abs(g[1][s][iy, ix]).astype(float))
+    return out
+
+
+@dataclass(frozen=True)
+class _Size:
+    """One size found by one trial: its trial diameter, contact distances (px; ``None``: not
+    in contact), beads."""
+
+    trial_px: float
+    contact_px: float | None
+    front_px: float | None
+    beads: int
 
 
 def _trial(img: NDArray[np.float32], d: dict[str, float], threshold: float, step_px: float
-           ) -> tuple[float, dict[str, tuple[float, int, bool]]]:
-    """``(coverage, {size: (diameter, beads, from contacts)})`` of one trial pair ``d``, px."""
+           ) -> tuple[float, dict[str, _Size]]:
+    """``(coverage, {size: _Size})`` of one trial pair ``d``, px."""
     beads = _bootstrap_beads(img, d, threshold)
     found, discs = {}, []
     for s in SIZES:
-        y, x = beads[s]
+        y, x, coh = beads[s]
         if y.size:
             contact = _contact_distance(y, x, d[s])
-            d_meas = d[s] if contact is None else contact
-            found[s] = (d_meas, y.size, contact is not None)
-            discs.append((y, x, d_meas))
+            front = None if contact is None else _front_contact_distance(y, x, d[s], coh)
+            found[s] = _Size(d[s], contact, front, y.size)
+            discs.append((y, x, d[s] if contact is None else contact))
     # the union of the beads' discs at the measured diameters: the trial's outline tolerance
     # (30 %) must not decide between trials that find the same beads, and discs overlapping
     # their neighbours must not count twice
@@ -256,23 +281,86 @@ def _covered_fraction(shape: tuple[int, ...], discs: list[tuple[NDArray, NDArray
     return float(covered.mean())
 
 
+def _log_density(nn_px: NDArray, d_px: float) -> tuple[NDArray, NDArray, int]:
+    """``(log distance grid, density, n)``: the kernel density (3 % wide, in log distance) of
+    the distances ``nn_px`` between 0.7 and 1.6 ``d_px``, and how many lie there."""
+    lo_px, hi_px = 0.7 * d_px, 1.6 * d_px
+    x = np.log(nn_px[(nn_px > lo_px) & (nn_px < hi_px)])
+    grid = np.arange(math.log(lo_px), math.log(hi_px), 0.005)
+    density = np.exp(-0.5 * ((grid[:, None] - x[None, :]) / 0.03) ** 2).sum(axis=1)
+    return grid, density, x.size
+
+
+def _nearest_distances(p_px: NDArray) -> NDArray[np.float64]:
+    """Distance from each point ``(n, 2)`` to its nearest other point, px."""
+    return cKDTree(p_px).query(p_px, 2)[0][:, 1]
+
+
+def _in_contact(nn_px: NDArray, mode_px: float) -> bool:
+    """Whether enough of the distances ``nn_px`` lie within 7 % of ``mode_px``."""
+    return bool(np.mean(np.abs(np.log(nn_px / mode_px)) < _CONTACT_TOL)
+                >= _CONTACT_MIN_FRACTION)
+
+
 def _contact_distance(y_px: NDArray, x_px: NDArray, d_px: float) -> float | None:
     """The most common nearest-neighbour distance of the beads ``(y, x)`` between 0.7 and 1.6
     ``d_px`` (a kernel density in log distance, 3 % wide), px; ``None`` where the beads are too
     few or not in contact."""
     if y_px.size < _CONTACT_MIN_BEADS:
         return None
-    nn = cKDTree(np.c_[y_px, x_px]).query(np.c_[y_px, x_px], 2)[0][:, 1]
-    lo_px, hi_px = 0.7 * d_px, 1.6 * d_px
-    x = np.log(nn[(nn > lo_px) & (nn < hi_px)])
-    if x.size < _CONTACT_MIN_BEADS:
+    nn = _nearest_distances(np.c_[y_px, x_px])
+    grid, density, n = _log_density(nn, d_px)
+    if n < _CONTACT_MIN_BEADS:
         return None
-    grid = np.arange(math.log(lo_px), math.log(hi_px), 0.005)
-    density = np.exp(-0.5 * ((grid[:, None] - x[None, :]) / 0.03) ** 2).sum(axis=1)
     mode = float(np.exp(grid[int(np.argmax(density))]))
-    if np.mean(np.abs(np.log(nn / mode)) < 0.07) < _CONTACT_MIN_FRACTION:
+    return mode if _in_contact(nn, mode) else None
+
+
+def _front_contact_distance(y_px: NDArray, x_px: NDArray, d_px: float, coherence: NDArray
+                            ) -> float | None:
+    """The contact distance of the front beads ``(y, x)``, px (``None``: too few, or not in
+    contact).
+
+    Beads at other depths are seen in projection closer to the front ones than their
+    diameter, and where many show through the gaps the most common nearest-neighbour
+    distance is theirs (dark-field rings: 0.79 d). Front beads of one size do not overlap. So
+    each mode ``D`` of the nearest-neighbour density (above a fifth of the highest) is tried as
+    the diameter: the beads are taken most coherent first (a bead partly hidden has a partial
+    outline) and one within 0.9 ``D`` of a bead already taken is left out as hidden; the
+    mode ``D'`` of the kept beads' nearest-neighbour density within 7 % of ``D`` is their
+    contact distance. The ``D'`` that most kept beads are in contact at wins.
+    """
+    if y_px.size < _CONTACT_MIN_BEADS:
         return None
-    return mode
+    p = np.c_[y_px, x_px]
+    grid, density, n = _log_density(_nearest_distances(p), d_px)
+    if n < _CONTACT_MIN_BEADS:
+        return None
+    inner = (density[1:-1] >= density[:-2]) & (density[1:-1] >= density[2:])
+    modes = np.flatnonzero(inner & (density[1:-1] >= 0.2 * density.max())) + 1
+    order = np.argsort(-coherence, kind="mergesort")
+    tree = cKDTree(p)
+    best: tuple[int, float, NDArray] | None = None
+    for k in modes:
+        hidden_px = _HIDDEN * math.exp(grid[k])
+        near = tree.query_ball_point(p, hidden_px)
+        keep = np.zeros(y_px.size, bool)
+        for i in order:
+            keep[i] = not any(keep[j] for j in near[i] if j != i)
+        if keep.sum() < _CONTACT_MIN_BEADS:
+            continue
+        nn = _nearest_distances(p[keep])
+        g2, d2, _n2 = _log_density(nn, d_px)
+        window = np.abs(g2 - grid[k]) < _CONTACT_TOL
+        if not window.any():
+            continue
+        mode = float(np.exp(g2[window][int(np.argmax(d2[window]))]))
+        support = int(np.sum(np.abs(np.log(nn / mode)) < _CONTACT_TOL))
+        if best is None or support > best[0]:
+            best = (support, mode, nn)
+    if best is None or not _in_contact(best[2], best[1]):
+        return None
+    return best[1]
 
 
 def estimate_diameters(
@@ -299,6 +387,15 @@ def estimate_diameters(
        ``_CONTACT_MIN_BEADS`` beads are found and 30 % of them have a neighbour within 7 % of
        it; otherwise the trial diameter stands (``from_contacts`` says which): beads apart
        are reported only to the trials' 15 %, and may be taken for one size.
+    3. **The front beads' contact distance, on the trial nearest it.** Beads at other depths
+       are seen in projection closer than their diameter (dark-field rings: the mode at 0.79 d),
+       but front beads of one size never overlap: the beads are taken most coherent first and
+       one closer than 0.9 ``D`` to a bead already taken is left out as hidden, for each mode
+       ``D`` of the distances, and the ``D`` at which most kept beads touch wins
+       (:func:`_front_contact_distance`). It is then re-measured on the trial whose diameter
+       is nearest it, among those that measured it within 7 % and found at least half as
+       many beads (:func:`_remeasure`): a coherence ring far inside the outline pulls the
+       centres towards the neighbours.
 
     A size holding under 5 % of the beads is not reported (a movie of one size).
 
@@ -341,7 +438,8 @@ def estimate_diameters(
     if not np.isfinite(img).all():
         raise InputError("frame: image has NaN or infinite values")
     trials: list[tuple[float, float, float]] = []
-    best: tuple[float, dict[str, tuple[float, int, bool]]] | None = None
+    sizes: list[_Size] = []
+    best: tuple[float, dict[str, _Size]] | None = None
     d_s = float(d_min_px)
     while d_s * min(_TRIAL_RATIOS) <= d_max:
         for ratio in _TRIAL_RATIOS:
@@ -350,19 +448,46 @@ def estimate_diameters(
                 continue
             cov, found = _trial(img, d, threshold, 0.25 * d_min_px)
             trials.append((d["S"], d["L"], cov))
+            sizes.extend(found.values())
             if best is None or cov > best[0]:
                 best = (cov, found)
         d_s *= _TRIAL_STEP
     assert best is not None
-    found = sorted(best[1].values())
+    won = sorted(((f.trial_px if f.contact_px is None else f.contact_px, f.beads, f)
+                  for f in best[1].values()), key=lambda w: (w[0], w[1]))
     # one size where both measure the same diameter, or where one holds under 5 % of the beads
-    if len(found) == 2 and found[1][0] < 1.25 * found[0][0]:
-        big = max(found, key=lambda f: f[1])
-        found = [(big[0], found[0][1] + found[1][1], big[2])]
-    total = sum(f[1] for f in found)
-    found = [f for f in found if f[1] >= 0.05 * total]
-    return DiameterEstimate(tuple(f[0] for f in found), tuple(f[1] for f in found),
-                            tuple(f[2] for f in found), tuple(trials))
+    if len(won) == 2 and won[1][0] < 1.25 * won[0][0]:
+        big = max(won, key=lambda w: w[1])
+        won = [(big[0], won[0][1] + won[1][1], big[2])]
+    total = sum(w[1] for w in won)
+    won = [w for w in won if w[1] >= 0.05 * total]
+    diameters = tuple(w[0] if w[2].contact_px is None else _remeasure(w[2], w[1], sizes)
+                      for w in won)
+    return DiameterEstimate(diameters, tuple(w[1] for w in won),
+                            tuple(w[2].contact_px is not None for w in won), tuple(trials))
+
+
+def _remeasure(size: _Size, beads: int, sizes: list[_Size]) -> float:
+    """The diameter of a size in contact, px: its front contact distance, re-measured on the
+    trial nearest it.
+
+    The winning trial's diameter can be a third off (its beads' outlines are what it matched:
+    a lens's bright centre, a ring's inner rim), and the coherence peak of a ring far inside
+    the outline lies off the centre, towards the neighbours (backlit glass at 20 px for 30 px
+    beads: 0.4 px each, the contact distance 4.6 % short). A ring on the outline has its
+    peak at the centre, so of the trials that measured the same size (front contact distance
+    within 7 %) and found at least half as many beads of it, the one whose trial diameter is
+    nearest gives the diameter.
+    """
+    own = size.contact_px if size.front_px is None else size.front_px
+    assert own is not None
+    same = [f for f in sizes if f.front_px is not None and f.beads >= _REMEASURE_MIN_BEADS * beads
+            and abs(math.log(f.front_px / own)) < _CONTACT_TOL]
+    if not same:
+        return own
+    nearest = min(same, key=lambda f: abs(math.log(f.trial_px / own)))
+    assert nearest.front_px is not None
+    return nearest.front_px
 
 
 def _bootstrap_gradient(img: NDArray[np.float32], d: dict[str, float], b: int
