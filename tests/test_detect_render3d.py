@@ -99,12 +99,14 @@ def test_estimated_diameters_are_the_contact_distances(family):
     # the outline as the bootstrap sees it is 16 % small for lit glass and 25 % for a lens's
     # bright centre, so the old scan of outline scales said 24 / 38 px for glass (30 / 60);
     # the contact distance of the packing does not depend on the look. Measured: glass
-    # 29.2 / 60.2, backlit glass 28.9 / 59.9, backlit 29.3 / 59.9 px
+    # 29.9 / 60.0, backlit glass 29.9 / 60.1, backlit 29.4 / 60.0 px (before the front beads'
+    # contact distance re-measured on the trial nearest it: 29.2 / 60.2, 28.9 / 59.9,
+    # 29.3 / 59.9)
     img, _truth = next(iter(render_family(family, 1, shape=SHAPE)))
     est = estimate_diameters(img)
     assert len(est.diameters_px) == 2, est.report()
-    assert abs(est.diameters_px[0] / D_S - 1) < 0.05, est.report()
-    assert abs(est.diameters_px[1] / D_L - 1) < 0.05, est.report()
+    assert abs(est.diameters_px[0] / D_S - 1) < 0.03, est.report()
+    assert abs(est.diameters_px[1] / D_L - 1) < 0.03, est.report()
     assert est.from_contacts == (True, True)
     assert all(0 <= c <= 1 for _ds, _dl, c in est.trials)
 
