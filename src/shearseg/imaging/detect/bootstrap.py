@@ -204,6 +204,7 @@ _TRIAL_RATIOS = (1.5, 2.0, 2.5)
 #: neighbours within 7 % of it (beads in contact, not spread apart).
 _CONTACT_MIN_BEADS = 10
 _CONTACT_MIN_FRACTION = 0.3
+#: That "within 7 %", in log distance.
 _CONTACT_TOL = 0.07
 #: A bead within this fraction of the contact distance of a more coherent one is hidden by it.
 _HIDDEN = 0.9
