@@ -213,16 +213,17 @@ _HIDDEN = 0.9
 _REMEASURE_MIN_BEADS = 0.5
 
 
-def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: float
+def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: float,
+                     own_outline: bool = False
                      ) -> dict[str, tuple[NDArray, NDArray, NDArray]]:
     """The bootstrap's beads ``{size: (y, x, coherence)}``, px, with the diameters ``d``, under
     the polarity that accepts more of them; ``coherence`` is each bead's :math:`|C_r|` at its
-    size's radius."""
+    size's radius. ``own_outline``: as in :func:`_bootstrap`."""
     b = 2 if d["S"] >= 16 else 1
     g = _bootstrap_gradient(img, d, b)
     best: tuple[float, dict[str, tuple[NDArray, NDArray]]] | None = None
     for pol in (1.0, -1.0):
-        beads, _vote_sum = _bootstrap(g, d, b, threshold, pol)
+        beads, _vote_sum = _bootstrap(g, d, b, threshold, pol, own_outline)
         cov = sum(len(beads[s][0]) * d[s] ** 2 for s in SIZES)
         if best is None or cov > best[0]:
             best = (cov, beads)
@@ -247,10 +248,17 @@ class _Size:
     beads: int
 
 
-def _trial(img: NDArray[np.float32], d: dict[str, float], threshold: float, step_px: float
-           ) -> tuple[float, dict[str, _Size]]:
-    """``(coverage, {size: _Size})`` of one trial pair ``d``, px."""
-    beads = _bootstrap_beads(img, d, threshold)
+def _trial(img: NDArray[np.float32], d: dict[str, float], threshold: float, step_px: float,
+           own_outline: bool = False) -> tuple[float, dict[str, _Size]]:
+    """``(coverage, {size: _Size})`` of one trial pair ``d``, px (``own_outline``: as in
+    :func:`_bootstrap`)."""
+    return _measure(img.shape, _bootstrap_beads(img, d, threshold, own_outline), d, step_px)
+
+
+def _measure(shape: tuple[int, ...], beads: dict[str, tuple[NDArray, NDArray, NDArray]],
+             d: dict[str, float], step_px: float) -> tuple[float, dict[str, _Size]]:
+    """``(coverage, {size: _Size})`` of a trial's ``beads`` (:func:`_bootstrap_beads`) with
+    the diameters ``d``, px, in a frame of ``shape``."""
     found, discs = {}, []
     for s in SIZES:
         y, x, coh = beads[s]
@@ -262,7 +270,7 @@ def _trial(img: NDArray[np.float32], d: dict[str, float], threshold: float, step
     # the union of the beads' discs at the measured diameters: the trial's outline tolerance
     # (30 %) must not decide between trials that find the same beads, and discs overlapping
     # their neighbours must not count twice
-    return _covered_fraction(img.shape, discs, step_px), found
+    return _covered_fraction(shape, discs, step_px), found
 
 
 def _covered_fraction(shape: tuple[int, ...], discs: list[tuple[NDArray, NDArray, float]],
@@ -398,6 +406,10 @@ def estimate_diameters(
        many beads (:func:`_remeasure`): a coherence ring far inside the outline pulls the
        centres towards the neighbours.
 
+    4. **Textured large beads.** Where one size is found in contact, the trials about it
+       are run again with a test of the large beads' outline that a textured face passes
+       (:func:`_textured_large`): a loaded photoelastic disc's fringes fail the plain one.
+
     A size holding under 5 % of the beads is not reported (a movie of one size).
 
     Parameters
@@ -464,8 +476,64 @@ def estimate_diameters(
     won = [w for w in won if w[1] >= 0.05 * total]
     diameters = tuple(w[0] if w[2].contact_px is None else _remeasure(w[2], w[1], sizes)
                       for w in won)
+    if len(won) == 1 and won[0][2].contact_px is not None:
+        large = _textured_large(img, threshold, 0.25 * d_min_px, diameters[0], trials)
+        if large is not None:
+            won.append((large[0], large[1], large[2]))
+            diameters = (*diameters, large[0])
     return DiameterEstimate(diameters, tuple(w[1] for w in won),
                             tuple(w[2].contact_px is not None for w in won), tuple(trials))
+
+
+def _textured_large(img: NDArray[np.float32], threshold: float, step_px: float, d_px: float,
+                    trials: list[tuple[float, float, float]]
+                    ) -> tuple[float, int, _Size] | None:
+    """The large size of a packing whose large beads have textured faces, or ``None``:
+    ``(diameter px, beads, _Size)``.
+
+    Called where the trials found one size in contact, of diameter ``d_px``. A textured face
+    (a loaded photoelastic disc's fringes) fails the bootstrap's test of an outline all round
+    inside the size's radius, and its coherence is low (fringes reach the outline: where a
+    dark fringe meets the dark gap there is no edge), so its beads are not found at any
+    trial. The trials whose small diameter is within one trial step of ``d_px`` are run
+    again with the large candidates taken from a coherence of 0.75 ``threshold`` and tested
+    all round on their own outline radius (:func:`_round_at_own_outline`). A trial counts
+    where it covers more of the frame than with the plain test, finds its small beads at the
+    same front contact distance (within 7 %), and its large ones in contact at a distance at
+    least 1.25 ``d_px`` and within the outline tolerance (30 %) of its large trial diameter
+    (beads whose outlines are that size cannot touch further apart); the best-covering one
+    gives the large size, re-measured (:func:`_remeasure`) on those trials. Only where one
+    size was found: on plain faces the looser test also passes gaps ringed by beads (glass,
+    at every trial: a large size of 72 px for 60).
+    """
+    best: tuple[float, _Size] | None = None
+    larges: list[_Size] = []
+    for d_s, d_l, cov_plain in trials:
+        if abs(math.log(d_s / d_px)) >= math.log(_TRIAL_STEP):
+            continue
+        beads = _bootstrap_beads(img, {"S": d_s, "L": d_l}, threshold, own_outline=True)
+        cov, found = _measure(img.shape, beads, {"S": d_s, "L": d_l}, step_px)
+        small, large = found.get("S"), found.get("L")
+        if (cov <= cov_plain or small is None or large is None or large.contact_px is None
+                or small.front_px is None
+                or abs(math.log(small.front_px / d_px)) >= _CONTACT_TOL
+                or large.contact_px < 1.25 * d_px
+                or abs(math.log(large.contact_px / d_l)) >= _OUTLINE_TOL
+                or large.beads < 0.05 * (small.beads + large.beads)):
+            continue
+        # front beads never overlap: large "beads" that small ones overlap are not beads (a
+        # cluster of small beads, the gap they ring)
+        gap_px = cKDTree(np.c_[beads["S"][0], beads["S"][1]]).query(
+            np.c_[beads["L"][0], beads["L"][1]])[0]
+        if np.mean(gap_px < _HIDDEN * 0.5 * (small.front_px + large.contact_px)) > _OVERLAP_MAX:
+            continue
+        larges.append(large)
+        if best is None or cov > best[0]:
+            best = (cov, large)
+    if best is None:
+        return None
+    large = best[1]
+    return _remeasure(large, large.beads, larges), large.beads, large
 
 
 def _remeasure(size: _Size, beads: int, sizes: list[_Size]) -> float:
@@ -527,7 +595,7 @@ def _vote(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str, floa
 
 
 def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str, float],
-               b: int, threshold: float, pol: float
+               b: int, threshold: float, pol: float, own_outline: bool = False
                ) -> tuple[dict[str, tuple[NDArray, NDArray]], float]:
     """Confident beads of each size by radial coherence: ``({size: (y, x)}, vote)``, px.
 
@@ -535,16 +603,20 @@ def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str,
     the other polarity are left out: the ring of neighbours around a bead of a hexagonal
     packing looks like a bead of the other polarity). Each candidate's size is decided by its
     outline radius (:func:`_outline_radii`); a bead must have no strong opposite edge near its
-    centre and an outline all round, and a small one inside a large one is dropped."""
+    centre and an outline all round, and a small one inside a large one is dropped. With
+    ``own_outline``, a large bead's outline is looked for all round at its own outline radius
+    (:func:`_round_at_own_outline`) instead of inside the size's radius."""
     grad, maps, _strength = g
     vote, peaks = _vote(g, d, b, threshold)
+    if own_outline:
+        peaks["L"] = _vote(g, d, b, _OWN_THRESHOLD * threshold)[1]["L"]
     # candidates of either size: coherent peaks of that polarity on either size's ring (the
     # shaded face of a large bead is coherent on the small ring too), one per place
     cy, cx, cv = [], [], []
     for s in SIZES:
         iy, ix = peaks[s]
         c = pol * maps[s][iy, ix]
-        win = c >= threshold
+        win = c >= (_OWN_THRESHOLD * threshold if own_outline and s == "L" else threshold)
         cy.append(iy[win])
         cx.append(ix[win])
         cv.append(c[win].astype(float))
@@ -581,6 +653,8 @@ def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str,
             top = np.abs(sec).max(axis=1)
             solid = worst > -_SOLID * np.maximum(sec.mean(axis=1), 0.0)
             round_ = (sec > 0.25 * top[:, None]).sum(axis=1) >= 7
+            if own_outline and s == "L":
+                round_ = _round_at_own_outline(grad, jy, jx, jr / b, pol)
             ok = solid & round_
             jy, jx, jv, jr = jy[ok], jx[ok], jv[ok], jr[ok]
         y = b * jy + 0.5 * (b - 1)
@@ -598,6 +672,37 @@ def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str,
             taken_y, taken_x = y, x
     return out, vote
 
+
+#: Fractions of a bead's own outline radius at which :func:`_round_at_own_outline` looks.
+_OWN_OUTLINE_AT = (0.8, 0.9)
+#: With that test, large candidates need this fraction of the coherence threshold.
+_OWN_THRESHOLD = 0.75
+#: At most this fraction of a textured trial's large beads may overlap a small one.
+_OVERLAP_MAX = 0.15
+
+
+def _round_at_own_outline(grad: _Gradient, iy: NDArray[np.int64], ix: NDArray[np.int64],
+                          r_out: NDArray[np.float64], pol: float) -> NDArray[np.bool_]:
+    """Whether each bead about the grid points ``(iy, ix)`` has an outline all round on its
+    own outline radius ``r_out`` (grid px): the grey level falls towards it (``pol``) in at
+    least 7 of 8 sectors of the rings at 0.8 and 0.9 ``r_out`` (the inner half of a blurred
+    edge: :func:`_outline_radii` puts the outline at the edge's outer end).
+
+    The test of :func:`_bootstrap` looks at 0.7 and 0.85 of the size's radius, inside the
+    outline: on a plain face (a lens, a shaded sphere) the grey level falls there all round,
+    but on a textured one (a loaded photoelastic disc's fringes) it rises and falls with the
+    texture and the test fails. On the edge itself only the bead's own outline is seen.
+    """
+    out = np.zeros(iy.size, bool)
+    # rings of one radius per 0.25 grid px: a handful of calls instead of one per bead
+    key = np.round(4 * r_out).astype(int)
+    for k in np.unique(key):
+        m = key == k
+        sec = np.sum([pol * grad.strength_at(iy[m], ix[m], f * 0.25 * k, sectors=8)
+                      for f in _OWN_OUTLINE_AT], axis=0)
+        top = np.abs(sec).max(axis=1)
+        out[m] = (sec > 0.25 * top[:, None]).sum(axis=1) >= 7
+    return out
 
 
 def _outline_radii(grad: _Gradient, iy: NDArray[np.int64], ix: NDArray[np.int64], pol: float,
