@@ -101,7 +101,14 @@ from .faces import (
     _rotational_mean,
 )
 from .outline import outline_all_round, outline_sectors
-from .silhouette import SMOOTH_SIGMA_PX, silhouette_centres, silhouette_levels
+from .silhouette import (
+    SMOOTH_SIGMA_PX,
+    SilhouetteLevels,
+    fit_shifts,
+    silhouette_centres,
+    silhouette_edges,
+    silhouette_levels,
+)
 from .templates import Appearance
 
 #: Smallest score of a size whose template was rescaled from the other's (never seen).
@@ -210,6 +217,22 @@ _FRONT_SECTORS = 3
 #: outline, at its peak and re-centred, and the key of those candidates in ``faint``.
 _DIM_SECTORS = 7
 _DIM = "S dim"
+#: A large disc is where a circle of the large silhouette radius, fitted to the rays that find
+#: the gap (:func:`_silhouette_circle`), has at least this many of its 72 rays (a fifth of
+#: the circle) within ``_SILHOUETTE_TOL_PX`` of it and no gap inside it
+#: (:meth:`Detector._large_on_silhouette`): the two lobes of a fringed disc are no pair of
+#: beads. Photoelastic, 3 / 6 frames: the large beads, fitted from their true centres, 14-58 /
+#: 11-58 rays (median 32), never a gap inside; the circles about one small detection, or two
+#: 8-48 px apart, that are no large bead: at most 12 / 16 rays, and those with no gap inside
+#: at most 12 / 12. Large recall at 2 / 3 / 6 frames 1.000 / 1.000 / 0.994 with 14, 1.000 /
+#: 1.000 / 0.991 with 16, 1.000 / 0.994 / 0.991 with 18 (0.990 / 0.975 / 0.967 without).
+_SILHOUETTE_RAYS = 14
+#: ... a ray's edge within this of the fitted circle, px (the edges' scatter on a clean disc:
+#: 0.15 px), and the face inside ``radius - _SILHOUETTE_INSET_PX`` (the blurred rim) has no
+#: sample below the gap's reach but this fraction (noise).
+_SILHOUETTE_TOL_PX = 0.5
+_SILHOUETTE_INSET_PX = 1.5
+_SILHOUETTE_GAP_INSIDE = 0.002
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -680,6 +703,7 @@ class Detector:
                 small = self._align_covered(img, small, self._filters["S"], large,
                                             self.d_large_px)
                 if outline.get("L", False) and outline.get("S", False):
+                    large, small = self._large_on_silhouette(img, large, small)
                     large, small = self._centre_on_silhouette(img, large, small)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
@@ -1104,6 +1128,75 @@ class Detector:
         order = np.argsort(-score, kind="mergesort")
         return x[whole][order], y[whole][order], score[order]
 
+    def _large_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px) with the large discs that the small
+        detections took as their lobes or centre, found on their silhouette against the gap
+        (bright discs whose faces have a floor, :class:`SilhouetteLevels`; otherwise as given).
+
+        A fringed large disc can read as two small beads (two bright lobes) or one (a bright
+        centre ringed by a dark fringe), and its outline score as no large bead. Its silhouette
+        is still a circle of the large radius wherever the gap lies beside it, with its face,
+        no gap, inside: from each small detection and from the mid-point of each two within
+        ``0.8 d_L`` of each other (as :meth:`_compete`'s pair), a circle of the frame's large
+        silhouette radius is fitted to the rays that find the gap (:func:`_silhouette_circle`),
+        and it is a large disc where ``_SILHOUETTE_RAYS`` of them lie on it and no gap inside
+        it, and it overlaps no large bead found by more than ``_PAIR_OVERLAP`` of ``d_L``
+        (best first). Two small beads, or one, have no such circle: about them the large
+        circle crosses the gap between or beside them. The small detections within
+        :meth:`_small_in_large_px` of a disc added are its lobes and go. Scored as
+        :meth:`_large_at_small` (the large outline score at the nearest pixel).
+        """
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0 or self._filters["L"].flat is None):
+            return large, small
+        img64 = img.astype(np.float64)
+        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
+        levels = silhouette_levels(
+            smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
+            np.concatenate([np.full(large[0].size, r_l), np.full(small[0].size, r_s)]))
+        if not levels.usable:
+            return large, small
+        radius = r_l
+        if large[0].size >= 3:
+            # the frame's large silhouette radius: the median edge of the large beads found
+            rho, found = silhouette_edges(smooth, large[1], large[0], r_l, levels.gap,
+                                          levels.reach)
+            most = found.mean(axis=1) >= 0.6
+            if most.sum() >= 3:
+                radius = float(np.median([np.median(rk[ok]) for rk, ok
+                                          in zip(rho[most], found[most], strict=True)]))
+        sx, sy = small[0], small[1]
+        i, j = np.nonzero(np.triu(np.hypot(sx[:, None] - sx, sy[:, None] - sy)
+                                  < 2 * 0.8 * r_l, 1))
+        cx = np.concatenate([sx, 0.5 * (sx[i] + sx[j])])
+        cy = np.concatenate([sy, 0.5 * (sy[i] + sy[j])])
+        apart = (1 - _PAIR_OVERLAP) * self.d_large_px
+        if large[0].size:
+            d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
+            cx, cy = cx[~np.isfinite(d)], cy[~np.isfinite(d)]
+        if cx.size == 0:
+            return large, small
+        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, cy, cx, radius)
+        ok = (n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+        if large[0].size:
+            d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
+            ok &= ~np.isfinite(d)
+        cand = np.flatnonzero(ok)
+        if cand.size == 0:
+            return large, small
+        keep = cand[greedy_nms(cy[cand], cx[cand], n_on[cand].astype(np.float64), apart)]
+        iy, ix = _nearest_pixel(cy[keep], cx[keep], img.shape)
+        score = np.clip(_flat_face_ncc(img, iy, ix, *self._filters["L"].flat), 0.0, None)
+        lx, ly = np.concatenate([large[0], cx[keep]]), np.concatenate([large[1], cy[keep]])
+        new_large = (lx, ly, np.concatenate([large[2], score]))
+        d = neighbours_within(sx, sy, cx[keep], cy[keep], 1, self._small_in_large_px())[0][:, 0]
+        lobe = np.isfinite(d)
+        return new_large, tuple(a[~lobe] for a in small)  # type: ignore[return-value]
+
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
         """``beads`` ``(x, y, score)`` of size ``f`` (px, best first) re-centred on their
@@ -1375,6 +1468,60 @@ def _not_ringed(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, N
         i, j = i[~gone], j[~gone]
     keep = alive[:x.size]
     return x[keep], y[keep], sc[keep]
+
+
+def _silhouette_circle(
+    smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: NDArray[np.float64],
+    x_px: NDArray[np.float64], radius_px: float, n_pass: int = 3, n_rays: int = 72,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """A circle of radius ``radius_px`` fitted from each start ``(y_px, x_px)`` to the rays that
+    find the gap (:func:`~shearseg.imaging.detect.silhouette.silhouette_edges` and
+    :func:`~shearseg.imaging.detect.silhouette.fit_shifts`, ``n_pass`` passes), for
+    :meth:`Detector._large_on_silhouette`.
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The frame smoothed by ``SMOOTH_SIGMA_PX``.
+    levels : SilhouetteLevels
+        The frame's gap and faces.
+    y_px, x_px : ndarray (n,)
+        Starts, px.
+    radius_px : float
+        The circle's radius, px.
+    n_pass, n_rays : int
+        Edge-and-fit passes; rays, evenly spaced.
+
+    Returns
+    -------
+    y_px, x_px : ndarray (n,)
+        The circles' centres, px.
+    n_on : ndarray of int (n,)
+        Rays whose edge lies within ``_SILHOUETTE_TOL_PX`` of the circle.
+    gap_inside : ndarray (n,)
+        Fraction of the samples in the frame within ``radius_px - _SILHOUETTE_INSET_PX`` of the
+        centre (every 1 px along the rays) below the gap's reach.
+    """
+    y, x = np.array(y_px, np.float64), np.array(x_px, np.float64)
+    for _ in range(n_pass):
+        rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach, n_rays)
+        dy, dx, _ = fit_shifts(rho, found, radius_px)
+        y, x = y + dy, x + dx
+    rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach, n_rays)
+    dy, dx, _ = fit_shifts(rho, found, radius_px)
+    th = 2 * np.pi * np.arange(n_rays) / n_rays
+    # (the edges' residuals about the circle's last shift, the rays' directions as the fit's)
+    res = rho - radius_px - dx[:, None] * np.cos(th) - dy[:, None] * np.sin(th)
+    y, x = y + dy, x + dx
+    n_on = (found & (np.abs(res) < _SILHOUETTE_TOL_PX)).sum(axis=1)
+    rr = np.arange(1.0, radius_px - _SILHOUETTE_INSET_PX + 1e-9, 1.0)
+    py = y[:, None, None] + np.sin(th)[None, :, None] * rr
+    px = x[:, None, None] + np.cos(th)[None, :, None] * rr
+    rows, cols = smooth.shape
+    inside = (py >= 0) & (py <= rows - 1) & (px >= 0) & (px <= cols - 1)
+    low = ndimage.map_coordinates(smooth, [py, px], order=1, mode="nearest") < levels.reach
+    gap_inside = (low & inside).sum(axis=(1, 2)) / np.maximum(inside.sum(axis=(1, 2)), 1)
+    return y, x, n_on, gap_inside
 
 
 def _align_mask(app: Appearance, label: str, r_px: float) -> float:
