@@ -525,3 +525,30 @@ def test_large_disc_read_as_lobes_found_on_its_silhouette(monkeypatch: pytest.Mo
     monkeypatch.setattr(detector_module, "_SILHOUETTE_RAYS", 73)
     large, small_out = det._large_on_silhouette(img, none, small)
     assert large[0].size == 0 and small_out[0].size == 5
+
+
+def test_merged_detection_moves_to_the_front_disc(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A small bead found 10 px off a front disc, half-way to the disc behind it (20 px away),
+    has gap inside the circle fitted from it (the waist between the two): it moves to the
+    circle found from starts about it with the most rays on the gap and no gap inside, the
+    front disc's (``Detector._small_on_silhouette``; to within 0.6 px: the re-centring on the
+    silhouette follows); a bead found at a disc's centre stays put."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 220.0) <= 0.5 * D_S] = 0.3  # behind
+    img[np.hypot(rows - 100.0, cols - 200.0) <= 0.5 * D_S] = 0.4  # in front
+    # a front neighbour that hides the far side of the disc behind: the silhouette cannot
+    # tell which of two overlapping discs is in front, the one showing more of its circle wins
+    img[np.hypot(rows - 100.0, cols - 246.0) <= 0.5 * D_S] = 0.4
+    img[np.hypot(rows - 100.0, cols - 400.0) <= 0.5 * D_S] = 0.4  # alone
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    small = (np.array([210.0, 400.2]), np.array([100.0, 100.0]), np.array([0.7, 0.7]))
+    x, y, _ = det._small_on_silhouette(img, none, small)
+    np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.6)
+    assert (x[1], y[1]) == (400.2, 100.0)
+    # without the rule the bead stays on the blob
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
+    x, _, _ = det._small_on_silhouette(img, none, small)
+    assert x[0] == 210.0

@@ -233,6 +233,13 @@ _SILHOUETTE_RAYS = 14
 _SILHOUETTE_TOL_PX = 0.5
 _SILHOUETTE_INSET_PX = 1.5
 _SILHOUETTE_GAP_INSIDE = 0.002
+#: A small detection whose circle has gap inside (:meth:`Detector._small_on_silhouette`) is
+#: fitted again from starts this far from it, px (a front disc merged with the disc behind
+#: it lies 2-8 px from the detection).
+_SHIFT_STARTS_PX = (3.0, 6.0)
+#: ... in this many edge-and-fit passes (each moves the centre by at most what the rays on
+#: one side say; 3 leave a start 4 px off a disc 0.5 px short of its centre).
+_SHIFT_PASSES = 6
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -704,6 +711,7 @@ class Detector:
                                             self.d_large_px)
                 if outline.get("L", False) and outline.get("S", False):
                     large, small = self._large_on_silhouette(img, large, small)
+                    small = self._small_on_silhouette(img, large, small)
                     large, small = self._centre_on_silhouette(img, large, small)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
@@ -1160,15 +1168,7 @@ class Detector:
             np.concatenate([np.full(large[0].size, r_l), np.full(small[0].size, r_s)]))
         if not levels.usable:
             return large, small
-        radius = r_l
-        if large[0].size >= 3:
-            # the frame's large silhouette radius: the median edge of the large beads found
-            rho, found = silhouette_edges(smooth, large[1], large[0], r_l, levels.gap,
-                                          levels.reach)
-            most = found.mean(axis=1) >= 0.6
-            if most.sum() >= 3:
-                radius = float(np.median([np.median(rk[ok]) for rk, ok
-                                          in zip(rho[most], found[most], strict=True)]))
+        radius = _silhouette_radius(smooth, levels, large[1], large[0], r_l)
         sx, sy = small[0], small[1]
         i, j = np.nonzero(np.triu(np.hypot(sx[:, None] - sx, sy[:, None] - sy)
                                   < 2 * 0.8 * r_l, 1))
@@ -1196,6 +1196,53 @@ class Detector:
         d = neighbours_within(sx, sy, cx[keep], cy[keep], 1, self._small_in_large_px())[0][:, 0]
         lobe = np.isfinite(d)
         return new_large, tuple(a[~lobe] for a in small)  # type: ignore[return-value]
+
+    def _small_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px), each whose circle has gap inside it moved to the
+        circle of a disc nearby, found on the silhouette (bright discs whose faces have a
+        floor, :class:`SilhouetteLevels`; otherwise as given).
+
+        A disc's face stands above the gap everywhere, so a circle of the small silhouette
+        radius fitted from a detection (:func:`_silhouette_circle`) that still has gap inside
+        it (``_SILHOUETTE_GAP_INSIDE``) is no disc: the detection sits between discs (a
+        front disc merged with the disc behind it, the blob they make). Its disc is the circle
+        fitted from starts ``_SHIFT_STARTS_PX`` away in 8 directions with the most rays on it
+        (at least ``_SILHOUETTE_RAYS``) and no gap inside; where none is, it stays.
+        """
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0):
+            return small
+        img64 = img.astype(np.float64)
+        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
+        levels = silhouette_levels(
+            smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
+            np.concatenate([np.full(large[0].size, r_l), np.full(small[0].size, r_s)]))
+        if not levels.usable:
+            return small
+        x, y, sc = small
+        r_s = _silhouette_radius(smooth, levels, y, x, r_s)
+        _, _, _, gap_in = _silhouette_circle(smooth, levels, y, x, r_s)
+        bad = np.flatnonzero(gap_in > _SILHOUETTE_GAP_INSIDE)
+        if bad.size == 0:
+            return small
+        th = np.arange(8) * np.pi / 4
+        oy = np.concatenate([a * np.sin(th) for a in _SHIFT_STARTS_PX])
+        ox = np.concatenate([a * np.cos(th) for a in _SHIFT_STARTS_PX])
+        cy, cx, n_on, g = _silhouette_circle(smooth, levels, (y[bad, None] + oy).ravel(),
+                                             (x[bad, None] + ox).ravel(), r_s,
+                                             n_pass=_SHIFT_PASSES)
+        n_on = np.where((g <= _SILHOUETTE_GAP_INSIDE) & (n_on >= _SILHOUETTE_RAYS), n_on, -1)
+        n_on, cy, cx = (a.reshape(bad.size, oy.size) for a in (n_on, cy, cx))
+        best = np.argmax(n_on, axis=1)
+        k = np.arange(bad.size)
+        ok = n_on[k, best] >= 0
+        x, y = x.copy(), y.copy()
+        x[bad[ok]], y[bad[ok]] = cx[k, best][ok], cy[k, best][ok]
+        return x, y, sc
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
@@ -1468,6 +1515,23 @@ def _not_ringed(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, N
         i, j = i[~gone], j[~gone]
     keep = alive[:x.size]
     return x[keep], y[keep], sc[keep]
+
+
+def _silhouette_radius(smooth: NDArray[np.float64], levels: SilhouetteLevels,
+                       y_px: NDArray[np.float64], x_px: NDArray[np.float64], r_px: float
+                       ) -> float:
+    """The frame's silhouette radius of the beads at ``(y_px, x_px)`` (nominal radius
+    ``r_px``), px: the median over those with 60 % of their rays on the gap of their median
+    edge (:func:`~shearseg.imaging.detect.silhouette.silhouette_edges`); ``r_px`` where fewer
+    than 3 are."""
+    if y_px.size < 3:
+        return float(r_px)
+    rho, found = silhouette_edges(smooth, y_px, x_px, r_px, levels.gap, levels.reach)
+    most = found.mean(axis=1) >= 0.6
+    if most.sum() < 3:
+        return float(r_px)
+    return float(np.median([np.median(rk[ok]) for rk, ok
+                            in zip(rho[most], found[most], strict=True)]))
 
 
 def _silhouette_circle(
