@@ -499,7 +499,8 @@ def test_large_disc_read_as_lobes_found_on_its_silhouette(monkeypatch: pytest.Mo
     side of its centre) is a large bead: its silhouette is a circle of the large radius with
     no gap inside (``Detector._large_on_silhouette``), and the lobes go. Two touching small
     discs and a small disc alone have no such circle (the large circle about them crosses the
-    gap) and stay small."""
+    gap) and stay small; a large detection about the two touching ones, gap inside its circle,
+    goes."""
     det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
     rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
     img = np.full(SHAPE, 0.05)
@@ -509,22 +510,34 @@ def test_large_disc_read_as_lobes_found_on_its_silhouette(monkeypatch: pytest.Mo
     img[inside] = 0.35 + 0.1 * np.cos(2 * np.pi * np.abs(cols[inside] - 200.0) / 24.0 + np.pi)
     for x in (400.0, 430.0, 550.0):
         img[np.hypot(rows - 100.0, cols - x) <= 0.5 * D_S] = 0.4
+    # more small discs, whose faces set the floor as a frame's many beads do
+    row = np.arange(40.0, 640.0, 70.0)
+    for x in row:
+        img[np.hypot(rows - 170.0, cols - x) <= 0.5 * D_S] = 0.4
     img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
     none = (np.zeros(0), np.zeros(0), np.zeros(0))
-    xs = np.array([188.0, 212.0, 400.0, 430.0, 550.0])
-    small = (xs, np.full(5, 100.0), np.full(5, 0.8))
+    xs = np.concatenate([[188.0, 212.0, 400.0, 430.0, 550.0], row])
+    small = (xs, np.r_[np.full(5, 100.0), np.full(row.size, 170.0)], np.full(xs.size, 0.8))
     large, small_out = det._large_on_silhouette(img, none, small)
     assert large[0].size == 1
     np.testing.assert_allclose([large[0][0], large[1][0]], [200.0, 100.0], atol=0.3)
-    np.testing.assert_allclose(np.sort(small_out[0]), [400.0, 430.0, 550.0])
+    np.testing.assert_allclose(np.sort(small_out[0]), np.sort(xs[2:]))
     # a large bead found already keeps the place
     found = (np.array([200.5]), np.array([100.0]), np.array([0.6]))
     large, small_out = det._large_on_silhouette(img, found, small)
-    assert large[0].size == 1 and large[0][0] == 200.5 and small_out[0].size == 5
+    assert large[0].size == 1 and large[0][0] == 200.5 and small_out[0].size == xs.size
+    # a large detection about the two touching small discs has gap inside its circle: no disc
+    pair = (np.array([415.0]), np.array([100.0]), np.array([0.6]))
+    large, small_out = det._large_on_silhouette(img, pair, small)
+    np.testing.assert_allclose(large[0], [200.0], atol=0.3)
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
+    large, _ = det._large_on_silhouette(img, pair, small)
+    assert 415.0 in large[0]
     # asked of more rays than there are, nothing
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 0.002)
     monkeypatch.setattr(detector_module, "_SILHOUETTE_RAYS", 73)
     large, small_out = det._large_on_silhouette(img, none, small)
-    assert large[0].size == 0 and small_out[0].size == 5
+    assert large[0].size == 0 and small_out[0].size == xs.size
 
 
 def test_merged_detection_moves_to_the_front_disc(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -1155,7 +1155,10 @@ class Detector:
         (best first). Two small beads, or one, have no such circle: about them the large
         circle crosses the gap between or beside them. The small detections within
         :meth:`_small_in_large_px` of a disc added are its lobes and go. Scored as
-        :meth:`_large_at_small` (the large outline score at the nearest pixel).
+        :meth:`_large_at_small` (the large outline score at the nearest pixel). First, a
+        large detection whose circle, fitted from it and whole in the frame, has gap inside
+        (``_SILHOUETTE_GAP_INSIDE``) goes: it is small beads about the gaps between them. The
+        faces' floor is the small detections' (a false large one holds those gaps).
         """
         if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
                 or small[0].size == 0 or self._filters["L"].flat is None):
@@ -1163,12 +1166,21 @@ class Detector:
         img64 = img.astype(np.float64)
         smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
         r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
-        levels = silhouette_levels(
-            smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
-            np.concatenate([np.full(large[0].size, r_l), np.full(small[0].size, r_s)]))
+        # the faces' floor from the small detections (a large one may be small beads about the
+        # gaps between them, which this finds out)
+        levels = silhouette_levels(smooth, small[1], small[0], r_s)
         if not levels.usable:
             return large, small
         radius = _silhouette_radius(smooth, levels, large[1], large[0], r_l)
+        if large[0].size:
+            # a large detection whose circle, fitted from it and whole in the frame, has gap
+            # inside is no disc: small beads about the gaps between them
+            _, _, _, gap_in = _silhouette_circle(smooth, levels, large[1], large[0], radius)
+            h_px, w_px = img.shape
+            whole = ((large[0] >= radius) & (large[0] <= w_px - 1 - radius)
+                     & (large[1] >= radius) & (large[1] <= h_px - 1 - radius))
+            keep = ~whole | (gap_in <= _SILHOUETTE_GAP_INSIDE)
+            large = tuple(a[keep] for a in large)  # type: ignore[assignment]
         sx, sy = small[0], small[1]
         i, j = np.nonzero(np.triu(np.hypot(sx[:, None] - sx, sy[:, None] - sy)
                                   < 2 * 0.8 * r_l, 1))
@@ -1217,10 +1229,8 @@ class Detector:
             return small
         img64 = img.astype(np.float64)
         smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
-        r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
-        levels = silhouette_levels(
-            smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
-            np.concatenate([np.full(large[0].size, r_l), np.full(small[0].size, r_s)]))
+        r_s = 0.5 * self.d_small_px
+        levels = silhouette_levels(smooth, small[1], small[0], r_s)  # (as _large_on_silhouette)
         if not levels.usable:
             return small
         x, y, sc = small
