@@ -565,3 +565,26 @@ def test_merged_detection_moves_to_the_front_disc(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
     x, _, _ = det._small_on_silhouette(img, none, small)
     assert x[0] == 210.0
+
+
+def test_faint_candidate_added_on_its_silhouette(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A faint small candidate 2 px off a disc that was not found is added at the disc's
+    centre, its circle found on the silhouette (``Detector._add_on_silhouette``); one on the
+    bare gap, and one 20 px from a bead found (overlapping it beyond a front layer's limit),
+    are not."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    row = np.arange(40.0, 640.0, 70.0)
+    for y, x in [(170.0, x) for x in row] + [(100.0, 300.0), (100.0, 420.0)]:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    found = (np.r_[row, 420.0], np.r_[np.full(row.size, 170.0), 100.0], np.full(row.size + 1, 0.8))
+    faint = {"S": (np.array([302.0, 550.0, 440.0]), np.array([101.0, 100.0, 100.0]),
+                   np.array([0.3, 0.3, 0.3]))}
+    x, y, _ = det._add_on_silhouette(img, none, found, faint)
+    assert x.size == found[0].size + 1
+    np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_RAYS", 73)
+    assert det._add_on_silhouette(img, none, found, faint)[0].size == found[0].size

@@ -712,6 +712,7 @@ class Detector:
                 if outline.get("L", False) and outline.get("S", False):
                     large, small = self._large_on_silhouette(img, large, small)
                     small = self._small_on_silhouette(img, large, small)
+                    small = self._add_on_silhouette(img, large, small, faint)
                     large, small = self._centre_on_silhouette(img, large, small)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
@@ -1253,6 +1254,51 @@ class Detector:
         x, y = x.copy(), y.copy()
         x[bad[ok]], y[bad[ok]] = cx[k, best][ok], cy[k, best][ok]
         return x, y, sc
+
+    def _add_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]],
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px) with the faint and dim small candidates
+        (``faint["S"]``, ``faint[_DIM]``, :meth:`_find`) that are discs by their silhouette:
+        the circle fitted from them (:func:`_silhouette_circle`, ``_SHIFT_PASSES``) has
+        ``_SILHOUETTE_RAYS`` rays on the gap and no gap inside, and overlaps no bead found
+        (nor one added before it, most rays first) more than beads of a front layer do
+        (``_PAIR_OVERLAP``, :meth:`_small_in_large_px`). Bright discs whose faces have a
+        floor only (:class:`SilhouetteLevels`); otherwise as given."""
+        cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0 or not cands):
+            return small
+        smooth = ndimage.gaussian_filter(img.astype(np.float64), SMOOTH_SIGMA_PX)
+        r_s = 0.5 * self.d_small_px
+        levels = silhouette_levels(smooth, small[1], small[0], r_s)  # (as _large_on_silhouette)
+        if not levels.usable:
+            return small
+        radius = _silhouette_radius(smooth, levels, small[1], small[0], r_s)
+        fx = np.concatenate([c[0] for c in cands])
+        fy = np.concatenate([c[1] for c in cands])
+        fs = np.concatenate([c[2] for c in cands])
+        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
+                                                  n_pass=_SHIFT_PASSES)
+        ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE))
+        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        px, py = list(small[0]), list(small[1])
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        added = []
+        for j in ok:
+            if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
+                continue
+            if np.hypot(np.asarray(px) - cx[j], np.asarray(py) - cy[j]).min() < same:
+                continue
+            added.append(j)
+            px.append(cx[j])
+            py.append(cy[j])
+        if not added:
+            return small
+        return (np.concatenate([small[0], cx[added]]), np.concatenate([small[1], cy[added]]),
+                np.concatenate([small[2], fs[added]]))
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
