@@ -1280,12 +1280,21 @@ class Detector:
         fx = np.concatenate([c[0] for c in cands])
         fy = np.concatenate([c[1] for c in cands])
         fs = np.concatenate([c[2] for c in cands])
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        # a circle is the candidate's within _SHIFT_STARTS_PX[-1] of it (further, another
+        # disc's): those that close to a bead found cannot be added
+        reach = _SHIFT_STARTS_PX[-1]
+        d = neighbours_within(fx, fy, small[0], small[1], 1, same - reach)[0][:, 0]
+        free = ~np.isfinite(d)
+        fx, fy, fs = fx[free], fy[free], fs[free]
+        if fx.size == 0:
+            return small
         cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
                                                   n_pass=_SHIFT_PASSES)
-        ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE))
+        ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+                            & (np.hypot(cy - fy, cx - fx) <= reach))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
         px, py = list(small[0]), list(small[1])
-        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
         added = []
         for j in ok:
             if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
