@@ -491,3 +491,100 @@ def test_weak_peaks_are_candidates_on_fringed_faces(monkeypatch: pytest.MonkeyPa
     monkeypatch.setattr(detector_module, "_TEXTURED_MIN_CONTRAST", 2.0)
     before = recall()
     assert got["S"] >= 0.97 and before["S"] < 0.5
+
+
+def test_large_disc_read_as_lobes_found_on_its_silhouette(monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """A fringed large disc whose two bright lobes were found as small beads (12 px either
+    side of its centre) is a large bead: its silhouette is a circle of the large radius with
+    no gap inside (``Detector._large_on_silhouette``), and the lobes go. Two touching small
+    discs and a small disc alone have no such circle (the large circle about them crosses the
+    gap) and stay small; a large detection about the two touching ones, gap inside its circle,
+    goes."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    rho = np.hypot(rows - 100.0, cols - 200.0)
+    inside = rho <= 0.5 * D_L
+    # fringes that leave a floor (0.25) well above the gap, brightest 12 px either side
+    img[inside] = 0.35 + 0.1 * np.cos(2 * np.pi * np.abs(cols[inside] - 200.0) / 24.0 + np.pi)
+    for x in (400.0, 430.0, 550.0):
+        img[np.hypot(rows - 100.0, cols - x) <= 0.5 * D_S] = 0.4
+    # more small discs, whose faces set the floor as a frame's many beads do
+    row = np.arange(40.0, 640.0, 70.0)
+    for x in row:
+        img[np.hypot(rows - 170.0, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    xs = np.concatenate([[188.0, 212.0, 400.0, 430.0, 550.0], row])
+    small = (xs, np.r_[np.full(5, 100.0), np.full(row.size, 170.0)], np.full(xs.size, 0.8))
+    large, small_out = det._large_on_silhouette(img, none, small)
+    assert large[0].size == 1
+    np.testing.assert_allclose([large[0][0], large[1][0]], [200.0, 100.0], atol=0.3)
+    np.testing.assert_allclose(np.sort(small_out[0]), np.sort(xs[2:]))
+    # a large bead found already keeps the place
+    found = (np.array([200.5]), np.array([100.0]), np.array([0.6]))
+    large, small_out = det._large_on_silhouette(img, found, small)
+    assert large[0].size == 1 and large[0][0] == 200.5 and small_out[0].size == xs.size
+    # a large detection about the two touching small discs has gap inside its circle: no disc
+    pair = (np.array([415.0]), np.array([100.0]), np.array([0.6]))
+    large, small_out = det._large_on_silhouette(img, pair, small)
+    np.testing.assert_allclose(large[0], [200.0], atol=0.3)
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
+    large, _ = det._large_on_silhouette(img, pair, small)
+    assert 415.0 in large[0]
+    # asked of more rays than there are, nothing
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 0.002)
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_RAYS", 73)
+    large, small_out = det._large_on_silhouette(img, none, small)
+    assert large[0].size == 0 and small_out[0].size == xs.size
+
+
+def test_merged_detection_moves_to_the_front_disc(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A small bead found 10 px off a front disc, half-way to the disc behind it (20 px away),
+    has gap inside the circle fitted from it (the waist between the two): it moves to the
+    circle found from starts about it with the most rays on the gap and no gap inside, the
+    front disc's (``Detector._small_on_silhouette``; to within 0.6 px: the re-centring on the
+    silhouette follows); a bead found at a disc's centre stays put."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 220.0) <= 0.5 * D_S] = 0.3  # behind
+    img[np.hypot(rows - 100.0, cols - 200.0) <= 0.5 * D_S] = 0.4  # in front
+    # a front neighbour that hides the far side of the disc behind: the silhouette cannot
+    # tell which of two overlapping discs is in front, the one showing more of its circle wins
+    img[np.hypot(rows - 100.0, cols - 246.0) <= 0.5 * D_S] = 0.4
+    img[np.hypot(rows - 100.0, cols - 400.0) <= 0.5 * D_S] = 0.4  # alone
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    small = (np.array([210.0, 400.2]), np.array([100.0, 100.0]), np.array([0.7, 0.7]))
+    x, y, _ = det._small_on_silhouette(img, none, small)
+    np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.6)
+    assert (x[1], y[1]) == (400.2, 100.0)
+    # without the rule the bead stays on the blob
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
+    x, _, _ = det._small_on_silhouette(img, none, small)
+    assert x[0] == 210.0
+
+
+def test_faint_candidate_added_on_its_silhouette(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A faint small candidate 2 px off a disc that was not found is added at the disc's
+    centre, its circle found on the silhouette (``Detector._add_on_silhouette``); one on the
+    bare gap, and one 20 px from a bead found (overlapping it beyond a front layer's limit),
+    are not."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    row = np.arange(40.0, 640.0, 70.0)
+    for y, x in [(170.0, x) for x in row] + [(100.0, 300.0), (100.0, 420.0)]:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    found = (np.r_[row, 420.0], np.r_[np.full(row.size, 170.0), 100.0], np.full(row.size + 1, 0.8))
+    faint = {"S": (np.array([302.0, 550.0, 440.0]), np.array([101.0, 100.0, 100.0]),
+                   np.array([0.3, 0.3, 0.3]))}
+    x, y, _ = det._add_on_silhouette(img, none, found, faint)
+    assert x.size == found[0].size + 1
+    np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
+    monkeypatch.setattr(detector_module, "_SILHOUETTE_RAYS", 73)
+    assert det._add_on_silhouette(img, none, found, faint)[0].size == found[0].size
