@@ -16,6 +16,7 @@ from scipy.spatial import cKDTree
 from shearseg.errors import InputError
 from shearseg.imaging.detect import Detector
 from shearseg.imaging.detect import detector as detector_module
+from shearseg.imaging.detect import fringed as fringed_module
 from shearseg.imaging.detect.faces import (
     _flat_face_ncc,
     _flat_face_ncc_py,
@@ -432,7 +433,7 @@ def test_front_disc_merged_with_one_behind(monkeypatch: pytest.MonkeyPatch) -> N
     np.testing.assert_allclose(placed(205.0, 200.0), [200.0, 100.0], atol=1.0)
     np.testing.assert_allclose(placed(200.0, 209.0), [200.0, 100.0], atol=0.01)
     # without the rule the bead stays on the blob
-    monkeypatch.setattr(detector_module, "_FRONT_SECTORS", 17)
+    monkeypatch.setattr(fringed_module, "_FRONT_SECTORS", 17)
     np.testing.assert_allclose(placed(205.0, 200.0), [205.0, 100.0], atol=0.01)
 
 
@@ -464,7 +465,7 @@ def test_dim_disc_found_by_its_outline(monkeypatch: pytest.MonkeyPatch) -> None:
     _, small = det._add_outlined(img, empty, found, {detector_module._DIM: (x, y, np.zeros(1))})
     assert small[0].size == 4 and np.hypot(small[0] - 150.0, small[1] - 100.0).min() < 1.0
     # asked of more sectors than there are, nothing
-    monkeypatch.setattr(detector_module, "_DIM_SECTORS", 9)
+    monkeypatch.setattr(fringed_module, "_DIM_SECTORS", 9)
     assert det._dim_candidates(img, resp, none, none, np.zeros(0), f, 0.15)[0].size == 0
 
 
@@ -530,12 +531,12 @@ def test_large_disc_read_as_lobes_found_on_its_silhouette(monkeypatch: pytest.Mo
     pair = (np.array([415.0]), np.array([100.0]), np.array([0.6]))
     large, small_out = det._large_on_silhouette(img, pair, small)
     np.testing.assert_allclose(large[0], [200.0], atol=0.3)
-    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
+    monkeypatch.setattr(fringed_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
     large, _ = det._large_on_silhouette(img, pair, small)
     assert 415.0 in large[0]
     # asked of more rays than there are, nothing
-    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 0.002)
-    monkeypatch.setattr(detector_module, "_SILHOUETTE_RAYS", 73)
+    monkeypatch.setattr(fringed_module, "_SILHOUETTE_GAP_INSIDE", 0.002)
+    monkeypatch.setattr(fringed_module, "_SILHOUETTE_RAYS", 73)
     large, small_out = det._large_on_silhouette(img, none, small)
     assert large[0].size == 0 and small_out[0].size == xs.size
 
@@ -562,7 +563,7 @@ def test_merged_detection_moves_to_the_front_disc(monkeypatch: pytest.MonkeyPatc
     np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.6)
     assert (x[1], y[1]) == (400.2, 100.0)
     # without the rule the bead stays on the blob
-    monkeypatch.setattr(detector_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
+    monkeypatch.setattr(fringed_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
     x, _, _ = det._small_on_silhouette(img, none, small)
     assert x[0] == 210.0
 
@@ -586,5 +587,5 @@ def test_faint_candidate_added_on_its_silhouette(monkeypatch: pytest.MonkeyPatch
     x, y, _ = det._add_on_silhouette(img, none, found, faint)
     assert x.size == found[0].size + 1
     np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
-    monkeypatch.setattr(detector_module, "_SILHOUETTE_RAYS", 73)
+    monkeypatch.setattr(fringed_module, "_SILHOUETTE_RAYS", 73)
     assert det._add_on_silhouette(img, none, found, faint)[0].size == found[0].size

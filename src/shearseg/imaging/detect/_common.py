@@ -1,0 +1,59 @@
+"""Limits and helpers shared by the detector's paths (:mod:`.detector`, :mod:`.fringed`).
+
+Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._frame_kernels import peak_subpixel
+
+__all__: list[str] = []
+
+#: Largest overlap of the outlines of two beads of a pair, in their diameter (issue 11).
+_PAIR_OVERLAP = 0.15
+#: The alignment to the template: Tukey-weighted (what lies over part of a bead does not pull
+#: its centre), at most 8 Gauss-Newton steps. Measured and not adopted: 6 plain steps, then
+#: 2, 4 or 8 weighted ones, 25 % faster on dense frames but not the same elsewhere (glass
+#: large 0.24 -> 0.40 px, backlit small 0.42 -> 0.68 px with 2; the rings' small template
+#: learned from gaps again with 4 or 8: the learning re-detects with the detector).
+_ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
+#: Furthest an alignment may move a centre from its matched-filter peak, in diameters (further,
+#: the peak stands and the ring refines it); while learning, with templates not yet right, less.
+#: Measured at the final detection: 0.15 against 0.1 finds 4 more hydrogel beads squeezed
+#: against the wall (frame 49: recall 0.990 -> 0.997, RMS 0.30 -> 0.27 px) and betters every
+#: photoelastic figure; 0.2 places photoelastic small beads worse (0.85 -> 0.88 px), 0.3 takes
+#: 5 % false backlit small beads; while learning, 0.2 spoils the rings' small template.
+_ALIGN_REACH = 0.15
+_ALIGN_REACH_LEARNING = 0.1
+
+
+def _nearest_pixel(y: NDArray[np.float64], x: NDArray[np.float64], shape: tuple[int, ...]
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The frame pixel ``(iy, ix)`` nearest each point ``(y, x)`` (px), clipped to ``shape``."""
+    return (np.clip(np.floor(y + 0.5), 0, shape[0] - 1).astype(np.int64),
+            np.clip(np.floor(x + 0.5), 0, shape[1] - 1).astype(np.int64))
+
+
+def _grid_peaks_px(resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
+                   b: int, shape: tuple[int, ...]
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64],
+                              NDArray[np.int64]]:
+    """Peaks ``(iy, ix)`` of a response on the search grid of ``b x b`` px blocks: their
+    sub-pixel positions in frame px (:func:`_refine`) and the nearest frame pixels,
+    ``(y, x, iy, ix)``."""
+    y, x = _refine(resp, iy, ix)
+    y, x = b * y + 0.5 * (b - 1), b * x + 0.5 * (b - 1)
+    return (y, x, *_nearest_pixel(y, x, shape))
+
+
+def _refine(
+    resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Sub-pixel peak positions by a 3-point Gaussian fit along each axis (parabola fallback):
+    :func:`~._frame_kernels.peak_subpixel` (compiled; bit-for-bit ``peak_subpixel_py``)."""
+    return peak_subpixel(resp, iy, ix)

@@ -1,0 +1,623 @@
+"""The detector's fringed path: where both sizes' faces differ from bead to bead.
+
+Photoelastic discs carry fringes that change with the load, so a bead's face says nothing of its
+place and the mean bead's face is no signature (:meth:`Detector._faces_vary
+<shearseg.imaging.detect.detector.Detector._faces_vary>`). Where both sizes are scored on their
+outline, the final detection (never the learning) goes on through the rules of
+:class:`FringedPath`, a part of :class:`~shearseg.imaging.detect.detector.Detector` kept here so
+that each file has one job: the outline alignment (:meth:`FringedPath._align_outline`), faint
+and dim discs found on their outline (:meth:`FringedPath._add_outlined`), and the rules on the
+silhouette against the gap (:meth:`FringedPath._large_on_silhouette`,
+:meth:`FringedPath._small_on_silhouette`, :meth:`FringedPath._add_on_silhouette`,
+:meth:`FringedPath._centre_on_silhouette`; :mod:`~shearseg.imaging.detect.silhouette`).
+docs/detection.md, "Method", describes each with its measurements.
+
+Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from ._align_kernels import (
+    align_centres,
+)
+from ._common import _ALIGN_KW, _ALIGN_REACH, _PAIR_OVERLAP, _grid_peaks_px, _nearest_pixel
+from ._kernels import (
+    greedy_nms,
+    local_maxima,
+    neighbours_within,
+)
+from .faces import (
+    _flat_face_ncc,
+)
+from .outline import outline_all_round, outline_sectors
+from .silhouette import (
+    SMOOTH_SIGMA_PX,
+    SilhouetteLevels,
+    fit_shifts,
+    silhouette_centres,
+    silhouette_edges,
+    silhouette_levels,
+)
+
+if TYPE_CHECKING:
+    from .detector import _SizeFilter
+
+#: Where both sizes' faces differ from bead to bead (fringed discs, :meth:`Detector._faces_vary`),
+#: each bead is re-centred on its outline (:meth:`Detector._align_outline`): first by at most
+#: this many one-pixel moves up the outline score, then aligned to the template's rotational
+#: mean on its steepest pixels (2000: about all of a large bead's disc; 400, measured without
+#: the climb, left photoelastic large beads at 0.85 px RMS against 0.70 px; a climb of 2, 4 or
+#: 8 moves gave the same figures).
+_OUTLINE_CLIMB_STEPS = 4
+_ROUND_SAMPLES = 2000
+#: ... and a candidate that scores below ``min_score`` but at least this fraction of it is a
+#: bead where its outline runs all round it and it overlaps no bead found more than beads of
+#: a front layer overlap (:meth:`Detector._add_outlined`): a bead whose neighbours touch it all
+#: round, beads behind filling the gaps, has no dark surround for the score to find.
+#: The outline decides, the floor only spares work: photoelastic small recall at 2 / 3 / 6
+#: frames 0.953 / 0.948 / 0.949 with 0.5, 0.959 / 0.954 / 0.954 with 0.3 (the precision the
+#: same), and 0 adds nothing to 0.3 (but 8 % more time).
+_OUTLINED_SCORE = 0.3
+#: ... where its outline shows in this many of 8 sectors (:func:`outline_all_round`): more
+#: than the 4 that two touching beads of half the radius show along their axis, fewer than the
+#: 6 asked of a large detection that lost to small ones (a front bead ringed by touching
+#: neighbours loses its outline where one's rim is as bright as its own). Photoelastic
+#: small / large recall at 3 frames 0.954 / 0.956 with 6, 0.954 / 0.969 with 5 (large beads
+#: confused 4 -> 2, small precision 0.979 -> 0.982); 6 frames 0.954 / 0.957 -> 0.964 / 0.964.
+_OUTLINED_SECTORS = 5
+#: ... and the candidates are the peaks of the response above this (not ``min_contrast``): a
+#: bead's fringes correlate with those the mean bead kept by chance (photoelastic, 3 frames:
+#: 20 of the 59 small beads missed and 3 of the 10 large ones had a peak within 1.6 px of
+#: their centre of -0.1 to 0.197, below the 0.2 of ``min_contrast``).
+_TEXTURED_MIN_CONTRAST = 0.0
+#: A faint candidate whose outline runs all round it (:meth:`Detector._add_outlined`) within
+#: this many small diameters of a small bead found is the same blob (two beads of a front
+#: layer lie at least (1 - ``_PAIR_OVERLAP``) d_S apart, and circles this close overlap by more
+#: than half their diameter): a front disc, or the front disc merged with the one behind it,
+#: which the outline score prefers. Of the two places the bead's centre is the one
+#: whose circle of the bead's radius has the outline in at least ``_FRONT_SECTORS`` more of 16
+#: sectors (:func:`~shearseg.imaging.detect.outline.outline_sectors`): a front disc occludes
+#: what lies behind it, so its outline runs all round it, while the merged place's circle cuts
+#: across the front disc's face on one side and the disc behind's on the other. Photoelastic
+#: small P / R / RMS at 3 frames: 0.983 / 0.954 / 1.05 -> 0.983 / 0.956 / 1.01 px with 0.45
+#: and 3; with 0.3, R 0.955; with 0.85 (any overlap beyond a front layer's) R 0.948 (a front
+#: bead moved onto the visible crescent of a disc 14-25 px behind it); 2 sectors, 6 frames:
+#: P 0.983 -> 0.982. It can fail: at 3 frames one front bead, touching a neighbour as bright
+#: as itself, went to the brighter disc 9 px behind it (3 beads recovered, 1 lost).
+_SAME_BLOB = 0.45
+_FRONT_SECTORS = 3
+#: Sectors of 8 in which a dim small candidate (:meth:`Detector._dim_candidates`) shows its
+#: outline, at its peak and re-centred, and the key of those candidates in ``faint``.
+_DIM_SECTORS = 7
+_DIM = "S dim"
+#: A large disc is where a circle of the large silhouette radius, fitted to the rays that find
+#: the gap (:func:`_silhouette_circle`), has at least this many of its 72 rays (a fifth of
+#: the circle) within ``_SILHOUETTE_TOL_PX`` of it and no gap inside it
+#: (:meth:`Detector._large_on_silhouette`): the two lobes of a fringed disc are no pair of
+#: beads. Photoelastic, 3 / 6 frames: the large beads, fitted from their true centres, 14-58 /
+#: 11-58 rays (median 32), never a gap inside; the circles about one small detection, or two
+#: 8-48 px apart, that are no large bead: at most 12 / 16 rays, and those with no gap inside
+#: at most 12 / 12. Large recall at 2 / 3 / 6 frames 1.000 / 1.000 / 0.994 with 14, 1.000 /
+#: 1.000 / 0.991 with 16, 1.000 / 0.994 / 0.991 with 18 (0.990 / 0.975 / 0.967 without).
+_SILHOUETTE_RAYS = 14
+#: ... a ray's edge within this of the fitted circle, px (the edges' scatter on a clean disc:
+#: 0.15 px), and the face inside ``radius - _SILHOUETTE_INSET_PX`` (the blurred rim) has no
+#: sample below the gap's reach but this fraction (noise).
+_SILHOUETTE_TOL_PX = 0.5
+_SILHOUETTE_INSET_PX = 1.5
+_SILHOUETTE_GAP_INSIDE = 0.002
+#: A small detection whose circle has gap inside (:meth:`Detector._small_on_silhouette`) is
+#: fitted again from starts this far from it, px (a front disc merged with the disc behind
+#: it lies 2-8 px from the detection).
+_SHIFT_STARTS_PX = (3.0, 6.0)
+#: ... in this many edge-and-fit passes (each moves the centre by at most what the rays on
+#: one side say; 3 leave a start 4 px off a disc 0.5 px short of its centre).
+_SHIFT_PASSES = 6
+
+__all__ = ["FringedPath"]
+
+
+class FringedPath:
+    """The fringed path's methods of :class:`~shearseg.imaging.detect.detector.Detector`
+    (a mixin: it uses the detector's filters, diameters and limits, and holds no state)."""
+
+    # what the methods use of the detector (declared for the type checker; set by Detector)
+    shape: tuple[int, int]
+    d_small_px: float
+    d_large_px: float
+    binning: int
+    nms_factor: float
+    _filters: dict[str, _SizeFilter]
+
+    def _small_in_large_px(self) -> float:  # pragma: no cover - Detector's
+        raise NotImplementedError
+
+    def _centre_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px) re-centred on their silhouette
+        against the gap (:mod:`~shearseg.imaging.detect.silhouette`), where both sizes' faces
+        vary and the faces have a floor well above the gap (bright discs only); otherwise as
+        given. The fringes near a disc's rim and its neighbours pull the alignment to the
+        round mean bead (:meth:`_align_outline`); the silhouette, read ray by ray where the
+        gap shows, does not depend on the face."""
+        if self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0:
+            return large, small
+        img64 = img.astype(np.float64)
+        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
+        levels = silhouette_levels(
+            smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
+            np.concatenate([np.full(large[0].size, r["L"]), np.full(small[0].size, r["S"])]))
+        if not levels.usable:
+            return large, small
+        out = []
+        for label, (x, y, s) in (("L", large), ("S", small)):
+            yn, xn, _ = silhouette_centres(img64, y, x, r[label], levels, smooth=smooth,
+                                           max_shift_px=max(1.5, _ALIGN_REACH * 2 * r[label]))
+            out.append((xn, yn, s))
+        return out[0], out[1]
+
+    def _add_outlined(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]],
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px, best first) with the ``faint``
+        candidates of each size (:meth:`_find`: scoring below ``min_score`` on the outline)
+        that are beads by their outline: it runs all round them (:func:`outline_all_round`)
+        at their peak pixel and again once re-centred on it (:meth:`_align_outline`), and
+        there they overlap no bead found (nor one added before them, best first; the large ones
+        first) more than beads of a front layer overlap: two beads of one size by
+        ``_PAIR_OVERLAP`` of their diameter, a small one a large one by ``_MAX_OVERLAP`` of the
+        small diameter (the limit of :meth:`_compete`); but a small bead found within half
+        the small radius of a large one's centre is its fringes, as in :meth:`_compete`, and
+        gives way to it (a large disc of low fringe order, a bright face darkening towards its
+        outline, looks like a small bead at its centre to the small outline score). The small
+        beads found are large candidates too, after the faint large ones
+        (:meth:`_large_at_small`): a dim large disc may score nothing on the large outline.
+        A faint small candidate within ``_SAME_BLOB`` d_S of one small bead found, and
+        overlapping nothing else, is the same blob: the bead moves there where the outline
+        runs round ``_FRONT_SECTORS`` more of 16 sectors about it (a front disc merged with
+        the disc behind it). Last, the dim small candidates (:meth:`_dim_candidates`, under
+        ``faint[_DIM]``), held to ``_DIM_SECTORS``.
+
+        Where the faces differ from bead to bead, the score is the outline's and the surround's
+        (:func:`_flat_face_ncc`), and a front bead whose neighbours touch it all round, with
+        beads behind filling the gaps between them, has no dark surround to show; its outline
+        is still there, and a gap between beads, or a bead's fringes, has no outline of a
+        bead's radius all round that clears the beads found.
+        """
+        r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
+        lim_ls = self._small_in_large_px()
+        found = {"L": large, "S": small}
+        px = np.concatenate([large[0], small[0]])
+        py = np.concatenate([large[1], small[1]])
+        p_large = np.concatenate([np.ones(large[0].size, bool), np.zeros(small[0].size, bool)])
+        # the small beads found, by their index in ``small`` (the others -1)
+        p_small = np.concatenate([np.full(large[0].size, -1), np.arange(small[0].size)])
+        drop_s = np.zeros(small[0].size, bool)
+        # small beads found moved to a faint candidate of their blob: index -> (x, y)
+        moved: dict[int, tuple[float, float]] = {}
+        sec_s: NDArray[np.int64] | None = None
+        img64 = img.astype(np.float64)  # (outline_all_round samples it in float64, twice a call)
+        passes = (("L", faint.get("L"), _OUTLINED_SECTORS),
+                  ("L", self._large_at_small(img, small), _OUTLINED_SECTORS),
+                  ("S", faint.get("S"), _OUTLINED_SECTORS), ("S", faint.get(_DIM), _DIM_SECTORS))
+        for label, cand, n_sec in passes:
+            if cand is None or cand[0].size == 0:
+                continue
+            f = self._filters[label]
+            ok = outline_all_round(img64, cand[1], cand[0], r[label], f.polarity,
+                                   min_sectors=n_sec)
+            cx, cy, cs = self._align_outline(img, tuple(c[ok] for c in cand), f)  # type: ignore[arg-type]
+            ok = outline_all_round(img64, cy, cx, r[label], f.polarity, min_sectors=n_sec)
+            same = (1 - _PAIR_OVERLAP) * 2 * r[label]
+            if label == "S":
+                sec_c = outline_sectors(img64, cy, cx, r["S"], f.polarity, 16)
+                if sec_s is None:
+                    sec_s = outline_sectors(img64, small[1], small[0], r["S"], f.polarity, 16)
+            added = []
+            for j in np.flatnonzero(ok):
+                lim = np.where(p_large == (label == "L"), same, lim_ls)
+                d = np.hypot(px - cx[j], py - cy[j])
+                # a small bead found at a large one's centre is its fringes (_compete)
+                centre = (d < 0.5 * r["S"]) & (p_small >= 0) if label == "L" else d < 0
+                blk = np.flatnonzero((d < lim) & ~centre)
+                if (label == "S" and blk.size == 1 and p_small[blk[0]] >= 0
+                        and d[blk[0]] < _SAME_BLOB * self.d_small_px):
+                    # one blob: its centre is where the outline runs round more of it
+                    k = int(p_small[blk[0]])
+                    if sec_c[j] >= sec_s[k] + _FRONT_SECTORS:
+                        moved[k] = (cx[j], cy[j])
+                        sec_s[k] = sec_c[j]
+                        px[blk[0]], py[blk[0]] = cx[j], cy[j]
+                    continue
+                if np.all((d >= lim) | centre):
+                    added.append(j)
+                    drop_s[p_small[centre]] = True
+                    px, py = np.append(px, cx[j]), np.append(py, cy[j])
+                    p_large = np.append(p_large, label == "L")
+                    p_small = np.append(p_small, -1)
+            if added:
+                found[label] = tuple(np.concatenate([a, c[added]])  # type: ignore[assignment]
+                                     for a, c in zip(found[label], (cx, cy, cs), strict=True))
+        if moved:
+            sx, sy = found["S"][0].copy(), found["S"][1].copy()
+            for k, (x_m, y_m) in moved.items():
+                sx[k], sy[k] = x_m, y_m
+            found["S"] = (sx, sy, found["S"][2])
+        if drop_s.any():
+            keep = np.ones(found["S"][0].size, bool)
+            keep[:drop_s.size] = ~drop_s
+            found["S"] = tuple(a[keep] for a in found["S"])  # type: ignore[assignment]
+        return found["L"], found["S"]
+
+    def _dim_candidates(self, img: NDArray[np.float32], resp: NDArray[np.float32],
+                        iy: NDArray[np.int64], ix: NDArray[np.int64], score: NDArray[np.float64],
+                        f: _SizeFilter, floor: float) -> tuple[NDArray, NDArray, NDArray]:
+        """Small candidates ``(x, y, score)`` (px, best first) of a dim fringed disc, for
+        :meth:`_add_outlined`: the candidates ``(iy, ix)`` (px) scoring below ``floor`` on the
+        outline, and the peaks of the response below ``_TEXTURED_MIN_CONTRAST``, that show
+        their outline in ``_DIM_SECTORS`` of 8 sectors at their peak.
+
+        A disc whose fringes leave its face dark (a low fringe order near a dark fringe) is
+        darker than its bright neighbours: the outline score, which compares the face's mean
+        and the surround's with the mean bead's, gives it nothing (-0.1 to 0.16 on
+        photoelastic discs), and its response peaks below 0. Its outline is still there, a
+        step down from its face to the gaps about it; asked of more sectors than of a faint
+        candidate, since the score says nothing. Small beads only: a gap ringed by beads has
+        the opposite step at the small radius, while the large radius about a cluster of
+        small beads often shows a step in 6 or 7 sectors.
+        """
+        b = self.binning
+        ly, lx = local_maxima(resp, -np.inf, 1)
+        neg = resp[ly, lx] < _TEXTURED_MIN_CONTRAST
+        ly, lx = ly[neg], lx[neg]
+        if b > 1:
+            _, _, ly, lx = _grid_peaks_px(resp, ly, lx, b, self.shape)
+        dy = np.concatenate([iy[score < floor], ly])
+        dx = np.concatenate([ix[score < floor], lx])
+        ok = outline_sectors(img.astype(np.float64), dy.astype(np.float64), dx.astype(np.float64),
+                             0.5 * f.d_px, f.polarity) >= _DIM_SECTORS
+        dy, dx = dy[ok], dx[ok]
+        ds = np.clip(_flat_face_ncc(img, dy, dx, *f.flat), 0.0, None)
+        order = np.argsort(-ds, kind="mergesort")
+        return dx[order].astype(np.float64), dy[order].astype(np.float64), ds[order]
+
+    def _large_at_small(self, img: NDArray[np.float32], small: tuple[NDArray, NDArray, NDArray]
+                        ) -> tuple[NDArray, NDArray, NDArray]:
+        """The ``small`` detections ``(x, y, score)`` (px) as large candidates ``(x, y, score on
+        the large outline)`` for :meth:`_add_outlined`, where a large disc about them lies whole
+        in the frame.
+
+        A large fringed disc of low fringe contrast, a grey face darker than its bright
+        neighbours, scores nothing on the large outline (its face is darker than their faces
+        around it, the mean bead's brighter than its gaps), and its concentric fringes make a
+        small disc at its centre that the small score takes. What tells the two apart is the
+        large bead's outline, a circle of its radius: :meth:`_add_outlined` takes the large
+        one where that outline runs all round, as for a faint large candidate, and where it
+        overlaps no other bead beyond front-layer limits (a small bead in a hole has the gap
+        about it, no large outline); the small one at its centre then gives way. Only where
+        the frame shows the whole large circle: beyond the border the outline test samples
+        the border's pixels repeated, not the outline (a precaution: on render3d the same
+        figures without it). Photoelastic, large beads labelled small: 2 frames 3 -> 0, 3
+        frames 2 -> 1, 6 frames 7 -> 6.
+        """
+        x, y = small[0], small[1]
+        f = self._filters["L"]
+        r = 0.5 * self.d_large_px
+        h_px, w_px = img.shape
+        # (the outline test samples up to 1.2 r)
+        m = 1.2 * r
+        whole = (x >= m) & (x <= w_px - 1 - m) & (y >= m) & (y <= h_px - 1 - m)
+        if f.flat is None or not whole.any():
+            return np.empty(0), np.empty(0), np.empty(0)
+        iy, ix = _nearest_pixel(y[whole], x[whole], img.shape)
+        score = np.clip(_flat_face_ncc(img, iy, ix, *f.flat), 0.0, None)
+        order = np.argsort(-score, kind="mergesort")
+        return x[whole][order], y[whole][order], score[order]
+
+    def _large_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px) with the large discs that the small
+        detections took as their lobes or centre, found on their silhouette against the gap
+        (bright discs whose faces have a floor, :class:`SilhouetteLevels`; otherwise as given).
+
+        A fringed large disc can read as two small beads (two bright lobes) or one (a bright
+        centre ringed by a dark fringe), and its outline score as no large bead. Its silhouette
+        is still a circle of the large radius wherever the gap lies beside it, with its face,
+        no gap, inside: from each small detection and from the mid-point of each two within
+        ``0.8 d_L`` of each other (as :meth:`_compete`'s pair), a circle of the frame's large
+        silhouette radius is fitted to the rays that find the gap (:func:`_silhouette_circle`),
+        and it is a large disc where ``_SILHOUETTE_RAYS`` of them lie on it and no gap inside
+        it, and it overlaps no large bead found by more than ``_PAIR_OVERLAP`` of ``d_L``
+        (best first). Two small beads, or one, have no such circle: about them the large
+        circle crosses the gap between or beside them. The small detections within
+        :meth:`_small_in_large_px` of a disc added are its lobes and go. Scored as
+        :meth:`_large_at_small` (the large outline score at the nearest pixel). First, a
+        large detection whose circle, fitted from it and whole in the frame, has gap inside
+        (``_SILHOUETTE_GAP_INSIDE``) goes: it is small beads about the gaps between them. The
+        faces' floor is the small detections' (a false large one holds those gaps).
+        """
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0 or self._filters["L"].flat is None):
+            return large, small
+        img64 = img.astype(np.float64)
+        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
+        # the faces' floor from the small detections (a large one may be small beads about the
+        # gaps between them, which this finds out)
+        levels = silhouette_levels(smooth, small[1], small[0], r_s)
+        if not levels.usable:
+            return large, small
+        radius = _silhouette_radius(smooth, levels, large[1], large[0], r_l)
+        if large[0].size:
+            # a large detection whose circle, fitted from it and whole in the frame, has gap
+            # inside is no disc: small beads about the gaps between them
+            _, _, _, gap_in = _silhouette_circle(smooth, levels, large[1], large[0], radius)
+            h_px, w_px = img.shape
+            whole = ((large[0] >= radius) & (large[0] <= w_px - 1 - radius)
+                     & (large[1] >= radius) & (large[1] <= h_px - 1 - radius))
+            keep = ~whole | (gap_in <= _SILHOUETTE_GAP_INSIDE)
+            large = tuple(a[keep] for a in large)  # type: ignore[assignment]
+        sx, sy = small[0], small[1]
+        i, j = np.nonzero(np.triu(np.hypot(sx[:, None] - sx, sy[:, None] - sy)
+                                  < 2 * 0.8 * r_l, 1))
+        cx = np.concatenate([sx, 0.5 * (sx[i] + sx[j])])
+        cy = np.concatenate([sy, 0.5 * (sy[i] + sy[j])])
+        apart = (1 - _PAIR_OVERLAP) * self.d_large_px
+        if large[0].size:
+            d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
+            cx, cy = cx[~np.isfinite(d)], cy[~np.isfinite(d)]
+        if cx.size == 0:
+            return large, small
+        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, cy, cx, radius)
+        ok = (n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+        if large[0].size:
+            d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
+            ok &= ~np.isfinite(d)
+        cand = np.flatnonzero(ok)
+        if cand.size == 0:
+            return large, small
+        keep = cand[greedy_nms(cy[cand], cx[cand], n_on[cand].astype(np.float64), apart)]
+        iy, ix = _nearest_pixel(cy[keep], cx[keep], img.shape)
+        score = np.clip(_flat_face_ncc(img, iy, ix, *self._filters["L"].flat), 0.0, None)
+        lx, ly = np.concatenate([large[0], cx[keep]]), np.concatenate([large[1], cy[keep]])
+        new_large = (lx, ly, np.concatenate([large[2], score]))
+        d = neighbours_within(sx, sy, cx[keep], cy[keep], 1, self._small_in_large_px())[0][:, 0]
+        lobe = np.isfinite(d)
+        return new_large, tuple(a[~lobe] for a in small)  # type: ignore[return-value]
+
+    def _small_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px), each whose circle has gap inside it moved to the
+        circle of a disc nearby, found on the silhouette (bright discs whose faces have a
+        floor, :class:`SilhouetteLevels`; otherwise as given).
+
+        A disc's face stands above the gap everywhere, so a circle of the small silhouette
+        radius fitted from a detection (:func:`_silhouette_circle`) that still has gap inside
+        it (``_SILHOUETTE_GAP_INSIDE``) is no disc: the detection sits between discs (a
+        front disc merged with the disc behind it, the blob they make). Its disc is the circle
+        fitted from starts ``_SHIFT_STARTS_PX`` away in 8 directions with the most rays on it
+        (at least ``_SILHOUETTE_RAYS``) and no gap inside; where none is, it stays.
+        """
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0):
+            return small
+        img64 = img.astype(np.float64)
+        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        r_s = 0.5 * self.d_small_px
+        levels = silhouette_levels(smooth, small[1], small[0], r_s)  # (as _large_on_silhouette)
+        if not levels.usable:
+            return small
+        x, y, sc = small
+        r_s = _silhouette_radius(smooth, levels, y, x, r_s)
+        _, _, _, gap_in = _silhouette_circle(smooth, levels, y, x, r_s)
+        bad = np.flatnonzero(gap_in > _SILHOUETTE_GAP_INSIDE)
+        if bad.size == 0:
+            return small
+        th = np.arange(8) * np.pi / 4
+        oy = np.concatenate([a * np.sin(th) for a in _SHIFT_STARTS_PX])
+        ox = np.concatenate([a * np.cos(th) for a in _SHIFT_STARTS_PX])
+        cy, cx, n_on, g = _silhouette_circle(smooth, levels, (y[bad, None] + oy).ravel(),
+                                             (x[bad, None] + ox).ravel(), r_s,
+                                             n_pass=_SHIFT_PASSES)
+        n_on = np.where((g <= _SILHOUETTE_GAP_INSIDE) & (n_on >= _SILHOUETTE_RAYS), n_on, -1)
+        n_on, cy, cx = (a.reshape(bad.size, oy.size) for a in (n_on, cy, cx))
+        best = np.argmax(n_on, axis=1)
+        k = np.arange(bad.size)
+        ok = n_on[k, best] >= 0
+        x, y = x.copy(), y.copy()
+        x[bad[ok]], y[bad[ok]] = cx[k, best][ok], cy[k, best][ok]
+        return x, y, sc
+
+    def _add_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]],
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px) with the faint and dim small candidates
+        (``faint["S"]``, ``faint[_DIM]``, :meth:`_find`) that are discs by their silhouette:
+        the circle fitted from them (:func:`_silhouette_circle`, ``_SHIFT_PASSES``) has
+        ``_SILHOUETTE_RAYS`` rays on the gap and no gap inside, and overlaps no bead found
+        (nor one added before it, most rays first) more than beads of a front layer do
+        (``_PAIR_OVERLAP``, :meth:`_small_in_large_px`). Bright discs whose faces have a
+        floor only (:class:`SilhouetteLevels`); otherwise as given."""
+        cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0 or not cands):
+            return small
+        smooth = ndimage.gaussian_filter(img.astype(np.float64), SMOOTH_SIGMA_PX)
+        r_s = 0.5 * self.d_small_px
+        levels = silhouette_levels(smooth, small[1], small[0], r_s)  # (as _large_on_silhouette)
+        if not levels.usable:
+            return small
+        radius = _silhouette_radius(smooth, levels, small[1], small[0], r_s)
+        fx = np.concatenate([c[0] for c in cands])
+        fy = np.concatenate([c[1] for c in cands])
+        fs = np.concatenate([c[2] for c in cands])
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        # a circle is the candidate's within _SHIFT_STARTS_PX[-1] of it (further, another
+        # disc's): those that close to a bead found cannot be added
+        reach = _SHIFT_STARTS_PX[-1]
+        d = neighbours_within(fx, fy, small[0], small[1], 1, same - reach)[0][:, 0]
+        free = ~np.isfinite(d)
+        fx, fy, fs = fx[free], fy[free], fs[free]
+        if fx.size == 0:
+            return small
+        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
+                                                  n_pass=_SHIFT_PASSES)
+        ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+                            & (np.hypot(cy - fy, cx - fx) <= reach))
+        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        px, py = list(small[0]), list(small[1])
+        added = []
+        for j in ok:
+            if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
+                continue
+            if np.hypot(np.asarray(px) - cx[j], np.asarray(py) - cy[j]).min() < same:
+                continue
+            added.append(j)
+            px.append(cx[j])
+            py.append(cy[j])
+        if not added:
+            return small
+        return (np.concatenate([small[0], cx[added]]), np.concatenate([small[1], cy[added]]),
+                np.concatenate([small[2], fs[added]]))
+
+    def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
+                       f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
+        """``beads`` ``(x, y, score)`` of size ``f`` (px, best first) re-centred on their
+        outline, for beads whose faces differ from bead to bead.
+
+        The matched filter's peak and the alignment to the mean bead are pulled by the face:
+        the mean of fringes that change from bead to bead is a blob with a pattern of its own
+        (a fringed disc correlates with it at 0.2-0.3), while every disc shares its outline.
+        The template's rotational mean (:func:`_rotational_mean`) is what is left: the fringes
+        of beads at all orientations average out to a round disc, whose gradient is the
+        outline's and the round envelope's only, and which is round about the template's
+        middle even where the learned mean bead's own centre is a little off (few large beads
+        learned). So each bead first climbs, one pixel at a time (at most
+        ``_OUTLINE_CLIMB_STEPS``), to the best outline score (:func:`_flat_face_ncc` of that
+        round disc with its face flattened), then is aligned to the round disc on its
+        steepest pixels. The new centre is kept where the alignment stays within the usual
+        reach of the climbed pixel and its outline score (at the nearest pixel) is no worse
+        than at the start; two beads that end within the suppression distance are one (the
+        better scoring is kept).
+        """
+        x0, y0, s = beads
+        if f.align_round is None or f.flat_round is None or x0.size == 0:
+            return beads
+        rows, cols = img.shape
+        taps = f.flat_round
+        iy0, ix0 = _nearest_pixel(y0, x0, img.shape)
+        iy, ix = iy0.copy(), ix0.copy()
+        start = _flat_face_ncc(img, iy, ix, *taps)
+        best = start.copy()
+        oy, ox = (o.ravel() for o in np.mgrid[-1:2, -1:2])
+        climbing = np.arange(iy.size)
+        for _ in range(_OUTLINE_CLIMB_STEPS):
+            if climbing.size == 0:
+                break
+            cy = np.clip(iy[climbing, None] + oy, 0, rows - 1)
+            cx = np.clip(ix[climbing, None] + ox, 0, cols - 1)
+            sc = _flat_face_ncc(img, cy.ravel(), cx.ravel(), *taps).reshape(cy.shape)
+            k = np.argmax(sc, axis=1)
+            j = np.arange(k.size)
+            up = sc[j, k] > best[climbing]
+            climbing = climbing[up]
+            iy[climbing], ix[climbing] = cy[j[up], k[up]], cx[j[up], k[up]]
+            best[climbing] = sc[j[up], k[up]]
+        moved = (iy != iy0) | (ix != ix0)
+        y = np.where(moved, iy, y0)
+        x = np.where(moved, ix, x0)
+        ya, xa, ok = align_centres(img, y, x, f.align_round, **_ALIGN_KW)
+        ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
+        y, x = np.where(ok, ya, y), np.where(ok, xa, x)
+        worse = _flat_face_ncc(img, *_nearest_pixel(y, x, img.shape), *taps) < start
+        y, x = np.where(worse, y0, y), np.where(worse, x0, x)
+        keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
+        return x[keep], y[keep], s[keep]
+
+
+def _silhouette_radius(smooth: NDArray[np.float64], levels: SilhouetteLevels,
+                       y_px: NDArray[np.float64], x_px: NDArray[np.float64], r_px: float
+                       ) -> float:
+    """The frame's silhouette radius of the beads at ``(y_px, x_px)`` (nominal radius
+    ``r_px``), px: the median over those with 60 % of their rays on the gap of their median
+    edge (:func:`~shearseg.imaging.detect.silhouette.silhouette_edges`); ``r_px`` where fewer
+    than 3 are."""
+    if y_px.size < 3:
+        return float(r_px)
+    rho, found = silhouette_edges(smooth, y_px, x_px, r_px, levels.gap, levels.reach)
+    most = found.mean(axis=1) >= 0.6
+    if most.sum() < 3:
+        return float(r_px)
+    return float(np.median([np.median(rk[ok]) for rk, ok
+                            in zip(rho[most], found[most], strict=True)]))
+
+
+def _silhouette_circle(
+    smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: NDArray[np.float64],
+    x_px: NDArray[np.float64], radius_px: float, n_pass: int = 3, n_rays: int = 72,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """A circle of radius ``radius_px`` fitted from each start ``(y_px, x_px)`` to the rays that
+    find the gap (:func:`~shearseg.imaging.detect.silhouette.silhouette_edges` and
+    :func:`~shearseg.imaging.detect.silhouette.fit_shifts`, ``n_pass`` passes), for
+    :meth:`Detector._large_on_silhouette`.
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The frame smoothed by ``SMOOTH_SIGMA_PX``.
+    levels : SilhouetteLevels
+        The frame's gap and faces.
+    y_px, x_px : ndarray (n,)
+        Starts, px.
+    radius_px : float
+        The circle's radius, px.
+    n_pass, n_rays : int
+        Edge-and-fit passes; rays, evenly spaced.
+
+    Returns
+    -------
+    y_px, x_px : ndarray (n,)
+        The circles' centres, px.
+    n_on : ndarray of int (n,)
+        Rays whose edge lies within ``_SILHOUETTE_TOL_PX`` of the circle.
+    gap_inside : ndarray (n,)
+        Fraction of the samples in the frame within ``radius_px - _SILHOUETTE_INSET_PX`` of the
+        centre (every 1 px along the rays) below the gap's reach.
+    """
+    y, x = np.array(y_px, np.float64), np.array(x_px, np.float64)
+    for _ in range(n_pass):
+        rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach, n_rays)
+        dy, dx, _ = fit_shifts(rho, found, radius_px)
+        y, x = y + dy, x + dx
+    rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach, n_rays)
+    dy, dx, _ = fit_shifts(rho, found, radius_px)
+    th = 2 * np.pi * np.arange(n_rays) / n_rays
+    # (the edges' residuals about the circle's last shift, the rays' directions as the fit's)
+    res = rho - radius_px - dx[:, None] * np.cos(th) - dy[:, None] * np.sin(th)
+    y, x = y + dy, x + dx
+    n_on = (found & (np.abs(res) < _SILHOUETTE_TOL_PX)).sum(axis=1)
+    rr = np.arange(1.0, radius_px - _SILHOUETTE_INSET_PX + 1e-9, 1.0)
+    py = y[:, None, None] + np.sin(th)[None, :, None] * rr
+    px = x[:, None, None] + np.cos(th)[None, :, None] * rr
+    rows, cols = smooth.shape
+    inside = (py >= 0) & (py <= rows - 1) & (px >= 0) & (px <= cols - 1)
+    low = ndimage.map_coordinates(smooth, [py, px], order=1, mode="nearest") < levels.reach
+    gap_inside = (low & inside).sum(axis=(1, 2)) / np.maximum(inside.sum(axis=(1, 2)), 1)
+    return y, x, n_on, gap_inside
