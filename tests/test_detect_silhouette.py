@@ -118,6 +118,39 @@ def test_edges_match_reference() -> None:
         np.testing.assert_allclose(rho[i][f_ref], r_ref[f_ref], rtol=1e-12)
 
 
+def test_compiled_edges_match_numpy_reference(rng: np.random.Generator) -> None:
+    """The compiled edges (:func:`silhouette_edges`) equal the numpy reference on every ray,
+    found or not: centres on discs, on the gap, off the frame and on its last row and
+    column, several radii and ray counts."""
+    img = _fringed((70, 120), [(34.3, 40.6), (20.0, 100.0), (52.0, 85.0)], R_PX, seed=4)
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    ys = np.concatenate([rng.uniform(-5.0, 75.0, 60), [34.9, 0.0, 69.0, 69.0]])
+    xs = np.concatenate([rng.uniform(-5.0, 125.0, 60), [40.1, 0.0, 119.0, 60.0]])
+    for r_px, n_rays in ((R_PX, 72), (7.3, 24), (22.0, 72)):
+        rho, found = silhouette_edges(sm, ys, xs, r_px, GAP, 0.1, n_rays)
+        r_ref, f_ref = sil._silhouette_edges_py(sm, ys, xs, r_px, GAP, 0.1, n_rays)
+        assert 0 < found.sum() < found.size
+        np.testing.assert_array_equal(found, f_ref)
+        np.testing.assert_allclose(rho, r_ref, rtol=1e-12, atol=1e-12)  # px
+
+
+def test_compiled_fit_matches_numpy_reference(rng: np.random.Generator) -> None:
+    """The compiled fit (:func:`fit_shifts`) equals the numpy reference: beads with all, some,
+    one or no rays found, outliers, per-bead radii, no prior."""
+    n, k = 40, 72
+    th = 2 * np.pi * np.arange(k) / k
+    r = rng.uniform(10.0, 20.0, n)
+    rho = (r[:, None] + rng.uniform(-1, 1, (n, 1)) * np.cos(th)
+           + rng.uniform(-1, 1, (n, 1)) * np.sin(th) + rng.normal(0, 0.1, (n, k)))
+    rho[:, :10] += rng.uniform(0, 4, (n, 1))  # a neighbour's rays
+    found = rng.random((n, k)) < rng.uniform(0.0, 1.0, (n, 1))
+    found[0], found[1], found[2, 1:] = True, False, False
+    for prior in (3.0, 0.0):
+        for got, ref in zip(fit_shifts(rho, found, r, prior),
+                            sil._fit_shifts_py(rho, found, r, prior), strict=True):
+            np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_disc_bright_on_one_side_centred_on_its_silhouette(seed: int) -> None:
     """A fringed disc whose rim is 4 times as bright (above the floor) on one side as on the

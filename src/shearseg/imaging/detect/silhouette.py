@@ -264,6 +264,132 @@ def silhouette_edges(
     """
     smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
     u = _directions(n_rays)
+    rr = _ray_radii(r_px, band_px, step_px, inset_px)
+    k0 = int(round((inset_px + step_px) / step_px))
+    return _edges_kernel(np.ascontiguousarray(smooth, np.float64), y, x, u, rr, k0,
+                         float(gap), float(reach), float(inset_px), float(step_px),
+                         HALF_LEVEL_PASSES)
+
+
+def _ray_radii(r_px: float, band_px: float, step_px: float, inset_px: float
+               ) -> NDArray[np.float64]:
+    """The radii sampled along each ray, px: ``r_px +- band_px`` and ``inset_px`` further in."""
+    return np.arange(r_px - band_px - inset_px - step_px, r_px + band_px + 1e-9, step_px)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sample_ray(img: NDArray[np.float64], yc: float, xc: float, uy: float, ux: float,
+                rr: NDArray[np.float64], j0: int, j1: int, interior: bool,
+                prof: NDArray[np.float64]) -> None:
+    """``prof[j0:j1]``: ``img`` sampled along one ray as :func:`_ray_profiles` does, with
+    the same operations; ``interior``: the samples lie within ``[0, rows - 1) x [0, cols -
+    1)``, where its clamps change nothing and are skipped."""
+    rows, cols = img.shape
+    for j in range(j0, j1):
+        if interior:
+            yy, xx = yc + uy * rr[j], xc + ux * rr[j]
+            y0, x0 = int(yy), int(xx)
+            y1, x1 = y0 + 1, x0 + 1
+        else:
+            yy = min(max(yc + uy * rr[j], 0.0), rows - 1.0)
+            xx = min(max(xc + ux * rr[j], 0.0), cols - 1.0)
+            y0 = min(int(yy), rows - 2) if rows > 1 else 0
+            x0 = min(int(xx), cols - 2) if cols > 1 else 0
+            y1, x1 = min(y0 + 1, rows - 1), min(x0 + 1, cols - 1)
+        fy, fx = yy - y0, xx - x0
+        prof[j] = ((img[y0, x0] * (1 - fx) + img[y0, x1] * fx) * (1 - fy)
+                   + (img[y1, x0] * (1 - fx) + img[y1, x1] * fx) * fy)
+
+
+@numba.njit(cache=True, nogil=True)
+def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
+                  u: NDArray[np.float64], rr: NDArray[np.float64], k0: int, gap: float,
+                  reach: float, inset_px: float, step_px: float, passes: int
+                  ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`_silhouette_edges_py` ray by ray, compiled, with the same operations in the same
+    order (so the same ``rho`` and ``found``): each ray's profile as :func:`_ray_profiles`,
+    its first fall below ``reach`` (:func:`_first_below`) and its half-level passes
+    (:func:`_last_above`). A ray is sampled only as far out as it is read: up to where it
+    first falls below ``reach`` (every later read lies inward of it), all of it only where
+    it never does or a pass finds no crossing."""
+    rows, cols = img.shape
+    n_s = rr.size
+    n_r = u.shape[0]
+    step_q = rr[k0 + 1] - rr[k0]  # (the step of the samples searched, as _first_below's)
+    step_r = rr[1] - rr[0]
+    rho_out = np.empty((y.size, n_r))
+    found_out = np.empty((y.size, n_r), np.bool_)
+    prof = np.empty(n_s)
+    for i in range(y.size):
+        for k in range(n_r):
+            uy, ux = u[k, 1], u[k, 0]
+            ok = True
+            interior = True
+            for end in (rr[0], rr[n_s - 1]):
+                py, px = y[i] + uy * end, x[i] + ux * end
+                ok = ok and py >= 0 and py <= rows - 1 and px >= 0 and px <= cols - 1
+                interior = interior and py >= 0 and py < rows - 1 and px >= 0 and px < cols - 1
+            # (the samples lie on the segment between its ends: within the frame if they are)
+            # the first fall below reach from sample k0 on
+            _sample_ray(img, y[i], x[i], uy, ux, rr, 0, k0 + 1, interior, prof)
+            n_done = k0 + 1
+            jb = -1
+            for j in range(k0, n_s):
+                if j >= n_done:
+                    _sample_ray(img, y[i], x[i], uy, ux, rr, j, j + 1, interior, prof)
+                    n_done = j + 1
+                if prof[j] < reach:
+                    jb = j - k0
+                    break
+            has = jb > 0
+            jq = max(jb, 1)
+            if k0 + jq >= n_done:
+                _sample_ray(img, y[i], x[i], uy, ux, rr, n_done, k0 + jq + 1, interior, prof)
+                n_done = k0 + jq + 1
+            p0, p1 = prof[k0 + jq - 1], prof[k0 + jq]
+            frac = min(max((p0 - reach) / max(p0 - p1, 1e-12), 0.0), 1.0)
+            rho = rr[k0 + jq - 1] + frac * step_q
+            ok = ok and has
+            j_reach = min(max(int(np.rint((rho - rr[0]) / step_px)), 1), n_s - 1)
+            for _ in range(passes):
+                t = (rho - inset_px - rr[0]) / step_px
+                kk = min(max(int(np.floor(t)), 0), n_s - 2)
+                if kk + 1 >= n_done:
+                    _sample_ray(img, y[i], x[i], uy, ux, rr, n_done, n_s, interior, prof)
+                    n_done = n_s
+                w = min(max(t - kk, 0.0), 1.0)
+                a = prof[kk] * (1 - w) + prof[kk + 1] * w
+                lev = max(gap + 0.5 * (a - gap), reach)
+                last = -1
+                if j_reach > n_done:
+                    _sample_ray(img, y[i], x[i], uy, ux, rr, n_done, n_s, interior, prof)
+                    n_done = n_s
+                for j in range(j_reach - 1, -1, -1):
+                    if prof[j] >= lev:
+                        last = j
+                        break
+                ok = ok and last >= 0
+                kl = min(last if last >= 0 else n_s - 1, n_s - 2)
+                if kl + 1 >= n_done:
+                    _sample_ray(img, y[i], x[i], uy, ux, rr, n_done, n_s, interior, prof)
+                    n_done = n_s
+                p0, p1 = prof[kl], prof[kl + 1]
+                frac = min(max((p0 - lev) / max(p0 - p1, 1e-12), 0.0), 1.0)
+                rho = rr[kl] + frac * step_r
+            rho_out[i, k] = rho
+            found_out[i, k] = ok
+    return rho_out, found_out
+
+
+def _silhouette_edges_py(
+    smooth: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+    r_px: float, gap: float, reach: float, n_rays: int = 72, band_px: float = 2.0,
+    step_px: float = 0.25, inset_px: float = 1.0,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`silhouette_edges` in numpy over (n, rays, samples) arrays: the readable
+    reference of :func:`_edges_kernel` (5-10 times slower)."""
+    smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
+    u = _directions(n_rays)
     rr = np.arange(r_px - band_px - inset_px - step_px, r_px + band_px + 1e-9, step_px)
     rows, cols = smooth.shape
     # a segment lies in the frame (convex) where both its ends do
@@ -374,6 +500,77 @@ def fit_shifts(rho_px: NDArray[np.float64], found: NDArray[np.bool_], r_px: floa
                          f"{rho.shape} and {ok.shape}")
     if not prior_rays >= 0:
         raise InputError(f"prior_rays = {prior_rays!r}: the prior's weight must be >= 0 (rays)")
+    n, k = rho.shape
+    r = np.ascontiguousarray(np.broadcast_to(np.asarray(r_px, np.float64), (n,)))
+    dy, dx, wsum = _fit_kernel(np.ascontiguousarray(rho), np.ascontiguousarray(ok), r,
+                               _directions(k), max(float(prior_rays), 1e-9), int(n_iter),
+                               float(min_scale_px))
+    return dy, dx, wsum
+
+
+@numba.njit(cache=True, nogil=True)
+def _fit_kernel(rho: NDArray[np.float64], ok: NDArray[np.bool_], r: NDArray[np.float64],
+                u: NDArray[np.float64], prior: float, n_iter: int, min_scale_px: float
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_fit_shifts_py` bead by bead, compiled (the 2 x 2 normal equations solved by LU
+    with partial pivoting, as LAPACK's ``gesv``): equal to it to rounding."""
+    n, k = rho.shape
+    dy_out, dx_out, w_out = np.zeros(n), np.zeros(n), np.zeros(n)
+    res0, res, w, v = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    for i in range(n):
+        m = 0
+        for j in range(k):
+            res0[j] = rho[i, j] - r[i] if ok[i, j] else 0.0
+            res[j] = res0[j]
+            w[j] = 1.0 if ok[i, j] else 0.0
+        for j in range(k):
+            m += ok[i, j]
+        dcx, dcy = 0.0, 0.0
+        for _ in range(n_iter):
+            c = 0
+            for j in range(k):
+                if ok[i, j]:
+                    v[c] = abs(res[j])
+                    c += 1
+            if m > 0:
+                srt = np.sort(v[:m])
+                med = 0.5 * (srt[(m - 1) // 2] + srt[m // 2])
+            else:
+                med = 1.0
+            scale = max(1.4826 * med, min_scale_px)
+            a00, a01, a11, b0, b1 = prior, 0.0, prior, 0.0, 0.0
+            for j in range(k):
+                t = min(max(res[j] / (4.685 * scale), -1.0), 1.0)
+                q = 1 - t * t
+                w[j] = (1.0 if ok[i, j] else 0.0) * (q * q)
+                a00 += w[j] * u[j, 0] * u[j, 0]
+                a01 += w[j] * u[j, 0] * u[j, 1]
+                a11 += w[j] * u[j, 1] * u[j, 1]
+                b0 += w[j] * res0[j] * u[j, 0]
+                b1 += w[j] * res0[j] * u[j, 1]
+            if abs(a01) > abs(a00):  # pivot on the larger of the first column
+                lf = a00 / a01
+                x1 = (b0 - lf * b1) / (a01 - lf * a11)
+                dcx, dcy = (b1 - a11 * x1) / a01, x1
+            else:
+                lf = a01 / a00
+                x1 = (b1 - lf * b0) / (a11 - lf * a01)
+                dcx, dcy = (b0 - a01 * x1) / a00, x1
+            for j in range(k):
+                res[j] = res0[j] - (dcx * u[j, 0] + dcy * u[j, 1])
+        dx_out[i], dy_out[i] = dcx, dcy
+        ws = 0.0
+        for j in range(k):
+            ws += w[j]
+        w_out[i] = ws
+    return dy_out, dx_out, w_out
+
+
+def _fit_shifts_py(rho: NDArray[np.float64], ok: NDArray[np.bool_], r_px: float | NDArray,
+                   prior_rays: float = 3.0, n_iter: int = 6, min_scale_px: float = 0.15
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`fit_shifts` in numpy over all beads at once: the readable reference of
+    :func:`_fit_kernel`."""
     n, k = rho.shape
     u = _directions(k)
     r = np.broadcast_to(np.asarray(r_px, np.float64), (n,))
