@@ -119,19 +119,40 @@ def test_edges_match_reference() -> None:
 
 
 def test_compiled_edges_match_numpy_reference(rng: np.random.Generator) -> None:
-    """The compiled edges (:func:`silhouette_edges`) equal the numpy reference on every ray,
-    found or not: centres on discs, on the gap, off the frame and on its last row and
-    column, several radii and ray counts."""
+    """The compiled edges (:func:`silhouette_edges`) equal the numpy reference: the same rays
+    found, the same edges on them (elsewhere ``rho`` is not read): centres on discs, on the
+    gap, off the frame, and with rays that end on its last row and column (the sampler's
+    clamped path), several radii and ray counts."""
     img = _fringed((70, 120), [(34.3, 40.6), (20.0, 100.0), (52.0, 85.0)], R_PX, seed=4)
     sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
-    ys = np.concatenate([rng.uniform(-5.0, 75.0, 60), [34.9, 0.0, 69.0, 69.0]])
-    xs = np.concatenate([rng.uniform(-5.0, 125.0, 60), [40.1, 0.0, 119.0, 60.0]])
     for r_px, n_rays in ((R_PX, 72), (7.3, 24), (22.0, 72)):
+        end = sil._ray_radii(r_px, 2.0, 0.25, 1.0)[-1]
+        ys = np.concatenate([rng.uniform(-5.0, 75.0, 60), [34.9, 0.0, 69.0 - end, 30.0]])
+        xs = np.concatenate([rng.uniform(-5.0, 125.0, 60), [40.1, 0.0, 60.0, 119.0 - end]])
         rho, found = silhouette_edges(sm, ys, xs, r_px, GAP, 0.1, n_rays)
         r_ref, f_ref = sil._silhouette_edges_py(sm, ys, xs, r_px, GAP, 0.1, n_rays)
         assert 0 < found.sum() < found.size
         np.testing.assert_array_equal(found, f_ref)
-        np.testing.assert_allclose(rho, r_ref, rtol=1e-12, atol=1e-12)  # px
+        np.testing.assert_allclose(rho[found], r_ref[found], rtol=1e-12, atol=1e-12)  # px
+    # the sampler, inside the frame and clamped at its edges, as the reference's
+    u, rr = sil._directions(8), np.arange(-3.0, 20.0, 0.25)
+    for yc, xc, interior in ((35.2, 60.7, True), (66.0, 117.5, False), (2.0, 1.0, False)):
+        ref = sil._ray_profiles_py(sm, np.array([yc]), np.array([xc]), u, rr)[0]
+        for k in range(8):
+            prof = np.full(rr.size, np.nan)
+            sil._sample_ray(sm, yc, xc, u[k, 1], u[k, 0], rr, 0, rr.size, interior, prof)
+            np.testing.assert_allclose(prof, ref[k], rtol=1e-12, atol=1e-14)
+
+
+def test_kth_smallest(rng: np.random.Generator) -> None:
+    """The selection behind the fit's median gives the sorted array's entry, ties and all,
+    and leaves no smaller entry after it."""
+    for m in (1, 2, 3, 7, 50, 72):
+        for v in (rng.random(m), rng.integers(0, 3, m).astype(float)):
+            for kth in {0, (m - 1) // 2, m // 2, m - 1}:
+                w = np.concatenate([v, [-1.0]])  # (beyond m: left alone)
+                assert sil._kth_smallest(w, m, kth) == np.sort(v)[kth]
+                assert (w[kth + 1:m] >= w[kth]).all() and w[m] == -1.0
 
 
 def test_compiled_fit_matches_numpy_reference(rng: np.random.Generator) -> None:
@@ -145,6 +166,7 @@ def test_compiled_fit_matches_numpy_reference(rng: np.random.Generator) -> None:
     rho[:, :10] += rng.uniform(0, 4, (n, 1))  # a neighbour's rays
     found = rng.random((n, k)) < rng.uniform(0.0, 1.0, (n, 1))
     found[0], found[1], found[2, 1:] = True, False, False
+    rho[~found] = np.nan  # (rays not found are not read)
     for prior in (3.0, 0.0):
         for got, ref in zip(fit_shifts(rho, found, r, prior),
                             sil._fit_shifts_py(rho, found, r, prior), strict=True):
@@ -237,6 +259,8 @@ def test_bad_input() -> None:
         fit_shifts(np.zeros((1, 8)), np.ones((1, 8), bool), 5.0, prior_rays=-1.0)
     with pytest.raises(InputError, match="one shape"):
         fit_shifts(np.zeros((1, 8)), np.ones((1, 7), bool), 5.0)
+    with pytest.raises(InputError, match="finite"):
+        fit_shifts(np.full((1, 8), np.nan), np.ones((1, 8), bool), 5.0)
 
 
 def _plain_disc(d_px: float) -> np.ndarray:

@@ -258,7 +258,8 @@ def silhouette_edges(
     Returns
     -------
     rho_px : ndarray (n, n_rays)
-        Edge radius, px (meaningless where ``found`` is False).
+        Edge radius, px (meaningless where ``found`` is False: about ``r_px - band_px``, or
+        where a pass found no crossing).
     found : ndarray of bool (n, n_rays)
         The ray reaches the gap within the band and stays inside the frame.
     """
@@ -307,72 +308,60 @@ def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[n
                   reach: float, inset_px: float, step_px: float, passes: int
                   ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """:func:`_silhouette_edges_py` ray by ray, compiled, with the same operations in the same
-    order (so the same ``rho`` and ``found``): each ray's profile as :func:`_ray_profiles`,
-    its first fall below ``reach`` (:func:`_first_below`) and its half-level passes
-    (:func:`_last_above`). A ray is sampled only as far out as it is read: up to where it
-    first falls below ``reach`` (every later read lies inward of it), all of it only where
-    it never does or a pass finds no crossing."""
+    order, so the same ``found`` and, where found, the same ``rho``: each ray's profile as
+    :func:`_ray_profiles`, its first fall below ``reach`` (:func:`_first_below`) and its
+    half-level passes (:func:`_last_above`). A ray known not to be found (it leaves the
+    frame, never falls below ``reach`` in the band, or a pass finds no crossing) is left
+    there: its ``rho`` is ``rr[k0]`` (the band's inner end) or the last pass's, where the
+    reference goes on with meaningless passes (most rays of candidates that are no disc)."""
     rows, cols = img.shape
     n_s = rr.size
     n_r = u.shape[0]
     step_q = rr[k0 + 1] - rr[k0]  # (the step of the samples searched, as _first_below's)
     step_r = rr[1] - rr[0]
-    rho_out = np.empty((y.size, n_r))
-    found_out = np.empty((y.size, n_r), np.bool_)
+    rho_out = np.full((y.size, n_r), rr[k0])
+    found_out = np.zeros((y.size, n_r), np.bool_)
     prof = np.empty(n_s)
     for i in range(y.size):
         for k in range(n_r):
             uy, ux = u[k, 1], u[k, 0]
             ok = True
             interior = True
+            # (the samples lie on the segment between its ends: in the frame where they are)
             for end in (rr[0], rr[n_s - 1]):
                 py, px = y[i] + uy * end, x[i] + ux * end
                 ok = ok and py >= 0 and py <= rows - 1 and px >= 0 and px <= cols - 1
                 interior = interior and py >= 0 and py < rows - 1 and px >= 0 and px < cols - 1
-            # (the samples lie on the segment between its ends: within the frame if they are)
-            # the first fall below reach from sample k0 on
-            _sample_ray(img, y[i], x[i], uy, ux, rr, 0, k0 + 1, interior, prof)
-            n_done = k0 + 1
+            if not ok:
+                continue
+            _sample_ray(img, y[i], x[i], uy, ux, rr, k0, n_s, interior, prof)
             jb = -1
             for j in range(k0, n_s):
-                if j >= n_done:
-                    _sample_ray(img, y[i], x[i], uy, ux, rr, j, j + 1, interior, prof)
-                    n_done = j + 1
                 if prof[j] < reach:
                     jb = j - k0
                     break
-            has = jb > 0
-            jq = max(jb, 1)
-            if k0 + jq >= n_done:
-                _sample_ray(img, y[i], x[i], uy, ux, rr, n_done, k0 + jq + 1, interior, prof)
-                n_done = k0 + jq + 1
-            p0, p1 = prof[k0 + jq - 1], prof[k0 + jq]
+            if jb <= 0:  # no fall below reach after the band's first sample
+                continue
+            _sample_ray(img, y[i], x[i], uy, ux, rr, 0, k0, interior, prof)
+            p0, p1 = prof[k0 + jb - 1], prof[k0 + jb]
             frac = min(max((p0 - reach) / max(p0 - p1, 1e-12), 0.0), 1.0)
-            rho = rr[k0 + jq - 1] + frac * step_q
-            ok = ok and has
+            rho = rr[k0 + jb - 1] + frac * step_q
             j_reach = min(max(int(np.rint((rho - rr[0]) / step_px)), 1), n_s - 1)
             for _ in range(passes):
                 t = (rho - inset_px - rr[0]) / step_px
                 kk = min(max(int(np.floor(t)), 0), n_s - 2)
-                if kk + 1 >= n_done:
-                    _sample_ray(img, y[i], x[i], uy, ux, rr, n_done, n_s, interior, prof)
-                    n_done = n_s
                 w = min(max(t - kk, 0.0), 1.0)
                 a = prof[kk] * (1 - w) + prof[kk + 1] * w
                 lev = max(gap + 0.5 * (a - gap), reach)
                 last = -1
-                if j_reach > n_done:
-                    _sample_ray(img, y[i], x[i], uy, ux, rr, n_done, n_s, interior, prof)
-                    n_done = n_s
                 for j in range(j_reach - 1, -1, -1):
                     if prof[j] >= lev:
                         last = j
                         break
-                ok = ok and last >= 0
-                kl = min(last if last >= 0 else n_s - 1, n_s - 2)
-                if kl + 1 >= n_done:
-                    _sample_ray(img, y[i], x[i], uy, ux, rr, n_done, n_s, interior, prof)
-                    n_done = n_s
+                if last < 0:
+                    ok = False
+                    break
+                kl = min(last, n_s - 2)
                 p0, p1 = prof[kl], prof[kl + 1]
                 frac = min(max((p0 - lev) / max(p0 - p1, 1e-12), 0.0), 1.0)
                 rho = rr[kl] + frac * step_r
@@ -500,6 +489,8 @@ def fit_shifts(rho_px: NDArray[np.float64], found: NDArray[np.bool_], r_px: floa
                          f"{rho.shape} and {ok.shape}")
     if not prior_rays >= 0:
         raise InputError(f"prior_rays = {prior_rays!r}: the prior's weight must be >= 0 (rays)")
+    if not np.isfinite(rho[ok]).all():
+        raise InputError("rho_px must be finite on the rays found")
     n, k = rho.shape
     r = np.ascontiguousarray(np.broadcast_to(np.asarray(r_px, np.float64), (n,)))
     dy, dx, wsum = _fit_kernel(np.ascontiguousarray(rho), np.ascontiguousarray(ok), r,
@@ -509,45 +500,76 @@ def fit_shifts(rho_px: NDArray[np.float64], found: NDArray[np.bool_], r_px: floa
 
 
 @numba.njit(cache=True, nogil=True)
+def _kth_smallest(v: NDArray[np.float64], m: int, kth: int) -> float:
+    """The ``kth`` smallest of ``v[:m]`` (0-based), partly reordering it in place so that
+    ``v[kth + 1:m]`` are no smaller (Hoare's selection)."""
+    lo, hi = 0, m - 1
+    while lo < hi:
+        pivot = v[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while v[i] < pivot:
+                i += 1
+            while v[j] > pivot:
+                j -= 1
+            if i <= j:
+                v[i], v[j] = v[j], v[i]
+                i += 1
+                j -= 1
+        if kth <= j:
+            hi = j
+        elif kth >= i:
+            lo = i
+        else:
+            break
+    return v[kth]
+
+
+@numba.njit(cache=True, nogil=True)
 def _fit_kernel(rho: NDArray[np.float64], ok: NDArray[np.bool_], r: NDArray[np.float64],
                 u: NDArray[np.float64], prior: float, n_iter: int, min_scale_px: float
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """:func:`_fit_shifts_py` bead by bead, compiled (the 2 x 2 normal equations solved by LU
-    with partial pivoting, as LAPACK's ``gesv``): equal to it to rounding."""
+    """:func:`_fit_shifts_py` bead by bead, compiled, over its rays found only (the others
+    weigh 0), the median by selection and the 2 x 2 normal equations by LU with partial
+    pivoting (as LAPACK's ``gesv``): equal to it to rounding."""
     n, k = rho.shape
     dy_out, dx_out, w_out = np.zeros(n), np.zeros(n), np.zeros(n)
     res0, res, w, v = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    ux, uy = np.empty(k), np.empty(k)
     for i in range(n):
         m = 0
         for j in range(k):
-            res0[j] = rho[i, j] - r[i] if ok[i, j] else 0.0
-            res[j] = res0[j]
-            w[j] = 1.0 if ok[i, j] else 0.0
-        for j in range(k):
-            m += ok[i, j]
+            if ok[i, j]:
+                res0[m] = rho[i, j] - r[i]
+                res[m] = res0[m]
+                ux[m], uy[m] = u[j, 0], u[j, 1]
+                w[m] = 1.0
+                m += 1
         dcx, dcy = 0.0, 0.0
         for _ in range(n_iter):
-            c = 0
-            for j in range(k):
-                if ok[i, j]:
-                    v[c] = abs(res[j])
-                    c += 1
+            for j in range(m):
+                v[j] = abs(res[j])
             if m > 0:
-                srt = np.sort(v[:m])
-                med = 0.5 * (srt[(m - 1) // 2] + srt[m // 2])
+                lo = _kth_smallest(v, m, (m - 1) // 2)
+                hi = lo
+                if m % 2 == 0:  # the next order statistic: the least of those above
+                    hi = v[m // 2]
+                    for j in range(m // 2 + 1, m):
+                        hi = min(hi, v[j])
+                med = 0.5 * (lo + hi)
             else:
                 med = 1.0
             scale = max(1.4826 * med, min_scale_px)
             a00, a01, a11, b0, b1 = prior, 0.0, prior, 0.0, 0.0
-            for j in range(k):
+            for j in range(m):
                 t = min(max(res[j] / (4.685 * scale), -1.0), 1.0)
                 q = 1 - t * t
-                w[j] = (1.0 if ok[i, j] else 0.0) * (q * q)
-                a00 += w[j] * u[j, 0] * u[j, 0]
-                a01 += w[j] * u[j, 0] * u[j, 1]
-                a11 += w[j] * u[j, 1] * u[j, 1]
-                b0 += w[j] * res0[j] * u[j, 0]
-                b1 += w[j] * res0[j] * u[j, 1]
+                w[j] = q * q
+                a00 += w[j] * ux[j] * ux[j]
+                a01 += w[j] * ux[j] * uy[j]
+                a11 += w[j] * uy[j] * uy[j]
+                b0 += w[j] * res0[j] * ux[j]
+                b1 += w[j] * res0[j] * uy[j]
             if abs(a01) > abs(a00):  # pivot on the larger of the first column
                 lf = a00 / a01
                 x1 = (b0 - lf * b1) / (a01 - lf * a11)
@@ -556,11 +578,11 @@ def _fit_kernel(rho: NDArray[np.float64], ok: NDArray[np.bool_], r: NDArray[np.f
                 lf = a01 / a00
                 x1 = (b1 - lf * b0) / (a11 - lf * a01)
                 dcx, dcy = (b0 - a01 * x1) / a00, x1
-            for j in range(k):
-                res[j] = res0[j] - (dcx * u[j, 0] + dcy * u[j, 1])
+            for j in range(m):
+                res[j] = res0[j] - (dcx * ux[j] + dcy * uy[j])
         dx_out[i], dy_out[i] = dcx, dcy
         ws = 0.0
-        for j in range(k):
+        for j in range(m):
             ws += w[j]
         w_out[i] = ws
     return dy_out, dx_out, w_out
