@@ -17,6 +17,7 @@ from shearseg.imaging.detect import silhouette as sil
 from shearseg.imaging.detect.silhouette import (
     SilhouetteLevels,
     fit_shifts,
+    gap_inside,
     silhouette_centres,
     silhouette_edges,
     silhouette_levels,
@@ -142,6 +143,23 @@ def test_compiled_edges_match_numpy_reference(rng: np.random.Generator) -> None:
             prof = np.full(rr.size, np.nan)
             sil._sample_ray(sm, yc, xc, u[k, 1], u[k, 0], rr, 0, rr.size, interior, prof)
             np.testing.assert_allclose(prof, ref[k], rtol=1e-12, atol=1e-14)
+
+
+def test_gap_inside_matches_reference(rng: np.random.Generator) -> None:
+    """The compiled gap fraction equals scipy's: circles on discs (none), between them
+    (some), across the frame's edges and wholly outside it (0)."""
+    img = _fringed((70, 120), [(34.3, 40.6), (20.0, 100.0), (52.0, 85.0)], R_PX, seed=4)
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    ys = np.concatenate([rng.uniform(-5.0, 75.0, 40), [34.3, -40.0]])
+    xs = np.concatenate([rng.uniform(-5.0, 125.0, 40), [40.6, -40.0]])
+    for r_px in (R_PX, 24.0):
+        got = gap_inside(sm, ys, xs, r_px, 0.1, 1.5)
+        np.testing.assert_allclose(got, sil._gap_inside_py(sm, ys, xs, r_px, 0.1, 1.5),
+                                   rtol=1e-12, atol=1e-15)
+        assert got[-1] == 0.0 and got.max() > 0.3
+        assert (got[-2] == 0.0) == (r_px == R_PX)  # (a larger circle takes in the gap)
+    with pytest.raises(InputError, match="inset_px"):
+        gap_inside(sm, ys, xs, R_PX, 0.1, np.nan)
 
 
 def test_kth_smallest(rng: np.random.Generator) -> None:

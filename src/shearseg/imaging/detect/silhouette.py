@@ -55,8 +55,8 @@ from scipy import ndimage
 
 from ...errors import InputError
 
-__all__ = ["SilhouetteLevels", "fit_shifts", "silhouette_centres", "silhouette_edges",
-           "silhouette_levels"]
+__all__ = ["SilhouetteLevels", "fit_shifts", "gap_inside", "silhouette_centres",
+           "silhouette_edges", "silhouette_levels"]
 
 #: Percentile of the frame taken for the gap's grey level (as :meth:`Detector._responses`).
 GAP_PERCENTILE = 5.0
@@ -407,6 +407,84 @@ def _silhouette_edges_py(
         rho, has = _last_above(p, lev, j_reach, rr)
         found &= has
     return rho, found
+
+
+def gap_inside(smooth: NDArray[np.floating], y_px: NDArray[np.float64],
+               x_px: NDArray[np.float64], r_px: float, reach: float, inset_px: float,
+               n_rays: int = 72) -> NDArray[np.float64]:
+    """Fraction of each circle's inside that is gap: of the samples in the frame every 1 px
+    along ``n_rays`` rays from 1 px out to ``r_px - inset_px``, those below ``reach``.
+
+    A disc's face stands above the gap everywhere (module docstring), so a circle with gap
+    inside is no disc (:meth:`Detector._large_on_silhouette
+    <shearseg.imaging.detect.detector.Detector._large_on_silhouette>`).
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The frame, smoothed (``SMOOTH_SIGMA_PX``).
+    y_px, x_px : ndarray (n,)
+        The circles' centres, px.
+    r_px : float
+        Their radius, px.
+    reach : float
+        Grey level below which a sample is gap (:attr:`SilhouetteLevels.reach`).
+    inset_px : float
+        The samples stop this far inside the circle, px.
+    n_rays : int
+        Rays, evenly spaced from the +x axis towards +y.
+
+    Returns
+    -------
+    ndarray (n,)
+        The fraction (0 where no sample lies in the frame).
+    """
+    smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
+    if not np.isfinite(inset_px):
+        raise InputError(f"inset_px = {inset_px!r} must be finite (px)")
+    rr = np.arange(1.0, r_px - inset_px + 1e-9, 1.0)
+    return _gap_inside_kernel(np.ascontiguousarray(smooth, np.float64), y, x,
+                              _directions(n_rays), rr, float(reach))
+
+
+@numba.njit(cache=True, nogil=True)
+def _gap_inside_kernel(img: NDArray[np.float64], y: NDArray[np.float64],
+                       x: NDArray[np.float64], u: NDArray[np.float64], rr: NDArray[np.float64],
+                       reach: float) -> NDArray[np.float64]:
+    """:func:`_gap_inside_py`, compiled: each sample as :func:`_ray_profiles`'s."""
+    rows, cols = img.shape
+    out = np.zeros(y.size)
+    prof = np.empty(rr.size)
+    for i in range(y.size):
+        n_in, n_low = 0, 0
+        for k in range(u.shape[0]):
+            uy, ux = u[k, 1], u[k, 0]
+            for j in range(rr.size):
+                py, px = y[i] + uy * rr[j], x[i] + ux * rr[j]
+                if not (py >= 0 and py <= rows - 1 and px >= 0 and px <= cols - 1):
+                    continue
+                n_in += 1
+                _sample_ray(img, y[i], x[i], uy, ux, rr, j, j + 1, False, prof)
+                if prof[j] < reach:
+                    n_low += 1
+        out[i] = n_low / max(n_in, 1)
+    return out
+
+
+def _gap_inside_py(smooth: NDArray[np.floating], y: NDArray[np.float64],
+                   x: NDArray[np.float64], r_px: float, reach: float, inset_px: float,
+                   n_rays: int = 72) -> NDArray[np.float64]:
+    """:func:`gap_inside` with scipy over (n, rays, samples) arrays: the readable reference
+    of :func:`_gap_inside_kernel` (as :func:`Detector._silhouette_circle
+    <shearseg.imaging.detect.detector._silhouette_circle>` computes it)."""
+    th = 2 * np.pi * np.arange(n_rays) / n_rays
+    rr = np.arange(1.0, r_px - inset_px + 1e-9, 1.0)
+    py = y[:, None, None] + np.sin(th)[None, :, None] * rr
+    px = x[:, None, None] + np.cos(th)[None, :, None] * rr
+    rows, cols = smooth.shape
+    inside = (py >= 0) & (py <= rows - 1) & (px >= 0) & (px <= cols - 1)
+    low = ndimage.map_coordinates(smooth, [py, px], order=1, mode="nearest") < reach
+    return (low & inside).sum(axis=(1, 2)) / np.maximum(inside.sum(axis=(1, 2)), 1)
 
 
 def _edges_reference(smooth: NDArray[np.floating], y: float, x: float, r_px: float, gap: float,
