@@ -41,6 +41,11 @@ polariscope whose dark fringes are as dark as the gap has none, and its beads ke
 previous centres. Nothing assumes point symmetry of the fringes: each ray is read on its own,
 and the fit is a circle of the frame's radius.
 
+Speed: the detector's silhouette rules fit thousands of circles a frame, so the edges, the fit
+and :func:`gap_inside` run compiled kernels (numba), ray by ray and bead by bead, that stop at
+a ray as soon as it cannot be found; each keeps its numpy version as the reference it is
+tested against (:func:`_silhouette_edges_py`, :func:`_fit_shifts_py`, :func:`_gap_inside_py`).
+
 Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
 """
 
