@@ -17,6 +17,7 @@ from shearseg.imaging.detect import silhouette as sil
 from shearseg.imaging.detect.silhouette import (
     SilhouetteLevels,
     fit_shifts,
+    gap_inside,
     silhouette_centres,
     silhouette_edges,
     silhouette_levels,
@@ -118,6 +119,78 @@ def test_edges_match_reference() -> None:
         np.testing.assert_allclose(rho[i][f_ref], r_ref[f_ref], rtol=1e-12)
 
 
+def test_compiled_edges_match_numpy_reference(rng: np.random.Generator) -> None:
+    """The compiled edges (:func:`silhouette_edges`) equal the numpy reference: the same rays
+    found, the same edges on them (elsewhere ``rho`` is not read): centres on discs, on the
+    gap, off the frame, and with rays that end on its last row and column (the sampler's
+    clamped path), several radii and ray counts."""
+    img = _fringed((70, 120), [(34.3, 40.6), (20.0, 100.0), (52.0, 85.0)], R_PX, seed=4)
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    for r_px, n_rays in ((R_PX, 72), (7.3, 24), (22.0, 72)):
+        end = sil._ray_radii(r_px, 2.0, 0.25, 1.0)[-1]
+        ys = np.concatenate([rng.uniform(-5.0, 75.0, 60), [34.9, 0.0, 69.0 - end, 30.0]])
+        xs = np.concatenate([rng.uniform(-5.0, 125.0, 60), [40.1, 0.0, 60.0, 119.0 - end]])
+        rho, found = silhouette_edges(sm, ys, xs, r_px, GAP, 0.1, n_rays)
+        r_ref, f_ref = sil._silhouette_edges_py(sm, ys, xs, r_px, GAP, 0.1, n_rays)
+        assert 0 < found.sum() < found.size
+        np.testing.assert_array_equal(found, f_ref)
+        np.testing.assert_allclose(rho[found], r_ref[found], rtol=1e-12, atol=1e-12)  # px
+    # the sampler, inside the frame and clamped at its edges, as the reference's
+    u, rr = sil._directions(8), np.arange(-3.0, 20.0, 0.25)
+    for yc, xc, interior in ((35.2, 60.7, True), (66.0, 117.5, False), (2.0, 1.0, False)):
+        ref = sil._ray_profiles_py(sm, np.array([yc]), np.array([xc]), u, rr)[0]
+        for k in range(8):
+            prof = np.full(rr.size, np.nan)
+            sil._sample_ray(sm, yc, xc, u[k, 1], u[k, 0], rr, 0, rr.size, interior, prof)
+            np.testing.assert_allclose(prof, ref[k], rtol=1e-12, atol=1e-14)
+
+
+def test_gap_inside_matches_reference(rng: np.random.Generator) -> None:
+    """The compiled gap fraction equals scipy's: circles on discs (none), between them
+    (some), across the frame's edges and wholly outside it (0)."""
+    img = _fringed((70, 120), [(34.3, 40.6), (20.0, 100.0), (52.0, 85.0)], R_PX, seed=4)
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    ys = np.concatenate([rng.uniform(-5.0, 75.0, 40), [34.3, -40.0]])
+    xs = np.concatenate([rng.uniform(-5.0, 125.0, 40), [40.6, -40.0]])
+    for r_px in (R_PX, 24.0):
+        got = gap_inside(sm, ys, xs, r_px, 0.1, 1.5)
+        np.testing.assert_allclose(got, sil._gap_inside_py(sm, ys, xs, r_px, 0.1, 1.5),
+                                   rtol=1e-12, atol=1e-15)
+        assert got[-1] == 0.0 and got.max() > 0.3
+        assert (got[-2] == 0.0) == (r_px == R_PX)  # (a larger circle takes in the gap)
+    with pytest.raises(InputError, match="inset_px"):
+        gap_inside(sm, ys, xs, R_PX, 0.1, np.nan)
+
+
+def test_kth_smallest(rng: np.random.Generator) -> None:
+    """The selection behind the fit's median gives the sorted array's entry, ties and all,
+    and leaves no smaller entry after it."""
+    for m in (1, 2, 3, 7, 50, 72):
+        for v in (rng.random(m), rng.integers(0, 3, m).astype(float)):
+            for kth in {0, (m - 1) // 2, m // 2, m - 1}:
+                w = np.concatenate([v, [-1.0]])  # (beyond m: left alone)
+                assert sil._kth_smallest(w, m, kth) == np.sort(v)[kth]
+                assert (w[kth + 1:m] >= w[kth]).all() and w[m] == -1.0
+
+
+def test_compiled_fit_matches_numpy_reference(rng: np.random.Generator) -> None:
+    """The compiled fit (:func:`fit_shifts`) equals the numpy reference: beads with all, some,
+    one or no rays found, outliers, per-bead radii, no prior."""
+    n, k = 40, 72
+    th = 2 * np.pi * np.arange(k) / k
+    r = rng.uniform(10.0, 20.0, n)
+    rho = (r[:, None] + rng.uniform(-1, 1, (n, 1)) * np.cos(th)
+           + rng.uniform(-1, 1, (n, 1)) * np.sin(th) + rng.normal(0, 0.1, (n, k)))
+    rho[:, :10] += rng.uniform(0, 4, (n, 1))  # a neighbour's rays
+    found = rng.random((n, k)) < rng.uniform(0.0, 1.0, (n, 1))
+    found[0], found[1], found[2, 1:] = True, False, False
+    rho[~found] = np.nan  # (rays not found are not read)
+    for prior in (3.0, 0.0):
+        for got, ref in zip(fit_shifts(rho, found, r, prior),
+                            sil._fit_shifts_py(rho, found, r, prior), strict=True):
+            np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_disc_bright_on_one_side_centred_on_its_silhouette(seed: int) -> None:
     """A fringed disc whose rim is 4 times as bright (above the floor) on one side as on the
@@ -204,6 +277,8 @@ def test_bad_input() -> None:
         fit_shifts(np.zeros((1, 8)), np.ones((1, 8), bool), 5.0, prior_rays=-1.0)
     with pytest.raises(InputError, match="one shape"):
         fit_shifts(np.zeros((1, 8)), np.ones((1, 7), bool), 5.0)
+    with pytest.raises(InputError, match="finite"):
+        fit_shifts(np.full((1, 8), np.nan), np.ones((1, 8), bool), 5.0)
 
 
 def _plain_disc(d_px: float) -> np.ndarray:

@@ -41,6 +41,11 @@ polariscope whose dark fringes are as dark as the gap has none, and its beads ke
 previous centres. Nothing assumes point symmetry of the fringes: each ray is read on its own,
 and the fit is a circle of the frame's radius.
 
+Speed: the detector's silhouette rules fit thousands of circles a frame, so the edges, the fit
+and :func:`gap_inside` run compiled kernels (numba), ray by ray and bead by bead, that stop at
+a ray as soon as it cannot be found; each keeps its numpy version as the reference it is
+tested against (:func:`_silhouette_edges_py`, :func:`_fit_shifts_py`, :func:`_gap_inside_py`).
+
 Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
 """
 
@@ -55,8 +60,8 @@ from scipy import ndimage
 
 from ...errors import InputError
 
-__all__ = ["SilhouetteLevels", "fit_shifts", "silhouette_centres", "silhouette_edges",
-           "silhouette_levels"]
+__all__ = ["SilhouetteLevels", "fit_shifts", "gap_inside", "silhouette_centres",
+           "silhouette_edges", "silhouette_levels"]
 
 #: Percentile of the frame taken for the gap's grey level (as :meth:`Detector._responses`).
 GAP_PERCENTILE = 5.0
@@ -258,10 +263,125 @@ def silhouette_edges(
     Returns
     -------
     rho_px : ndarray (n, n_rays)
-        Edge radius, px (meaningless where ``found`` is False).
+        Edge radius, px (meaningless where ``found`` is False: about ``r_px - band_px``, or
+        where a pass found no crossing).
     found : ndarray of bool (n, n_rays)
         The ray reaches the gap within the band and stays inside the frame.
     """
+    smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
+    u = _directions(n_rays)
+    rr = _ray_radii(r_px, band_px, step_px, inset_px)
+    k0 = int(round((inset_px + step_px) / step_px))
+    return _edges_kernel(np.ascontiguousarray(smooth, np.float64), y, x, u, rr, k0,
+                         float(gap), float(reach), float(inset_px), float(step_px),
+                         HALF_LEVEL_PASSES)
+
+
+def _ray_radii(r_px: float, band_px: float, step_px: float, inset_px: float
+               ) -> NDArray[np.float64]:
+    """The radii sampled along each ray, px: ``r_px +- band_px`` and ``inset_px`` further in."""
+    return np.arange(r_px - band_px - inset_px - step_px, r_px + band_px + 1e-9, step_px)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _sample_ray(img: NDArray[np.float64], yc: float, xc: float, uy: float, ux: float,
+                rr: NDArray[np.float64], j0: int, j1: int, interior: bool,
+                prof: NDArray[np.float64]) -> None:
+    """``prof[j0:j1]``: ``img`` sampled along one ray as :func:`_ray_profiles` does, with
+    the same operations; ``interior``: the samples lie within ``[0, rows - 1) x [0, cols -
+    1)``, where its clamps change nothing and are skipped."""
+    rows, cols = img.shape
+    for j in range(j0, j1):
+        if interior:
+            yy, xx = yc + uy * rr[j], xc + ux * rr[j]
+            y0, x0 = int(yy), int(xx)
+            y1, x1 = y0 + 1, x0 + 1
+        else:
+            yy = min(max(yc + uy * rr[j], 0.0), rows - 1.0)
+            xx = min(max(xc + ux * rr[j], 0.0), cols - 1.0)
+            y0 = min(int(yy), rows - 2) if rows > 1 else 0
+            x0 = min(int(xx), cols - 2) if cols > 1 else 0
+            y1, x1 = min(y0 + 1, rows - 1), min(x0 + 1, cols - 1)
+        fy, fx = yy - y0, xx - x0
+        prof[j] = ((img[y0, x0] * (1 - fx) + img[y0, x1] * fx) * (1 - fy)
+                   + (img[y1, x0] * (1 - fx) + img[y1, x1] * fx) * fy)
+
+
+@numba.njit(cache=True, nogil=True)
+def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
+                  u: NDArray[np.float64], rr: NDArray[np.float64], k0: int, gap: float,
+                  reach: float, inset_px: float, step_px: float, passes: int
+                  ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`_silhouette_edges_py` ray by ray, compiled, with the same operations in the same
+    order, so the same ``found`` and, where found, the same ``rho``: each ray's profile as
+    :func:`_ray_profiles`, its first fall below ``reach`` (:func:`_first_below`) and its
+    half-level passes (:func:`_last_above`). A ray known not to be found (it leaves the
+    frame, never falls below ``reach`` in the band, or a pass finds no crossing) is left
+    there: its ``rho`` is ``rr[k0]`` (the band's inner end) or the last pass's, where the
+    reference goes on with meaningless passes (most rays of candidates that are no disc)."""
+    rows, cols = img.shape
+    n_s = rr.size
+    n_r = u.shape[0]
+    step_q = rr[k0 + 1] - rr[k0]  # (the step of the samples searched, as _first_below's)
+    step_r = rr[1] - rr[0]
+    rho_out = np.full((y.size, n_r), rr[k0])
+    found_out = np.zeros((y.size, n_r), np.bool_)
+    prof = np.empty(n_s)
+    for i in range(y.size):
+        for k in range(n_r):
+            uy, ux = u[k, 1], u[k, 0]
+            ok = True
+            interior = True
+            # (the samples lie on the segment between its ends: in the frame where they are)
+            for end in (rr[0], rr[n_s - 1]):
+                py, px = y[i] + uy * end, x[i] + ux * end
+                ok = ok and py >= 0 and py <= rows - 1 and px >= 0 and px <= cols - 1
+                interior = interior and py >= 0 and py < rows - 1 and px >= 0 and px < cols - 1
+            if not ok:
+                continue
+            _sample_ray(img, y[i], x[i], uy, ux, rr, k0, n_s, interior, prof)
+            jb = -1
+            for j in range(k0, n_s):
+                if prof[j] < reach:
+                    jb = j - k0
+                    break
+            if jb <= 0:  # no fall below reach after the band's first sample
+                continue
+            _sample_ray(img, y[i], x[i], uy, ux, rr, 0, k0, interior, prof)
+            p0, p1 = prof[k0 + jb - 1], prof[k0 + jb]
+            frac = min(max((p0 - reach) / max(p0 - p1, 1e-12), 0.0), 1.0)
+            rho = rr[k0 + jb - 1] + frac * step_q
+            j_reach = min(max(int(np.rint((rho - rr[0]) / step_px)), 1), n_s - 1)
+            for _ in range(passes):
+                t = (rho - inset_px - rr[0]) / step_px
+                kk = min(max(int(np.floor(t)), 0), n_s - 2)
+                w = min(max(t - kk, 0.0), 1.0)
+                a = prof[kk] * (1 - w) + prof[kk + 1] * w
+                lev = max(gap + 0.5 * (a - gap), reach)
+                last = -1
+                for j in range(j_reach - 1, -1, -1):
+                    if prof[j] >= lev:
+                        last = j
+                        break
+                if last < 0:
+                    ok = False
+                    break
+                kl = min(last, n_s - 2)
+                p0, p1 = prof[kl], prof[kl + 1]
+                frac = min(max((p0 - lev) / max(p0 - p1, 1e-12), 0.0), 1.0)
+                rho = rr[kl] + frac * step_r
+            rho_out[i, k] = rho
+            found_out[i, k] = ok
+    return rho_out, found_out
+
+
+def _silhouette_edges_py(
+    smooth: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+    r_px: float, gap: float, reach: float, n_rays: int = 72, band_px: float = 2.0,
+    step_px: float = 0.25, inset_px: float = 1.0,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`silhouette_edges` in numpy over (n, rays, samples) arrays: the readable
+    reference of :func:`_edges_kernel` (5-10 times slower)."""
     smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
     u = _directions(n_rays)
     rr = np.arange(r_px - band_px - inset_px - step_px, r_px + band_px + 1e-9, step_px)
@@ -292,6 +412,84 @@ def silhouette_edges(
         rho, has = _last_above(p, lev, j_reach, rr)
         found &= has
     return rho, found
+
+
+def gap_inside(smooth: NDArray[np.floating], y_px: NDArray[np.float64],
+               x_px: NDArray[np.float64], r_px: float, reach: float, inset_px: float,
+               n_rays: int = 72) -> NDArray[np.float64]:
+    """Fraction of each circle's inside that is gap: of the samples in the frame every 1 px
+    along ``n_rays`` rays from 1 px out to ``r_px - inset_px``, those below ``reach``.
+
+    A disc's face stands above the gap everywhere (module docstring), so a circle with gap
+    inside is no disc (:meth:`Detector._large_on_silhouette
+    <shearseg.imaging.detect.detector.Detector._large_on_silhouette>`).
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The frame, smoothed (``SMOOTH_SIGMA_PX``).
+    y_px, x_px : ndarray (n,)
+        The circles' centres, px.
+    r_px : float
+        Their radius, px.
+    reach : float
+        Grey level below which a sample is gap (:attr:`SilhouetteLevels.reach`).
+    inset_px : float
+        The samples stop this far inside the circle, px.
+    n_rays : int
+        Rays, evenly spaced from the +x axis towards +y.
+
+    Returns
+    -------
+    ndarray (n,)
+        The fraction (0 where no sample lies in the frame).
+    """
+    smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
+    if not np.isfinite(inset_px):
+        raise InputError(f"inset_px = {inset_px!r} must be finite (px)")
+    rr = np.arange(1.0, r_px - inset_px + 1e-9, 1.0)
+    return _gap_inside_kernel(np.ascontiguousarray(smooth, np.float64), y, x,
+                              _directions(n_rays), rr, float(reach))
+
+
+@numba.njit(cache=True, nogil=True)
+def _gap_inside_kernel(img: NDArray[np.float64], y: NDArray[np.float64],
+                       x: NDArray[np.float64], u: NDArray[np.float64], rr: NDArray[np.float64],
+                       reach: float) -> NDArray[np.float64]:
+    """:func:`_gap_inside_py`, compiled: each sample as :func:`_ray_profiles`'s."""
+    rows, cols = img.shape
+    out = np.zeros(y.size)
+    prof = np.empty(rr.size)
+    for i in range(y.size):
+        n_in, n_low = 0, 0
+        for k in range(u.shape[0]):
+            uy, ux = u[k, 1], u[k, 0]
+            for j in range(rr.size):
+                py, px = y[i] + uy * rr[j], x[i] + ux * rr[j]
+                if not (py >= 0 and py <= rows - 1 and px >= 0 and px <= cols - 1):
+                    continue
+                n_in += 1
+                _sample_ray(img, y[i], x[i], uy, ux, rr, j, j + 1, False, prof)
+                if prof[j] < reach:
+                    n_low += 1
+        out[i] = n_low / max(n_in, 1)
+    return out
+
+
+def _gap_inside_py(smooth: NDArray[np.floating], y: NDArray[np.float64],
+                   x: NDArray[np.float64], r_px: float, reach: float, inset_px: float,
+                   n_rays: int = 72) -> NDArray[np.float64]:
+    """:func:`gap_inside` with scipy over (n, rays, samples) arrays: the readable reference
+    of :func:`_gap_inside_kernel` (as :func:`Detector._silhouette_circle
+    <shearseg.imaging.detect.detector._silhouette_circle>` computes it)."""
+    th = 2 * np.pi * np.arange(n_rays) / n_rays
+    rr = np.arange(1.0, r_px - inset_px + 1e-9, 1.0)
+    py = y[:, None, None] + np.sin(th)[None, :, None] * rr
+    px = x[:, None, None] + np.cos(th)[None, :, None] * rr
+    rows, cols = smooth.shape
+    inside = (py >= 0) & (py <= rows - 1) & (px >= 0) & (px <= cols - 1)
+    low = ndimage.map_coordinates(smooth, [py, px], order=1, mode="nearest") < reach
+    return (low & inside).sum(axis=(1, 2)) / np.maximum(inside.sum(axis=(1, 2)), 1)
 
 
 def _edges_reference(smooth: NDArray[np.floating], y: float, x: float, r_px: float, gap: float,
@@ -374,6 +572,110 @@ def fit_shifts(rho_px: NDArray[np.float64], found: NDArray[np.bool_], r_px: floa
                          f"{rho.shape} and {ok.shape}")
     if not prior_rays >= 0:
         raise InputError(f"prior_rays = {prior_rays!r}: the prior's weight must be >= 0 (rays)")
+    if not np.isfinite(rho[ok]).all():
+        raise InputError("rho_px must be finite on the rays found")
+    n, k = rho.shape
+    r = np.ascontiguousarray(np.broadcast_to(np.asarray(r_px, np.float64), (n,)))
+    dy, dx, wsum = _fit_kernel(np.ascontiguousarray(rho), np.ascontiguousarray(ok), r,
+                               _directions(k), max(float(prior_rays), 1e-9), int(n_iter),
+                               float(min_scale_px))
+    return dy, dx, wsum
+
+
+@numba.njit(cache=True, nogil=True)
+def _kth_smallest(v: NDArray[np.float64], m: int, kth: int) -> float:
+    """The ``kth`` smallest of ``v[:m]`` (0-based), partly reordering it in place so that
+    ``v[kth + 1:m]`` are no smaller (Hoare's selection)."""
+    lo, hi = 0, m - 1
+    while lo < hi:
+        pivot = v[(lo + hi) // 2]
+        i, j = lo, hi
+        while i <= j:
+            while v[i] < pivot:
+                i += 1
+            while v[j] > pivot:
+                j -= 1
+            if i <= j:
+                v[i], v[j] = v[j], v[i]
+                i += 1
+                j -= 1
+        if kth <= j:
+            hi = j
+        elif kth >= i:
+            lo = i
+        else:
+            break
+    return v[kth]
+
+
+@numba.njit(cache=True, nogil=True)
+def _fit_kernel(rho: NDArray[np.float64], ok: NDArray[np.bool_], r: NDArray[np.float64],
+                u: NDArray[np.float64], prior: float, n_iter: int, min_scale_px: float
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`_fit_shifts_py` bead by bead, compiled, over its rays found only (the others
+    weigh 0), the median by selection and the 2 x 2 normal equations by LU with partial
+    pivoting (as LAPACK's ``gesv``): equal to it to rounding."""
+    n, k = rho.shape
+    dy_out, dx_out, w_out = np.zeros(n), np.zeros(n), np.zeros(n)
+    res0, res, w, v = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    ux, uy = np.empty(k), np.empty(k)
+    for i in range(n):
+        m = 0
+        for j in range(k):
+            if ok[i, j]:
+                res0[m] = rho[i, j] - r[i]
+                res[m] = res0[m]
+                ux[m], uy[m] = u[j, 0], u[j, 1]
+                w[m] = 1.0
+                m += 1
+        dcx, dcy = 0.0, 0.0
+        for _ in range(n_iter):
+            for j in range(m):
+                v[j] = abs(res[j])
+            if m > 0:
+                lo = _kth_smallest(v, m, (m - 1) // 2)
+                hi = lo
+                if m % 2 == 0:  # the next order statistic: the least of those above
+                    hi = v[m // 2]
+                    for j in range(m // 2 + 1, m):
+                        hi = min(hi, v[j])
+                med = 0.5 * (lo + hi)
+            else:
+                med = 1.0
+            scale = max(1.4826 * med, min_scale_px)
+            a00, a01, a11, b0, b1 = prior, 0.0, prior, 0.0, 0.0
+            for j in range(m):
+                t = min(max(res[j] / (4.685 * scale), -1.0), 1.0)
+                q = 1 - t * t
+                w[j] = q * q
+                a00 += w[j] * ux[j] * ux[j]
+                a01 += w[j] * ux[j] * uy[j]
+                a11 += w[j] * uy[j] * uy[j]
+                b0 += w[j] * res0[j] * ux[j]
+                b1 += w[j] * res0[j] * uy[j]
+            if abs(a01) > abs(a00):  # pivot on the larger of the first column
+                lf = a00 / a01
+                x1 = (b0 - lf * b1) / (a01 - lf * a11)
+                dcx, dcy = (b1 - a11 * x1) / a01, x1
+            else:
+                lf = a01 / a00
+                x1 = (b1 - lf * b0) / (a11 - lf * a01)
+                dcx, dcy = (b0 - a01 * x1) / a00, x1
+            for j in range(m):
+                res[j] = res0[j] - (dcx * ux[j] + dcy * uy[j])
+        dx_out[i], dy_out[i] = dcx, dcy
+        ws = 0.0
+        for j in range(m):
+            ws += w[j]
+        w_out[i] = ws
+    return dy_out, dx_out, w_out
+
+
+def _fit_shifts_py(rho: NDArray[np.float64], ok: NDArray[np.bool_], r_px: float | NDArray,
+                   prior_rays: float = 3.0, n_iter: int = 6, min_scale_px: float = 0.15
+                   ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`fit_shifts` in numpy over all beads at once: the readable reference of
+    :func:`_fit_kernel`."""
     n, k = rho.shape
     u = _directions(k)
     r = np.broadcast_to(np.asarray(r_px, np.float64), (n,))
