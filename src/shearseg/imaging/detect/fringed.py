@@ -44,6 +44,7 @@ from .silhouette import (
     silhouette_edges,
     silhouette_levels,
 )
+from .silhouette import gap_inside as _gap_inside
 
 if TYPE_CHECKING:
     from .detector import _SizeFilter
@@ -613,11 +614,5 @@ def _silhouette_circle(
     res = rho - radius_px - dx[:, None] * np.cos(th) - dy[:, None] * np.sin(th)
     y, x = y + dy, x + dx
     n_on = (found & (np.abs(res) < _SILHOUETTE_TOL_PX)).sum(axis=1)
-    rr = np.arange(1.0, radius_px - _SILHOUETTE_INSET_PX + 1e-9, 1.0)
-    py = y[:, None, None] + np.sin(th)[None, :, None] * rr
-    px = x[:, None, None] + np.cos(th)[None, :, None] * rr
-    rows, cols = smooth.shape
-    inside = (py >= 0) & (py <= rows - 1) & (px >= 0) & (px <= cols - 1)
-    low = ndimage.map_coordinates(smooth, [py, px], order=1, mode="nearest") < levels.reach
-    gap_inside = (low & inside).sum(axis=(1, 2)) / np.maximum(inside.sum(axis=(1, 2)), 1)
+    gap_inside = _gap_inside(smooth, y, x, radius_px, levels.reach, _SILHOUETTE_INSET_PX, n_rays)
     return y, x, n_on, gap_inside
