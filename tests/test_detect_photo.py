@@ -589,3 +589,23 @@ def test_faint_candidate_added_on_its_silhouette(monkeypatch: pytest.MonkeyPatch
     np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
     monkeypatch.setattr(fringed_module, "_SILHOUETTE_RAYS", 73)
     assert det._add_on_silhouette(img, none, found, faint)[0].size == found[0].size
+
+
+def test_disc_with_no_candidate_added_from_its_rim(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A disc with no faint candidate at all (its fringes match no template) is added at its
+    centre from the votes of its rim against the gap (``fringed._gap_rim_centres``); asking
+    more votes than a rim has adds nothing, and the rim's centre is found where the disc is."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    row = np.arange(40.0, 640.0, 70.0)
+    for y, x in [(170.0, x) for x in row] + [(100.0, 300.0)]:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    found = (row, np.full(row.size, 170.0), np.full(row.size, 0.8))
+    x, y, _ = det._add_on_silhouette(img, none, found, {})
+    assert x.size == found[0].size + 1
+    np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
+    monkeypatch.setattr(fringed_module, "_RIM_VOTES", 2.0)
+    assert det._add_on_silhouette(img, none, found, {})[0].size == found[0].size

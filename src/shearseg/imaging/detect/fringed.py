@@ -120,6 +120,9 @@ _SHIFT_STARTS_PX = (3.0, 6.0)
 #: ... in this many edge-and-fit passes (each moves the centre by at most what the rays on
 #: one side say; 3 leave a start 4 px off a disc 0.5 px short of its centre).
 _SHIFT_PASSES = 6
+#: Fraction of a small circle's length whose rim pixels must vote for a centre
+#: (:func:`_gap_rim_centres`) for it to be a candidate of :meth:`Detector._add_on_silhouette`.
+_RIM_VOTES = 0.15
 
 __all__ = ["FringedPath"]
 
@@ -450,7 +453,8 @@ class FringedPath:
         faint: dict[str, tuple[NDArray, NDArray, NDArray]],
     ) -> tuple[NDArray, NDArray, NDArray]:
         """``small`` ``(x, y, score)`` (px) with the faint and dim small candidates
-        (``faint["S"]``, ``faint[_DIM]``, :meth:`_find`) that are discs by their silhouette:
+        (``faint["S"]``, ``faint[_DIM]``, :meth:`_find`), and the centres the rim against the
+        gap points to (:func:`_gap_rim_centres`), that are discs by their silhouette:
         the circle fitted from them (:func:`_silhouette_circle`, ``_SHIFT_PASSES``) has
         ``_SILHOUETTE_RAYS`` rays on the gap and no gap inside, and overlaps no bead found
         (nor one added before it, most rays first) more than beads of a front layer do
@@ -458,7 +462,7 @@ class FringedPath:
         floor only (:class:`SilhouetteLevels`); otherwise as given."""
         cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
         if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
-                or small[0].size == 0 or not cands):
+                or small[0].size == 0):
             return small
         smooth = ndimage.gaussian_filter(img.astype(np.float64), SMOOTH_SIGMA_PX)
         r_s = 0.5 * self.d_small_px
@@ -466,6 +470,8 @@ class FringedPath:
         if not levels.usable:
             return small
         radius = _silhouette_radius(smooth, levels, small[1], small[0], r_s)
+        # a disc whose fringes match no template still shows its rim against the gap
+        cands.append(_gap_rim_centres(smooth, levels, radius))
         fx = np.concatenate([c[0] for c in cands])
         fy = np.concatenate([c[1] for c in cands])
         fs = np.concatenate([c[2] for c in cands])
@@ -568,6 +574,34 @@ def _silhouette_radius(smooth: NDArray[np.float64], levels: SilhouetteLevels,
         return float(r_px)
     return float(np.median([np.median(rk[ok]) for rk, ok
                             in zip(rho[most], found[most], strict=True)]))
+
+
+def _gap_rim_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float
+                     ) -> tuple[NDArray, NDArray, NDArray]:
+    """Candidate disc centres ``(x, y, score)`` (px; score 0: no face score) where the faces'
+    rim against the gap points to a centre ``radius_px`` inside it: each face pixel beside the
+    gap (below ``levels.reach``) votes one ``radius_px`` up the brightness gradient, and the
+    centres are the local maxima of the votes within 2 px that count at least
+    ``_RIM_VOTES`` of the circle's length. A disc's face is brighter than the gap all round its
+    rim whatever its fringes, so this finds the discs whose fringes no template matches."""
+    face = smooth >= levels.reach
+    rim = face & ~ndimage.binary_erosion(face, border_value=1)
+    gy = ndimage.sobel(smooth, axis=0)
+    gx = ndimage.sobel(smooth, axis=1)
+    ry, rx = np.nonzero(rim)
+    g = np.hypot(gy[ry, rx], gx[ry, rx])
+    keep = g > 0
+    ry, rx, g = ry[keep], rx[keep], g[keep]
+    vy = np.rint(ry + radius_px * gy[ry, rx][keep] / g).astype(np.int64)
+    vx = np.rint(rx + radius_px * gx[ry, rx][keep] / g).astype(np.int64)
+    h, w = smooth.shape
+    inside = (vy >= 0) & (vy < h) & (vx >= 0) & (vx < w)
+    votes = np.bincount(vy[inside] * w + vx[inside], minlength=h * w).reshape(h, w)
+    votes = ndimage.uniform_filter(votes.astype(np.float64), 5) * 25.0
+    peak = (votes == ndimage.maximum_filter(votes, 5)) & (votes >= _RIM_VOTES * 2 * np.pi
+                                                           * radius_px)
+    py, px = np.nonzero(peak)
+    return px.astype(np.float64), py.astype(np.float64), np.zeros(px.size)
 
 
 def _silhouette_circle(
