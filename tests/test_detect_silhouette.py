@@ -18,9 +18,11 @@ from shearseg.imaging.detect.silhouette import (
     SilhouetteLevels,
     fit_shifts,
     gap_inside,
+    rays_for,
     silhouette_centres,
     silhouette_edges,
     silhouette_levels,
+    valley_edges,
 )
 from shearseg.imaging.detect.templates import Appearance
 
@@ -202,7 +204,7 @@ def test_disc_bright_on_one_side_centred_on_its_silhouette(seed: int) -> None:
     lev = _levels(img, [y0], [x0])
     assert lev.usable
     y, x, n = silhouette_centres(img, np.array([y0 + 0.8]), np.array([x0 - 0.9]), R_PX, lev)
-    assert n[0] == 72
+    assert n[0] == rays_for(R_PX)
     assert np.hypot(y[0] - y0, x[0] - x0) < 0.08  # px (measured 0.01-0.04)
     sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
     th = 2 * np.pi * np.arange(72) / 72
@@ -238,8 +240,72 @@ def test_occluded_sector() -> None:
     img = _fringed((90, 110), [(y0, x0)], R_PX, seed=5, behind=(y0 + 4.0, x0 + 24.0, 0.3))
     lev = _levels(img, [y0], [x0])
     y, x, n = silhouette_centres(img, np.array([y0 - 0.7]), np.array([x0 + 0.9]), R_PX, lev)
-    assert 30 < n[0] < 62
+    assert 0.4 < n[0] / rays_for(R_PX) < 0.86
     assert np.hypot(y[0] - y0, x[0] - x0) < 0.15  # px
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_valley_edges_between_touching_discs(seed: int) -> None:
+    """Two discs 0.4 px apart (one-sided fringes): the rays of the first that dip between them
+    and rise into the second are valleys, only in the sector towards it (within 30 degrees),
+    and their edges lie on the disc's outline (within 15 +- 0.5 px; measured 15.07-15.22,
+    gap edges 15.24-15.46); a lone disc's rays all reach the gap and none is a valley."""
+    ya, xa = 40.3, 30.6
+    yb, xb = ya + 3.1, xa + np.sqrt((2 * R_PX + 0.4) ** 2 - 3.1**2)
+    img = _fringed((80, 90), [(ya, xa), (yb, xb)], R_PX, seed=seed)
+    lev = _levels(img, [ya, yb], [xa, xb])
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    rho, found = silhouette_edges(sm, np.array([ya]), np.array([xa]), R_PX, lev.gap, lev.reach)
+    rv, fv = valley_edges(sm, np.array([ya]), np.array([xa]), R_PX, lev.reach,
+                          rho_start_px=float(np.median(rho[found])), rays=~found)
+    th = 2 * np.pi * np.arange(72) / 72
+    towards = np.arctan2(yb - ya, xb - xa)
+    off = np.abs(np.angle(np.exp(1j * (th - towards))))
+    assert fv[0].sum() >= 2 and not (fv & found).any()
+    assert np.all(off[fv[0]] < np.radians(30))
+    assert np.all(np.abs(rv[0, fv[0]] - R_PX) < 0.5)  # px
+    lone = _fringed((80, 80), [(40.3, 39.6)], R_PX, seed=seed)
+    sm1 = ndimage.gaussian_filter(lone, sil.SMOOTH_SIGMA_PX)
+    lev1 = _levels(lone, [40.3], [39.6])
+    _, f1 = silhouette_edges(sm1, np.array([40.3]), np.array([39.6]), R_PX, lev1.gap, lev1.reach)
+    _, fv1 = valley_edges(sm1, np.array([40.3]), np.array([39.6]), R_PX, lev1.reach)
+    assert f1.all() and not (fv1 & ~f1).any()
+
+
+def test_compiled_valleys_match_numpy_reference(rng: np.random.Generator) -> None:
+    """The compiled valleys (:func:`valley_edges`) equal the numpy reference: the same rays
+    found, the same edges on them, with centres on touching discs, on the gap, across the
+    frame's edges (rays that leave it are not read), per-ray starting edges and a selection
+    of rays; rays not read are 0 in both."""
+    r_px = R_PX
+    yb, xb = 40.3 + 3.1, 30.6 + np.sqrt((2 * r_px + 0.4) ** 2 - 3.1**2)
+    img = _fringed((80, 120), [(40.3, 30.6), (yb, xb), (20.0, 95.0)], r_px, seed=2)
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    lev = _levels(img, [40.3, yb, 20.0], [30.6, xb, 95.0])
+    ys = np.concatenate([rng.uniform(-5.0, 85.0, 50), [40.3, yb, 20.0]])
+    xs = np.concatenate([rng.uniform(-5.0, 125.0, 50), [30.6, xb, 95.0]])
+    for n_rays, start, rays in ((72, None, None),
+                                (96, rng.uniform(14.0, 16.0, (ys.size, 96)),
+                                 rng.random((ys.size, 96)) < 0.7)):
+        rv, fv = valley_edges(sm, ys, xs, r_px, lev.reach, n_rays, rho_start_px=start,
+                              rays=rays)
+        r_ref, f_ref = sil._valley_edges_py(sm, ys, xs, r_px, lev.reach, n_rays,
+                                            rho_start_px=start, rays=rays)
+        assert 0 < fv.sum() < fv.size
+        np.testing.assert_array_equal(fv, f_ref)
+        np.testing.assert_allclose(rv[fv], r_ref[fv], rtol=1e-12, atol=1e-12)  # px
+        if rays is not None:
+            assert not fv[~rays].any() and (rv[~rays] == 0).all()
+    with pytest.raises(InputError, match="rays must be of shape"):
+        valley_edges(sm, ys, xs, r_px, lev.reach, 72, rays=np.ones((2, 72), bool))
+
+
+def test_rays_for() -> None:
+    """One ray per px of the outline, a multiple of 4; a radius that is no radius is refused."""
+    assert rays_for(15.0) == 96 and rays_for(30.0) == 192 and rays_for(0.3) == 4
+    for r in (0.0, -1.0, float("nan")):
+        with pytest.raises(InputError, match="positive"):
+            rays_for(r)
 
 
 def test_no_floor_keeps_the_centres() -> None:

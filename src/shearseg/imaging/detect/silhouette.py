@@ -13,7 +13,8 @@ The method, for the beads of one size (radius ``r``) in one frame:
    frame, as the detector's margin fill), the faces' floor ``f`` (the 5th percentile of the
    detected beads' faces, within ``0.85 r``) and their median ``m``. The silhouette is read only
    where ``f - g >= 0.25 (m - g)`` (:attr:`SilhouetteLevels.usable`).
-2. *Edges* (:func:`silhouette_edges`): along ``n_rays`` rays from the current centre, the frame
+2. *Edges* (:func:`silhouette_edges`): along ``n_rays`` rays from the current centre (one per
+   pixel of the outline, :func:`rays_for`), the frame
    (smoothed, ``sigma = 0.5`` px) is sampled every ``step_px`` over ``r +- band_px``. A ray
    reaches the gap where it first falls below ``L = g + 0.4 (f - g)`` going outward: a fringe
    never does, a bead behind that is brighter than ``L`` just outside the rim is no gap and the
@@ -32,7 +33,16 @@ The method, for the beads of one size (radius ``r``) in one frame:
    (the median free fit of the beads with most of their rays found) and ``lambda`` a prior
    worth ``prior_rays`` rays on the current centre, so that a bead whose gap shows on one side
    only moves along that side's normal, by as much as those rays say.
-4. Steps 2-3 are repeated from the new centre (``n_pass`` passes).
+4. *Valleys* (:func:`valley_edges`): a ray that meets a touching neighbour dips between the
+   two discs and rises again without reaching the gap (7-13 % of a front disc's rays in
+   render3d's photoelastic frames). Its edge is put at the level half-way between its own
+   grey level 1 px inside and the valley's floor; that crossing lies a fixed distance from a
+   gap edge, set by the blur, which the frame gives (:func:`_valley_offset`: the median
+   distance of the valleys from their bead's circle fitted to its gap edges alone, on the
+   beads with a quarter of their rays on the gap). The valleys, moved by that offset, join
+   the gap edges and the fit is repeated. At the true centres (3 frames) their edges scatter
+   less than the gap edges (interquartile range 0.23 vs 0.40 px, small beads).
+5. Steps 2-4 are repeated from the new centre (``n_pass`` passes).
 
 Why it holds for a real camera: the rule is used only where the frame itself shows a floor
 (step 1). A disc seen through a polariscope with imperfect extinction, white light or light
@@ -41,10 +51,11 @@ polariscope whose dark fringes are as dark as the gap has none, and its beads ke
 previous centres. Nothing assumes point symmetry of the fringes: each ray is read on its own,
 and the fit is a circle of the frame's radius.
 
-Speed: the detector's silhouette rules fit thousands of circles a frame, so the edges, the fit
-and :func:`gap_inside` run compiled kernels (numba), ray by ray and bead by bead, that stop at
-a ray as soon as it cannot be found; each keeps its numpy version as the reference it is
-tested against (:func:`_silhouette_edges_py`, :func:`_fit_shifts_py`, :func:`_gap_inside_py`).
+Speed: the detector's silhouette rules fit thousands of circles a frame, so the edges, the
+valleys, the fit and :func:`gap_inside` run compiled kernels (numba), ray by ray and bead by
+bead, that stop at a ray as soon as it cannot be found; each keeps its numpy version as the
+reference it is tested against (:func:`_silhouette_edges_py`, :func:`_valley_edges_py`,
+:func:`_fit_shifts_py`, :func:`_gap_inside_py`).
 
 Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
 """
@@ -60,8 +71,8 @@ from scipy import ndimage
 
 from ...errors import InputError
 
-__all__ = ["SilhouetteLevels", "fit_shifts", "gap_inside", "silhouette_centres",
-           "silhouette_edges", "silhouette_levels"]
+__all__ = ["SilhouetteLevels", "fit_shifts", "gap_inside", "rays_for", "silhouette_centres",
+           "silhouette_edges", "silhouette_levels", "valley_edges"]
 
 #: Percentile of the frame taken for the gap's grey level (as :meth:`Detector._responses`).
 GAP_PERCENTILE = 5.0
@@ -81,8 +92,21 @@ SMOOTH_SIGMA_PX = 0.5
 #: times as bright on one side as on the other (tests), the centre is off by 0.05-0.09 px
 #: after 2 passes, 0.01-0.04 px after 4.
 HALF_LEVEL_PASSES = 4
+#: Spacing of the rays along the outline in :func:`silhouette_centres`, px: one per pixel of
+#: the rim, so that every rim pixel is read (72 rays leave 1.3 px between rays on a small bead
+#: of 15 px, 2.6 px on a large one of 30).
+RAY_SPACING_PX = 1.0
 #: Beads whose free fit defines the frame's silhouette radius: at least this fraction of rays.
 RADIUS_MIN_RAYS = 0.6
+#: Passes of a valley's own half level (:func:`valley_edges`).
+VALLEY_PASSES = 1
+#: A valley rises again after its floor by at least this fraction of its depth.
+VALLEY_RISE = 0.3
+#: A valley's floor is the lowest of the samples this far beyond it, px.
+VALLEY_WINDOW_PX = 1.0
+#: Valleys are used where the frame has at least this many of them on beads whose gap edges
+#: alone fix the centre (:func:`_valley_offset`).
+VALLEY_MIN_RAYS = 50
 
 
 @dataclass(frozen=True)
@@ -113,6 +137,20 @@ class SilhouetteLevels:
     def reach(self) -> float:
         """Grey level below which a ray has reached the gap."""
         return self.gap + REACH_FRACTION * (self.floor - self.gap)
+
+
+def rays_for(r_px: float) -> int:
+    """Rays about a bead of radius ``r_px`` (px): one per ``RAY_SPACING_PX`` of its outline,
+    rounded up to a multiple of 4 (so that the rays along the axes are among them).
+
+    Examples
+    --------
+    >>> rays_for(15.0), rays_for(30.0)
+    (96, 192)
+    """
+    if not (np.isfinite(r_px) and r_px > 0):
+        raise InputError(f"r_px = {r_px!r}: a bead radius must be positive (px)")
+    return int(4 * np.ceil(2 * np.pi * r_px / RAY_SPACING_PX / 4))
 
 
 def _check_centres(img: NDArray, y_px: NDArray, x_px: NDArray, r_px: float
@@ -414,6 +452,191 @@ def _silhouette_edges_py(
     return rho, found
 
 
+def valley_edges(
+    smooth: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+    r_px: float, reach: float, n_rays: int = 72, band_px: float = 2.0, step_px: float = 0.25,
+    inset_px: float = 1.0, rho_start_px: NDArray[np.float64] | float | None = None,
+    rays: NDArray[np.bool_] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Silhouette radius along each ray that meets a *valley*: a touching neighbour, so that
+    the ray dips between the two discs and rises again without reaching the gap.
+
+    The edge is put where the ray crosses the level half-way between its own grey level
+    ``inset_px`` inside the edge and the valley's floor (``VALLEY_PASSES`` passes, from
+    ``rho_start_px``), the last crossing inward of the valley's floor. Two touching blurred
+    discs fill the valley each with their own tail, so this crossing lies further in than a gap
+    edge's half level, by an amount set by the blur (the same for every valley of a frame;
+    :func:`silhouette_centres` reads it from the frame).
+
+    Parameters
+    ----------
+    smooth, y_px, x_px, r_px, n_rays, band_px, step_px, inset_px
+        As :func:`silhouette_edges`.
+    reach : float
+        Level below which a ray has reached the gap: a valley's floor stays above it, and its
+        depth is at least half the ray's fall from its own level to it.
+    rho_start_px : float or ndarray (n, n_rays), optional
+        Where the edge is first assumed, px (default ``r_px``).
+    rays : ndarray of bool (n, n_rays), optional
+        The rays to read (default all): the others are not found.
+
+    Returns
+    -------
+    rho_px : ndarray (n, n_rays)
+        Edge radius, px (0 where ``found`` is False and the ray was not read; meaningless
+        where it was).
+    found : ndarray of bool (n, n_rays)
+        The ray meets a valley whose floor lies within ``[r_px, r_px + band_px]``.
+    """
+    smooth, y, x, rr, sel, start = _valley_inputs(smooth, y_px, x_px, r_px, n_rays, band_px,
+                                                  step_px, inset_px, rho_start_px, rays)
+    lo = int(np.searchsorted(rr, r_px - 1e-9))
+    hi = int(np.searchsorted(rr, r_px + band_px + 1e-9))
+    m = max(int(round(VALLEY_WINDOW_PX / step_px)), 1)
+    return _valley_kernel(smooth, y, x, _directions(n_rays), rr, sel, start, lo, hi, m,
+                          float(reach), float(inset_px), float(step_px), VALLEY_PASSES,
+                          VALLEY_RISE)
+
+
+def _valley_inputs(smooth: NDArray[np.floating], y_px: NDArray[np.float64],
+                   x_px: NDArray[np.float64], r_px: float, n_rays: int, band_px: float,
+                   step_px: float, inset_px: float,
+                   rho_start_px: NDArray[np.float64] | float | None,
+                   rays: NDArray[np.bool_] | None) -> tuple:
+    """The checked inputs of :func:`valley_edges`: the frame, the centres, the radii sampled
+    (a px further out than :func:`silhouette_edges`'s: the valley must rise again), the rays
+    to read (in the frame and asked for) and each one's starting edge."""
+    smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
+    rr = np.arange(r_px - band_px - inset_px - step_px, r_px + band_px + 1.0 + 1e-9, step_px)
+    u = _directions(n_rays)
+    rows, cols = smooth.shape
+    sel = np.ones((y.size, n_rays), bool)
+    for end in (rr[0], rr[-1]):
+        py, px = y[:, None] + u[:, 1] * end, x[:, None] + u[:, 0] * end
+        sel &= (py >= 0) & (py <= rows - 1) & (px >= 0) & (px <= cols - 1)
+    if rays is not None:
+        rays = np.asarray(rays, bool)
+        if rays.shape != sel.shape:
+            raise InputError(f"rays must be of shape {sel.shape} (beads, rays), got "
+                             f"{rays.shape}")
+        sel &= rays
+    start = np.ascontiguousarray(np.broadcast_to(np.asarray(
+        r_px if rho_start_px is None else rho_start_px, np.float64), sel.shape))
+    return np.ascontiguousarray(smooth, np.float64), y, x, rr, sel, start
+
+
+@numba.njit(cache=True, nogil=True)
+def _valley_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
+                   u: NDArray[np.float64], rr: NDArray[np.float64], sel: NDArray[np.bool_],
+                   start: NDArray[np.float64], lo: int, hi: int, m: int, reach: float,
+                   inset_px: float, step_px: float, passes: int, rise: float
+                   ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`_valley_edges_py` ray by ray, compiled, with the same operations in the same
+    order (each ray's profile as :func:`_ray_profiles`, its floor, its half-level passes as
+    :func:`_last_above`), so the same ``found`` and, where found, the same ``rho``; only the
+    rays of ``sel`` are sampled."""
+    rows, cols = img.shape
+    n_s = rr.size
+    n_r = u.shape[0]
+    step_r = rr[1] - rr[0]
+    rho_out = np.zeros((y.size, n_r))
+    found_out = np.zeros((y.size, n_r), np.bool_)
+    prof = np.empty(n_s)
+    for i in range(y.size):
+        for k in range(n_r):
+            if not sel[i, k]:
+                continue
+            uy, ux = u[k, 1], u[k, 0]
+            interior = True
+            for end in (rr[0], rr[n_s - 1]):
+                py, px = y[i] + uy * end, x[i] + ux * end
+                interior = interior and py >= 0 and py < rows - 1 and px >= 0 and px < cols - 1
+            _sample_ray(img, y[i], x[i], uy, ux, rr, 0, n_s, interior, prof)
+            # the floor: the first sample of [lo, hi) no higher than the next m, else the
+            # lowest of them (the first such)
+            j = -1
+            for jj in range(lo, hi):
+                ahead = prof[jj + 1]
+                for q in range(jj + 2, jj + 1 + m):
+                    ahead = min(ahead, prof[q])
+                if prof[jj] <= ahead:
+                    j = jj
+                    break
+            if j < 0:
+                j = lo
+                for jj in range(lo + 1, hi):
+                    if prof[jj] < prof[j]:
+                        j = jj
+            floor = prof[j]
+            after = -np.inf
+            for jj in range(j + 1, n_s):
+                after = max(after, prof[jj])
+            rho = start[i, k]
+            ok = floor >= reach
+            a = floor
+            for _ in range(passes):
+                t = (rho - inset_px - rr[0]) / step_px
+                kk = min(max(int(np.floor(t)), 0), n_s - 2)
+                w = min(max(t - kk, 0.0), 1.0)
+                a = prof[kk] * (1 - w) + prof[kk + 1] * w
+                lev = 0.5 * (a + floor)
+                last = -1
+                for jj in range(j - 1, -1, -1):
+                    if prof[jj] >= lev:
+                        last = jj
+                        break
+                ok = ok and last >= 0
+                kl = min(last if last >= 0 else n_s - 1, n_s - 2)
+                p0, p1 = prof[kl], prof[kl + 1]
+                frac = min(max((p0 - lev) / max(p0 - p1, 1e-12), 0.0), 1.0)
+                rho = rr[kl] + frac * step_r
+            ok = ok and floor < a - 0.5 * (a - reach) and after - floor > rise * (a - floor)
+            rho_out[i, k] = rho
+            found_out[i, k] = ok
+    return rho_out, found_out
+
+
+def _valley_edges_py(
+    smooth: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+    r_px: float, reach: float, n_rays: int = 72, band_px: float = 2.0, step_px: float = 0.25,
+    inset_px: float = 1.0, rho_start_px: NDArray[np.float64] | float | None = None,
+    rays: NDArray[np.bool_] | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`valley_edges` in numpy over (rays, samples) arrays: the readable reference of
+    :func:`_valley_kernel`."""
+    smooth, y, x, rr, sel, start = _valley_inputs(smooth, y_px, x_px, r_px, n_rays, band_px,
+                                                  step_px, inset_px, rho_start_px, rays)
+    p = _ray_profiles_py(smooth, y, x, _directions(n_rays), rr)[sel]
+    # the valley's floor: the first sample within [r, r + band] that is the lowest of the
+    # next VALLEY_WINDOW_PX (the neighbour's face beyond it may hold fringes darker still)
+    lo = int(np.searchsorted(rr, r_px - 1e-9))
+    hi = int(np.searchsorted(rr, r_px + band_px + 1e-9))
+    m = max(int(round(VALLEY_WINDOW_PX / step_px)), 1)
+    ahead = np.lib.stride_tricks.sliding_window_view(p[..., lo + 1:hi + m], m, axis=-1).min(-1)
+    is_min = p[..., lo:hi] <= ahead[..., :hi - lo]
+    j = lo + np.where(is_min.any(axis=-1), np.argmax(is_min, axis=-1),
+                      np.argmin(p[..., lo:hi], axis=-1))
+    floor = np.take_along_axis(p, j[..., None], axis=-1)[..., 0]
+    idx = np.arange(rr.size)
+    after = np.where(idx > j[..., None], p, -np.inf).max(axis=-1)
+    rho = start[sel].copy()
+    found = floor >= reach
+    a = floor
+    for _ in range(VALLEY_PASSES):
+        t = (rho - inset_px - rr[0]) / step_px
+        k = np.clip(np.floor(t).astype(np.int64), 0, rr.size - 2)
+        w = np.clip(t - k, 0.0, 1.0)
+        a = (np.take_along_axis(p, k[..., None], axis=-1)[..., 0] * (1 - w)
+             + np.take_along_axis(p, (k + 1)[..., None], axis=-1)[..., 0] * w)
+        rho, has = _last_above(p, 0.5 * (a + floor), j, rr)
+        found &= has
+    found &= (floor < a - 0.5 * (a - reach)) & (after - floor > VALLEY_RISE * (a - floor))
+    rho_out = np.zeros(sel.shape)
+    found_out = np.zeros(sel.shape, bool)
+    rho_out[sel], found_out[sel] = rho, found
+    return rho_out, found_out
+
+
 def gap_inside(smooth: NDArray[np.floating], y_px: NDArray[np.float64],
                x_px: NDArray[np.float64], r_px: float, reach: float, inset_px: float,
                n_rays: int = 72) -> NDArray[np.float64]:
@@ -710,9 +933,9 @@ def _masked_median(v: NDArray[np.float64], ok: NDArray[np.bool_]) -> NDArray[np.
 
 def silhouette_centres(
     img: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
-    r_px: float, levels: SilhouetteLevels, n_rays: int = 72, n_pass: int = 3,
+    r_px: float, levels: SilhouetteLevels, n_rays: int | None = None, n_pass: int = 3,
     prior_rays: float = 3.0, band_px: float = 2.0, max_shift_px: float = 1.5,
-    smooth: NDArray[np.floating] | None = None,
+    smooth: NDArray[np.floating] | None = None, valleys: bool = True,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
     """Centres of beads of one size re-centred on their silhouette (module docstring).
 
@@ -727,11 +950,14 @@ def silhouette_centres(
     levels : SilhouetteLevels
         The frame's levels (:func:`silhouette_levels`); not usable: the centres are returned.
     n_rays, n_pass, prior_rays, band_px
-        As :func:`silhouette_edges` and :func:`fit_shifts`; ``n_pass`` edge-and-fit passes.
+        As :func:`silhouette_edges` and :func:`fit_shifts`; ``n_pass`` edge-and-fit passes;
+        ``n_rays`` None: one ray per ``RAY_SPACING_PX`` of the outline (:func:`rays_for`).
     max_shift_px : float
         A bead whose centre would move further than this keeps its centre, px.
     smooth : ndarray, optional
         The frame already smoothed by ``SMOOTH_SIGMA_PX`` (shared between sizes).
+    valleys : bool
+        Whether the valleys between touching discs join the gap edges (step 4).
 
     Returns
     -------
@@ -748,7 +974,7 @@ def silhouette_centres(
     >>> lev = SilhouetteLevels(0.05, 0.4, 0.4)
     >>> y, x, n = silhouette_centres(img, np.array([31.0]), np.array([29.0]), 15.0, lev)
     >>> print(f"{y[0]:.1f} {x[0]:.1f} {n[0]}")
-    30.3 29.6 72
+    30.3 29.6 96
     """
     img, y0, x0 = _check_centres(img, y_px, x_px, r_px)
     n_found = np.zeros(y0.size, np.int64)
@@ -756,6 +982,8 @@ def silhouette_centres(
         return y0.copy(), x0.copy(), n_found
     if smooth is None:
         smooth = ndimage.gaussian_filter(img, SMOOTH_SIGMA_PX)
+    if n_rays is None:
+        n_rays = rays_for(r_px)
     y, x = y0.copy(), x0.copy()
     radius = None
     for _ in range(n_pass):
@@ -764,6 +992,14 @@ def silhouette_centres(
         if radius is None:
             radius = _frame_radius(rho, found, r_px)
         dy, dx, _ = fit_shifts(rho, found, radius, prior_rays)
+        if valleys:
+            rv, fv = valley_edges(smooth, y, x, r_px, levels.reach, n_rays, band_px,
+                                  rho_start_px=radius, rays=~found)
+            offset = _valley_offset(rv, fv, found, radius, dy, dx)
+            if offset is not None:
+                rho = np.where(fv, rv - offset, rho)
+                found = found | fv
+                dy, dx, _ = fit_shifts(rho, found, radius, prior_rays)
         y, x = y + dy, x + dx
         n_found = found.sum(axis=1)
     far = np.hypot(y - y0, x - x0) > max_shift_px
@@ -783,3 +1019,17 @@ def _frame_radius(rho: NDArray[np.float64], found: NDArray[np.bool_], r_px: floa
         a = np.column_stack([np.ones(int(ok.sum())), u[ok]])
         radii.append(np.linalg.lstsq(a, rk[ok], rcond=None)[0][0])
     return float(np.median(radii)) if len(radii) >= 3 else float(r_px)
+
+
+def _valley_offset(rho_v: NDArray[np.float64], found_v: NDArray[np.bool_],
+                   found: NDArray[np.bool_], radius_px: float, dy_px: NDArray[np.float64],
+                   dx_px: NDArray[np.float64]) -> float | None:
+    """How far a valley's edge (:func:`valley_edges`) lies outside the frame's gap-edge
+    circle, px: the median over the valleys of the beads with at least a quarter of their rays
+    on the gap of their distance from that bead's circle fitted to its gap edges alone
+    (centre shifted by ``dy_px, dx_px``); None where fewer than ``VALLEY_MIN_RAYS`` are."""
+    u = _directions(rho_v.shape[1])
+    sure = found.mean(axis=1) >= 0.25
+    res = rho_v - radius_px - dx_px[:, None] * u[:, 0] - dy_px[:, None] * u[:, 1]
+    vals = res[found_v & sure[:, None]]
+    return float(np.median(vals)) if vals.size >= VALLEY_MIN_RAYS else None
