@@ -94,7 +94,10 @@ SMOOTH_SIGMA_PX = 0.5
 HALF_LEVEL_PASSES = 4
 #: Spacing of the rays along the outline in :func:`silhouette_centres`, px: one per pixel of
 #: the rim, so that every rim pixel is read (72 rays leave 1.3 px between rays on a small bead
-#: of 15 px, 2.6 px on a large one of 30).
+#: of 15 px, 2.6 px on a large one of 30). Photoelastic, small / large beads within 2 px of
+#: their truth in both (3 frames): 72 rays 0.350 / 0.150 px, with the valleys and one ray per
+#: px 0.330 / 0.134 (2 frames 0.366 / 0.146 -> 0.342 / 0.126, 6 frames 0.382 / 0.154 ->
+#: 0.354 / 0.138); the re-centring of a frame of 350 beads 17 -> 44 ms.
 RAY_SPACING_PX = 1.0
 #: Beads whose free fit defines the frame's silhouette radius: at least this fraction of rays.
 RADIUS_MIN_RAYS = 0.6
