@@ -171,7 +171,7 @@ def test_kth_smallest(rng: np.random.Generator) -> None:
         for v in (rng.random(m), rng.integers(0, 3, m).astype(float)):
             for kth in {0, (m - 1) // 2, m // 2, m - 1}:
                 w = np.concatenate([v, [-1.0]])  # (beyond m: left alone)
-                assert sil._kth_smallest(w, m, kth) == np.sort(v)[kth]
+                assert sil._select(w, m, kth) == np.sort(v)[kth]
                 assert (w[kth + 1:m] >= w[kth]).all() and w[m] == -1.0
 
 

@@ -70,6 +70,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from ...errors import InputError
+from ._frame_kernels import _select
 
 __all__ = ["SilhouetteLevels", "fit_shifts", "gap_inside", "rays_for", "silhouette_centres",
            "silhouette_edges", "silhouette_levels", "valley_edges"]
@@ -259,6 +260,17 @@ def _first_below(p: NDArray[np.float64], lev: NDArray[np.float64], rr: NDArray[n
     return rr[j - 1] + frac * step, has
 
 
+def _level_at(p: NDArray[np.float64], r_px: NDArray[np.float64], rr: NDArray[np.float64],
+              step_px: float) -> NDArray[np.float64]:
+    """Each profile ``p[..., :]`` (sampled at the radii ``rr``, ``step_px`` apart) read at its
+    radius ``r_px[...]`` by linear interpolation (clamped to the samples)."""
+    t = (r_px - rr[0]) / step_px
+    k = np.clip(np.floor(t).astype(np.int64), 0, rr.size - 2)
+    w = np.clip(t - k, 0.0, 1.0)
+    return (np.take_along_axis(p, k[..., None], axis=-1)[..., 0] * (1 - w)
+            + np.take_along_axis(p, (k + 1)[..., None], axis=-1)[..., 0] * w)
+
+
 def _last_above(p: NDArray[np.float64], lev: NDArray[np.float64], j_end: NDArray[np.int64],
                 rr: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """Where each profile ``p[..., :]`` (sampled at radii ``rr``) last falls below ``lev``
@@ -444,11 +456,7 @@ def _silhouette_edges_py(
         # height (a fixed level is crossed further out where the rim is brighter); the
         # crossing sought is the last one inward of where the ray reaches the gap (a fringe
         # just inside the rim may dip below the half level too)
-        t = (rho - inset_px - rr[0]) / step_px
-        k = np.clip(np.floor(t).astype(np.int64), 0, rr.size - 2)
-        w = np.clip(t - k, 0.0, 1.0)
-        a = (np.take_along_axis(p, k[..., None], axis=-1)[..., 0] * (1 - w)
-             + np.take_along_axis(p, (k + 1)[..., None], axis=-1)[..., 0] * w)
+        a = _level_at(p, rho - inset_px, rr, step_px)
         lev = np.maximum(gap + 0.5 * (a - gap), reach)
         rho, has = _last_above(p, lev, j_reach, rr)
         found &= has
@@ -626,11 +634,7 @@ def _valley_edges_py(
     found = floor >= reach
     a = floor
     for _ in range(VALLEY_PASSES):
-        t = (rho - inset_px - rr[0]) / step_px
-        k = np.clip(np.floor(t).astype(np.int64), 0, rr.size - 2)
-        w = np.clip(t - k, 0.0, 1.0)
-        a = (np.take_along_axis(p, k[..., None], axis=-1)[..., 0] * (1 - w)
-             + np.take_along_axis(p, (k + 1)[..., None], axis=-1)[..., 0] * w)
+        a = _level_at(p, rho - inset_px, rr, step_px)
         rho, has = _last_above(p, 0.5 * (a + floor), j, rr)
         found &= has
     found &= (floor < a - 0.5 * (a - reach)) & (after - floor > VALLEY_RISE * (a - floor))
@@ -809,32 +813,6 @@ def fit_shifts(rho_px: NDArray[np.float64], found: NDArray[np.bool_], r_px: floa
 
 
 @numba.njit(cache=True, nogil=True)
-def _kth_smallest(v: NDArray[np.float64], m: int, kth: int) -> float:
-    """The ``kth`` smallest of ``v[:m]`` (0-based), partly reordering it in place so that
-    ``v[kth + 1:m]`` are no smaller (Hoare's selection)."""
-    lo, hi = 0, m - 1
-    while lo < hi:
-        pivot = v[(lo + hi) // 2]
-        i, j = lo, hi
-        while i <= j:
-            while v[i] < pivot:
-                i += 1
-            while v[j] > pivot:
-                j -= 1
-            if i <= j:
-                v[i], v[j] = v[j], v[i]
-                i += 1
-                j -= 1
-        if kth <= j:
-            hi = j
-        elif kth >= i:
-            lo = i
-        else:
-            break
-    return v[kth]
-
-
-@numba.njit(cache=True, nogil=True)
 def _fit_kernel(rho: NDArray[np.float64], ok: NDArray[np.bool_], r: NDArray[np.float64],
                 u: NDArray[np.float64], prior: float, n_iter: int, min_scale_px: float
                 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
@@ -859,7 +837,7 @@ def _fit_kernel(rho: NDArray[np.float64], ok: NDArray[np.bool_], r: NDArray[np.f
             for j in range(m):
                 v[j] = abs(res[j])
             if m > 0:
-                lo = _kth_smallest(v, m, (m - 1) // 2)
+                lo = _select(v, m, (m - 1) // 2)
                 hi = lo
                 if m % 2 == 0:  # the next order statistic: the least of those above
                     hi = v[m // 2]
