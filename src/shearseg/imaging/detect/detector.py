@@ -108,7 +108,14 @@ from .faces import (
     _ring_table,
     _rotational_mean,
 )
-from .fringed import _DIM, _OUTLINED_SCORE, _ROUND_SAMPLES, _TEXTURED_MIN_CONTRAST, FringedPath
+from .fringed import (
+    _DIM,
+    _OUTLINED_SCORE,
+    _ROUND_SAMPLES,
+    _TEXTURED_MIN_CONTRAST,
+    FringedPath,
+    _smoothed,
+)
 from .outline import outline_all_round
 from .templates import Appearance
 
@@ -624,10 +631,11 @@ class Detector(FringedPath):
                 small = self._align_covered(img, small, self._filters["S"], large,
                                             self.d_large_px)
                 if outline.get("L", False) and outline.get("S", False):
-                    large, small = self._large_on_silhouette(img, large, small)
-                    small = self._small_on_silhouette(img, large, small)
-                    small = self._add_on_silhouette(img, large, small, faint)
-                    large, small = self._centre_on_silhouette(img, large, small)
+                    smooth = _smoothed(img)
+                    large, small = self._large_on_silhouette(img, large, small, smooth)
+                    small = self._small_on_silhouette(img, large, small, smooth)
+                    small = self._add_on_silhouette(img, large, small, faint, smooth)
+                    large, small = self._centre_on_silhouette(img, large, small, smooth)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
         # small precision 0.991 -> 1.000)

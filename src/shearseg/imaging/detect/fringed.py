@@ -144,7 +144,7 @@ class FringedPath:
 
     def _centre_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
-        small: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
     ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
         """``large`` and ``small`` ``(x, y, score)`` (px) re-centred on their silhouette
         against the gap (:mod:`~shearseg.imaging.detect.silhouette`), where both sizes' faces
@@ -155,7 +155,7 @@ class FringedPath:
         if self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0:
             return large, small
         img64 = img.astype(np.float64)
-        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        smooth = _smoothed(img) if smooth is None else smooth
         r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
         levels = silhouette_levels(
             smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
@@ -331,7 +331,7 @@ class FringedPath:
 
     def _large_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
-        small: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
     ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
         """``large`` and ``small`` ``(x, y, score)`` (px) with the large discs that the small
         detections took as their lobes or centre, found on their silhouette against the gap
@@ -356,8 +356,7 @@ class FringedPath:
         if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
                 or small[0].size == 0 or self._filters["L"].flat is None):
             return large, small
-        img64 = img.astype(np.float64)
-        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        smooth = _smoothed(img) if smooth is None else smooth
         r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
         # the faces' floor from the small detections (a large one may be small beads about the
         # gaps between them, which this finds out)
@@ -404,7 +403,7 @@ class FringedPath:
 
     def _small_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
-        small: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray, NDArray, NDArray]:
         """``small`` ``(x, y, score)`` (px), each whose circle has gap inside it moved to the
         circle of a disc nearby, found on the silhouette (bright discs whose faces have a
@@ -420,8 +419,7 @@ class FringedPath:
         if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
                 or small[0].size == 0):
             return small
-        img64 = img.astype(np.float64)
-        smooth = ndimage.gaussian_filter(img64, SMOOTH_SIGMA_PX)
+        smooth = _smoothed(img) if smooth is None else smooth
         r_s = 0.5 * self.d_small_px
         levels = silhouette_levels(smooth, small[1], small[0], r_s)  # (as _large_on_silhouette)
         if not levels.usable:
@@ -451,6 +449,7 @@ class FringedPath:
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray],
         faint: dict[str, tuple[NDArray, NDArray, NDArray]],
+        smooth: NDArray[np.float64] | None = None,
     ) -> tuple[NDArray, NDArray, NDArray]:
         """``small`` ``(x, y, score)`` (px) with the faint and dim small candidates
         (``faint["S"]``, ``faint[_DIM]``, :meth:`_find`), and the centres the rim against the
@@ -464,7 +463,7 @@ class FringedPath:
         if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
                 or small[0].size == 0):
             return small
-        smooth = ndimage.gaussian_filter(img.astype(np.float64), SMOOTH_SIGMA_PX)
+        smooth = _smoothed(img) if smooth is None else smooth
         r_s = 0.5 * self.d_small_px
         levels = silhouette_levels(smooth, small[1], small[0], r_s)  # (as _large_on_silhouette)
         if not levels.usable:
@@ -650,3 +649,10 @@ def _silhouette_circle(
     n_on = (found & (np.abs(res) < _SILHOUETTE_TOL_PX)).sum(axis=1)
     gap_inside = _gap_inside(smooth, y, x, radius_px, levels.reach, _SILHOUETTE_INSET_PX, n_rays)
     return y, x, n_on, gap_inside
+
+
+def _smoothed(img: NDArray[np.floating]) -> NDArray[np.float64]:
+    """The frame as the silhouette rules read it: float64, smoothed by ``SMOOTH_SIGMA_PX``
+    (noise, JPEG blocks); computed once a frame by the caller of those rules and passed as
+    their ``smooth``."""
+    return ndimage.gaussian_filter(np.asarray(img, np.float64), SMOOTH_SIGMA_PX)
