@@ -394,7 +394,8 @@ def test_detector_centres_fringed_discs_on_their_silhouette(
         return out
 
     with_sil = rms()
-    monkeypatch.setattr(det, "_centre_on_silhouette", lambda img, large, small: (large, small))
+    monkeypatch.setattr(det, "_centre_on_silhouette",
+                        lambda img, large, small, smooth=None: (large, small))
     without = rms()
     assert with_sil["S"] < 0.1 and with_sil["L"] < 0.1  # px (measured 0.05 / 0.04)
     # the round mean bead's alignment is pulled by the brighter side (measured 0.71 / 0.81 px)
