@@ -329,6 +329,24 @@ class FringedPath:
         order = np.argsort(-score, kind="mergesort")
         return x[whole][order], y[whole][order], score[order]
 
+    def _small_silhouette(
+        self, img: NDArray[np.float32], small: tuple[NDArray, NDArray, NDArray],
+        smooth: NDArray[np.float64] | None,
+    ) -> tuple[NDArray[np.float64], SilhouetteLevels] | None:
+        """The smoothed frame and its silhouette levels with the faces' floor measured on the
+        ``small`` detections, as the rules judged on the silhouette read them
+        (:meth:`_large_on_silhouette`, :meth:`_small_on_silhouette`,
+        :meth:`_add_on_silhouette`); ``None`` where they do not apply: dark beads, no small
+        detection, or faces without a floor above the gap. The floor is the small
+        detections': a false large detection (small beads about the gaps between them) holds
+        those gaps, which is what the rules find out."""
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0):
+            return None
+        smooth = _smoothed(img) if smooth is None else smooth
+        levels = silhouette_levels(smooth, small[1], small[0], 0.5 * self.d_small_px)
+        return (smooth, levels) if levels.usable else None
+
     def _large_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
@@ -353,16 +371,11 @@ class FringedPath:
         (``_SILHOUETTE_GAP_INSIDE``) goes: it is small beads about the gaps between them. The
         faces' floor is the small detections' (a false large one holds those gaps).
         """
-        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
-                or small[0].size == 0 or self._filters["L"].flat is None):
+        read = self._small_silhouette(img, small, smooth)
+        if read is None or self._filters["L"].flat is None:
             return large, small
-        smooth = _smoothed(img) if smooth is None else smooth
-        r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
-        # the faces' floor from the small detections (a large one may be small beads about the
-        # gaps between them, which this finds out)
-        levels = silhouette_levels(smooth, small[1], small[0], r_s)
-        if not levels.usable:
-            return large, small
+        smooth, levels = read
+        r_l = 0.5 * self.d_large_px
         radius = _silhouette_radius(smooth, levels, large[1], large[0], r_l)
         if large[0].size:
             # a large detection whose circle, fitted from it and whole in the frame, has gap
@@ -416,16 +429,12 @@ class FringedPath:
         fitted from starts ``_SHIFT_STARTS_PX`` away in 8 directions with the most rays on it
         (at least ``_SILHOUETTE_RAYS``) and no gap inside; where none is, it stays.
         """
-        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
-                or small[0].size == 0):
+        read = self._small_silhouette(img, small, smooth)
+        if read is None:
             return small
-        smooth = _smoothed(img) if smooth is None else smooth
-        r_s = 0.5 * self.d_small_px
-        levels = silhouette_levels(smooth, small[1], small[0], r_s)  # (as _large_on_silhouette)
-        if not levels.usable:
-            return small
+        smooth, levels = read
         x, y, sc = small
-        r_s = _silhouette_radius(smooth, levels, y, x, r_s)
+        r_s = _silhouette_radius(smooth, levels, y, x, 0.5 * self.d_small_px)
         _, _, _, gap_in = _silhouette_circle(smooth, levels, y, x, r_s)
         bad = np.flatnonzero(gap_in > _SILHOUETTE_GAP_INSIDE)
         if bad.size == 0:
@@ -460,15 +469,11 @@ class FringedPath:
         (``_PAIR_OVERLAP``, :meth:`_small_in_large_px`). Bright discs whose faces have a
         floor only (:class:`SilhouetteLevels`); otherwise as given."""
         cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
-        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
-                or small[0].size == 0):
+        read = self._small_silhouette(img, small, smooth)
+        if read is None:
             return small
-        smooth = _smoothed(img) if smooth is None else smooth
-        r_s = 0.5 * self.d_small_px
-        levels = silhouette_levels(smooth, small[1], small[0], r_s)  # (as _large_on_silhouette)
-        if not levels.usable:
-            return small
-        radius = _silhouette_radius(smooth, levels, small[1], small[0], r_s)
+        smooth, levels = read
+        radius = _silhouette_radius(smooth, levels, small[1], small[0], 0.5 * self.d_small_px)
         # a disc whose fringes match no template still shows its rim against the gap
         cands.append(_gap_rim_centres(smooth, levels, radius))
         fx = np.concatenate([c[0] for c in cands])
