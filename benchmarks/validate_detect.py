@@ -289,14 +289,14 @@ def hydrogel_case() -> Case:
                 "curated truth")
 
 
-def render3d_case(name: str, n_frames: int) -> Case:
-    """Frames of a family of the second renderer."""
+def render3d_case(name: str, n_frames: int, first: int = 0) -> Case:
+    """Frames ``first ..`` of a family of the second renderer."""
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from render3d import FAMILIES, render_family
 
     fam = FAMILIES[name]
     frames, truths = [], []
-    for img, truth in render_family(name, n_frames):
+    for img, truth in render_family(name, n_frames, first=first):
         frames.append(img)
         truths.append(truth)
     return Case(name, frames, truths, fam.d_small_px, fam.d_large_px, fam.description)
@@ -537,6 +537,9 @@ def main(argv: Iterable[str] | None = None) -> int:
                     help=f"comma list of {', '.join([*FAMILIES, 'hydrogel', 'synth'])} or 'all'")
     ap.add_argument("--frames", type=int, default=3, help="rendered frames per family")
     ap.add_argument("--quick", action="store_true", help="one rendered frame per family")
+    ap.add_argument("--first-packing", type=int, default=0,
+                    help="render3d packings from this one on (default 0; e.g. 10 or 20 for "
+                         "packings that no rule was made on)")
     ap.add_argument("--json", type=Path, default=None, help="write the scores to this file")
     ap.add_argument("--tol", type=float, default=0.3,
                     help="matching tolerance as a fraction of d_small (default 0.3)")
@@ -560,7 +563,7 @@ def main(argv: Iterable[str] | None = None) -> int:
     for fam in names:
         t0 = time.perf_counter()
         case = (hydrogel_case() if fam == "hydrogel" else synth_case(n) if fam == "synth"
-                else render3d_case(fam, n))
+                else render3d_case(fam, n, args.first_packing))
         made = time.perf_counter() - t0
         made_s[fam] = made / len(case.frames)
         dets: dict[str, Detect] = {"shearseg": shearseg_detector(case)}
@@ -570,7 +573,8 @@ def main(argv: Iterable[str] | None = None) -> int:
             dets["trackpy"] = tpd
             settings[fam] = setting
         results[fam] = run_case(case, dets, args.tol, args.overlays)
-        print(f"# {fam}: {len(case.frames)} frames of {case.frames[0].shape[1]} x "
+        first = f" from packing {args.first_packing}" if args.first_packing else ""
+        print(f"# {fam}: {len(case.frames)} frames{first} of {case.frames[0].shape[1]} x "
               f"{case.frames[0].shape[0]} px, d = {case.d_small_px:g} / {case.d_large_px:g} px "
               f"(made in {made:.1f} s); {case.description}", flush=True)
     print(table(results))

@@ -128,6 +128,17 @@ def test_families_render_deterministically(name: str) -> None:
         assert (truth.visible > np.where(truth.behind, 0.25, 0.5)).all()
 
 
+def test_first_frame_offset_gives_the_later_packings_of_the_same_family() -> None:
+    # validate_detect --first-packing: packings 10, 11 must be frames 10, 11 of the sequence,
+    # not a new sequence that only looks unseen
+    later = list(render_family("rings", 2, shape=(100, 160), first=1))
+    whole = list(render_family("rings", 3, shape=(100, 160)))
+    for (img, truth), (img2, truth2) in zip(later, whole[1:], strict=True):
+        np.testing.assert_array_equal(img, img2)
+        assert truth.equals(truth2)
+    assert not np.array_equal(later[0][0], whole[0][0])
+
+
 def test_overlapping_shadows_are_flagged_and_touching_ones_are_not() -> None:
     from render3d.raycast import MAX_OVERLAP
 

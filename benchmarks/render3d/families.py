@@ -65,14 +65,16 @@ FAMILIES: dict[str, Family] = {
 }
 
 
-def render_family(name: str, n_frames: int = 3, shape: tuple[int, int] | None = None
-                  ) -> Iterator[tuple[np.ndarray, pd.DataFrame]]:
-    """Frames of the family ``name``: yields (image float32 in [0, 1], truth) per frame."""
+def render_family(name: str, n_frames: int = 3, shape: tuple[int, int] | None = None,
+                  first: int = 0) -> Iterator[tuple[np.ndarray, pd.DataFrame]]:
+    """Frames ``first .. first + n_frames - 1`` of the family ``name``: yields (image float32
+    in [0, 1], truth) per frame. A ``first`` beyond the frames a validation used gives
+    packings nobody has looked at."""
     if name not in FAMILIES:
         raise KeyError(f"render_family: unknown family {name!r}; known: {sorted(FAMILIES)}")
     fam = FAMILIES[name]
     shp = shape or fam.shape
-    for k in range(n_frames):
+    for k in range(first, first + n_frames):
         scene = pack_spheres(shp, fam.d_small_px, fam.d_large_px,
                              fam.depth_dl * fam.d_large_px, seed=fam.seed + k)
         yield render(scene, fam.settings, seed=fam.seed + 1000 + k)
