@@ -609,3 +609,44 @@ def test_disc_with_no_candidate_added_from_its_rim(monkeypatch: pytest.MonkeyPat
     np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
     monkeypatch.setattr(fringed_module, "_RIM_VOTES", 2.0)
     assert det._add_on_silhouette(img, none, found, {})[0].size == found[0].size
+
+
+def test_circle_between_two_front_discs_goes_after_them(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
+    """Two front discs 32 px apart, ringed by touching neighbours (few rays on the gap), and a
+    disc behind them seen in the gap below, 24 px from each (more rays on the gap): all three
+    are candidates of ``Detector._add_on_silhouette``. The one between overlaps both beyond a
+    front layer's limit while they are compatible, so the two are added and it is not
+    (``fringed._between_two``); taken by its rays alone, it would be added and block both."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 118.0, cols - 216.0) <= 0.5 * D_S] = 0.3  # behind, drawn first
+    front = ([(100.0, x) for x in (144.0, 172.0, 200.0, 232.0, 260.0, 288.0)]
+             + [(73.0, x) for x in (158.0, 186.0, 214.0, 242.0, 270.0)]
+             + [(126.0, 184.0), (126.0, 248.0)])
+    row = [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in front + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    known = [p for p in front + row if p not in ((100.0, 200.0), (100.0, 232.0))]
+    found = (np.array([p[1] for p in known]), np.array([p[0] for p in known]),
+             np.full(len(known), 0.8))
+    faint = {"S": (np.array([201.0, 233.0, 217.0]), np.array([101.0, 101.0, 119.0]),
+                   np.full(3, 0.35))}
+
+    def added() -> np.ndarray:
+        x, y, _ = det._add_on_silhouette(img, none, found, faint)
+        return np.c_[x[found[0].size:], y[found[0].size:]]
+
+    new = added()
+    assert new.shape[0] == 2
+    np.testing.assert_allclose(new[np.argsort(new[:, 0])], [[200.0, 100.0], [232.0, 100.0]],
+                               atol=0.5)
+    monkeypatch.setattr(fringed_module, "_between_two",
+                        lambda x_px, *args: np.zeros(x_px.size, bool))
+    new = added()
+    assert new.shape[0] == 1
+    np.testing.assert_allclose(new[0], [216.0, 118.0], atol=1.0)
+

@@ -493,6 +493,9 @@ class FringedPath:
         ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
                             & (np.hypot(cy - fy, cx - fx) <= reach))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        # a circle between two others that can both be added goes after them
+        ok = ok[np.argsort(_between_two(cx[ok], cy[ok], same, *small[:2], *large[:2],
+                                        lim_ls), kind="mergesort")]
         px, py = list(small[0]), list(small[1])
         added = []
         for j in ok:
@@ -561,6 +564,39 @@ class FringedPath:
         y, x = np.where(worse, y0, y), np.where(worse, x0, x)
         keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
         return x[keep], y[keep], s[keep]
+
+
+def _between_two(x_px: NDArray[np.float64], y_px: NDArray[np.float64], same_px: float,
+                 small_x_px: NDArray[np.float64], small_y_px: NDArray[np.float64],
+                 large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
+                 small_in_large_px: float) -> NDArray[np.bool_]:
+    """Which of the small circles ``(x_px, y_px)`` (px, candidates of
+    :meth:`FringedPath._add_on_silhouette`) lie between two others: closer than ``same_px`` to
+    each of two circles that are at least ``same_px`` apart and clear of the beads found (small
+    ones by ``same_px``, large ones by ``small_in_large_px``).
+
+    In a front layer a disc overlaps a neighbour by at most ``_PAIR_OVERLAP`` of its diameter,
+    so a circle overlapping two compatible circles beyond that is not a front disc beside both:
+    it is a disc behind, seen in the gap between the two front discs whose outlines run round
+    it. Two circles explain what one between them does not (one bead, one detection): the one
+    between goes after them (and is added only where they were not)."""
+    n = x_px.size
+    between = np.zeros(n, bool)
+    if n < 3:
+        return between
+    free = np.ones(n, bool)
+    if small_x_px.size:
+        free &= np.hypot(x_px[:, None] - small_x_px, y_px[:, None] - small_y_px).min(1) >= same_px
+    if large_x_px.size:
+        free &= (np.hypot(x_px[:, None] - large_x_px, y_px[:, None] - large_y_px).min(1)
+                 >= small_in_large_px)
+    near = np.hypot(x_px[:, None] - x_px, y_px[:, None] - y_px) < same_px
+    for j in range(n):
+        k = np.flatnonzero(near[j] & free)
+        k = k[k != j]
+        if k.size >= 2 and not near[np.ix_(k, k)].all():
+            between[j] = True
+    return between
 
 
 def _silhouette_radius(smooth: NDArray[np.float64], levels: SilhouetteLevels,
