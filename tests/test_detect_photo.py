@@ -650,3 +650,24 @@ def test_circle_between_two_front_discs_goes_after_them(monkeypatch: pytest.Monk
     assert new.shape[0] == 1
     np.testing.assert_allclose(new[0], [216.0, 118.0], atol=1.0)
 
+
+def test_large_detection_cut_by_the_border_with_gap_inside_goes() -> None:
+    """A large detection centred 5 px below the top border, about two touching small discs and
+    the gaps about them, has gap inside the part of its circle in the frame: it goes
+    (``Detector._border_large_on_silhouette``); a large disc cut by the border (centre 10 px
+    below it, its face all in) stays, and so do the large detections whole in the frame,
+    which are ``Detector._large_on_silhouette``'s."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 10.0, cols - 200.0) <= 0.5 * D_L] = 0.35
+    small_at = [(16.0, 380.0), (16.0, 410.0)] + [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in small_at:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    small = (np.array([p[1] for p in small_at]), np.array([p[0] for p in small_at]),
+             np.full(len(small_at), 0.8))
+    large = (np.array([200.0, 395.0, 300.0]), np.array([10.0, 5.0, 100.0]), np.full(3, 0.6))
+    x, y, _ = det._border_large_on_silhouette(img, large, small)
+    np.testing.assert_array_equal(x, [200.0, 300.0])
+    np.testing.assert_array_equal(y, [10.0, 100.0])

@@ -632,6 +632,7 @@ class Detector(FringedPath):
                                             self.d_large_px)
                 if outline.get("L", False) and outline.get("S", False):
                     smooth = _smoothed(img)
+                    large = self._border_large_on_silhouette(img, large, small, smooth)
                     large, small = self._large_on_silhouette(img, large, small, smooth)
                     small = self._small_on_silhouette(img, large, small, smooth)
                     small = self._add_on_silhouette(img, large, small, faint, smooth)

@@ -414,6 +414,35 @@ class FringedPath:
         lobe = np.isfinite(d)
         return new_large, tuple(a[~lobe] for a in small)  # type: ignore[return-value]
 
+    def _border_large_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``large`` ``(x, y, score)`` (px) less those cut by the frame's border whose circle,
+        fitted from them as in :meth:`_large_on_silhouette`, has gap inside in the part that
+        lies in the frame (``_SILHOUETTE_GAP_INSIDE``; bright discs whose faces have a floor,
+        otherwise as given).
+
+        A disc's face never falls to the gap, in the frame or cut by its border; a large
+        detection centred a few px from the border is mostly outside the frame, and what it
+        holds inside may be small beads about the gaps between them (photoelastic, 3 frames:
+        two such at the top border, each hiding a front small disc). The whole ones are
+        :meth:`_large_on_silhouette`'s."""
+        read = self._small_silhouette(img, small, smooth)
+        if read is None or large[0].size == 0:
+            return large
+        smooth, levels = read
+        radius = _silhouette_radius(smooth, levels, large[1], large[0], 0.5 * self.d_large_px)
+        h_px, w_px = img.shape
+        cut = np.flatnonzero((large[0] < radius) | (large[0] > w_px - 1 - radius)
+                             | (large[1] < radius) | (large[1] > h_px - 1 - radius))
+        if cut.size == 0:
+            return large
+        _, _, _, gap_in = _silhouette_circle(smooth, levels, large[1][cut], large[0][cut], radius)
+        keep = np.ones(large[0].size, bool)
+        keep[cut[gap_in > _SILHOUETTE_GAP_INSIDE]] = False
+        return tuple(a[keep] for a in large)  # type: ignore[return-value]
+
     def _small_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
