@@ -671,3 +671,36 @@ def test_large_detection_cut_by_the_border_with_gap_inside_goes() -> None:
     x, y, _ = det._border_large_on_silhouette(img, large, small)
     np.testing.assert_array_equal(x, [200.0, 300.0])
     np.testing.assert_array_equal(y, [10.0, 100.0])
+
+
+@pytest.mark.parametrize("step_deg", [45.0, 90.0])
+def test_large_disc_found_from_its_rim_when_its_lobe_is_off_centre(
+        monkeypatch: pytest.MonkeyPatch, step_deg: float) -> None:
+    """A fringed large disc ringed by touching small discs, whose one lobe was found as a small
+    bead 9 px off its centre: the circle fitted from the lobe does not reach the disc, but its
+    rim against the gap points to its centre (``fringed._gap_rim_centres`` at the large
+    radius, starts of ``Detector._large_on_silhouette``): it is found there and the lobe goes;
+    without those starts it is not found."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    inside = np.hypot(rows - 100.0, cols - 200.0) <= 0.5 * D_L
+    img[inside] = 0.35 + 0.1 * np.cos(2 * np.pi * np.abs(cols[inside] - 209.0) / 24.0 + np.pi)
+    ang = np.deg2rad(np.arange(0.0, 360.0, step_deg))
+    ring = [(100.0 + 44.5 * np.sin(a), 200.0 + 44.5 * np.cos(a)) for a in ang]
+    row = [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in ring + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    pts = [(100.0, 209.0)] + ring + row
+    small = (np.array([p[1] for p in pts]), np.array([p[0] for p in pts]),
+             np.full(len(pts), 0.8))
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    large, small_out = det._large_on_silhouette(img, none, small)
+    assert large[0].size == 1
+    np.testing.assert_allclose([large[0][0], large[1][0]], [200.0, 100.0], atol=0.3)
+    assert small_out[0].size == small[0].size - 1 and 209.0 not in small_out[0]
+    monkeypatch.setattr(fringed_module, "_gap_rim_centres",
+                        lambda *args: (np.zeros(0), np.zeros(0), np.zeros(0)))
+    large, small_out = det._large_on_silhouette(img, none, small)
+    assert large[0].size == 0 and small_out[0].size == small[0].size

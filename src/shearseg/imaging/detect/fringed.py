@@ -359,7 +359,9 @@ class FringedPath:
         centre ringed by a dark fringe), and its outline score as no large bead. Its silhouette
         is still a circle of the large radius wherever the gap lies beside it, with its face,
         no gap, inside: from each small detection and from the mid-point of each two within
-        ``0.8 d_L`` of each other (as :meth:`_compete`'s pair), a circle of the frame's large
+        ``0.8 d_L`` of each other (as :meth:`_compete`'s pair), and from the centres its rim
+        against the gap points to (:func:`_gap_rim_centres` at the large radius: a lobe may
+        lie too far off the centre for the fit to reach it), a circle of the frame's large
         silhouette radius is fitted to the rays that find the gap (:func:`_silhouette_circle`),
         and it is a large disc where ``_SILHOUETTE_RAYS`` of them lie on it and no gap inside
         it, and it overlaps no large bead found by more than ``_PAIR_OVERLAP`` of ``d_L``
@@ -391,6 +393,10 @@ class FringedPath:
                                   < 2 * 0.8 * r_l, 1))
         cx = np.concatenate([sx, 0.5 * (sx[i] + sx[j])])
         cy = np.concatenate([sy, 0.5 * (sy[i] + sy[j])])
+        # a large disc's rim against the gap points to its centre, wherever its fringes put
+        # the small detections (lobes 7-22 px off it, from which the fit does not reach it)
+        rx, ry, _ = _gap_rim_centres(smooth, levels, radius)
+        cx, cy = np.concatenate([cx, rx]), np.concatenate([cy, ry])
         apart = (1 - _PAIR_OVERLAP) * self.d_large_px
         if large[0].size:
             d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
