@@ -704,3 +704,32 @@ def test_large_disc_found_from_its_rim_when_its_lobe_is_off_centre(
                         lambda *args: (np.zeros(0), np.zeros(0), np.zeros(0)))
     large, small_out = det._large_on_silhouette(img, none, small)
     assert large[0].size == 0 and small_out[0].size == small[0].size
+
+
+def test_bead_on_a_merged_blob_makes_room_for_a_front_disc(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """A bead found on the blob of a front disc and the disc behind it, 6 px off the front
+    disc, lies 24 px from a front neighbour not found (closer than front discs lie): the
+    neighbour's circle on the silhouette is added, and the bead moves to its front disc's
+    circle, clear of it (``fringed._moved_aside``, in ``Detector._add_on_silhouette``);
+    without the move the neighbour is not added and the bead stays."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 188.0) <= 0.5 * D_S] = 0.3  # behind, drawn first
+    row = [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in [(100.0, 200.0), (100.0, 170.0)] + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    found = (np.r_[194.0, [p[1] for p in row]], np.r_[100.0, [p[0] for p in row]],
+             np.full(len(row) + 1, 0.8))
+    faint = {"S": (np.array([171.0]), np.array([101.0]), np.array([0.35]))}
+    x, y, _ = det._add_on_silhouette(img, none, found, faint)
+    assert x.size == found[0].size + 1
+    np.testing.assert_allclose([x[-1], y[-1]], [170.0, 100.0], atol=0.5)
+    np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.5)
+    np.testing.assert_array_equal(x[1:-1], found[0][1:])
+    monkeypatch.setattr(fringed_module, "_moved_aside", lambda *args: None)
+    x, y, _ = det._add_on_silhouette(img, none, found, faint)
+    assert x.size == found[0].size and x[0] == 194.0

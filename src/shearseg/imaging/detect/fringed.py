@@ -536,14 +536,23 @@ class FringedPath:
         for j in ok:
             if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
                 continue
-            if np.hypot(np.asarray(px) - cx[j], np.asarray(py) - cy[j]).min() < same:
-                continue
+            d = np.hypot(np.asarray(px) - cx[j], np.asarray(py) - cy[j])
+            if d.min() < same:
+                # one bead found in the way may sit on its blob, off its front disc
+                blk = np.flatnonzero(d < same)
+                aside = (None if blk.size != 1 or blk[0] >= small[0].size else
+                         _moved_aside(smooth, levels, radius, np.asarray(px), np.asarray(py),
+                                      int(blk[0]), cx[j], cy[j], same, large, lim_ls))
+                if aside is None:
+                    continue
+                px[blk[0]], py[blk[0]] = aside
             added.append(j)
             px.append(cx[j])
             py.append(cy[j])
         if not added:
             return small
-        return (np.concatenate([small[0], cx[added]]), np.concatenate([small[1], cy[added]]),
+        n = small[0].size
+        return (np.concatenate([px[:n], cx[added]]), np.concatenate([py[:n], cy[added]]),
                 np.concatenate([small[2], fs[added]]))
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
@@ -599,6 +608,46 @@ class FringedPath:
         y, x = np.where(worse, y0, y), np.where(worse, x0, x)
         keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
         return x[keep], y[keep], s[keep]
+
+
+def _moved_aside(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+                 x_px: NDArray[np.float64], y_px: NDArray[np.float64], k: int,
+                 cand_x_px: float, cand_y_px: float, same_px: float,
+                 large: tuple[NDArray, NDArray, NDArray], small_in_large_px: float,
+                 ) -> tuple[float, float] | None:
+    """Where the small bead ``k`` of ``(x_px, y_px)`` (px) goes to make room for a disc found
+    on the silhouette at ``(cand_x_px, cand_y_px)`` that only it blocks
+    (:meth:`FringedPath._add_on_silhouette`), or ``None`` where it stays.
+
+    A front disc merged with a disc behind it makes one blob, and a bead found on the blob
+    may sit a few px off the front disc, towards the one behind (photoelastic, 3 frames: three
+    beads 5.6-7.3 px off, each closer than ``same_px`` to a front neighbour not found). Of
+    the circles of the silhouette radius fitted from the bead and from starts
+    ``_SHIFT_STARTS_PX`` away in 8 directions (``_SHIFT_PASSES``), the bead takes the one
+    with the most rays on the gap, at least ``_SILHOUETTE_RAYS`` and as many as the circle
+    fitted from its own place, no gap inside, within ``1.5 _SHIFT_STARTS_PX[-1]`` of it and
+    clear of the disc and of every other bead (``same_px``; large ones
+    ``small_in_large_px``): there it shows as much of its outline against the gap as where
+    it was, and the two discs no longer overlap beyond a front layer's limit."""
+    th = np.arange(8) * np.pi / 4
+    oy = np.concatenate([[0.0]] + [a * np.sin(th) for a in _SHIFT_STARTS_PX])
+    ox = np.concatenate([[0.0]] + [a * np.cos(th) for a in _SHIFT_STARTS_PX])
+    bx, by = float(x_px[k]), float(y_px[k])
+    cy, cx, n_on, g = _silhouette_circle(smooth, levels, by + oy, bx + ox, radius_px,
+                                         n_pass=_SHIFT_PASSES)
+    ok = ((g <= _SILHOUETTE_GAP_INSIDE) & (n_on >= max(_SILHOUETTE_RAYS, int(n_on[0])))
+          & (np.hypot(cx - bx, cy - by) <= 1.5 * _SHIFT_STARTS_PX[-1])
+          & (np.hypot(cx - cand_x_px, cy - cand_y_px) >= same_px))
+    others = np.arange(x_px.size) != k
+    if others.any():
+        ok &= np.hypot(cx[:, None] - x_px[others], cy[:, None] - y_px[others]).min(1) >= same_px
+    if large[0].size:
+        ok &= (np.hypot(cx[:, None] - large[0], cy[:, None] - large[1]).min(1)
+               >= small_in_large_px)
+    if not ok.any():
+        return None
+    best = int(np.argmax(np.where(ok, n_on, -1)))
+    return float(cx[best]), float(cy[best])
 
 
 def _between_two(x_px: NDArray[np.float64], y_px: NDArray[np.float64], same_px: float,
