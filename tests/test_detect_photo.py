@@ -609,3 +609,127 @@ def test_disc_with_no_candidate_added_from_its_rim(monkeypatch: pytest.MonkeyPat
     np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
     monkeypatch.setattr(fringed_module, "_RIM_VOTES", 2.0)
     assert det._add_on_silhouette(img, none, found, {})[0].size == found[0].size
+
+
+def test_circle_between_two_front_discs_goes_after_them(monkeypatch: pytest.MonkeyPatch
+                                                        ) -> None:
+    """Two front discs 32 px apart, ringed by touching neighbours (few rays on the gap), and a
+    disc behind them seen in the gap below, 24 px from each (more rays on the gap): all three
+    are candidates of ``Detector._add_on_silhouette``. The one between overlaps both beyond a
+    front layer's limit while they are compatible, so the two are added and it is not
+    (``fringed._between_two``); taken by its rays alone, it would be added and block both."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 118.0, cols - 216.0) <= 0.5 * D_S] = 0.3  # behind, drawn first
+    front = ([(100.0, x) for x in (144.0, 172.0, 200.0, 232.0, 260.0, 288.0)]
+             + [(73.0, x) for x in (158.0, 186.0, 214.0, 242.0, 270.0)]
+             + [(126.0, 184.0), (126.0, 248.0)])
+    row = [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in front + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    known = [p for p in front + row if p not in ((100.0, 200.0), (100.0, 232.0))]
+    found = (np.array([p[1] for p in known]), np.array([p[0] for p in known]),
+             np.full(len(known), 0.8))
+    faint = {"S": (np.array([201.0, 233.0, 217.0]), np.array([101.0, 101.0, 119.0]),
+                   np.full(3, 0.35))}
+
+    def added() -> np.ndarray:
+        x, y, _ = det._add_on_silhouette(img, none, found, faint)
+        return np.c_[x[found[0].size:], y[found[0].size:]]
+
+    new = added()
+    assert new.shape[0] == 2
+    np.testing.assert_allclose(new[np.argsort(new[:, 0])], [[200.0, 100.0], [232.0, 100.0]],
+                               atol=0.5)
+    monkeypatch.setattr(fringed_module, "_between_two",
+                        lambda x_px, *args: np.zeros(x_px.size, bool))
+    new = added()
+    assert new.shape[0] == 1
+    np.testing.assert_allclose(new[0], [216.0, 118.0], atol=1.0)
+
+
+def test_large_detection_cut_by_the_border_with_gap_inside_goes() -> None:
+    """A large detection centred 5 px below the top border, about two touching small discs and
+    the gaps about them, has gap inside the part of its circle in the frame: it goes
+    (``Detector._border_large_on_silhouette``); a large disc cut by the border (centre 10 px
+    below it, its face all in) stays, and so do the large detections whole in the frame,
+    which are ``Detector._large_on_silhouette``'s."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 10.0, cols - 200.0) <= 0.5 * D_L] = 0.35
+    small_at = [(16.0, 380.0), (16.0, 410.0)] + [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in small_at:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    small = (np.array([p[1] for p in small_at]), np.array([p[0] for p in small_at]),
+             np.full(len(small_at), 0.8))
+    large = (np.array([200.0, 395.0, 300.0]), np.array([10.0, 5.0, 100.0]), np.full(3, 0.6))
+    x, y, _ = det._border_large_on_silhouette(img, large, small)
+    np.testing.assert_array_equal(x, [200.0, 300.0])
+    np.testing.assert_array_equal(y, [10.0, 100.0])
+
+
+@pytest.mark.parametrize("step_deg", [45.0, 90.0])
+def test_large_disc_found_from_its_rim_when_its_lobe_is_off_centre(
+        monkeypatch: pytest.MonkeyPatch, step_deg: float) -> None:
+    """A fringed large disc ringed by touching small discs, whose one lobe was found as a small
+    bead 9 px off its centre: the circle fitted from the lobe does not reach the disc, but its
+    rim against the gap points to its centre (``fringed._gap_rim_centres`` at the large
+    radius, starts of ``Detector._large_on_silhouette``): it is found there and the lobe goes;
+    without those starts it is not found."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    inside = np.hypot(rows - 100.0, cols - 200.0) <= 0.5 * D_L
+    img[inside] = 0.35 + 0.1 * np.cos(2 * np.pi * np.abs(cols[inside] - 209.0) / 24.0 + np.pi)
+    ang = np.deg2rad(np.arange(0.0, 360.0, step_deg))
+    ring = [(100.0 + 44.5 * np.sin(a), 200.0 + 44.5 * np.cos(a)) for a in ang]
+    row = [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in ring + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    pts = [(100.0, 209.0)] + ring + row
+    small = (np.array([p[1] for p in pts]), np.array([p[0] for p in pts]),
+             np.full(len(pts), 0.8))
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    large, small_out = det._large_on_silhouette(img, none, small)
+    assert large[0].size == 1
+    np.testing.assert_allclose([large[0][0], large[1][0]], [200.0, 100.0], atol=0.3)
+    assert small_out[0].size == small[0].size - 1 and 209.0 not in small_out[0]
+    monkeypatch.setattr(fringed_module, "_gap_rim_centres",
+                        lambda *args: (np.zeros(0), np.zeros(0), np.zeros(0)))
+    large, small_out = det._large_on_silhouette(img, none, small)
+    assert large[0].size == 0 and small_out[0].size == small[0].size
+
+
+def test_bead_on_a_merged_blob_makes_room_for_a_front_disc(monkeypatch: pytest.MonkeyPatch
+                                                           ) -> None:
+    """A bead found on the blob of a front disc and the disc behind it, 6 px off the front
+    disc, lies 24 px from a front neighbour not found (closer than front discs lie): the
+    neighbour's circle on the silhouette is added, and the bead moves to its front disc's
+    circle, clear of it (``fringed._moved_aside``, in ``Detector._add_on_silhouette``);
+    without the move the neighbour is not added and the bead stays."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 188.0) <= 0.5 * D_S] = 0.3  # behind, drawn first
+    row = [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in [(100.0, 200.0), (100.0, 170.0)] + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    found = (np.r_[194.0, [p[1] for p in row]], np.r_[100.0, [p[0] for p in row]],
+             np.full(len(row) + 1, 0.8))
+    faint = {"S": (np.array([171.0]), np.array([101.0]), np.array([0.35]))}
+    x, y, _ = det._add_on_silhouette(img, none, found, faint)
+    assert x.size == found[0].size + 1
+    np.testing.assert_allclose([x[-1], y[-1]], [170.0, 100.0], atol=0.5)
+    np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.5)
+    np.testing.assert_array_equal(x[1:-1], found[0][1:])
+    monkeypatch.setattr(fringed_module, "_moved_aside", lambda *args: None)
+    x, y, _ = det._add_on_silhouette(img, none, found, faint)
+    assert x.size == found[0].size and x[0] == 194.0

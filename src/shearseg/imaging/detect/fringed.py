@@ -359,7 +359,9 @@ class FringedPath:
         centre ringed by a dark fringe), and its outline score as no large bead. Its silhouette
         is still a circle of the large radius wherever the gap lies beside it, with its face,
         no gap, inside: from each small detection and from the mid-point of each two within
-        ``0.8 d_L`` of each other (as :meth:`_compete`'s pair), a circle of the frame's large
+        ``0.8 d_L`` of each other (as :meth:`_compete`'s pair), and from the centres its rim
+        against the gap points to (:func:`_gap_rim_centres` at the large radius: a lobe may
+        lie too far off the centre for the fit to reach it), a circle of the frame's large
         silhouette radius is fitted to the rays that find the gap (:func:`_silhouette_circle`),
         and it is a large disc where ``_SILHOUETTE_RAYS`` of them lie on it and no gap inside
         it, and it overlaps no large bead found by more than ``_PAIR_OVERLAP`` of ``d_L``
@@ -391,6 +393,10 @@ class FringedPath:
                                   < 2 * 0.8 * r_l, 1))
         cx = np.concatenate([sx, 0.5 * (sx[i] + sx[j])])
         cy = np.concatenate([sy, 0.5 * (sy[i] + sy[j])])
+        # a large disc's rim against the gap points to its centre, wherever its fringes put
+        # the small detections (lobes 7-22 px off it, from which the fit does not reach it)
+        rx, ry, _ = _gap_rim_centres(smooth, levels, radius)
+        cx, cy = np.concatenate([cx, rx]), np.concatenate([cy, ry])
         apart = (1 - _PAIR_OVERLAP) * self.d_large_px
         if large[0].size:
             d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
@@ -413,6 +419,35 @@ class FringedPath:
         d = neighbours_within(sx, sy, cx[keep], cy[keep], 1, self._small_in_large_px())[0][:, 0]
         lobe = np.isfinite(d)
         return new_large, tuple(a[~lobe] for a in small)  # type: ignore[return-value]
+
+    def _border_large_on_silhouette(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``large`` ``(x, y, score)`` (px) less those cut by the frame's border whose circle,
+        fitted from them as in :meth:`_large_on_silhouette`, has gap inside in the part that
+        lies in the frame (``_SILHOUETTE_GAP_INSIDE``; bright discs whose faces have a floor,
+        otherwise as given).
+
+        A disc's face never falls to the gap, in the frame or cut by its border; a large
+        detection centred a few px from the border is mostly outside the frame, and what it
+        holds inside may be small beads about the gaps between them (photoelastic, 3 frames:
+        two such at the top border, each hiding a front small disc). The whole ones are
+        :meth:`_large_on_silhouette`'s."""
+        read = self._small_silhouette(img, small, smooth)
+        if read is None or large[0].size == 0:
+            return large
+        smooth, levels = read
+        radius = _silhouette_radius(smooth, levels, large[1], large[0], 0.5 * self.d_large_px)
+        h_px, w_px = img.shape
+        cut = np.flatnonzero((large[0] < radius) | (large[0] > w_px - 1 - radius)
+                             | (large[1] < radius) | (large[1] > h_px - 1 - radius))
+        if cut.size == 0:
+            return large
+        _, _, _, gap_in = _silhouette_circle(smooth, levels, large[1][cut], large[0][cut], radius)
+        keep = np.ones(large[0].size, bool)
+        keep[cut[gap_in > _SILHOUETTE_GAP_INSIDE]] = False
+        return tuple(a[keep] for a in large)  # type: ignore[return-value]
 
     def _small_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
@@ -493,19 +528,31 @@ class FringedPath:
         ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
                             & (np.hypot(cy - fy, cx - fx) <= reach))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        # a circle between two others that can both be added goes after them
+        ok = ok[np.argsort(_between_two(cx[ok], cy[ok], same, *small[:2], *large[:2],
+                                        lim_ls), kind="mergesort")]
         px, py = list(small[0]), list(small[1])
         added = []
         for j in ok:
             if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
                 continue
-            if np.hypot(np.asarray(px) - cx[j], np.asarray(py) - cy[j]).min() < same:
-                continue
+            d = np.hypot(np.asarray(px) - cx[j], np.asarray(py) - cy[j])
+            if d.min() < same:
+                # one bead found in the way may sit on its blob, off its front disc
+                blk = np.flatnonzero(d < same)
+                aside = (None if blk.size != 1 or blk[0] >= small[0].size else
+                         _moved_aside(smooth, levels, radius, np.asarray(px), np.asarray(py),
+                                      int(blk[0]), cx[j], cy[j], same, large, lim_ls))
+                if aside is None:
+                    continue
+                px[blk[0]], py[blk[0]] = aside
             added.append(j)
             px.append(cx[j])
             py.append(cy[j])
         if not added:
             return small
-        return (np.concatenate([small[0], cx[added]]), np.concatenate([small[1], cy[added]]),
+        n = small[0].size
+        return (np.concatenate([px[:n], cx[added]]), np.concatenate([py[:n], cy[added]]),
                 np.concatenate([small[2], fs[added]]))
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
@@ -561,6 +608,79 @@ class FringedPath:
         y, x = np.where(worse, y0, y), np.where(worse, x0, x)
         keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
         return x[keep], y[keep], s[keep]
+
+
+def _moved_aside(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+                 x_px: NDArray[np.float64], y_px: NDArray[np.float64], k: int,
+                 cand_x_px: float, cand_y_px: float, same_px: float,
+                 large: tuple[NDArray, NDArray, NDArray], small_in_large_px: float,
+                 ) -> tuple[float, float] | None:
+    """Where the small bead ``k`` of ``(x_px, y_px)`` (px) goes to make room for a disc found
+    on the silhouette at ``(cand_x_px, cand_y_px)`` that only it blocks
+    (:meth:`FringedPath._add_on_silhouette`), or ``None`` where it stays.
+
+    A front disc merged with a disc behind it makes one blob, and a bead found on the blob
+    may sit a few px off the front disc, towards the one behind (photoelastic, 3 frames: three
+    beads 5.6-7.3 px off, each closer than ``same_px`` to a front neighbour not found). Of
+    the circles of the silhouette radius fitted from the bead and from starts
+    ``_SHIFT_STARTS_PX`` away in 8 directions (``_SHIFT_PASSES``), the bead takes the one
+    with the most rays on the gap, at least ``_SILHOUETTE_RAYS`` and as many as the circle
+    fitted from its own place, no gap inside, within ``1.5 _SHIFT_STARTS_PX[-1]`` of it and
+    clear of the disc and of every other bead (``same_px``; large ones
+    ``small_in_large_px``): there it shows as much of its outline against the gap as where
+    it was, and the two discs no longer overlap beyond a front layer's limit."""
+    th = np.arange(8) * np.pi / 4
+    oy = np.concatenate([[0.0]] + [a * np.sin(th) for a in _SHIFT_STARTS_PX])
+    ox = np.concatenate([[0.0]] + [a * np.cos(th) for a in _SHIFT_STARTS_PX])
+    bx, by = float(x_px[k]), float(y_px[k])
+    cy, cx, n_on, g = _silhouette_circle(smooth, levels, by + oy, bx + ox, radius_px,
+                                         n_pass=_SHIFT_PASSES)
+    ok = ((g <= _SILHOUETTE_GAP_INSIDE) & (n_on >= max(_SILHOUETTE_RAYS, int(n_on[0])))
+          & (np.hypot(cx - bx, cy - by) <= 1.5 * _SHIFT_STARTS_PX[-1])
+          & (np.hypot(cx - cand_x_px, cy - cand_y_px) >= same_px))
+    others = np.arange(x_px.size) != k
+    if others.any():
+        ok &= np.hypot(cx[:, None] - x_px[others], cy[:, None] - y_px[others]).min(1) >= same_px
+    if large[0].size:
+        ok &= (np.hypot(cx[:, None] - large[0], cy[:, None] - large[1]).min(1)
+               >= small_in_large_px)
+    if not ok.any():
+        return None
+    best = int(np.argmax(np.where(ok, n_on, -1)))
+    return float(cx[best]), float(cy[best])
+
+
+def _between_two(x_px: NDArray[np.float64], y_px: NDArray[np.float64], same_px: float,
+                 small_x_px: NDArray[np.float64], small_y_px: NDArray[np.float64],
+                 large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
+                 small_in_large_px: float) -> NDArray[np.bool_]:
+    """Which of the small circles ``(x_px, y_px)`` (px, candidates of
+    :meth:`FringedPath._add_on_silhouette`) lie between two others: closer than ``same_px`` to
+    each of two circles that are at least ``same_px`` apart and clear of the beads found (small
+    ones by ``same_px``, large ones by ``small_in_large_px``).
+
+    In a front layer a disc overlaps a neighbour by at most ``_PAIR_OVERLAP`` of its diameter,
+    so a circle overlapping two compatible circles beyond that is not a front disc beside both:
+    it is a disc behind, seen in the gap between the two front discs whose outlines run round
+    it. Two circles explain what one between them does not (one bead, one detection): the one
+    between goes after them (and is added only where they were not)."""
+    n = x_px.size
+    between = np.zeros(n, bool)
+    if n < 3:
+        return between
+    free = np.ones(n, bool)
+    if small_x_px.size:
+        free &= np.hypot(x_px[:, None] - small_x_px, y_px[:, None] - small_y_px).min(1) >= same_px
+    if large_x_px.size:
+        free &= (np.hypot(x_px[:, None] - large_x_px, y_px[:, None] - large_y_px).min(1)
+                 >= small_in_large_px)
+    near = np.hypot(x_px[:, None] - x_px, y_px[:, None] - y_px) < same_px
+    for j in range(n):
+        k = np.flatnonzero(near[j] & free)
+        k = k[k != j]
+        if k.size >= 2 and not near[np.ix_(k, k)].all():
+            between[j] = True
+    return between
 
 
 def _silhouette_radius(smooth: NDArray[np.float64], levels: SilhouetteLevels,
