@@ -568,6 +568,39 @@ def test_merged_detection_moves_to_the_front_disc(monkeypatch: pytest.MonkeyPatc
     assert x[0] == 210.0
 
 
+def test_detection_between_two_discs_moves_to_the_front_disc(monkeypatch: pytest.MonkeyPatch
+                                                              ) -> None:
+    """A small bead found 5 px off a front disc, towards the disc behind it (15 px away), with
+    no gap inside its circle (so ``_small_on_silhouette`` leaves it), lies between two disc
+    circles found on the silhouette: it moves to the near one whose rim is more seen, the front
+    disc's (``Detector._small_between_discs``, then re-centred on the silhouette); a bead at a
+    disc's centre, or at a lone disc, stays put."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    img[np.hypot(rows - 100.0, cols - 215.0) <= 0.5 * D_S] = 0.3  # behind
+    img[np.hypot(rows - 100.0, cols - 200.0) <= 0.5 * D_S] = 0.4  # in front
+    img[np.hypot(rows - 100.0, cols - 400.0) <= 0.5 * D_S] = 0.4  # alone
+    # more small discs, whose faces set the floor as a frame's many beads do
+    row = np.arange(40.0, 640.0, 70.0)
+    for x in row:
+        img[np.hypot(rows - 170.0, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    ys = np.r_[100.0, 100.0, np.full(row.size, 170.0)]
+    small = (np.r_[205.0, 400.2, row], ys, np.full(ys.size, 0.7))
+    assert det._small_on_silhouette(img, none, small)[0][0] == 205.0
+    x, y, _ = det._small_between_discs(img, none, small)
+    np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.3)
+    np.testing.assert_allclose([x[1], y[1]], [400.2, 100.0])
+    # a bead on the front disc stays there
+    on = (np.r_[200.0, 400.2, row], ys, small[2])
+    np.testing.assert_allclose(det._small_between_discs(img, none, on)[0][0], 200.0, atol=0.3)
+    # without the rule the bead stays between the discs
+    monkeypatch.setattr(fringed_module, "_BETWEEN_REACH_PX", 0.0)
+    assert det._small_between_discs(img, none, small)[0][0] == 205.0
+
+
 def test_faint_candidate_added_on_its_silhouette(monkeypatch: pytest.MonkeyPatch) -> None:
     """A faint small candidate 2 px off a disc that was not found is added at the disc's
     centre, its circle found on the silhouette (``Detector._add_on_silhouette``); one on the

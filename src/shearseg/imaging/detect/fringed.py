@@ -43,6 +43,7 @@ from .silhouette import (
     silhouette_centres,
     silhouette_edges,
     silhouette_levels,
+    valley_edges,
 )
 from .silhouette import gap_inside as _gap_inside
 
@@ -123,6 +124,29 @@ _SHIFT_PASSES = 6
 #: Fraction of a small circle's length whose rim pixels must vote for a centre
 #: (:func:`_gap_rim_centres`) for it to be a candidate of :meth:`Detector._add_on_silhouette`.
 _RIM_VOTES = 0.15
+#: A small detection between two discs (:meth:`Detector._small_between_discs`): circles of
+#: the small silhouette radius are fitted from starts this far from it, px, in 8 directions
+#: (a front disc merged with the disc behind it puts the detection 2-8 px off the front disc
+#: and 10-12 px off the disc behind) ...
+_BETWEEN_STARTS_PX = (3.0, 6.0, 9.0, 12.0)
+#: ... it moves to a disc circle at most this far from it, px ...
+_BETWEEN_REACH_PX = 8.0
+#: ... where another disc circle, at most this far from it, px, lies on its other side, at
+#: least ``_BETWEEN_SIDE_PX`` behind it along the move, and further from it than the circle
+#: moved to ...
+_BETWEEN_FAR_PX = 14.0
+_BETWEEN_SIDE_PX = 2.0
+#: ... and where the circle moved to has at least this many more rays of its rim seen (on
+#: the gap, or on a valley against a touching neighbour, of 72) than the detection's own.
+#: Photoelastic small RMS at 2 / 3 / 6 frames 0.884 / 0.741 / 0.738 -> 0.851 / 0.719 / 0.689
+#: px, precision and recall unchanged; with 0 rays 0.847 / 0.726 / 0.696 (more beads on
+#: their disc moved); without asking the circle moved to to be the nearer, 0.821 / 0.588 /
+#: 0.600 px but 2 front discs of 1459 lost at 6 frames (moved onto the disc behind, whose
+#: crescent shows more rim than the front disc ringed by its neighbours).
+_BETWEEN_MORE_RAYS = 4
+#: Only detections with fewer rays of their own rim seen than this are looked at (those at
+#: their disc show more; photoelastic: the same figures as asking all, at two thirds of the cost).
+_BETWEEN_MAX_SEEN = 30
 
 __all__ = ["FringedPath"]
 
@@ -454,6 +478,95 @@ class FringedPath:
         x[bad[ok]], y[bad[ok]] = cx[k, best][ok], cy[k, best][ok]
         return x, y, sc
 
+    def _small_between_discs(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px), each that lies between two discs moved to the one
+        nearby whose rim is most seen, then re-centred on its silhouette (bright discs whose
+        faces have a floor, :class:`SilhouetteLevels`; otherwise as given).
+
+        Only detections with fewer than ``_BETWEEN_MAX_SEEN`` rays of their own rim seen are
+        looked at. A front disc merged with the disc behind it makes one blob, and its
+        detection (the outline score, the template) lies between the two. Circles of the small
+        silhouette radius fitted from starts ``_BETWEEN_STARTS_PX`` about the detection
+        (:func:`_silhouette_circle`, ``_SHIFT_PASSES``) settle on the discs of the blob, those
+        with ``_SILHOUETTE_RAYS`` rays on the gap and no gap inside. One bead's centre is never
+        between two discs: where such circles lie on both sides of the detection (one within
+        ``_BETWEEN_REACH_PX``, another within ``_BETWEEN_FAR_PX`` at least ``_BETWEEN_SIDE_PX``
+        behind the detection along the move), it moves to the near circle whose rim is most
+        seen (:func:`_rim_seen`), where that is ``_BETWEEN_MORE_RAYS`` more than its own: the
+        front disc shows the whole of its rim but where it touches its neighbours, the circle
+        between cuts across both faces; and only where that circle is the nearer of the two,
+        since the blob's detection is pulled towards the disc that shows its whole face, the
+        front one. The silhouette alone cannot tell which of two overlapping discs is in front
+        (a disc behind whose crescent faces the gap can show more rim than a front disc ringed
+        by touching neighbours), so where the two indications disagree, or no disc lies on the
+        detection's other side, it stays. A move that comes closer to another bead than beads
+        of a front layer do is refused.
+        """
+        read = self._small_silhouette(img, small, smooth)
+        if read is None:
+            return small
+        smooth, levels = read
+        x, y, sc = small
+        r_s = _silhouette_radius(smooth, levels, y, x, 0.5 * self.d_small_px)
+        cy0, cx0, _, g0 = _silhouette_circle(smooth, levels, y, x, r_s)
+        seen0 = np.where(g0 <= _SILHOUETTE_GAP_INSIDE, _rim_seen(smooth, levels, cy0, cx0, r_s), 0)
+        # a detection whose own rim is seen on most sides sits on its disc
+        ask = np.flatnonzero(seen0 < _BETWEEN_MAX_SEEN)
+        if ask.size == 0:
+            return small
+        x, y, seen0 = x[ask], y[ask], seen0[ask]
+        th = np.arange(8) * np.pi / 4
+        oy = np.concatenate([a * np.sin(th) for a in _BETWEEN_STARTS_PX])
+        ox = np.concatenate([a * np.cos(th) for a in _BETWEEN_STARTS_PX])
+        cy, cx, n_on, g = _silhouette_circle(smooth, levels, (y[:, None] + oy).ravel(),
+                                             (x[:, None] + ox).ravel(), r_s, n_pass=_SHIFT_PASSES)
+        disc = (n_on >= _SILHOUETTE_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
+        seen = np.full(cy.size, -1)
+        seen[disc] = _rim_seen(smooth, levels, cy[disc], cx[disc], r_s)
+        cy, cx, seen, disc = (a.reshape(x.size, oy.size) for a in (cy, cx, seen, disc))
+        d = np.hypot(cy - y[:, None], cx - x[:, None])
+        near = np.where(disc & (d <= _BETWEEN_REACH_PX)
+                        & (seen >= (seen0 + _BETWEEN_MORE_RAYS)[:, None]), seen, -1)
+        best = np.argmax(near, axis=1)
+        k = np.arange(x.size)
+        ux = (cx[k, best] - x) / np.maximum(d[k, best], 1e-9)
+        uy = (cy[k, best] - y) / np.maximum(d[k, best], 1e-9)
+        along = (cx - x[:, None]) * ux[:, None] + (cy - y[:, None]) * uy[:, None]
+        other = disc & (d <= _BETWEEN_FAR_PX) & (along < -_BETWEEN_SIDE_PX)
+        # ... and nearer the detection than any disc on its other side
+        move = np.flatnonzero((near[k, best] >= 0) & other.any(axis=1)
+                              & (d[k, best] < np.where(other, d, np.inf).min(axis=1)))
+        if move.size == 0:
+            return small
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        x, y = small[0].copy(), small[1].copy()
+        moved = []
+        for i in move:
+            j = ask[i]
+            nx, ny = cx[i, best[i]], cy[i, best[i]]
+            dd = np.hypot(x - nx, y - ny)
+            dd[j] = np.inf
+            if dd.min() < same or (large[0].size
+                                   and np.hypot(large[0] - nx, large[1] - ny).min() < lim_ls):
+                continue
+            x[j], y[j] = nx, ny
+            moved.append(j)
+        if moved:
+            r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
+            lev = silhouette_levels(
+                smooth, np.concatenate([large[1], y]), np.concatenate([large[0], x]),
+                np.concatenate([np.full(large[0].size, r["L"]), np.full(x.size, r["S"])]))
+            if lev.usable:
+                yn, xn, _ = silhouette_centres(img.astype(np.float64), y[moved], x[moved],
+                                               r["S"], lev, smooth=smooth,
+                                               max_shift_px=max(1.5, _ALIGN_REACH
+                                                                * self.d_small_px))
+                y[moved], x[moved] = yn, xn
+        return x, y, sc
+
     def _add_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray],
@@ -578,6 +691,21 @@ def _silhouette_radius(smooth: NDArray[np.float64], levels: SilhouetteLevels,
         return float(r_px)
     return float(np.median([np.median(rk[ok]) for rk, ok
                             in zip(rho[most], found[most], strict=True)]))
+
+
+def _rim_seen(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: NDArray[np.float64],
+              x_px: NDArray[np.float64], radius_px: float) -> NDArray[np.int64]:
+    """How much of each circle's rim (radius ``radius_px`` about ``(y_px, x_px)``, px) is seen,
+    in rays of 72: those whose edge on the gap lies within ``_SILHOUETTE_TOL_PX`` of the circle
+    refitted once (:func:`_silhouette_circle`), and of the others those that meet a valley, a
+    touching neighbour (:func:`~shearseg.imaging.detect.silhouette.valley_edges`), for
+    :meth:`Detector._small_between_discs`."""
+    if y_px.size == 0:
+        return np.zeros(0, np.int64)
+    cy, cx, n_on, _ = _silhouette_circle(smooth, levels, y_px, x_px, radius_px, n_pass=0)
+    _, found = silhouette_edges(smooth, cy, cx, radius_px, levels.gap, levels.reach)
+    _, valley = valley_edges(smooth, cy, cx, radius_px, levels.reach, rays=~found)
+    return n_on + valley.sum(axis=1)
 
 
 def _gap_rim_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float
