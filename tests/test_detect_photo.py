@@ -590,8 +590,19 @@ def test_detection_between_two_discs_moves_to_the_front_disc(monkeypatch: pytest
     ys = np.r_[100.0, 100.0, np.full(row.size, 170.0)]
     small = (np.r_[205.0, 400.2, row], ys, np.full(ys.size, 0.7))
     assert det._small_on_silhouette(img, none, small)[0][0] == 205.0
+    fitted: list[int] = []
+    fit = fringed_module._silhouette_circle
+
+    def counted(smooth, levels, y_px, x_px, *args, **kwargs):  # type: ignore[no-untyped-def]
+        fitted.append(np.size(y_px))
+        return fit(smooth, levels, y_px, x_px, *args, **kwargs)
+
+    monkeypatch.setattr(fringed_module, "_silhouette_circle", counted)
     x, y, _ = det._small_between_discs(img, none, small)
     np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.3)
+    # the one detection whose rim is not seen all round is asked, from one ring of 8 starts
+    # (the cost: thousands of circles a frame)
+    assert fitted[:3] == [ys.size, ys.size, 8]
     np.testing.assert_allclose([x[1], y[1]], [400.2, 100.0])
     # a bead on the front disc stays there
     on = (np.r_[200.0, 400.2, row], ys, small[2])

@@ -127,8 +127,11 @@ _RIM_VOTES = 0.15
 #: A small detection between two discs (:meth:`Detector._small_between_discs`): circles of
 #: the small silhouette radius are fitted from starts this far from it, px, in 8 directions
 #: (a front disc merged with the disc behind it puts the detection 2-8 px off the front disc
-#: and 10-12 px off the disc behind) ...
-_BETWEEN_STARTS_PX = (3.0, 6.0, 9.0, 12.0)
+#: and 10-12 px off the disc behind; from 7 px a fit settles on discs 0-14 px away).
+#: Photoelastic small RMS at 2 / 3 / 6 frames: 0.821 / 0.700 / 0.669 px with 7 px; 0.850 /
+#: 0.719 / 0.689 with (3, 6, 9, 12) (2.4 times the cost), the same with (4, 10) or (3, 7, 11);
+#: 0.884 / 0.676 / 0.683 with (6, 12) ...
+_BETWEEN_STARTS_PX = (7.0,)
 #: ... it moves to a disc circle at most this far from it, px ...
 _BETWEEN_REACH_PX = 8.0
 #: ... where another disc circle, at most this far from it, px, lies on its other side, at
@@ -138,14 +141,16 @@ _BETWEEN_FAR_PX = 14.0
 _BETWEEN_SIDE_PX = 2.0
 #: ... and where the circle moved to has at least this many more rays of its rim seen (on
 #: the gap, or on a valley against a touching neighbour, of 72) than the detection's own.
-#: Photoelastic small RMS at 2 / 3 / 6 frames 0.884 / 0.741 / 0.738 -> 0.851 / 0.719 / 0.689
-#: px, precision and recall unchanged; with 0 rays 0.847 / 0.726 / 0.696 (more beads on
-#: their disc moved); without asking the circle moved to to be the nearer, 0.821 / 0.588 /
-#: 0.600 px but 2 front discs of 1459 lost at 6 frames (moved onto the disc behind, whose
-#: crescent shows more rim than the front disc ringed by its neighbours).
+#: Photoelastic small RMS at 2 / 3 / 6 frames 0.884 / 0.741 / 0.738 -> 0.821 / 0.700 / 0.669
+#: px, precision and recall unchanged (measured with starts (3, 6, 9, 12): with 0 rays 0.847 /
+#: 0.726 / 0.696 against 0.851 / 0.719 / 0.689, more beads on their disc moved; without
+#: asking the circle moved to to be the nearer, 0.821 / 0.588 / 0.600 px but 2 front discs of
+#: 1459 lost at 6 frames, moved onto the disc behind, whose crescent shows more rim than the
+#: front disc ringed by its neighbours).
 _BETWEEN_MORE_RAYS = 4
 #: Only detections with fewer rays of their own rim seen than this are looked at (those at
-#: their disc show more; photoelastic: the same figures as asking all, at two thirds of the cost).
+#: their disc show more; photoelastic: the same figures as asking all, at two thirds of the
+#: cost).
 _BETWEEN_MAX_SEEN = 30
 
 __all__ = ["FringedPath"]
