@@ -45,6 +45,7 @@ from .bootstrap import _bootstrap, _bootstrap_gradient, _vote
 from .detector import Detector
 from .faces import _ring_table
 from .outline import outline_centres, scale_offset, silhouette_centre, symmetry_centre
+from .silhouette import SMOOTH_SIGMA_PX, silhouette_levels
 from .templates import (
     SIZES,
     Appearance,
@@ -113,6 +114,24 @@ _RIM_AGREE = 0.1
 _RIM_STEP = 0.1
 #: Most neighbours masked in each patch.
 _MAX_NEIGHBOURS = 12
+#: The faces a size's detections lie in (:func:`_face_diameters_px`) more than this fraction
+#: off the given diameter are warned. With the right diameters, on the looks whose faces have
+#: a floor clear of the gap (2, 3 and 6 frames alike): photoelastic 1.04 / 1.00 (small /
+#: large), backlit 1.00 / 0.99, lit glass 0.95 / 0.90 (its dark limb), hydrogel 0.96; given
+#: radii the beads labelled small on photoelastic discs (fringes in discs twice their size) lie
+#: in faces of +97 %, while the large ones, the small discs, fit theirs, and no other rule
+#: sees it.
+_FACE_AGREE = 0.25
+#: ... measured on at least this many detections of that size, not nearer than the given large
+#: diameter to the frame's border (a face cut by the border is no disc).
+_FACE_MIN_BEADS = 10
+#: Both sizes' templates lit from one side (antisymmetric parts at least ``_SYMMETRIC``) that
+#: match as one sphere at two scales (:func:`~.outline.scale_offset`) no better than this
+#: fraction of the variance are warned where nothing else is: one lamp lights both sizes of a
+#: bead alike. Lit glass with the right diameters 0.004-0.025 (2, 3, 6 frames); given radii
+#: 0.06-0.13 (the "small" template a large sphere's highlight: a low lamp, 60 deg, where no
+#: other rule sees it).
+_SCALE_WARN = 0.05
 
 
 # --- the templates -------------------------------------------------------------------------------
@@ -524,12 +543,20 @@ def learn_appearance(
     # given radii, 14.5 / 29 px, had 10 "small" beads of 648 in the last pass and none after)
     final = Detector(d["S"], d["L"], imgs[0].shape, appearance=app, **detector_kw)
     found = {s: 0 for s in SIZES}
+    final_arrays = []
     for img in imgs:
-        sizes = final.detect_arrays(img)["size"]
+        final_arrays.append(final.detect_arrays(img))
+        sizes = final_arrays[-1]["size"]
         for s in SIZES:
             found[s] += int(np.count_nonzero(sizes == s))
+    # one lamp lights both sizes alike: their templates are one bead at two scales
+    lit = (all(app.method[s] == "learned" for s in SIZES) and len(q_app) == 2
+           and min(q_app.values()) >= _SYMMETRIC)
+    scale_match = scale_offset(app.templates["S"], app.templates["L"], 0.5 * d["S"],
+                               0.5 * d["L"])[2] if lit else math.nan
     _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
-                                   for s, v in spacing.items()}, sil_d)
+                                   for s, v in spacing.items()}, sil_d,
+           _face_diameters_px(imgs, final_arrays, d, app.polarity), scale_match)
     return app
 
 
@@ -681,7 +708,8 @@ def _warn(msg: str) -> None:
 
 def _check(app: Appearance, counts: dict[str, int], n_frames: int,
            spacing: dict[str, float] | None = None,
-           silhouette_d: dict[str, float] | None = None) -> None:
+           silhouette_d: dict[str, float] | None = None,
+           face_d: dict[str, float] | None = None, scale_match: float = math.nan) -> None:
     """Warnings on diameters that look wrong.
 
     ``silhouette_d``: each size's diameter where its beads' patches stop agreeing, px
@@ -696,7 +724,16 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
     the lighting moves: front-lit glass measures 16 % small) does not. So does a rim round the
     outline that ends within ``_RIM_AGREE`` of the given diameter where the silhouette does too
     (:func:`_rim_far_side_px`: a lens inside a dark rim, backlit glass).
+    ``face_d``: the diameter of the faces each size's detections lie in against the gap, px
+    (:func:`_face_diameters_px`; NaN where not read): more than ``_FACE_AGREE`` off is warned
+    where neither the silhouette nor the outline is (fringed discs given radii: the "small"
+    beads are fringes inside discs twice as large, where the face's floor keeps the
+    silhouette and the outline of the given size).
+    ``scale_match``: the residual of the two templates' match as one bead at two scales
+    (:func:`~.outline.scale_offset`; NaN where they are not both lit from one side): above
+    ``_SCALE_WARN`` is warned where nothing else is (lit glass given radii, a low lamp).
     """
+    warned = 0
     total = sum(counts.values())
     names = {"S": "d_small_px", "L": "d_large_px"}
     for s in SIZES:
@@ -705,12 +742,15 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
             _warn(f"{names[s]} = {dg:g}: beads of this size were almost never found "
                   f"({counts[s]} of {total} in {n_frames} sample frames); check the diameter "
                   "(px), or the movie holds one size only")
+            warned += 1
             continue
         sd = (silhouette_d or {}).get(s, math.nan)
         if math.isfinite(sd) and abs(sd / dg - 1) > 0.15:
             _warn(f"{names[s]} = {dg:g}: the silhouette of these beads measures "
                   f"d = {sd:.1f} px ({100 * (sd / dg - 1):+.0f} %); check the diameter")
-        elif app.method[s] == "learned" and abs(app.diameter_ratio(s) - 1) > 0.15:
+            warned += 1
+            continue
+        if app.method[s] == "learned" and abs(app.diameter_ratio(s) - 1) > 0.15:
             far = _rim_far_side_px(app.templates[s], 0.5 * dg, app.polarity[s],
                                    app.r_fit_px[s])
             if abs(2 * far / dg - 1) <= _RIM_AGREE and abs(sd / dg - 1) <= _RIM_AGREE:
@@ -727,6 +767,17 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
             _warn(f"{names[s]} = {dg:g}: the outline of these beads measures "
                   f"d = {2 * app.r_fit_px[s]:.1f} px "
                   f"({100 * (app.diameter_ratio(s) - 1):+.0f} %); check the diameter")
+            warned += 1
+            continue
+        fd = (face_d or {}).get(s, math.nan)
+        if math.isfinite(fd) and abs(fd / dg - 1) > _FACE_AGREE:
+            _warn(f"{names[s]} = {dg:g}: the beads of this size lie in faces of d = {fd:.1f} px "
+                  f"against the gap ({100 * (fd / dg - 1):+.0f} %); check the diameter")
+            warned += 1
+    if not warned and math.isfinite(scale_match) and scale_match > _SCALE_WARN:
+        _warn(f"the two sizes' templates do not match as one bead at two scales (residual "
+              f"{scale_match:.2f} of the variance; beads of both sizes under one lamp: below "
+              f"{_SCALE_WARN:g}): check d_small_px and d_large_px")
 
 
 def _rim_far_side_px(template: NDArray[np.floating], r_px: float, polarity: int,
@@ -759,6 +810,74 @@ def _rim_far_side_px(template: NDArray[np.floating], r_px: float, polarity: int,
         return math.nan
     slope = np.gradient(sp, rho)[back]  # the way back, outward
     return float(rho[back][int(np.argmax(slope))])
+
+
+def _face_diameters_px(imgs: Sequence[NDArray[np.float32]], arrays: Sequence[dict[str, NDArray]],
+                       d: dict[str, float], polarity: dict[str, int]) -> dict[str, float]:
+    """Per size, the median diameter of the face against the gap that its detections lie in,
+    px (NaN where it is not read).
+
+    Where the beads' faces have a floor clear of the gap
+    (:class:`~.silhouette.SilhouetteLevels`: photoelastic discs whatever their fringes, backlit
+    beads), a bead's face is a disc of its own diameter with gap beside it: the largest disc of
+    face within the given radius of a detection (twice the largest distance to the gap,
+    :func:`scipy.ndimage.distance_transform_edt` of the frame smoothed by ``SMOOTH_SIGMA_PX``
+    above the gap's reach) is the bead's. A detection of another size's bead, or of a fringe
+    inside one, lies in a face of that size. Dark beads are read on the frame negated; frames
+    whose faces show no floor are not read, nor detections nearer than the given large
+    diameter to the frame's border.
+
+    Parameters
+    ----------
+    imgs : sequence of ndarray (rows, cols)
+        The sample frames.
+    arrays : sequence of dict
+        Their detections (:meth:`Detector.detect_arrays`: ``y_px``, ``x_px``, ``size``).
+    d : dict
+        The given diameters per size, px.
+    polarity : dict
+        The beads' polarity per size (+1 bright).
+
+    Returns
+    -------
+    dict
+        ``{"S": d_px, "L": d_px}``.
+    """
+    out = {s: math.nan for s in SIZES}
+    if polarity["S"] != polarity["L"]:
+        return out
+    found: dict[str, list[NDArray[np.float64]]] = {s: [] for s in SIZES}
+    margin = d["L"]
+    for img, arr in zip(imgs, arrays, strict=True):
+        y, x, size = arr["y_px"], arr["x_px"], arr["size"]
+        if y.size == 0:
+            continue
+        # dark beads: their faces stand below the surround as bright ones stand above it
+        smooth = ndimage.gaussian_filter(polarity["S"] * np.asarray(img, np.float64),
+                                         SMOOTH_SIGMA_PX)
+        levels = silhouette_levels(smooth, y, x, np.where(size == "S", 0.5 * d["S"],
+                                                          0.5 * d["L"]))
+        if not levels.usable:
+            continue
+        dist = ndimage.distance_transform_edt(smooth >= levels.reach)
+        rows, cols = smooth.shape
+        inner = ((y >= margin) & (y <= rows - 1 - margin)
+                 & (x >= margin) & (x <= cols - 1 - margin))
+        for s in SIZES:
+            m = inner & (size == s)
+            if not m.any():
+                continue
+            h = int(math.floor(0.5 * d[s]))
+            oy, ox = np.mgrid[-h:h + 1, -h:h + 1]
+            disc = np.hypot(oy, ox) <= 0.5 * d[s]
+            iy = np.rint(y[m]).astype(np.int64)[:, None] + oy[disc]
+            ix = np.rint(x[m]).astype(np.int64)[:, None] + ox[disc]
+            found[s].append(2.0 * dist[iy, ix].max(axis=1))
+    for s in SIZES:
+        v = np.concatenate(found[s]) if found[s] else np.zeros(0)
+        if v.size >= _FACE_MIN_BEADS:
+            out[s] = float(np.median(v))
+    return out
 
 
 def coverage(y: NDArray[np.float64], x: NDArray[np.float64], r: NDArray[np.float64]) -> float:
