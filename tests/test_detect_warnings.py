@@ -5,7 +5,8 @@ small discs exactly, and the "small" size (15 px) is found on the fringes inside
 whose floor keeps the outline and the silhouette of that size. What gives them away is the
 face they lie in: a disc of 30 or 60 px against the gap (``learn._face_diameters_px``). Lit
 glass under a low lamp given radii: the "small" template is a large sphere's highlight, and the
-two templates are no bead at two scales (``outline.scale_offset``). Units: px.
+two templates are no bead at two scales (``outline.scale_offset``). Lit glass given 20 % large:
+touching beads of both sizes lie closer than the diameters given. Units: px.
 """
 
 from __future__ import annotations
@@ -132,6 +133,23 @@ def test_check_warns_templates_that_are_no_bead_at_two_scales_where_nothing_else
     with pytest.warns(UserWarning) as rec:
         _check(app, {"S": 412, "L": 1063}, 3, None, {"S": 10.0, "L": 30.8}, None, 0.13)
     assert [str(w.message)[:22] for w in rec] == ["d_small_px = 15: the s"]
+
+
+def test_check_warns_both_sizes_closer_than_their_diameters_where_nothing_else_does():
+    t = {"S": np.zeros((37, 37), np.float32), "L": np.zeros((73, 73), np.float32)}
+    # lit glass given 20 % large (36 / 72): the silhouettes confirm themselves, the outline
+    # (27 % small, as with the right diameters: the dark limb) by the rim round it (here: fits)
+    app = Appearance(36.0, 72.0, t, {"S": 1, "L": 1}, {"S": 18.0, "L": 36.0},
+                     {"S": 300, "L": 143}, {"S": "learned", "L": "learned"})
+    sil = {"S": 35.6, "L": 66.8}
+    with pytest.warns(UserWarning, match=r"17 % \(small\) and 17 % \(large\) closer than "
+                      r"their diameters: they measure d = 30.0 and 60.0 px"):
+        _check(app, {"S": 539, "L": 143}, 3, {"S": 30.0, "L": 60.0}, sil)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # one size closer (small beads behind seen through the gaps: backlit glass, 0.77)
+        _check(app, {"S": 539, "L": 143}, 3, {"S": 27.7, "L": 72.0}, sil)
+        _check(app, {"S": 539, "L": 143}, 3, {"S": 30.0, "L": math.nan}, sil)
 
 
 # --- the detector as a user runs it: render3d's photoelastic discs -------------------------

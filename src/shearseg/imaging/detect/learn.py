@@ -132,6 +132,13 @@ _FACE_MIN_BEADS = 10
 #: 0.06-0.13 (the "small" template a large sphere's highlight: a low lamp, 60 deg, where no
 #: other rule sees it).
 _SCALE_WARN = 0.05
+#: Both sizes' detections nearer to their nearest neighbour of their size than this fraction
+#: of the given diameter (median) are warned where nothing else is: in a packing, touching
+#: beads are one diameter apart, and only beads behind, seen through the gaps, come closer
+#: (backlit glass, the right diameters: small 0.76-0.77, large 1.00; every other look 0.95-1.03
+#: for both; lit glass given 20 % large: 0.83 and 0.83, where its outline, 27 % small, is
+#: excused by the rim and silhouette that fit).
+_SPACING_CLOSE = 0.9
 
 
 # --- the templates -------------------------------------------------------------------------------
@@ -729,6 +736,8 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
     where neither the silhouette nor the outline is (fringed discs given radii: the "small"
     beads are fringes inside discs twice as large, where the face's floor keeps the
     silhouette and the outline of the given size).
+    Both sizes' spacings below ``_SPACING_CLOSE`` of their diameters are warned where nothing
+    else is (touching beads cannot be closer: lit glass given 20 % large).
     ``scale_match``: the residual of the two templates' match as one bead at two scales
     (:func:`~.outline.scale_offset`; NaN where they are not both lit from one side): above
     ``_SCALE_WARN`` is warned where nothing else is (lit glass given radii, a low lamp).
@@ -774,6 +783,14 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
             _warn(f"{names[s]} = {dg:g}: the beads of this size lie in faces of d = {fd:.1f} px "
                   f"against the gap ({100 * (fd / dg - 1):+.0f} %); check the diameter")
             warned += 1
+    close = {s: (spacing or {}).get(s, math.nan) / (app.d_small_px if s == "S" else
+                                                    app.d_large_px) for s in SIZES}
+    if not warned and all(v < _SPACING_CLOSE for v in close.values()):  # NaN: False
+        _warn(f"touching beads lie {100 * (1 - close['S']):.0f} % (small) and "
+              f"{100 * (1 - close['L']):.0f} % (large) closer than their diameters: they "
+              f"measure d = {close['S'] * app.d_small_px:.1f} and "
+              f"{close['L'] * app.d_large_px:.1f} px; check d_small_px and d_large_px")
+        warned += 1
     if not warned and math.isfinite(scale_match) and scale_match > _SCALE_WARN:
         _warn(f"the two sizes' templates do not match as one bead at two scales (residual "
               f"{scale_match:.2f} of the variance; beads of both sizes under one lamp: below "
