@@ -40,6 +40,7 @@ from scipy import ndimage
 from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ...errors import InputError
+from ._common import _nearest_pixel
 from ._kernels import bead_patches, compact_weight_table, refine_table
 from .bootstrap import _bootstrap, _bootstrap_gradient, _vote
 from .detector import Detector
@@ -556,9 +557,15 @@ def learn_appearance(
         sizes = final_arrays[-1]["size"]
         for s in SIZES:
             found[s] += int(np.count_nonzero(sizes == s))
-    # one lamp lights both sizes alike: their templates are one bead at two scales
+    # one lamp lights both sizes alike: their templates are one bead at two scales (not where
+    # the faces differ from bead to bead, fringes or texture: a mean of a few such beads is
+    # far from symmetric, and no bead at two scales)
     lit = (all(app.method[s] == "learned" for s in SIZES) and len(q_app) == 2
-           and min(q_app.values()) >= _SYMMETRIC)
+           and min(q_app.values()) >= _SYMMETRIC
+           and not any(final._faces_vary(img, *_nearest_pixel(a["y_px"][a["size"] == s],
+                                                              a["x_px"][a["size"] == s],
+                                                              img.shape), final._filters[s])
+                       for img, a in zip(imgs, final_arrays, strict=True) for s in SIZES))
     scale_match = scale_offset(app.templates["S"], app.templates["L"], 0.5 * d["S"],
                                0.5 * d["L"])[2] if lit else math.nan
     _check(app, found, len(imgs), {s: float(np.median(np.concatenate(v))) if v else math.nan
