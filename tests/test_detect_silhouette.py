@@ -147,6 +147,34 @@ def test_compiled_edges_match_numpy_reference(rng: np.random.Generator) -> None:
             np.testing.assert_allclose(prof, ref[k], rtol=1e-12, atol=1e-14)
 
 
+def test_edges_with_block_floors_match_reference(rng: np.random.Generator) -> None:
+    """The edges with the frame's block floors (rays over faces not sampled) equal the numpy
+    reference, and the floors are each block's least grey level; the detector's read-only
+    frame keeps its floors between calls."""
+    img = _fringed((70, 120), [(34.3, 40.6), (20.0, 100.0), (52.0, 85.0)], R_PX, seed=4)
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    floors = sil._block_floors(sm)
+    b = sil._BLOCK_PX
+    for by, bx in ((0, 0), (5, 7), (floors.shape[0] - 1, floors.shape[1] - 1)):
+        assert floors[by, bx] == sm[b * by:b * by + b + 1, b * bx:b * bx + b + 1].min()
+    u = sil._directions(72)
+    rr = sil._ray_radii(R_PX, 2.0, 0.25, 1.0)
+    ys = np.concatenate([rng.uniform(-5.0, 75.0, 80), [34.9, 20.3, 52.2]])
+    xs = np.concatenate([rng.uniform(-5.0, 125.0, 80), [40.1, 99.6, 85.3]])
+    rho, found = sil._edges_floored(sm, floors, ys, xs, u, rr, 5, GAP, 0.1, 1.0, 0.25,
+                                    sil.HALF_LEVEL_PASSES)
+    r_ref, f_ref = sil._silhouette_edges_py(sm, ys, xs, R_PX, GAP, 0.1)
+    np.testing.assert_array_equal(found, f_ref)
+    np.testing.assert_array_equal(rho[found], r_ref[found])  # px
+    # (the floors rule out rays here: blocks of face stand above the gap's reach)
+    assert (floors > 0.1).mean() > 0.1
+    sm.flags.writeable = False
+    first = sil._floors_for(sm, 10**6)
+    assert sil._floors_for(sm, 1) is first
+    np.testing.assert_array_equal(first, floors)
+    assert sil._floors_for(sm.copy(), 1).size == 0  # (few rays on a writeable frame: none)
+
+
 def test_gap_inside_matches_reference(rng: np.random.Generator) -> None:
     """The compiled gap fraction equals scipy's: circles on discs (none), between them
     (some), across the frame's edges and wholly outside it (0)."""

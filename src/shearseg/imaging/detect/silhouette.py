@@ -62,6 +62,7 @@ Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numba
@@ -325,9 +326,10 @@ def silhouette_edges(
     u = _directions(n_rays)
     rr = _ray_radii(r_px, band_px, step_px, inset_px)
     k0 = int(round((inset_px + step_px) / step_px))
-    return _edges_kernel(np.ascontiguousarray(smooth, np.float64), y, x, u, rr, k0,
-                         float(gap), float(reach), float(inset_px), float(step_px),
-                         HALF_LEVEL_PASSES)
+    smooth = np.ascontiguousarray(smooth, np.float64)
+    return _edges_floored(smooth, _floors_for(smooth, y.size * n_rays), y, x, u, rr, k0,
+                          float(gap), float(reach), float(inset_px), float(step_px),
+                          HALF_LEVEL_PASSES)
 
 
 def _ray_radii(r_px: float, band_px: float, step_px: float, inset_px: float
@@ -360,6 +362,37 @@ def _sample_ray(img: NDArray[np.float64], yc: float, xc: float, uy: float, ux: f
                    + (img[y1, x0] * (1 - fx) + img[y1, x1] * fx) * fy)
 
 
+#: Side of the blocks of the frame whose least grey level tells a ray that it cannot reach the
+#: gap (:func:`_block_floors`), px: a search segment of the edges (4 px long) meets the cells
+#: of at most 2 x 2 of them.
+_BLOCK_PX = 4
+
+
+@numba.njit(cache=True, nogil=True)
+def _block_floors(img: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The least grey level of each block ``[b i, b i + b] x [b j, b j + b]`` of ``img`` (``b =
+    _BLOCK_PX``, clipped to the frame): the floor of every bilinear cell whose corner lies in
+    ``[b i, b i + b) x [b j, b j + b)``."""
+    rows, cols = img.shape
+    b = _BLOCK_PX
+    nby, nbx = (rows + b - 1) // b, (cols + b - 1) // b
+    row_min = np.empty((rows, nbx))
+    for yy in range(rows):
+        for bx in range(nbx):
+            v = np.inf
+            for xx in range(b * bx, min(b * bx + b + 1, cols)):
+                v = min(v, img[yy, xx])
+            row_min[yy, bx] = v
+    out = np.empty((nby, nbx))
+    for by in range(nby):
+        for bx in range(nbx):
+            v = np.inf
+            for yy in range(b * by, min(b * by + b + 1, rows)):
+                v = min(v, row_min[yy, bx])
+            out[by, bx] = v
+    return out
+
+
 @numba.njit(cache=True, nogil=True)
 def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
                   u: NDArray[np.float64], rr: NDArray[np.float64], k0: int, gap: float,
@@ -368,13 +401,31 @@ def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[n
     """:func:`_silhouette_edges_py` ray by ray, compiled, with the same operations in the same
     order, so the same ``found`` and, where found, the same ``rho``: each ray's profile as
     :func:`_ray_profiles`, its first fall below ``reach`` (:func:`_first_below`) and its
-    half-level passes (:func:`_last_above`). A ray known not to be found (it leaves the
-    frame, never falls below ``reach`` in the band, or a pass finds no crossing) is left
+    half-level passes (:func:`_last_above`). A ray known not to be found (it leaves the frame,
+    cannot or does not fall below ``reach`` in the band, or a pass finds no crossing) is left
     there: its ``rho`` is ``rr[k0]`` (the band's inner end) or the last pass's, where the
-    reference goes on with meaningless passes (most rays of candidates that are no disc)."""
+    reference goes on with meaningless passes (most rays of candidates that are no disc).
+    :func:`_edges_floored` without the blocks' floors."""
+    return _edges_floored(img, np.empty((0, 0)), y, x, u, rr, k0, gap, reach, inset_px,
+                          step_px, passes)
+
+
+@numba.njit(cache=True, nogil=True)
+def _edges_floored(img: NDArray[np.float64], floors: NDArray[np.float64],
+                   y: NDArray[np.float64], x: NDArray[np.float64], u: NDArray[np.float64],
+                   rr: NDArray[np.float64], k0: int, gap: float, reach: float,
+                   inset_px: float, step_px: float, passes: int
+                   ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """:func:`_edges_kernel` with ``img``'s block floors (:func:`_block_floors`; empty: none).
+    A ray inside the frame whose search segment's cells all lie in blocks whose floor stands
+    above ``reach`` cannot fall below it (a bilinear sample of grey levels ``>= m >= 0`` is
+    ``>= m (1 - 7 eps)``), and is not found without being sampled: most rays of the candidates
+    that are no disc, which run over faces (photoelastic: 55 % of the rays a frame)."""
     rows, cols = img.shape
     n_s = rr.size
     n_r = u.shape[0]
+    b = _BLOCK_PX
+    use_floors = floors.shape[0] > 0
     step_q = rr[k0 + 1] - rr[k0]  # (the step of the samples searched, as _first_below's)
     step_r = rr[1] - rr[0]
     rho_out = np.full((y.size, n_r), rr[k0])
@@ -392,6 +443,17 @@ def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[n
                 interior = interior and py >= 0 and py < rows - 1 and px >= 0 and px < cols - 1
             if not ok:
                 continue
+            if interior and use_floors:
+                # the cells of the search's samples: their corners' extremes are the ends'
+                # (the coordinates are monotonic along the ray, rounding included)
+                ya, yb = int(y[i] + uy * rr[k0]), int(y[i] + uy * rr[n_s - 1])
+                xa, xb = int(x[i] + ux * rr[k0]), int(x[i] + ux * rr[n_s - 1])
+                m = np.inf
+                for by in range(min(ya, yb) // b, max(ya, yb) // b + 1):
+                    for bx in range(min(xa, xb) // b, max(xa, xb) // b + 1):
+                        m = min(m, floors[by, bx])
+                if m >= 0.0 and m * (1.0 - 1e-12) > reach:
+                    continue
             _sample_ray(img, y[i], x[i], uy, ux, rr, k0, n_s, interior, prof)
             jb = -1
             for j in range(k0, n_s):
@@ -426,6 +488,31 @@ def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[n
             rho_out[i, k] = rho
             found_out[i, k] = ok
     return rho_out, found_out
+
+
+#: The last frame's block floors (:func:`_floors_for`): (a weak reference to it, its floors).
+_FLOORS_CACHE: list[tuple[weakref.ref, NDArray[np.float64]]] = []
+#: Rays of a call below which its floors are not worth finding (a frame's takes about as long
+#: as 10^4 rays).
+_FLOORS_MIN_RAYS = 10_000
+
+
+def _floors_for(img: NDArray[np.float64], n_rays: int) -> NDArray[np.float64]:
+    """The block floors (:func:`_block_floors`) of ``img`` for a call of ``n_rays`` rays in
+    all: kept between calls for a read-only frame (the detector's smoothed frame,
+    :func:`~shearseg.imaging.detect.fringed._smoothed`, which every rule of a frame reads; a
+    frame that can be written to may change between calls); none (empty) for a call of few
+    rays on another frame."""
+    if not img.flags.writeable:
+        for ref, floors in _FLOORS_CACHE:
+            if ref() is img:
+                return floors
+    if n_rays < _FLOORS_MIN_RAYS:
+        return np.empty((0, 0))
+    floors = _block_floors(img)
+    if not img.flags.writeable:
+        _FLOORS_CACHE[:] = [(weakref.ref(img), floors)]
+    return floors
 
 
 def _silhouette_edges_py(
