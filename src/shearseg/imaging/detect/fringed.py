@@ -39,6 +39,7 @@ from .outline import outline_all_round, outline_sectors
 from .silhouette import (
     SMOOTH_SIGMA_PX,
     SilhouetteLevels,
+    _masked_median,
     fit_shifts,
     silhouette_centres,
     silhouette_edges,
@@ -485,6 +486,10 @@ class FringedPath:
         reach = _SHIFT_STARTS_PX[-1]
         d = neighbours_within(fx, fy, small[0], small[1], 1, same - reach)[0][:, 0]
         free = ~np.isfinite(d)
+        if large[0].size:
+            # ... nor those that close to a large bead (a small margin for the rounding)
+            d = neighbours_within(fx, fy, large[0], large[1], 1, lim_ls - reach - 1e-6)[0][:, 0]
+            free &= ~np.isfinite(d)
         fx, fy, fs = fx[free], fy[free], fs[free]
         if fx.size == 0:
             return small
@@ -576,8 +581,8 @@ def _silhouette_radius(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     most = found.mean(axis=1) >= 0.6
     if most.sum() < 3:
         return float(r_px)
-    return float(np.median([np.median(rk[ok]) for rk, ok
-                            in zip(rho[most], found[most], strict=True)]))
+    # (each bead's median of its rays found, as np.median of them: one sort for all beads)
+    return float(np.median(_masked_median(rho[most], found[most])))
 
 
 def _gap_rim_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float
@@ -641,10 +646,15 @@ def _silhouette_circle(
         centre (every 1 px along the rays) below the gap's reach.
     """
     y, x = np.array(y_px, np.float64), np.array(x_px, np.float64)
+    live = np.arange(y.size)
     for _ in range(n_pass):
-        rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach, n_rays)
+        rho, found = silhouette_edges(smooth, y[live], x[live], radius_px, levels.gap,
+                                      levels.reach, n_rays)
         dy, dx, _ = fit_shifts(rho, found, radius_px)
-        y, x = y + dy, x + dx
+        y[live], x[live] = y[live] + dy, x[live] + dx
+        # a circle that did not move (no ray found) is where its next passes leave it: the
+        # same edges give the same fit
+        live = live[(dy != 0) | (dx != 0)]
     rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach, n_rays)
     dy, dx, _ = fit_shifts(rho, found, radius_px)
     th = 2 * np.pi * np.arange(n_rays) / n_rays
@@ -660,4 +670,7 @@ def _smoothed(img: NDArray[np.floating]) -> NDArray[np.float64]:
     """The frame as the silhouette rules read it: float64, smoothed by ``SMOOTH_SIGMA_PX``
     (noise, JPEG blocks); computed once a frame by the caller of those rules and passed as
     their ``smooth``."""
-    return ndimage.gaussian_filter(np.asarray(img, np.float64), SMOOTH_SIGMA_PX)
+    smooth = ndimage.gaussian_filter(np.asarray(img, np.float64), SMOOTH_SIGMA_PX)
+    # (read-only: the silhouette kernels keep what they learn of it between the rules)
+    smooth.flags.writeable = False
+    return smooth
