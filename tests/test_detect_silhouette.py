@@ -359,6 +359,18 @@ def test_levels() -> None:
     assert lev.gap < lev.reach < lev.floor
 
 
+def test_face_pixels_match_reference(rng: np.random.Generator) -> None:
+    """The compiled gather of the faces' pixels (:func:`silhouette_levels`) equals numpy's
+    fancy indexing, in its order, centres across the frame's edges and beyond it too."""
+    img = rng.random((30, 41))
+    cy = np.array([0, 14, 29, 3, -20, 50])
+    cx = np.array([0, 20, 40, 38, 5, 60])
+    dy, dx = (o.ravel() for o in np.mgrid[-6:7, -6:7])
+    got = sil._face_pixels(img, cy, cx, dy, dx)
+    np.testing.assert_array_equal(got, sil._face_pixels_py(img, cy, cx, dy, dx))
+    assert 0 < got.size < cy.size * dy.size
+
+
 def test_bad_input() -> None:
     img = np.zeros((20, 20))
     with pytest.raises(InputError, match="2-D"):

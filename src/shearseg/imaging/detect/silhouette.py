@@ -195,21 +195,51 @@ def silhouette_levels(img: NDArray[np.floating], y_px: NDArray[np.float64],
     sub = img[::4, ::4].ravel()
     gap = float(np.percentile(sub, GAP_PERCENTILE))
     vals = []
-    rows, cols = img.shape
     for rv in np.unique(r):
         sel = r == rv
         h = int(FACE_FRACTION * rv)
         dy, dx = np.mgrid[-h:h + 1, -h:h + 1]
         inner = np.hypot(dy, dx) <= FACE_FRACTION * rv
-        iy = np.rint(y[sel])[:, None].astype(np.int64) + dy[inner]
-        ix = np.rint(x[sel])[:, None].astype(np.int64) + dx[inner]
-        ok = (iy >= 0) & (iy < rows) & (ix >= 0) & (ix < cols)
-        vals.append(img[iy[ok], ix[ok]])
+        vals.append(_face_pixels(np.ascontiguousarray(img), np.rint(y[sel]).astype(np.int64),
+                                 np.rint(x[sel]).astype(np.int64), dy[inner].astype(np.int64),
+                                 dx[inner].astype(np.int64)))
     face = np.concatenate(vals) if vals else np.zeros(0)
     if face.size == 0:
         return SilhouetteLevels(gap, float("nan"), float("nan"))
     return SilhouetteLevels(gap, float(np.percentile(face, FLOOR_PERCENTILE)),
                             float(np.median(face)))
+
+
+@numba.njit(cache=True, nogil=True)
+def _face_pixels(img: NDArray[np.float64], cy: NDArray[np.int64], cx: NDArray[np.int64],
+                 dy: NDArray[np.int64], dx: NDArray[np.int64]) -> NDArray[np.float64]:
+    """``img`` at ``(cy + dy, cx + dx)`` for each centre and offset that lies in the frame, centre
+    by centre (:func:`_face_pixels_py`, without its (centres, offsets) index arrays)."""
+    rows, cols = img.shape
+    n = 0
+    for i in range(cy.size):
+        for j in range(dy.size):
+            yy, xx = cy[i] + dy[j], cx[i] + dx[j]
+            if yy >= 0 and yy < rows and xx >= 0 and xx < cols:
+                n += 1
+    out = np.empty(n)
+    n = 0
+    for i in range(cy.size):
+        for j in range(dy.size):
+            yy, xx = cy[i] + dy[j], cx[i] + dx[j]
+            if yy >= 0 and yy < rows and xx >= 0 and xx < cols:
+                out[n] = img[yy, xx]
+                n += 1
+    return out
+
+
+def _face_pixels_py(img: NDArray[np.float64], cy: NDArray[np.int64], cx: NDArray[np.int64],
+                    dy: NDArray[np.int64], dx: NDArray[np.int64]) -> NDArray[np.float64]:
+    """The readable reference of :func:`_face_pixels`."""
+    rows, cols = img.shape
+    iy, ix = cy[:, None] + dy, cx[:, None] + dx
+    ok = (iy >= 0) & (iy < rows) & (ix >= 0) & (ix < cols)
+    return img[iy[ok], ix[ok]]
 
 
 @numba.njit(cache=True, nogil=True)
