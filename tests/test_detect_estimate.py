@@ -93,3 +93,64 @@ def test_photoelastic_large_size_is_found():
     assert est.diameters_px[0] == pytest.approx(30.0, rel=0.03)
     assert est.diameters_px[1] == pytest.approx(60.0, rel=0.03)
     assert est.from_contacts == (True, True)
+
+
+def _front_and_behind(behind_fraction: float, d_px: float = 30.0, seed: int = 0
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Bead centres ``(y, x)``, px, and coherences: a hexagonal front layer of beads in
+    contact (``d_px`` apart, coherence 0.9) and beads behind it seen through the gaps (at the
+    centres of ``behind_fraction`` of the triangles between three front beads, coherence
+    0.7: partly hidden, a partial outline)."""
+    rng = np.random.default_rng(seed)
+    front = np.array([(r * d_px * np.sqrt(3) / 2, c * d_px + d_px / 2 * (r % 2))
+                      for r in range(12) for c in range(12)])
+    gaps = front + [d_px / (2 * np.sqrt(3)), d_px / 2]
+    behind = gaps[rng.random(len(gaps)) < behind_fraction]
+    coh = np.r_[np.full(len(front), 0.9), np.full(len(behind), 0.7)]
+    coh += 0.01 * rng.random(coh.size)
+    return np.r_[front[:, 0], behind[:, 0]], np.r_[front[:, 1], behind[:, 1]], coh
+
+
+def _small_size(y: np.ndarray, x: np.ndarray, coh: np.ndarray, trial_px: float) -> B._Size:
+    empty = np.empty(0)
+    _cov, found = B._measure((400, 400), {"S": (y, x, coh), "L": (empty, empty, empty)},
+                             {"S": trial_px, "L": 2 * trial_px}, 2.5)
+    return found["S"]
+
+
+def test_front_beads_in_contact_among_many_behind_give_the_contact_distance():
+    # half the gaps show a bead behind: 14 % of all beads have a neighbour within 7 % of
+    # 30 px, under the 30 % of the plain test (the trial's 26.6 px stood: backlit frame 5
+    # gave 26.6 px for 30); the front beads alone are in contact at 30 px
+    y, x, coh = _front_and_behind(0.5)
+    assert B._contact_distance(y, x, 26.6) is None
+    size = _small_size(y, x, coh, 26.6)
+    assert size.contact_px == pytest.approx(30.0, rel=0.01)
+    assert size.front_px is None and size.front_only
+
+
+def test_front_contact_distance_beyond_the_outline_tolerance_is_no_contact():
+    # the same packing seen with a 40 px trial: beads whose outlines are within 30 % of 40 px
+    # do not touch 30 px apart (in backlit frame 0 a 40 px trial's "large" beads, small
+    # beads, had a front contact distance of 59 px); at 38 px, within 30 %, they do
+    y, x, coh = _front_and_behind(0.5)
+    assert B._front_contact_distance(y, x, 40.0, coh) == pytest.approx(30.0, rel=0.01)
+    assert _small_size(y, x, coh, 40.0).contact_px is None
+    assert _small_size(y, x, coh, 38.0).contact_px == pytest.approx(30.0, rel=0.01)
+
+
+def test_remeasure_of_front_beads_needs_the_same_beads():
+    # backlit frame 5: the winning trial's (26.6 px) small beads touch at 30.4 px; the 30.6 px
+    # trial found as many beads measuring 32.6 px (within 7 %), but others (18 % shared):
+    # beads apart, that its ring on their outline let through. It is no re-measure of them
+    rng = np.random.default_rng(2)
+    mine = rng.uniform(0, 400, (60, 2))
+    others = rng.uniform(0, 400, (60, 2))
+    won = B._Size(26.6, 30.4, None, 60, yx_px=mine, front_only=True)
+    near = B._Size(30.6, 32.6, 32.6, 60, yx_px=others)
+    assert B._remeasure(won, 60, [won, near]) == 30.4
+    same = B._Size(30.6, 32.6, 32.6, 60, yx_px=mine + 1.0)
+    assert B._remeasure(won, 60, [won, same]) == 32.6
+    # all of a size's beads in contact (the plain test): re-measured as before
+    plain = B._Size(26.6, 30.4, 30.4, 60, yx_px=mine)
+    assert B._remeasure(plain, 60, [plain, near]) == 32.6

@@ -31,7 +31,7 @@ Units: pixels.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -208,6 +208,8 @@ _CONTACT_MIN_FRACTION = 0.3
 _CONTACT_TOL = 0.07
 #: A bead within this fraction of the contact distance of a more coherent one is hidden by it.
 _HIDDEN = 0.9
+#: Two trials' beads closer than this fraction of the contact distance are one bead.
+_SAME_BEAD = 0.1
 #: A size's diameter is re-measured on the trial nearest it that found at least this fraction
 #: of the winning trial's beads of that size.
 _REMEASURE_MIN_BEADS = 0.5
@@ -246,6 +248,10 @@ class _Size:
     contact_px: float | None
     front_px: float | None
     beads: int
+    #: The beads' centres ``(n, 2)``, px (y, x).
+    yx_px: NDArray[np.float64] | None = field(default=None, repr=False)
+    #: Whether only the front beads are in contact (``contact_px`` is theirs).
+    front_only: bool = False
 
 
 def _trial(img: NDArray[np.float32], d: dict[str, float], threshold: float, step_px: float,
@@ -264,8 +270,18 @@ def _measure(shape: tuple[int, ...], beads: dict[str, tuple[NDArray, NDArray, ND
         y, x, coh = beads[s]
         if y.size:
             contact = _contact_distance(y, x, d[s])
-            front = None if contact is None else _front_contact_distance(y, x, d[s], coh)
-            found[s] = _Size(d[s], contact, front, y.size)
+            front = _front_contact_distance(y, x, d[s], coh)
+            if contact is None and front is not None and (
+                    abs(math.log(front / d[s])) < _OUTLINE_TOL):
+                # beads at other depths, seen through the gaps, dilute the fraction of all
+                # beads in contact; the front ones alone touch. Only within the outline
+                # tolerance of the trial: beads whose outlines are that size cannot touch
+                # further apart
+                contact, front, front_only = front, None, True
+            else:
+                front = None if contact is None else front
+                front_only = False
+            found[s] = _Size(d[s], contact, front, y.size, np.c_[y, x], front_only)
             discs.append((y, x, d[s] if contact is None else contact))
     # the union of the beads' discs at the measured diameters: the trial's outline tolerance
     # (30 %) must not decide between trials that find the same beads, and discs overlapping
@@ -394,8 +410,10 @@ def estimate_diameters(
        but in a packing beads touch: the most common distance from a bead to its nearest
        neighbour of its size is its diameter. It is used where at least
        ``_CONTACT_MIN_BEADS`` beads are found and 30 % of them have a neighbour within 7 % of
-       it; otherwise the trial diameter stands (``from_contacts`` says which): beads apart
-       are reported only to the trials' 15 %, and may be taken for one size.
+       it, or where the front beads alone (step 3) are in contact at a distance within 30 %
+       of the trial diameter (beads at other depths, seen through the gaps, dilute the
+       fraction); otherwise the trial diameter stands (``from_contacts`` says which): beads
+       apart are reported only to the trials' 15 %, and may be taken for one size.
     3. **The front beads' contact distance, on the trial nearest it.** Beads at other depths
        are seen in projection closer than their diameter (dark-field rings: the mode at 0.79 d),
        but front beads of one size never overlap: the beads are taken most coherent first and
@@ -403,8 +421,9 @@ def estimate_diameters(
        ``D`` of the distances, and the ``D`` at which most kept beads touch wins
        (:func:`_front_contact_distance`). It is then re-measured on the trial whose diameter
        is nearest it, among those that measured it within 7 % and found at least half as
-       many beads (:func:`_remeasure`): a coherence ring far inside the outline pulls the
-       centres towards the neighbours.
+       many beads (half of them the same beads where only the front ones touch;
+       :func:`_remeasure`): a coherence ring far inside the outline pulls the centres
+       towards the neighbours.
 
     4. **Textured large beads.** Where one size is found in contact, the trials about it
        are run again with a test of the large beads' outline that a textured face passes
@@ -546,17 +565,38 @@ def _remeasure(size: _Size, beads: int, sizes: list[_Size]) -> float:
     beads: 0.4 px each, the contact distance 4.6 % short). A ring on the outline has its
     peak at the centre, so of the trials that measured the same size (front contact distance
     within 7 %) and found at least half as many beads of it, the one whose trial diameter is
-    nearest gives the diameter.
+    nearest gives the diameter. Where only the front beads of the size are in contact
+    (``front_only``: too few of all its beads for the plain test), that trial must have found
+    at least half of these very beads (each within a tenth of the contact distance), or it
+    measured others: a ring on or beyond the outline crosses the edges of the beads a bead
+    touches and loses it, and keeps beads apart (backlit frame 5, 30 px beads: the 30.6 px
+    trial's small beads, 18 % of them shared with the 26.6 px trial's, touch at 32.6 px,
+    the 26.6 px trial's front beads at 30.4 px). Not for the others: the large beads of lit
+    glass found at neighbouring trials share fewer than half and re-measure well (glass_lamp60
+    frame 2: 61.1 px for 60 with the test, 59.4 without).
     """
     own = size.contact_px if size.front_px is None else size.front_px
     assert own is not None
     same = [f for f in sizes if f.front_px is not None and f.beads >= _REMEASURE_MIN_BEADS * beads
-            and abs(math.log(f.front_px / own)) < _CONTACT_TOL]
+            and abs(math.log(f.front_px / own)) < _CONTACT_TOL
+            and (not size.front_only or _shared(size, f, own) >= _REMEASURE_MIN_BEADS)]
     if not same:
         return own
     nearest = min(same, key=lambda f: abs(math.log(f.trial_px / own)))
     assert nearest.front_px is not None
     return nearest.front_px
+
+
+def _shared(size: _Size, other: _Size, contact_px: float) -> float:
+    """The fraction of the beads of ``size`` that ``other`` (another trial's) found too: a
+    bead of ``other`` within ``_SAME_BEAD`` of the contact distance ``contact_px``; 1 where
+    the positions are not known."""
+    if size.yx_px is None or other.yx_px is None:
+        return 1.0
+    if not len(other.yx_px) or not len(size.yx_px):
+        return 0.0
+    d_px = cKDTree(other.yx_px).query(size.yx_px)[0]
+    return float(np.mean(d_px < _SAME_BEAD * contact_px))
 
 
 def _bootstrap_gradient(img: NDArray[np.float32], d: dict[str, float], b: int
