@@ -1,10 +1,13 @@
 """Bad invocations of the real ``shearseg`` entry point: exit 2, one message, no traceback.
 
 Issue 13 asks that no Python traceback reach the user from any command on any bad input. Each
-case runs ``python -m shearseg ...`` in a subprocess (the console script's code path) on tiny
-inputs made in a temporary folder, and asserts exit status 2, a message on stderr naming the
-command, and no "Traceback". The cases run concurrently (one subprocess per core) in a fixture,
-so the whole list costs a few start-ups of the interpreter per core.
+case runs ``python -m shearseg ...`` in a process of its own (the console script's code path) on
+tiny inputs made in a temporary folder, and asserts exit status 2, a message on stderr naming the
+command, and no "Traceback". The processes are forked from one interpreter that has imported the
+libraries once (``_cli_forkrun.py``: a fresh interpreter spends 1-2 s of CPU on imports alone,
+which made this list the slowest fixture of the suite, about 40 s on 2 cores), two at a time;
+``test_forked_run_is_the_real_interpreters`` checks on a few cases that the outcome is the one
+of a real ``python -m shearseg`` subprocess.
 
 A case that fails here because of code another engineer owns is kept, with ``known=`` naming
 the owner and the behaviour: a strict xfail, listed in every run's summary and failing as an
@@ -17,7 +20,6 @@ import json
 import os
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -332,10 +334,15 @@ def _make_inputs(tmp: Path) -> None:
                   "x_px": rng.uniform(0, 1000, m)}).to_csv(tmp / "tracks.csv", index=False)
 
 
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MPLBACKEND": "Agg",
+            "PYTHONWARNINGS": "ignore"}
+
+
 def _run(case: Case, tmp: Path) -> subprocess.CompletedProcess[str]:
+    """``python -m shearseg ...`` in a fresh interpreter."""
     argv = [a.replace("{tmp}", str(tmp)) for a in case.argv]
-    env = {**os.environ, "PYTHONPATH": str(ROOT / "src"), "MPLBACKEND": "Agg",
-           "PYTHONWARNINGS": "ignore"}
+    env = _env()
     # each case writes into its own working folder, so default outputs never collide
     cwd = tmp / "cwd" / case.id
     cwd.mkdir(parents=True, exist_ok=True)
@@ -358,10 +365,27 @@ def results(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
               and not item.get_closest_marker("skip")}
     run_slow = request.config.getoption("--runslow", default=False)
     todo = [c for c in CASES if c.id in wanted and (run_slow or not c.slow)]
-    with ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2)) as pool:
-        done = dict(zip([c.id for c in todo], pool.map(lambda c: _run(c, tmp), todo),
-                        strict=True))
-    return done
+    return _run_forked(todo, tmp)
+
+
+def _run_forked(cases: list[Case], tmp: Path) -> dict[str, subprocess.CompletedProcess[str]]:
+    """Every case in a process forked from one warm interpreter (``_cli_forkrun.py``)."""
+    io = tmp / "_io"
+    io.mkdir(exist_ok=True)
+    jobs = []
+    for case in cases:
+        cwd = tmp / "cwd" / case.id
+        cwd.mkdir(parents=True, exist_ok=True)
+        jobs.append({"id": case.id, "argv": [a.replace("{tmp}", str(tmp)) for a in case.argv],
+                     "cwd": str(cwd), "io": str(io)})
+    env = {**_env(), "SHEARSEG_FORKRUN_WORKERS": str(max(2, os.cpu_count() or 2)),
+           "SHEARSEG_FORKRUN_TIMEOUT_S": str(TIMEOUT_S)}
+    proc = subprocess.run([sys.executable, str(Path(__file__).with_name("_cli_forkrun.py"))],
+                          input=json.dumps(jobs), env=env, capture_output=True, text=True,
+                          timeout=TIMEOUT_S * (1 + len(jobs) // 2))
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    out = json.loads(proc.stdout)
+    return {case.id: subprocess.CompletedProcess(case.argv, *out[case.id]) for case in cases}
 
 
 def _params() -> list[object]:
@@ -382,6 +406,25 @@ def test_bad_invocation(case: Case, results: dict[str, subprocess.CompletedProce
     assert r.stderr.strip(), shown
     if case.stderr_has:
         assert case.stderr_has.lower() in r.stderr.lower(), shown
+
+
+#: one case per kind of ending: argparse's usage error, an InputError of a command's own check,
+#: an InputError from the library after the heavy imports, an OSError mapped to exit 2
+REAL_INTERPRETER_IDS = ("no-command", "unknown-flag", "calibrate-nan", "detect-out-proc")
+
+
+def test_forked_run_is_the_real_interpreters(tmp_path: Path) -> None:
+    """The forked child gives the exit status, stdout and stderr of ``python -m shearseg``."""
+    _make_inputs(tmp_path)
+    cases = [c for c in CASES if c.id in REAL_INTERPRETER_IDS]
+    assert len(cases) == len(REAL_INTERPRETER_IDS)
+    forked = _run_forked(cases, tmp_path)
+    for case in cases:
+        real = _run(case, tmp_path)
+        got = forked[case.id]
+        assert (got.returncode, got.stdout, got.stderr) == (
+            real.returncode, real.stdout, real.stderr), case.id
+        assert real.returncode == 2 and real.stderr.strip(), case.id
 
 
 def test_case_ids_unique() -> None:
