@@ -197,7 +197,7 @@ def run_lts_py(phi0: FloatArray, q_face: FloatArray, dz: FloatArray, wl: FloatAr
 # run-time start the compiler keeps a wrap-around test per access and does not vectorise),
 # and the limiter, grading and kappa enter as constants of a copy of the loop (no branches):
 # together 4-5x faster than one general loop.
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _slope_sel(dm: float, dp: float, lim: int) -> float:
     """:func:`slope` (minmod, MC or superbee, ``lim`` a constant) with selects for branches,
     so that a loop of it vectorises; equal to :func:`slope` (up to the sign of a zero)."""
@@ -217,7 +217,7 @@ def _slope_sel(dm: float, dp: float, lim: int) -> float:
     return mag if dm > 0.0 else -mag
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _edge_slope(u: FloatArray, t0: FloatArray, r: FloatArray, wl: FloatArray, wr: FloatArray,
                 graded: bool, lim: int, i: int, tk: float) -> float:
     """Slope of cell ``i`` with the neighbours' values at ``tk``: ``u + (tk - t0) r`` (their
@@ -231,7 +231,7 @@ def _edge_slope(u: FloatArray, t0: FloatArray, r: FloatArray, wl: FloatArray, wr
     return s
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _interior(u: FloatArray, sl: FloatArray, wl: FloatArray, wr: FloatArray, i0: int, i1: int,
               lim: int, fast: bool, graded: bool) -> None:
     if i1 <= i0:
@@ -252,7 +252,7 @@ def _interior(u: FloatArray, sl: FloatArray, wl: FloatArray, wr: FloatArray, i0:
         out[k] = 0.5 * s
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _rates(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray, inv_dz: FloatArray,
            kappa: float, lo: int, hi: int) -> None:
     uc, s, rr = u[lo:hi], sl[lo:hi], r[lo:hi]
@@ -268,7 +268,7 @@ def _rates(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray, inv_dz:
         rr[k] = -(qb[k] * f_r - qa[k] * f_l) * iz[k]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _lts_reconstruct(u: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArray,
                      qw: FloatArray, inv_dz: FloatArray, wl: FloatArray, wr: FloatArray,
                      graded: bool, lim: int, kappa: float, lo: int, hi: int, tk: float) -> None:
@@ -302,7 +302,7 @@ def _lts_reconstruct(u: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArra
         _rates(u, sl, r, qw, inv_dz, kappa, lo, hi)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _face_fluxes(u: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArray,
                  cl: FloatArray, cr: FloatArray, qdt: FloatArray, dtf: FloatArray,
                  flux: FloatArray, kappa: float, m: float, lo: int, hi: int, tk: float
@@ -326,7 +326,7 @@ def _face_fluxes(u: FloatArray, t0: FloatArray, sl: FloatArray, r: FloatArray,
         out[k] = qd[k] * godunov(x, y, kappa, m)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _lts_fluxes(u: FloatArray, acc: FloatArray, t0: FloatArray, sl: FloatArray,
                 r: FloatArray, cl: FloatArray, cr: FloatArray, qdt: FloatArray,
                 dtf: FloatArray, flux: FloatArray, kappa: float, m: float, lo: int, hi: int,
@@ -395,7 +395,7 @@ def _lts_macro(u: FloatArray, acc: FloatArray, t0: FloatArray, sl: FloatArray, r
 # make every set of active cells a range from the bottom wall, [0, hi); the loops then run
 # from a constant start with plain indexing (no views to build: the work per micro-step drops
 # from ~240 ns to ~100 ns).
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _mono_cells(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
                 inv_dz: FloatArray, wl: FloatArray, wr: FloatArray, i1: int, lim: int,
                 fast: bool, graded: bool, kappa: float) -> None:
@@ -414,7 +414,7 @@ def _mono_cells(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
         _one_rate(u, sl, r, qw, inv_dz, kappa, i)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _one_rate(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
               inv_dz: FloatArray, kappa: float, i: int) -> None:
     a = u[i] - sl[i]
@@ -427,7 +427,7 @@ def _one_rate(u: FloatArray, sl: FloatArray, r: FloatArray, qw: FloatArray,
     r[i] = -(qw[i + 1] * f_r - qw[i] * f_l) * inv_dz[i]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _mono_face(ua: float, sa: float, ra: float, ha: float, ca: float, ub: float, sb: float,
                rb: float, hb: float, cb: float, qd: float, kappa: float, m: float) -> float:
     """``q G dt`` of one face from the cells' values, slopes, rates, times to the interval's
@@ -445,7 +445,7 @@ def _mono_face(ua: float, sa: float, ra: float, ha: float, ca: float, ub: float,
     return qd * godunov(x, y, kappa, m)
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _mono_fluxes(u: FloatArray, sl: FloatArray, r: FloatArray, cl: FloatArray,
                  cr: FloatArray, qdt: FloatArray, hdf: FloatArray, acc: FloatArray,
                  kappa: float, m: float, jhi: int) -> float:
