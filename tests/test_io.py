@@ -26,7 +26,8 @@ from shearseg.imaging.io import (
     to_gray_float,
     write_frames,
 )
-from shearseg.imaging.io._png import PngFormatError, decode_grey_png, png_unfilter, png_unfilter_py
+from shearseg.imaging.io._png import PngFormatError, decode_grey_png, png_unfilter_py
+from shearseg.imaging.io._png import png_unfilter as _png_unfilter
 from shearseg.imaging.io.folder import _plain_grey_png
 
 SHAPE = (24, 40)
@@ -324,6 +325,11 @@ class TestFastPngDecoder:
             np.testing.assert_array_equal(out, samples)
 
     def test_unfilter_kernel_matches_the_reference(self, rng):
+        def png_unfilter(raw, rows, stride, bpp):
+            # read-only, as the decoder passes it (np.frombuffer of the inflated bytes): a
+            # writable array is another numba signature, a second compile on a clean machine
+            return _png_unfilter(np.frombuffer(raw.tobytes(), np.uint8), rows, stride, bpp)
+
         for bpp in (1, 2):
             rows, stride = 9, 14 * bpp
             raw = rng.integers(0, 256, rows * (stride + 1)).astype(np.uint8)
