@@ -695,8 +695,9 @@ def test_cli_profile_json_is_what_shearseg_profile_prints(cli_reference, capsys)
     assert profile["n_rows"] == len(tracks) > 0 and profile["success"]
 
 
-def test_cli_killed_by_ctrl_c_resumes_to_identical_outputs(movie, cli_reference, tmp_path):
-    out = tmp_path / "o"
+def _analyze_interrupted(movie: Path, out: Path) -> tuple[int | None, str]:
+    """``shearseg analyze`` sent Ctrl-C once a detect chunk is in the manifest: (exit status,
+    stderr), or (None, stderr) where the run ended before the signal could land."""
     cmd = [sys.executable, "-m", "shearseg.cli", "analyze", *_cli_args(movie, out)]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, text=True)
@@ -705,20 +706,34 @@ def test_cli_killed_by_ctrl_c_resumes_to_identical_outputs(movie, cli_reference,
         while time.monotonic() - t0 < 60:
             assert proc.poll() is None, f"ended before it was interrupted: {proc.stderr.read()}"
             try:
-                if len(json.loads((out / MANIFEST_NAME).read_text())["stages"]
-                       .get("detect", {})) >= 2:
+                if json.loads((out / MANIFEST_NAME).read_text())["stages"].get("detect"):
                     break
             except (FileNotFoundError, json.JSONDecodeError):
                 pass
             time.sleep(0.01)
+        if proc.poll() is not None:  # finished between the manifest read and the signal
+            return None, proc.stderr.read()
         os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
         rc = proc.wait(timeout=30)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert rc == 130, proc.stderr.read()
-    assert "interrupted" in proc.stderr.read()
+    err = proc.stderr.read()
+    return (None if rc == 0 and (out / "tracks.parquet").exists() else rc), err
+
+
+def test_cli_killed_by_ctrl_c_resumes_to_identical_outputs(movie, cli_reference, tmp_path):
+    # the 40-frame movie is analysed in about a second after its learning: on a loaded machine
+    # the run can end before the signal lands, which says nothing about Ctrl-C; such a run is
+    # tried again in a fresh folder (3 tries), an interrupted one must give 130
+    for k in range(3):
+        out = tmp_path / f"o{k}"
+        rc, err = _analyze_interrupted(movie, out)
+        if rc is not None:
+            break
+    assert rc == 130, err
+    assert "interrupted" in err
     assert not (out / "tracks.parquet").exists()
     from shearseg.cli import main
 
