@@ -199,3 +199,30 @@ def test_backlit_glass_large_beads_learned_from_three_frames():
     big = tot.sizes["L"]
     assert big.tp == big.n_truth == big.n_det  # measured 172
     assert np.sqrt(big.sq_err_px2 / big.matched) <= 0.3  # px
+
+
+def test_a_lens_inside_a_dark_rim_is_sought_inside_its_radius():
+    # a glass sphere in backlight is a bright lens inside a dark rim: on its own ring its edge
+    # is the rim's far side, a dark bead's. The large ones were found by their lens on the
+    # small ring; the small bootstrap "beads" were the bright gaps between rims (none within
+    # 2 px of a small bead, on every packing), and the small template learned from them was
+    # a gap or a pair 6 px off (a new packing: small recall 0.18, 8.3 px)
+    from scipy.spatial import cKDTree
+
+    from shearseg.imaging.detect.bootstrap import _bootstrap, _bootstrap_gradient, _rimmed
+
+    d = {"S": D_S, "L": D_L}
+    for family, rimmed in (("backlit_glass", True), ("glass", False), ("backlit", False)):
+        img, truth = next(iter(render_family(family, 1, shape=SHAPE)))
+        pol = -1 if family == "backlit" else 1  # the polarity the learning chooses
+        g = _bootstrap_gradient(img, d, 2)
+        beads, _vote = _bootstrap(g, d, 2, 0.5, pol)
+        assert _rimmed([g], [beads], 2, pol) is rimmed, family
+        if not rimmed:
+            continue
+        front = truth[~truth.behind & (truth["size"] == "S")][["y_px", "x_px"]].to_numpy()
+        for inner, (n_min, frac_min, n_max) in ((False, (0, 0.0, 2)), (True, (10, 0.8, 99))):
+            y, x = _bootstrap(g, d, 2, 0.5, pol, rimmed=inner)[0]["S"]
+            near = int((cKDTree(front).query(np.c_[y, x])[0] < 2.0).sum()) if y.size else 0
+            # measured: 0 of 7 before, 14 of 16 with the rule
+            assert n_min <= near <= n_max and near >= frac_min * y.size, (inner, near, y.size)

@@ -56,6 +56,9 @@ _SOLID = 1.2
 _OUTLINE_END = 0.1
 #: A bootstrap bead's outline radius is within this log-distance of its size's radius.
 _OUTLINE_TOL = math.log(1.3)
+#: Large beads whose median coherence on their own ring, times the polarity, is below minus
+#: this are a face inside a rim of the other polarity (:func:`_rimmed`).
+_RIMMED = 0.5
 
 
 # --- radial coherence -----------------------------------------------------------------------------
@@ -582,21 +585,51 @@ def _vote(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str, floa
     peaks = {}
     vote = 0.0
     for s in SIZES:
-        a = np.abs(maps[s]).astype(np.float32)
-        iy, ix = local_maxima(a, threshold, 1)
-        m = strength[s][iy, ix]
-        ref = float(np.quantile(np.abs(m), 0.9)) if m.size else 0.0
-        strong = np.abs(m) >= 0.25 * ref
-        peaks[s] = (iy[strong], ix[strong])
+        peaks[s] = iy, ix = _strong_peaks(maps[s], strength[s], threshold)
         # weighted by |C|^4: clean circles (beads) outvote the concave gaps between beads,
         # which look like beads of the other polarity but are less round
-        vote += float(np.sum(m[strong] * a[iy[strong], ix[strong]].astype(float) ** 4))
+        vote += float(np.sum(strength[s][iy, ix]
+                             * np.abs(maps[s][iy, ix]).astype(np.float32).astype(float) ** 4))
     return vote, peaks
 
 
+def _strong_peaks(coherence: NDArray[np.floating], strength: NDArray[np.floating],
+                  threshold: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Grid points ``(iy, ix)`` of the local maxima of ``|coherence|`` of at least
+    ``threshold`` whose radial gradient (``strength``) is at least a quarter of the strong
+    peaks' (the 90th percentile): flat, noisy background has a coherence but no strength."""
+    a = np.abs(coherence).astype(np.float32)
+    iy, ix = local_maxima(a, threshold, 1)
+    m = strength[iy, ix]
+    ref = float(np.quantile(np.abs(m), 0.9)) if m.size else 0.0
+    strong = np.abs(m) >= 0.25 * ref
+    return iy[strong], ix[strong]
+
+
+def _rimmed(grads: list[tuple[_Gradient, dict[str, Any], dict[str, Any]]],
+            beads: list[dict[str, tuple[NDArray, NDArray]]], b: int, pol: float) -> bool:
+    """Whether the large bootstrap ``beads`` (px, one dict per frame of ``grads``) are a face
+    inside a rim of the other polarity: the median of ``pol`` times their coherence on their
+    own ring below ``-_RIMMED``.
+
+    A glass sphere in backlight is a bright lens inside a dark rim. It is found by its lens's
+    edge, inside its radius (a large one on the small ring); on its own ring the edge is the
+    rim's far side, a dark bead's (backlit glass: -0.73, rendered rings -0.75; beads of one
+    tone +0.45 ... +0.84, front-lit glass -0.15 ... +0.14). One material under one light:
+    the small beads look so too."""
+    v = []
+    for (_grad, maps, _strength), bd in zip(grads, beads, strict=True):
+        y, x = bd["L"]
+        iy = np.round((y - 0.5 * (b - 1)) / b).astype(int)  # back to the search grid
+        ix = np.round((x - 0.5 * (b - 1)) / b).astype(int)
+        v.append(pol * maps["L"][iy, ix])
+    allv = np.concatenate(v) if v else np.empty(0)
+    return bool(allv.size >= 5 and np.median(allv) < -_RIMMED)
+
+
 def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str, float],
-               b: int, threshold: float, pol: float, own_outline: bool = False
-               ) -> tuple[dict[str, tuple[NDArray, NDArray]], float]:
+               b: int, threshold: float, pol: float, own_outline: bool = False,
+               rimmed: bool = False) -> tuple[dict[str, tuple[NDArray, NDArray]], float]:
     """Confident beads of each size by radial coherence: ``({size: (y, x)}, vote)``, px.
 
     ``g`` is :func:`_bootstrap_gradient` of the frame, ``pol`` the movie's polarity (peaks of
@@ -605,7 +638,10 @@ def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str,
     outline radius (:func:`_outline_radii`); a bead must have no strong opposite edge near its
     centre and an outline all round, and a small one inside a large one is dropped. With
     ``own_outline``, a large bead's outline is looked for all round at its own outline radius
-    (:func:`_round_at_own_outline`) instead of inside the size's radius."""
+    (:func:`_round_at_own_outline`) instead of inside the size's radius. With ``rimmed`` (the
+    beads are a face inside a rim of the other polarity: :func:`_rimmed`), small candidates
+    are also the coherent peaks on the ring of half the small radius, and a small bead must be
+    of the other polarity on its own ring (its rim), as the large ones are."""
     grad, maps, _strength = g
     vote, peaks = _vote(g, d, b, threshold)
     if own_outline:
@@ -617,6 +653,17 @@ def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str,
         iy, ix = peaks[s]
         c = pol * maps[s][iy, ix]
         win = c >= (_OWN_THRESHOLD * threshold if own_outline and s == "L" else threshold)
+        cy.append(iy[win])
+        cx.append(ix[win])
+        cv.append(c[win].astype(float))
+    if rimmed:
+        # a lens inside a dark rim is of the movie's polarity only inside its radius: the large
+        # ones are found by their face's edge on the small ring (half their radius), the small
+        # ones need the ring of half theirs
+        c_half, m_half = grad.coherence(0.25 * d["S"] / b, strength=True)
+        iy, ix = _strong_peaks(c_half, m_half, threshold)
+        c = pol * c_half[iy, ix]
+        win = c >= threshold
         cy.append(iy[win])
         cx.append(ix[win])
         cv.append(c[win].astype(float))
@@ -656,6 +703,12 @@ def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str,
             if own_outline and s == "L":
                 round_ = _round_at_own_outline(grad, jy, jx, jr / b, pol)
             ok = solid & round_
+            if rimmed and s == "S":
+                # one material, one light: a small bead is rimmed as the large ones are; a
+                # place of the movie's polarity on the small ring is the bright gap that the
+                # rims of the beads around it ring (backlit glass: every small bootstrap bead
+                # before, 0 of ~80 within 3 px of a small bead)
+                ok &= pol * maps["S"][jy, jx] < 0
             jy, jx, jv, jr = jy[ok], jx[ok], jv[ok], jr[ok]
         y = b * jy + 0.5 * (b - 1)
         x = b * jx + 0.5 * (b - 1)

@@ -41,7 +41,7 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 
 from ...errors import InputError
 from ._kernels import bead_patches, compact_weight_table, refine_table
-from .bootstrap import _bootstrap, _bootstrap_gradient, _vote
+from .bootstrap import _bootstrap, _bootstrap_gradient, _rimmed, _vote
 from .detector import Detector
 from .faces import _ring_table
 from .outline import outline_centres, scale_offset, silhouette_centre, symmetry_centre
@@ -379,6 +379,13 @@ def learn_appearance(
     log.info("learn_appearance: bootstrap beads %d (bright) / %d (dark)", n_boot[1], n_boot[-1])
     polarity = {"S": pol, "L": pol}
     beads = boots[pol]
+    rimmed = _rimmed(grads, beads, b, pol)
+    if rimmed:
+        # a lens inside a rim: the small beads are sought inside their radius too, and a
+        # bright gap between rims is no small bead (bootstrap._bootstrap)
+        beads = [_bootstrap(g, d, b, threshold, pol, rimmed=True)[0] for g in grads]
+        log.info("learn_appearance: beads rimmed by the other polarity; small bootstrap "
+                 "beads %d", sum(len(bd["S"][0]) for bd in beads))
     every: list[dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]] | None = None
 
     app: Appearance | None = None
@@ -499,6 +506,12 @@ def learn_appearance(
         if sil is not None and (_ALIGN_INSIDE_MIN * 0.5 * d[s] <= sil[2]
                                 <= 0.5 * d[s] - _ALIGN_INSIDE_PX):
             inside[s] = float(sil[2])
+        elif rimmed and sil is not None and _ALIGN_INSIDE_MIN * 0.5 * d[s] <= sil[2]:
+            # a face inside a rim ends where the rim meets the gap, a step whose outer blur
+            # holds the gaps' light: inside it even where the silhouette measures at the
+            # outline (backlit glass, large beads 29.1-29.5 px for r = 30 px; at 29.52 px,
+            # aligned on the whole template: 0.25 px RMS against 0.09)
+            inside[s] = 0.5 * d[s] - _ALIGN_INSIDE_PX
     if inside:
         log.info("learn_appearance: beads aligned inside their silhouettes %s px",
                  {s: round(v, 2) for s, v in inside.items()})
