@@ -107,6 +107,47 @@ def test_ray_profiles_match_reference(rng: np.random.Generator) -> None:
                                sil._ray_profiles_py(img, y, x, u, rr), rtol=1e-12, atol=1e-14)
 
 
+def test_ring_samples_are_scipys_bilinear_bit_for_bit(rng: np.random.Generator) -> None:
+    """The outline tests' compiled sampler gives scipy's ``map_coordinates`` (order 1,
+    ``mode="nearest"``) to the last bit, at whole pixels, the last row and column and beyond
+    the frame (where scipy keeps the coordinate's weights and clamps the pixels), and on
+    frames one pixel wide."""
+    from shearseg.imaging.detect import outline
+
+    th = (np.arange(48) + 0.5) * 2 * np.pi / 48
+    for shape in [(40, 53), (1, 7), (6, 1)]:
+        img = rng.random(shape) * 255
+        y = rng.uniform(-5.0, shape[0] + 5.0, 200)
+        x = rng.uniform(-5.0, shape[1] + 5.0, 200)
+        y[:40] = np.round(y[:40])
+        y[0], x[1] = shape[0] - 1, shape[1] - 1
+        for rho in [np.linspace(0.8, 0.9, 3) * 7.3, np.linspace(1.1, 1.2, 3) * 13.1]:
+            got = outline._ring_samples(img, y, x, np.sin(th), np.cos(th), rho)
+            ref = outline._ring_samples_py(img, y, x, np.sin(th), np.cos(th), rho)
+            assert np.array_equal(got, ref)
+
+
+def test_rim_votes_equal_the_reference(rng: np.random.Generator) -> None:
+    """The compiled rim votes of the fringed path's gap-rim centres equal the numpy reference
+    (erosion, Sobel, ``hypot``, ``rint``, ``bincount``) count for count: on a fringed frame,
+    on noise with flat patches (zero gradients) and on frames one or two pixels wide
+    (reflected borders)."""
+    from shearseg.imaging.detect import fringed
+
+    img = _fringed((70, 90), [(34.3, 40.6), (20.0, 80.0)], R_PX, seed=3)
+    frames = [(ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX), 0.5 * float(img.max()))]
+    for shape in [(30, 41), (1, 9), (7, 1), (2, 2)]:
+        noise = rng.random(shape)
+        noise[noise < 0.3] = 0.0
+        frames.append((noise, 0.5))
+    for frame, reach in frames:
+        for radius_px in [R_PX, 2.3]:
+            got = fringed._rim_votes(frame, reach, radius_px)
+            ref = fringed._rim_votes_py(frame, reach, radius_px)
+            assert np.array_equal(got, ref)
+    assert fringed._rim_votes(frames[0][0], frames[0][1], R_PX).sum() > 50
+
+
 def test_edges_match_reference() -> None:
     """The vectorised edges equal the ray-by-ray reference, rays leaving the frame too."""
     img = _fringed((70, 90), [(34.3, 40.6), (20.0, 80.0)], R_PX, seed=3)

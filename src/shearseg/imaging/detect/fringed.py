@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -846,7 +847,61 @@ def _gap_rim_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     centres are the local maxima of the votes within 2 px that count at least
     ``_RIM_VOTES`` of the circle's length. A disc's face is brighter than the gap all round its
     rim whatever its fringes, so this finds the discs whose fringes no template matches."""
-    face = smooth >= levels.reach
+    votes = _rim_votes(np.ascontiguousarray(smooth, np.float64), float(levels.reach),
+                       float(radius_px))
+    votes = ndimage.uniform_filter(votes.astype(np.float64), 5) * 25.0
+    peak = (votes == ndimage.maximum_filter(votes, 5)) & (votes >= _RIM_VOTES * 2 * np.pi
+                                                           * radius_px)
+    py, px = np.nonzero(peak)
+    return px.astype(np.float64), py.astype(np.float64), np.zeros(px.size)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rim_votes(smooth: NDArray[np.float64], reach: float, radius_px: float
+               ) -> NDArray[np.int64]:
+    """The votes of :func:`_gap_rim_centres`, ``(rows, cols)`` counts: :func:`_rim_votes_py`
+    exactly, in one pass that computes the Sobel gradient (scipy's two 1-d correlations,
+    ``mode="reflect"``, the same operations) at the rim pixels only (5 % of a photoelastic
+    frame) instead of over the whole frame."""
+    h, w = smooth.shape
+    votes = np.zeros((h, w), np.int64)
+    for i in range(h):
+        for j in range(w):
+            if not smooth[i, j] >= reach:
+                continue
+            # binary_erosion's cross, the frame's border face (border_value=1)
+            if not ((i > 0 and not smooth[i - 1, j] >= reach)
+                    or (i < h - 1 and not smooth[i + 1, j] >= reach)
+                    or (j > 0 and not smooth[i, j - 1] >= reach)
+                    or (j < w - 1 and not smooth[i, j + 1] >= reach)):
+                continue
+            im, ip = max(i - 1, 0), min(i + 1, h - 1)
+            jm, jp = max(j - 1, 0), min(j + 1, w - 1)
+            # sobel(axis=0): [-1, 0, 1] down the rows, then [1, 2, 1] along them
+            dm = smooth[i, jm] * 0.0 + (smooth[im, jm] - smooth[ip, jm]) * -1.0
+            d0 = smooth[i, j] * 0.0 + (smooth[im, j] - smooth[ip, j]) * -1.0
+            dp = smooth[i, jp] * 0.0 + (smooth[im, jp] - smooth[ip, jp]) * -1.0
+            gy = d0 * 2.0 + (dm + dp) * 1.0
+            # sobel(axis=1): [-1, 0, 1] along the rows, then [1, 2, 1] down them
+            em = smooth[im, j] * 0.0 + (smooth[im, jm] - smooth[im, jp]) * -1.0
+            e0 = smooth[i, j] * 0.0 + (smooth[i, jm] - smooth[i, jp]) * -1.0
+            ep = smooth[ip, j] * 0.0 + (smooth[ip, jm] - smooth[ip, jp]) * -1.0
+            gx = e0 * 2.0 + (em + ep) * 1.0
+            g = np.hypot(gy, gx)
+            if not g > 0:
+                continue
+            vy = int(np.rint(i + radius_px * gy / g))
+            vx = int(np.rint(j + radius_px * gx / g))
+            if vy >= 0 and vy < h and vx >= 0 and vx < w:
+                votes[vy, vx] += 1
+    return votes
+
+
+def _rim_votes_py(smooth: NDArray[np.float64], reach: float, radius_px: float
+                  ) -> NDArray[np.int64]:
+    """The readable reference of :func:`_rim_votes`: each face pixel beside the gap (below
+    ``reach``) votes one ``radius_px`` (px) up the Sobel gradient; votes per pixel."""
+    face = smooth >= reach
     rim = face & ~ndimage.binary_erosion(face, border_value=1)
     gy = ndimage.sobel(smooth, axis=0)
     gx = ndimage.sobel(smooth, axis=1)
@@ -858,12 +913,7 @@ def _gap_rim_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     vx = np.rint(rx + radius_px * gx[ry, rx][keep] / g).astype(np.int64)
     h, w = smooth.shape
     inside = (vy >= 0) & (vy < h) & (vx >= 0) & (vx < w)
-    votes = np.bincount(vy[inside] * w + vx[inside], minlength=h * w).reshape(h, w)
-    votes = ndimage.uniform_filter(votes.astype(np.float64), 5) * 25.0
-    peak = (votes == ndimage.maximum_filter(votes, 5)) & (votes >= _RIM_VOTES * 2 * np.pi
-                                                           * radius_px)
-    py, px = np.nonzero(peak)
-    return px.astype(np.float64), py.astype(np.float64), np.zeros(px.size)
+    return np.bincount(vy[inside] * w + vx[inside], minlength=h * w).reshape(h, w)
 
 
 def _silhouette_circle(

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -200,17 +201,59 @@ def outline_sectors(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArra
     inner = np.linspace(0.8, 0.9, 3) * r_px
     outer = np.linspace(1.1, 1.2, 3) * r_px
 
+    img = np.ascontiguousarray(img, np.float64)
+    sin, cos = np.sin(th), np.cos(th)
+
     def ring(rho: NDArray[np.float64]) -> NDArray[np.float64]:
-        py = y[:, None, None] + rho[None, None, :] * np.sin(th)[None, :, None]
-        px = x[:, None, None] + rho[None, None, :] * np.cos(th)[None, :, None]
-        v = ndimage.map_coordinates(np.asarray(img, np.float64), [py, px], order=1,
-                                    mode="nearest")
-        return v.mean(axis=2)
+        return _ring_samples(img, y, x, sin, cos, rho).mean(axis=2)
 
     step = polarity * (ring(inner) - ring(outer))  # > 0: the bead's side is inside
     sec = step.reshape(y.size, n_sectors, 6).mean(axis=2)
     top = np.abs(sec).max(axis=1, keepdims=True)
     return ((sec > 0.25 * top) & (top > 0)).sum(axis=1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _ring_samples(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
+                  sin: NDArray[np.float64], cos: NDArray[np.float64], rho: NDArray[np.float64]
+                  ) -> NDArray[np.float64]:
+    """``img`` sampled bilinearly at ``(y + rho sin, x + rho cos)`` (px) for each centre, ray
+    and radius, ``(n, rays, radii)``: :func:`_ring_samples_py` bit for bit. The arithmetic is
+    scipy's order-1 spline with ``mode="nearest"``: weights ``1 - t`` and ``1 - (1 - t)`` of
+    the coordinate itself (never clamped), the 2 x 2 pixels' indices clamped to the frame,
+    ``((pixel * weight_y) * weight_x)`` summed row by row."""
+    rows, cols = img.shape
+    out = np.empty((y.size, sin.size, rho.size))
+    for i in range(y.size):
+        for k in range(sin.size):
+            for j in range(rho.size):
+                py = y[i] + rho[j] * sin[k]
+                px = x[i] + rho[j] * cos[k]
+                fy, fx = np.floor(py), np.floor(px)
+                wy0 = 1.0 - (py - fy)
+                wy1 = 1.0 - wy0
+                wx0 = 1.0 - (px - fx)
+                wx1 = 1.0 - wx0
+                i0, j0 = int(fy), int(fx)
+                i1 = min(max(i0 + 1, 0), rows - 1)
+                j1 = min(max(j0 + 1, 0), cols - 1)
+                i0 = min(max(i0, 0), rows - 1)
+                j0 = min(max(j0, 0), cols - 1)
+                t = img[i0, j0] * wy0 * wx0
+                t += img[i0, j1] * wy0 * wx1
+                t += img[i1, j0] * wy1 * wx0
+                t += img[i1, j1] * wy1 * wx1
+                out[i, k, j] = t
+    return out
+
+
+def _ring_samples_py(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
+                     sin: NDArray[np.float64], cos: NDArray[np.float64], rho: NDArray[np.float64]
+                     ) -> NDArray[np.float64]:
+    """The readable reference of :func:`_ring_samples`: scipy's bilinear interpolation."""
+    py = y[:, None, None] + rho[None, None, :] * sin[None, :, None]
+    px = x[:, None, None] + rho[None, None, :] * cos[None, :, None]
+    return ndimage.map_coordinates(img, [py, px], order=1, mode="nearest")
 
 
 def scale_offset(t_small: NDArray[np.floating], t_large: NDArray[np.floating], r_small: float,
