@@ -148,6 +148,24 @@ def test_rim_votes_equal_the_reference(rng: np.random.Generator) -> None:
     assert fringed._rim_votes(frames[0][0], frames[0][1], R_PX).sum() > 50
 
 
+def test_vote_peaks_equal_the_reference(rng: np.random.Generator) -> None:
+    """The compiled peaks of the rim votes equal scipy's ``uniform_filter`` and
+    ``maximum_filter`` (``mode="reflect"``) pixel for pixel: on the votes of a fringed frame,
+    on random counts with ties, at thresholds that keep all, some and none, and on frames
+    one to three pixels wide."""
+    from shearseg.imaging.detect import fringed
+
+    img = _fringed((70, 90), [(34.3, 40.6), (20.0, 80.0)], R_PX, seed=3)
+    sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
+    cases = [fringed._rim_votes(sm, 0.5 * float(img.max()), R_PX)]
+    cases += [rng.integers(0, 6, shape) for shape in [(30, 41), (1, 9), (7, 1), (2, 2), (3, 5)]]
+    for votes in cases:
+        for least in [0.0, 20.0, 40.0, 1e9]:
+            assert np.array_equal(fringed._vote_peaks(votes, least),
+                                  fringed._vote_peaks_py(votes, least))
+    assert fringed._vote_peaks(cases[0], 0.15 * 2 * np.pi * R_PX).any()
+
+
 def test_edges_match_reference() -> None:
     """The vectorised edges equal the ray-by-ray reference, rays leaving the frame too."""
     img = _fringed((70, 90), [(34.3, 40.6), (20.0, 80.0)], R_PX, seed=3)

@@ -849,10 +849,7 @@ def _gap_rim_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     rim whatever its fringes, so this finds the discs whose fringes no template matches."""
     votes = _rim_votes(np.ascontiguousarray(smooth, np.float64), float(levels.reach),
                        float(radius_px))
-    votes = ndimage.uniform_filter(votes.astype(np.float64), 5) * 25.0
-    peak = (votes == ndimage.maximum_filter(votes, 5)) & (votes >= _RIM_VOTES * 2 * np.pi
-                                                           * radius_px)
-    py, px = np.nonzero(peak)
+    py, px = np.nonzero(_vote_peaks(votes, _RIM_VOTES * 2 * np.pi * radius_px))
     return px.astype(np.float64), py.astype(np.float64), np.zeros(px.size)
 
 
@@ -914,6 +911,71 @@ def _rim_votes_py(smooth: NDArray[np.float64], reach: float, radius_px: float
     h, w = smooth.shape
     inside = (vy >= 0) & (vy < h) & (vx >= 0) & (vx < w)
     return np.bincount(vy[inside] * w + vx[inside], minlength=h * w).reshape(h, w)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _reflect(k: int, n: int) -> int:
+    """Index ``k`` of a line of ``n`` extended as scipy's ``mode="reflect"`` (d c b a | a b c
+    d | d c b a)."""
+    if n == 1:
+        return 0
+    k %= 2 * n
+    return 2 * n - 1 - k if k >= n else k
+
+
+@numba.njit(cache=True, nogil=True)
+def _vote_peaks(votes: NDArray[np.int64], least: float) -> NDArray[np.bool_]:
+    """The centres of :func:`_gap_rim_centres` among the votes: :func:`_vote_peaks_py`
+    exactly. The 5 x 5 sums are scipy's ``uniform_filter`` (down the columns, then along the
+    rows, each a running sum of ``in - out`` divided by 5 at each pixel, ``mode="reflect"``)
+    times 25, with the same operations; the 5 x 5 maximum is taken only where the sum reaches
+    ``least`` (a reflected window's values are among the frame's part of it)."""
+    h, w = votes.shape
+    a = np.empty((h, w))
+    tmp = np.zeros(w)
+    for k in range(-2, 3):
+        r = _reflect(k, h)
+        for j in range(w):
+            tmp[j] += votes[r, j]
+    for j in range(w):
+        a[0, j] = tmp[j] / 5.0
+    for i in range(1, h):
+        r_in = i + 2 if i + 2 < h else _reflect(i + 2, h)
+        r_out = i - 3 if i >= 3 else _reflect(i - 3, h)
+        for j in range(w):
+            tmp[j] += float(votes[r_in, j]) - float(votes[r_out, j])
+            a[i, j] = tmp[j] / 5.0
+    s = np.empty((h, w))
+    for i in range(h):
+        t = 0.0
+        for k in range(-2, 3):
+            t += a[i, _reflect(k, w)]
+        s[i, 0] = t / 5.0 * 25.0
+        for j in range(1, w):
+            j_in = j + 2 if j + 2 < w else _reflect(j + 2, w)
+            j_out = j - 3 if j >= 3 else _reflect(j - 3, w)
+            t += a[i, j_in] - a[i, j_out]
+            s[i, j] = t / 5.0 * 25.0
+    peak = np.zeros((h, w), np.bool_)
+    for i in range(h):
+        for j in range(w):
+            v = s[i, j]
+            if not v >= least:
+                continue
+            top = True
+            for ii in range(max(i - 2, 0), min(i + 3, h)):
+                for jj in range(max(j - 2, 0), min(j + 3, w)):
+                    if s[ii, jj] > v:
+                        top = False
+            peak[i, j] = top
+    return peak
+
+
+def _vote_peaks_py(votes: NDArray[np.int64], least: float) -> NDArray[np.bool_]:
+    """The readable reference of :func:`_vote_peaks`: the pixels whose votes summed over 5 x 5
+    px reach ``least`` and are the most within 5 x 5 px of them."""
+    votes = ndimage.uniform_filter(votes.astype(np.float64), 5) * 25.0
+    return (votes == ndimage.maximum_filter(votes, 5)) & (votes >= least)
 
 
 def _silhouette_circle(
