@@ -704,9 +704,30 @@ class FringedPath:
             return beads
         rows, cols = img.shape
         taps = f.flat_round
+        # (each pixel's score once: the climb's 3 x 3 neighbourhoods overlap from step to
+        # step and bead to bead; a pixel's score does not depend on the others asked with it)
+        known_px = np.zeros(0, np.int64)
+        known_score = np.zeros(0)
+
+        def score(py: NDArray[np.int64], px: NDArray[np.int64]) -> NDArray[np.float64]:
+            nonlocal known_px, known_score
+            key = py * cols + px
+            want = np.unique(key)
+            new = want
+            if known_px.size:
+                at = np.minimum(np.searchsorted(known_px, want), known_px.size - 1)
+                new = want[known_px[at] != want]
+            if new.size:
+                got = _flat_face_ncc(img, new // cols, new % cols, *taps)
+                known_px = np.concatenate((known_px, new))
+                known_score = np.concatenate((known_score, got))
+                order = np.argsort(known_px, kind="stable")
+                known_px, known_score = known_px[order], known_score[order]
+            return known_score[np.searchsorted(known_px, key)]
+
         iy0, ix0 = _nearest_pixel(y0, x0, img.shape)
         iy, ix = iy0.copy(), ix0.copy()
-        start = _flat_face_ncc(img, iy, ix, *taps)
+        start = score(iy, ix)
         best = start.copy()
         oy, ox = (o.ravel() for o in np.mgrid[-1:2, -1:2])
         climbing = np.arange(iy.size)
@@ -715,7 +736,7 @@ class FringedPath:
                 break
             cy = np.clip(iy[climbing, None] + oy, 0, rows - 1)
             cx = np.clip(ix[climbing, None] + ox, 0, cols - 1)
-            sc = _flat_face_ncc(img, cy.ravel(), cx.ravel(), *taps).reshape(cy.shape)
+            sc = score(cy.ravel(), cx.ravel()).reshape(cy.shape)
             k = np.argmax(sc, axis=1)
             j = np.arange(k.size)
             up = sc[j, k] > best[climbing]
@@ -728,7 +749,7 @@ class FringedPath:
         ya, xa, ok = align_centres(img, y, x, f.align_round, **_ALIGN_KW)
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         y, x = np.where(ok, ya, y), np.where(ok, xa, x)
-        worse = _flat_face_ncc(img, *_nearest_pixel(y, x, img.shape), *taps) < start
+        worse = score(*_nearest_pixel(y, x, img.shape)) < start
         y, x = np.where(worse, y0, y), np.where(worse, x0, x)
         keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
         return x[keep], y[keep], s[keep]
