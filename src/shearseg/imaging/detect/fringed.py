@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
@@ -703,9 +704,30 @@ class FringedPath:
             return beads
         rows, cols = img.shape
         taps = f.flat_round
+        # (each pixel's score once: the climb's 3 x 3 neighbourhoods overlap from step to
+        # step and bead to bead; a pixel's score does not depend on the others asked with it)
+        known_px = np.zeros(0, np.int64)
+        known_score = np.zeros(0)
+
+        def score(py: NDArray[np.int64], px: NDArray[np.int64]) -> NDArray[np.float64]:
+            nonlocal known_px, known_score
+            key = py * cols + px
+            want = np.unique(key)
+            new = want
+            if known_px.size:
+                at = np.minimum(np.searchsorted(known_px, want), known_px.size - 1)
+                new = want[known_px[at] != want]
+            if new.size:
+                got = _flat_face_ncc(img, new // cols, new % cols, *taps)
+                known_px = np.concatenate((known_px, new))
+                known_score = np.concatenate((known_score, got))
+                order = np.argsort(known_px, kind="stable")
+                known_px, known_score = known_px[order], known_score[order]
+            return known_score[np.searchsorted(known_px, key)]
+
         iy0, ix0 = _nearest_pixel(y0, x0, img.shape)
         iy, ix = iy0.copy(), ix0.copy()
-        start = _flat_face_ncc(img, iy, ix, *taps)
+        start = score(iy, ix)
         best = start.copy()
         oy, ox = (o.ravel() for o in np.mgrid[-1:2, -1:2])
         climbing = np.arange(iy.size)
@@ -714,7 +736,7 @@ class FringedPath:
                 break
             cy = np.clip(iy[climbing, None] + oy, 0, rows - 1)
             cx = np.clip(ix[climbing, None] + ox, 0, cols - 1)
-            sc = _flat_face_ncc(img, cy.ravel(), cx.ravel(), *taps).reshape(cy.shape)
+            sc = score(cy.ravel(), cx.ravel()).reshape(cy.shape)
             k = np.argmax(sc, axis=1)
             j = np.arange(k.size)
             up = sc[j, k] > best[climbing]
@@ -727,7 +749,7 @@ class FringedPath:
         ya, xa, ok = align_centres(img, y, x, f.align_round, **_ALIGN_KW)
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         y, x = np.where(ok, ya, y), np.where(ok, xa, x)
-        worse = _flat_face_ncc(img, *_nearest_pixel(y, x, img.shape), *taps) < start
+        worse = score(*_nearest_pixel(y, x, img.shape)) < start
         y, x = np.where(worse, y0, y), np.where(worse, x0, x)
         keep = greedy_nms(y, x, s, self.nms_factor * f.d_px)
         return x[keep], y[keep], s[keep]
@@ -846,7 +868,58 @@ def _gap_rim_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     centres are the local maxima of the votes within 2 px that count at least
     ``_RIM_VOTES`` of the circle's length. A disc's face is brighter than the gap all round its
     rim whatever its fringes, so this finds the discs whose fringes no template matches."""
-    face = smooth >= levels.reach
+    votes = _rim_votes(np.ascontiguousarray(smooth, np.float64), float(levels.reach),
+                       float(radius_px))
+    py, px = np.nonzero(_vote_peaks(votes, _RIM_VOTES * 2 * np.pi * radius_px))
+    return px.astype(np.float64), py.astype(np.float64), np.zeros(px.size)
+
+
+@numba.njit(cache=True, nogil=True)
+def _rim_votes(smooth: NDArray[np.float64], reach: float, radius_px: float
+               ) -> NDArray[np.int64]:
+    """The votes of :func:`_gap_rim_centres`, ``(rows, cols)`` counts: :func:`_rim_votes_py`
+    exactly, in one pass that computes the Sobel gradient (scipy's two 1-d correlations,
+    ``mode="reflect"``, the same operations) at the rim pixels only (5 % of a photoelastic
+    frame) instead of over the whole frame."""
+    h, w = smooth.shape
+    votes = np.zeros((h, w), np.int64)
+    for i in range(h):
+        for j in range(w):
+            if not smooth[i, j] >= reach:
+                continue
+            # binary_erosion's cross, the frame's border face (border_value=1)
+            if not ((i > 0 and not smooth[i - 1, j] >= reach)
+                    or (i < h - 1 and not smooth[i + 1, j] >= reach)
+                    or (j > 0 and not smooth[i, j - 1] >= reach)
+                    or (j < w - 1 and not smooth[i, j + 1] >= reach)):
+                continue
+            im, ip = max(i - 1, 0), min(i + 1, h - 1)
+            jm, jp = max(j - 1, 0), min(j + 1, w - 1)
+            # sobel(axis=0): [-1, 0, 1] down the rows, then [1, 2, 1] along them
+            dm = smooth[i, jm] * 0.0 + (smooth[im, jm] - smooth[ip, jm]) * -1.0
+            d0 = smooth[i, j] * 0.0 + (smooth[im, j] - smooth[ip, j]) * -1.0
+            dp = smooth[i, jp] * 0.0 + (smooth[im, jp] - smooth[ip, jp]) * -1.0
+            gy = d0 * 2.0 + (dm + dp) * 1.0
+            # sobel(axis=1): [-1, 0, 1] along the rows, then [1, 2, 1] down them
+            em = smooth[im, j] * 0.0 + (smooth[im, jm] - smooth[im, jp]) * -1.0
+            e0 = smooth[i, j] * 0.0 + (smooth[i, jm] - smooth[i, jp]) * -1.0
+            ep = smooth[ip, j] * 0.0 + (smooth[ip, jm] - smooth[ip, jp]) * -1.0
+            gx = e0 * 2.0 + (em + ep) * 1.0
+            g = np.hypot(gy, gx)
+            if not g > 0:
+                continue
+            vy = int(np.rint(i + radius_px * gy / g))
+            vx = int(np.rint(j + radius_px * gx / g))
+            if vy >= 0 and vy < h and vx >= 0 and vx < w:
+                votes[vy, vx] += 1
+    return votes
+
+
+def _rim_votes_py(smooth: NDArray[np.float64], reach: float, radius_px: float
+                  ) -> NDArray[np.int64]:
+    """The readable reference of :func:`_rim_votes`: each face pixel beside the gap (below
+    ``reach``) votes one ``radius_px`` (px) up the Sobel gradient; votes per pixel."""
+    face = smooth >= reach
     rim = face & ~ndimage.binary_erosion(face, border_value=1)
     gy = ndimage.sobel(smooth, axis=0)
     gx = ndimage.sobel(smooth, axis=1)
@@ -858,12 +931,72 @@ def _gap_rim_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     vx = np.rint(rx + radius_px * gx[ry, rx][keep] / g).astype(np.int64)
     h, w = smooth.shape
     inside = (vy >= 0) & (vy < h) & (vx >= 0) & (vx < w)
-    votes = np.bincount(vy[inside] * w + vx[inside], minlength=h * w).reshape(h, w)
+    return np.bincount(vy[inside] * w + vx[inside], minlength=h * w).reshape(h, w)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _reflect(k: int, n: int) -> int:
+    """Index ``k`` of a line of ``n`` extended as scipy's ``mode="reflect"`` (d c b a | a b c
+    d | d c b a)."""
+    if n == 1:
+        return 0
+    k %= 2 * n
+    return 2 * n - 1 - k if k >= n else k
+
+
+@numba.njit(cache=True, nogil=True)
+def _vote_peaks(votes: NDArray[np.int64], least: float) -> NDArray[np.bool_]:
+    """The centres of :func:`_gap_rim_centres` among the votes: :func:`_vote_peaks_py`
+    exactly. The 5 x 5 sums are scipy's ``uniform_filter`` (down the columns, then along the
+    rows, each a running sum of ``in - out`` divided by 5 at each pixel, ``mode="reflect"``)
+    times 25, with the same operations; the 5 x 5 maximum is taken only where the sum reaches
+    ``least`` (a reflected window's values are among the frame's part of it)."""
+    h, w = votes.shape
+    a = np.empty((h, w))
+    tmp = np.zeros(w)
+    for k in range(-2, 3):
+        r = _reflect(k, h)
+        for j in range(w):
+            tmp[j] += votes[r, j]
+    for j in range(w):
+        a[0, j] = tmp[j] / 5.0
+    for i in range(1, h):
+        r_in = i + 2 if i + 2 < h else _reflect(i + 2, h)
+        r_out = i - 3 if i >= 3 else _reflect(i - 3, h)
+        for j in range(w):
+            tmp[j] += float(votes[r_in, j]) - float(votes[r_out, j])
+            a[i, j] = tmp[j] / 5.0
+    s = np.empty((h, w))
+    for i in range(h):
+        t = 0.0
+        for k in range(-2, 3):
+            t += a[i, _reflect(k, w)]
+        s[i, 0] = t / 5.0 * 25.0
+        for j in range(1, w):
+            j_in = j + 2 if j + 2 < w else _reflect(j + 2, w)
+            j_out = j - 3 if j >= 3 else _reflect(j - 3, w)
+            t += a[i, j_in] - a[i, j_out]
+            s[i, j] = t / 5.0 * 25.0
+    peak = np.zeros((h, w), np.bool_)
+    for i in range(h):
+        for j in range(w):
+            v = s[i, j]
+            if not v >= least:
+                continue
+            top = True
+            for ii in range(max(i - 2, 0), min(i + 3, h)):
+                for jj in range(max(j - 2, 0), min(j + 3, w)):
+                    if s[ii, jj] > v:
+                        top = False
+            peak[i, j] = top
+    return peak
+
+
+def _vote_peaks_py(votes: NDArray[np.int64], least: float) -> NDArray[np.bool_]:
+    """The readable reference of :func:`_vote_peaks`: the pixels whose votes summed over 5 x 5
+    px reach ``least`` and are the most within 5 x 5 px of them."""
     votes = ndimage.uniform_filter(votes.astype(np.float64), 5) * 25.0
-    peak = (votes == ndimage.maximum_filter(votes, 5)) & (votes >= _RIM_VOTES * 2 * np.pi
-                                                           * radius_px)
-    py, px = np.nonzero(peak)
-    return px.astype(np.float64), py.astype(np.float64), np.zeros(px.size)
+    return (votes == ndimage.maximum_filter(votes, 5)) & (votes >= least)
 
 
 def _silhouette_circle(
