@@ -573,7 +573,8 @@ def main(argv: Iterable[str] | None = None) -> int:
             dets["trackpy"] = tpd
             settings[fam] = setting
         results[fam] = run_case(case, dets, args.tol, args.overlays)
-        first = f" from packing {args.first_packing}" if args.first_packing else ""
+        first = (f" from packing {args.first_packing}"
+                 if args.first_packing and fam in FAMILIES else "")
         print(f"# {fam}: {len(case.frames)} frames{first} of {case.frames[0].shape[1]} x "
               f"{case.frames[0].shape[0]} px, d = {case.d_small_px:g} / {case.d_large_px:g} px "
               f"(made in {made:.1f} s); {case.description}", flush=True)

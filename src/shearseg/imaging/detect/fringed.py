@@ -378,6 +378,19 @@ class FringedPath:
         levels = silhouette_levels(smooth, small[1], small[0], 0.5 * self.d_small_px)
         return (smooth, levels) if levels.usable else None
 
+    def _small_silhouette_radius(
+        self, img: NDArray[np.float32], small: tuple[NDArray, NDArray, NDArray],
+        smooth: NDArray[np.float64] | None,
+    ) -> tuple[NDArray[np.float64], SilhouetteLevels, float] | None:
+        """:meth:`_small_silhouette` and the small detections' own silhouette radius, px
+        (:func:`_silhouette_radius`), for the rules that fit circles of the small size."""
+        read = self._small_silhouette(img, small, smooth)
+        if read is None:
+            return None
+        smooth, levels = read
+        return smooth, levels, _silhouette_radius(smooth, levels, small[1], small[0],
+                                                  0.5 * self.d_small_px)
+
     def _large_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
@@ -495,12 +508,11 @@ class FringedPath:
         fitted from starts ``_SHIFT_STARTS_PX`` away in 8 directions with the most rays on it
         (at least ``_SILHOUETTE_RAYS``) and no gap inside; where none is, it stays.
         """
-        read = self._small_silhouette(img, small, smooth)
+        read = self._small_silhouette_radius(img, small, smooth)
         if read is None:
             return small
-        smooth, levels = read
+        smooth, levels, r_s = read
         x, y, sc = small
-        r_s = _silhouette_radius(smooth, levels, y, x, 0.5 * self.d_small_px)
         _, _, _, gap_in = _silhouette_circle(smooth, levels, y, x, r_s)
         bad = np.flatnonzero(gap_in > _SILHOUETTE_GAP_INSIDE)
         if bad.size == 0:
@@ -547,12 +559,11 @@ class FringedPath:
         detection's other side, it stays. A move that comes closer to another bead than beads
         of a front layer do is refused.
         """
-        read = self._small_silhouette(img, small, smooth)
+        read = self._small_silhouette_radius(img, small, smooth)
         if read is None:
             return small
-        smooth, levels = read
+        smooth, levels, r_s = read
         x, y, sc = small
-        r_s = _silhouette_radius(smooth, levels, y, x, 0.5 * self.d_small_px)
         cy0, cx0, _, g0 = _silhouette_circle(smooth, levels, y, x, r_s)
         seen0 = np.where(g0 <= _SILHOUETTE_GAP_INSIDE, _rim_seen(smooth, levels, cy0, cx0, r_s), 0)
         # a detection whose own rim is seen on most sides sits on its disc
@@ -624,11 +635,10 @@ class FringedPath:
         (``_PAIR_OVERLAP``, :meth:`_small_in_large_px`). Bright discs whose faces have a
         floor only (:class:`SilhouetteLevels`); otherwise as given."""
         cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
-        read = self._small_silhouette(img, small, smooth)
+        read = self._small_silhouette_radius(img, small, smooth)
         if read is None:
             return small
-        smooth, levels = read
-        radius = _silhouette_radius(smooth, levels, small[1], small[0], 0.5 * self.d_small_px)
+        smooth, levels, radius = read
         # a disc whose fringes match no template still shows its rim against the gap
         cands.append(_gap_rim_centres(smooth, levels, radius))
         fx = np.concatenate([c[0] for c in cands])
