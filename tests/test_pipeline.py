@@ -374,13 +374,20 @@ DRIVER = textwrap.dedent("""
 """)
 
 
+def _sigint_as_at_a_terminal() -> None:
+    # a suite started in the background by a shell without job control (`make test &`, some CI
+    # runners) ignores SIGINT, and the child would inherit that and never see the Ctrl-C
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start_and_kill(out: Path, sig: int, stage: str, k: int, workers: int = 1,
                     timeout_s: float = 60.0) -> int:
     """Start the driver in its own process group; send ``sig`` to the whole group once the
     manifest records ``k`` chunks of ``stage``. Returns the exit status."""
     code = DRIVER.format(n=N_FRAMES, delay=0.03, workers=workers)
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=_sigint_as_at_a_terminal)
     t0 = time.monotonic()
     try:
         while time.monotonic() - t0 < timeout_s:
@@ -700,7 +707,8 @@ def _analyze_interrupted(movie: Path, out: Path) -> tuple[int | None, str]:
     stderr), or (None, stderr) where the run ended before the signal could land."""
     cmd = [sys.executable, "-m", "shearseg.cli", "analyze", *_cli_args(movie, out)]
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_sigint_as_at_a_terminal)
     try:
         t0 = time.monotonic()
         while time.monotonic() - t0 < 60:
@@ -936,7 +944,8 @@ def test_ctrl_c_of_a_dask_run_prints_no_worker_tracebacks(tmp_path):
             sys.exit(130)
     """)
     proc = subprocess.Popen([sys.executable, "-c", code, str(out)], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            preexec_fn=_sigint_as_at_a_terminal)
     try:
         t0 = time.monotonic()
         while time.monotonic() - t0 < 120:
