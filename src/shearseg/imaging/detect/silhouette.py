@@ -424,10 +424,11 @@ def _block_floors(img: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 @numba.njit(cache=True, nogil=True)
-def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
-                  u: NDArray[np.float64], rr: NDArray[np.float64], k0: int, gap: float,
-                  reach: float, inset_px: float, step_px: float, passes: int
-                  ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+def _edges_floored(img: NDArray[np.float64], floors: NDArray[np.float64],
+                   y: NDArray[np.float64], x: NDArray[np.float64], u: NDArray[np.float64],
+                   rr: NDArray[np.float64], k0: int, gap: float, reach: float,
+                   inset_px: float, step_px: float, passes: int
+                   ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """:func:`_silhouette_edges_py` ray by ray, compiled, with the same operations in the same
     order, so the same ``found`` and, where found, the same ``rho``: each ray's profile as
     :func:`_ray_profiles`, its first fall below ``reach`` (:func:`_first_below`) and its
@@ -435,22 +436,12 @@ def _edges_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[n
     cannot or does not fall below ``reach`` in the band, or a pass finds no crossing) is left
     there: its ``rho`` is ``rr[k0]`` (the band's inner end) or the last pass's, where the
     reference goes on with meaningless passes (most rays of candidates that are no disc).
-    :func:`_edges_floored` without the blocks' floors."""
-    return _edges_floored(img, np.empty((0, 0)), y, x, u, rr, k0, gap, reach, inset_px,
-                          step_px, passes)
 
-
-@numba.njit(cache=True, nogil=True)
-def _edges_floored(img: NDArray[np.float64], floors: NDArray[np.float64],
-                   y: NDArray[np.float64], x: NDArray[np.float64], u: NDArray[np.float64],
-                   rr: NDArray[np.float64], k0: int, gap: float, reach: float,
-                   inset_px: float, step_px: float, passes: int
-                   ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """:func:`_edges_kernel` with ``img``'s block floors (:func:`_block_floors`; empty: none).
-    A ray inside the frame whose search segment's cells all lie in blocks whose floor stands
-    above ``reach`` cannot fall below it (a bilinear sample of grey levels ``>= m >= 0`` is
-    ``>= m (1 - 7 eps)``), and is not found without being sampled: most rays of the candidates
-    that are no disc, which run over faces (photoelastic: 55 % of the rays a frame)."""
+    ``floors``: ``img``'s block floors (:func:`_block_floors`; empty: none). A ray inside the
+    frame whose search segment's cells all lie in blocks whose floor stands above ``reach``
+    cannot fall below it (a bilinear sample of grey levels ``>= m >= 0`` is ``>= m (1 - 7
+    eps)``), and is not found without being sampled: most rays of the candidates that are no
+    disc, which run over faces (photoelastic: 55 % of the rays a frame)."""
     rows, cols = img.shape
     n_s = rr.size
     n_r = u.shape[0]
@@ -551,7 +542,7 @@ def _silhouette_edges_py(
     step_px: float = 0.25, inset_px: float = 1.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """:func:`silhouette_edges` in numpy over (n, rays, samples) arrays: the readable
-    reference of :func:`_edges_kernel` (5-10 times slower)."""
+    reference of :func:`_edges_floored` (5-10 times slower)."""
     smooth, y, x = _check_centres(smooth, y_px, x_px, r_px)
     u = _directions(n_rays)
     rr = np.arange(r_px - band_px - inset_px - step_px, r_px + band_px + 1e-9, step_px)
