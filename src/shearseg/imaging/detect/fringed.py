@@ -188,9 +188,7 @@ class FringedPath:
         img64 = img.astype(np.float64)
         smooth = _smoothed(img) if smooth is None else smooth
         r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
-        levels = silhouette_levels(
-            smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
-            np.concatenate([np.full(large[0].size, r["L"]), np.full(small[0].size, r["S"])]))
+        levels = self._levels_of_both(smooth, large, small)
         if not levels.usable:
             return large, small
         out = []
@@ -199,6 +197,17 @@ class FringedPath:
                                            max_shift_px=max(1.5, _ALIGN_REACH * 2 * r[label]))
             out.append((xn, yn, s))
         return out[0], out[1]
+
+    def _levels_of_both(
+        self, smooth: NDArray[np.float64], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+    ) -> SilhouetteLevels:
+        """The silhouette levels of ``smooth`` with the faces' floor measured on both sizes'
+        detections ``(x, y, score)`` (px), each at its own radius."""
+        return silhouette_levels(
+            smooth, np.concatenate([large[1], small[1]]), np.concatenate([large[0], small[0]]),
+            np.concatenate([np.full(large[0].size, 0.5 * self.d_large_px),
+                            np.full(small[0].size, 0.5 * self.d_small_px)]))
 
     def _add_outlined(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
@@ -517,9 +526,7 @@ class FringedPath:
         bad = np.flatnonzero(gap_in > _SILHOUETTE_GAP_INSIDE)
         if bad.size == 0:
             return small
-        th = np.arange(8) * np.pi / 4
-        oy = np.concatenate([a * np.sin(th) for a in _SHIFT_STARTS_PX])
-        ox = np.concatenate([a * np.cos(th) for a in _SHIFT_STARTS_PX])
+        oy, ox = _starts_px(_SHIFT_STARTS_PX)
         cy, cx, n_on, g = _silhouette_circle(smooth, levels, (y[bad, None] + oy).ravel(),
                                              (x[bad, None] + ox).ravel(), r_s,
                                              n_pass=_SHIFT_PASSES)
@@ -571,9 +578,7 @@ class FringedPath:
         if ask.size == 0:
             return small
         x, y, seen0 = x[ask], y[ask], seen0[ask]
-        th = np.arange(8) * np.pi / 4
-        oy = np.concatenate([a * np.sin(th) for a in _BETWEEN_STARTS_PX])
-        ox = np.concatenate([a * np.cos(th) for a in _BETWEEN_STARTS_PX])
+        oy, ox = _starts_px(_BETWEEN_STARTS_PX)
         cy, cx, n_on, g = _silhouette_circle(smooth, levels, (y[:, None] + oy).ravel(),
                                              (x[:, None] + ox).ravel(), r_s, n_pass=_SHIFT_PASSES)
         disc = (n_on >= _SILHOUETTE_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
@@ -608,13 +613,10 @@ class FringedPath:
             x[j], y[j] = nx, ny
             moved.append(j)
         if moved:
-            r = {"L": 0.5 * self.d_large_px, "S": 0.5 * self.d_small_px}
-            lev = silhouette_levels(
-                smooth, np.concatenate([large[1], y]), np.concatenate([large[0], x]),
-                np.concatenate([np.full(large[0].size, r["L"]), np.full(x.size, r["S"])]))
+            lev = self._levels_of_both(smooth, large, (x, y, sc))
             if lev.usable:
                 yn, xn, _ = silhouette_centres(img.astype(np.float64), y[moved], x[moved],
-                                               r["S"], lev, smooth=smooth,
+                                               0.5 * self.d_small_px, lev, smooth=smooth,
                                                max_shift_px=max(1.5, _ALIGN_REACH
                                                                 * self.d_small_px))
                 y[moved], x[moved] = yn, xn
@@ -765,6 +767,15 @@ class FringedPath:
         return x[keep], y[keep], s[keep]
 
 
+def _starts_px(distances_px: tuple[float, ...]) -> tuple[NDArray[np.float64],
+                                                        NDArray[np.float64]]:
+    """Offsets ``(dy, dx)`` (px) of the fits' starts: each distance in 8 directions, 45 deg
+    apart, distance by distance."""
+    th = np.arange(8) * np.pi / 4
+    return (np.concatenate([a * np.sin(th) for a in distances_px]),
+            np.concatenate([a * np.cos(th) for a in distances_px]))
+
+
 def _moved_aside(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
                  x_px: NDArray[np.float64], y_px: NDArray[np.float64], k: int,
                  cand_x_px: float, cand_y_px: float, same_px: float,
@@ -784,9 +795,8 @@ def _moved_aside(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_p
     clear of the disc and of every other bead (``same_px``; large ones
     ``small_in_large_px``): there it shows as much of its outline against the gap as where
     it was, and the two discs no longer overlap beyond a front layer's limit."""
-    th = np.arange(8) * np.pi / 4
-    oy = np.concatenate([[0.0]] + [a * np.sin(th) for a in _SHIFT_STARTS_PX])
-    ox = np.concatenate([[0.0]] + [a * np.cos(th) for a in _SHIFT_STARTS_PX])
+    oy, ox = _starts_px(_SHIFT_STARTS_PX)
+    oy, ox = np.concatenate([[0.0], oy]), np.concatenate([[0.0], ox])
     bx, by = float(x_px[k]), float(y_px[k])
     cy, cx, n_on, g = _silhouette_circle(smooth, levels, by + oy, bx + ox, radius_px,
                                          n_pass=_SHIFT_PASSES)
