@@ -236,10 +236,17 @@ def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: f
     out = {}
     for s in SIZES:
         y, x = best[1][s]
-        iy = np.round((y - 0.5 * (b - 1)) / b).astype(int)  # back to the search grid
-        ix = np.round((x - 0.5 * (b - 1)) / b).astype(int)
+        iy, ix = _grid_index(y, x, b)
         out[s] = (y, x, np.abs(g[1][s][iy, ix]).astype(float))
     return out
+
+
+def _grid_index(y_px: NDArray[np.float64], x_px: NDArray[np.float64], b: int
+                ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The search-grid points (binning ``b``) of frame positions ``(y_px, x_px)``: the inverse
+    of the bootstrap's ``b * i + (b - 1) / 2``."""
+    return (np.round((y_px - 0.5 * (b - 1)) / b).astype(int),
+            np.round((x_px - 0.5 * (b - 1)) / b).astype(int))
 
 
 @dataclass(frozen=True)
@@ -659,9 +666,7 @@ def _rimmed(grads: list[tuple[_Gradient, dict[str, Any], dict[str, Any]]],
     the small beads look so too."""
     v = []
     for (_grad, maps, _strength), bd in zip(grads, beads, strict=True):
-        y, x = bd["L"]
-        iy = np.round((y - 0.5 * (b - 1)) / b).astype(int)  # back to the search grid
-        ix = np.round((x - 0.5 * (b - 1)) / b).astype(int)
+        iy, ix = _grid_index(*bd["L"], b)
         v.append(pol * maps["L"][iy, ix])
     allv = np.concatenate(v) if v else np.empty(0)
     return bool(allv.size >= 5 and np.median(allv) < -_RIMMED)
