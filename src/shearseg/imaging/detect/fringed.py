@@ -155,6 +155,11 @@ _BETWEEN_MORE_RAYS = 4
 #: cost).
 _BETWEEN_MAX_SEEN = 30
 
+#: The band about the current circle, px, in which :func:`_gap_first_centres` (and
+#: :func:`~shearseg.imaging.detect.silhouette.silhouette_centres`, its default) looks for
+#: each ray's edge on the gap or a valley.
+_VALLEY_BAND_PX = 2.0
+
 __all__ = ["FringedPath"]
 
 
@@ -193,8 +198,8 @@ class FringedPath:
             return large, small
         out = []
         for label, (x, y, s) in (("L", large), ("S", small)):
-            yn, xn, _ = silhouette_centres(img64, y, x, r[label], levels, smooth=smooth,
-                                           max_shift_px=max(1.5, _ALIGN_REACH * 2 * r[label]))
+            yn, xn = _gap_first_centres(img64, y, x, r[label], levels, smooth,
+                                        max(1.5, _ALIGN_REACH * 2 * r[label]))
             out.append((xn, yn, s))
         return out[0], out[1]
 
@@ -846,6 +851,33 @@ def _between_two(x_px: NDArray[np.float64], y_px: NDArray[np.float64], same_px: 
         if k.size >= 2 and not near[np.ix_(k, k)].all():
             between[j] = True
     return between
+
+
+def _gap_first_centres(img: NDArray[np.float64], y_px: NDArray[np.float64],
+                       x_px: NDArray[np.float64], r_px: float, levels: SilhouetteLevels,
+                       smooth: NDArray[np.float64], max_shift_px: float,
+                       ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Centres ``(y, x)`` (px) of beads of radius ``r_px`` re-centred on their silhouette
+    (:func:`~shearseg.imaging.detect.silhouette.silhouette_centres`), first on the gap alone
+    where the gap says the bead lies further off than a valley is searched for, for
+    :meth:`FringedPath._centre_on_silhouette`.
+
+    A valley (a touching neighbour, :func:`~shearseg.imaging.detect.silhouette.valley_edges`)
+    is searched for within ``_VALLEY_BAND_PX`` of the current circle, so where the centre is
+    further off than that (a fringed disc's template peak 4-7 px off), what the rays find
+    there is not the contacts: a dark fringe near the rim or the valley's slope, and those
+    hold the centre where it is (photoelastic, new packing, 3 frames: 5 large discs kept 2.4-6.8
+    px off). The gap edges alone have no such band (its reach is ``r +- _VALLEY_BAND_PX`` about
+    each pass's circle and the circle moves with them). So each bead is fitted on the gap
+    alone first; where that moves it more than ``_VALLEY_BAND_PX``, it is fitted with the
+    valleys from there, and otherwise as before, from where it was. Each fit keeps a bead
+    whose centre it would move further than ``max_shift_px`` where it started."""
+    kw = {"smooth": smooth, "max_shift_px": max_shift_px, "band_px": _VALLEY_BAND_PX}
+    yg, xg, _ = silhouette_centres(img, y_px, x_px, r_px, levels, valleys=False, **kw)
+    far = np.hypot(yg - y_px, xg - x_px) > _VALLEY_BAND_PX
+    y0, x0 = np.where(far, yg, y_px), np.where(far, xg, x_px)
+    yn, xn, _ = silhouette_centres(img, y0, x0, r_px, levels, **kw)
+    return yn, xn
 
 
 def _silhouette_radius(smooth: NDArray[np.float64], levels: SilhouetteLevels,
