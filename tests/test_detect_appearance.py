@@ -888,3 +888,31 @@ def test_a_large_detection_cut_by_the_border_loses_to_a_whole_front_bead():
     small = (np.array([150.0, 170.0]), np.array([40.0, 40.0]), np.array([0.8, 0.7]))
     (lx, _, _), (sx, _, _) = det._compete(large, small, img)
     assert lx.size == 1 and sx.tolist() == [170.0]
+
+
+def test_a_small_bead_on_a_large_detection_makes_it_a_bead_behind():
+    # d_S = 30, d_L = 60 px. A front small bead's centre lies at least 2 sqrt(r_S r_L) = 42 px
+    # from a front large bead's; a small detection 26 px from a large one, scoring better,
+    # has its centre inside the large outline and its disc across it: it is neither the
+    # large bead's highlight (inside its disc) nor a bead behind it (whose centre would be
+    # hidden), so the small bead is in front and the large detection is a bead behind it
+    d_s, d_l = 30.0, 60.0
+    shape = (200, 300)
+    img = np.random.default_rng(8).normal(0.5, 0.01, shape).astype(np.float32)
+    det = Detector(d_s, d_l, shape, appearance=_lens_appearance(d_s, d_l))
+    large = (np.array([150.0]), np.array([100.0]), np.array([0.65]))
+    # (10 px: inside its disc, scoring better but by less than the same-place margin)
+    for dist, score, kept in ((26.0, 0.8, False), (26.0, 0.6, True), (10.0, 0.7, True),
+                              (33.0, 0.8, True)):
+        small = (np.array([150.0 + dist]), np.array([100.0]), np.array([score]))
+        (lx, _, _), (sx, _, _) = det._compete(large, small, img)
+        # kept: the large one stays and the small one inside it goes (its highlight, its
+        # texture, or a bead behind it); else the small bead stays and the large one goes
+        assert (lx.size, sx.size) == ((1, 0) if kept else (0, 1)), (dist, score)
+    # not while learning (the templates are not yet right), nor where both sizes are scored
+    # on their outline (fringed discs: the lobes of a fringe)
+    small = (np.array([176.0]), np.array([100.0]), np.array([0.8]))
+    det.learning = True
+    assert det._compete(large, small, img)[0][0].size == 1
+    det.learning = False
+    assert det._compete(large, small, img, outline=True)[0][0].size == 1

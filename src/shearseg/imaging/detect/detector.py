@@ -140,6 +140,10 @@ _MAX_OVERLAP = 0.25
 #: the 2 small beads missed at 0.489 and 0.498 found, precision 1.000; 0.8 finds the same
 #: beads and costs 5 ms a frame, 0.9 ~1 ms).
 _COVERED_RESCORE = 0.9
+#: A small detection whose centre lies inside a large one's outline and whose disc crosses it
+#: is a bead in front of it where it scores better by more than this
+#: (:meth:`Detector._under_small`).
+_OVER_LARGE = 0.0
 #: A small detection whose outline overlaps this many other detections' by more than
 #: ``_MAX_OVERLAP`` of its diameter lies in the space they ring: the gap between them, or a
 #: bead behind seen through it (issue 11: the gap between three beads is never a bead).
@@ -975,6 +979,8 @@ class Detector(FringedPath):
                     keep_cut = np.ones(lx.size, bool)
                     keep_cut[ci[rival.any(axis=1)]] = False
                     lx, ly, ls = lx[keep_cut], ly[keep_cut], ls[keep_cut]
+        if img is not None and not self.learning and not outline:
+            lx, ly, ls = self._under_small((lx, ly, ls), small)
         if lx.size:
             d = neighbours_within(sx, sy, lx, ly, 1, lim * (1.0 + 1e-9))[0][:, 0]
             # a small bead does not overlap a large one by more than _MAX_OVERLAP of its
@@ -984,6 +990,29 @@ class Detector(FringedPath):
             keep_s = d >= lim
             sx, sy, ss = sx[keep_s], sy[keep_s], ss[keep_s]
         return (lx, ly, ls), (sx, sy, ss)
+
+    def _under_small(self, large: tuple[NDArray, NDArray, NDArray],
+                     small: tuple[NDArray, NDArray, NDArray]) -> tuple[NDArray, NDArray, NDArray]:
+        """The large detections ``(x, y, score)`` less those that a small detection lies on
+        (``_OVER_LARGE``): a small one whose centre lies inside the large one's outline while
+        its disc crosses that outline (``r_L - r_S`` to ``r_L`` from the large centre), and
+        which scores better. In a front layer a small bead's centre lies at least
+        ``2 sqrt(r_S r_L)`` (0.94 (r_S + r_L)) from a large one's, and a bead behind a large
+        one cannot show its centre through it; nor is such a small one the large one's
+        highlight or texture, which stays inside its disc. So the small bead is in front and
+        the large detection is a bead behind it, seen through the gaps (backlit glass, a
+        render3d packing never tuned on: 8 front beads lost to 4 such large detections,
+        which score 0.63-0.71 against the small beads' 0.70-0.88)."""
+        lx, ly, ls = large
+        sx, sy, ss = small
+        if lx.size == 0 or sx.size == 0:
+            return large
+        r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
+        dist, idx = neighbours_within(lx, ly, sx, sy, min(8, sx.size), r_l)
+        over = np.isfinite(dist) & (dist >= r_l - r_s)
+        over &= ss[np.where(over, idx, 0)] > ls[:, None] + _OVER_LARGE
+        keep = ~over.any(axis=1)
+        return lx[keep], ly[keep], ls[keep]
 
     @staticmethod
     def _faces_vary(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
