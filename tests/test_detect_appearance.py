@@ -916,3 +916,47 @@ def test_a_small_bead_on_a_large_detection_makes_it_a_bead_behind():
     assert det._compete(large, small, img)[0][0].size == 1
     det.learning = False
     assert det._compete(large, small, img, outline=True)[0][0].size == 1
+
+
+def test_light_in_one_direction_of_a_lens_face_is_the_gap_between_beads():
+    # backlit glass: the gap between beads, bright and ringed by their dark rims, matches a
+    # lens on the whole (face correlation 0.85 and more on render3d) but the light through it
+    # runs out between two neighbours, where a bead's face is dark all round
+    from shearseg.imaging.detect.faces import _bright_sectors, _lit_round_rim
+
+    d_s, d_l = 24.0, 48.0
+    r = d_s / 2
+    shape = (160, 260)
+    beads = [(40.0 + 40.0 * i, 40.0 + 40.0 * j) for i in range(3) for j in range(6)]
+    img = _lenses(shape, beads, r)
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    # a channel of light 3 px wide from 0.5 r out beyond the outline, to the right of bead 7
+    y7, x7 = beads[7]
+    channel = (np.abs(yy - y7) < 1.5) & (xx - x7 > 0.5 * r) & (xx - x7 < 1.5 * r)
+    img = np.where(channel, np.float32(0.7), img)
+    # ... and a bead darkened on one side (a neighbour's shadow over it): no light there
+    y9, x9 = beads[9]
+    img = np.where((np.hypot(yy - y9, xx - x9) < r) & (xx - x9 > 0.4 * r),
+                   np.float32(0.1), img)
+    det = Detector(d_s, d_l, shape, appearance=_lens_appearance(d_s, d_l))
+    assert det._lit_round
+    f = det._filters["S"]
+    b = np.array(beads)
+    iy, ix = b[:, 0].astype(np.int64), b[:, 1].astype(np.int64)
+    bright = _bright_sectors(img, iy, ix, (f.disc_dy, f.disc_dx, f.disc_val), 0.8 * r, r)
+    assert bright[7] > 0.3 and np.delete(bright, 7).max() < 0.1, bright
+    found = {"S": (b[:, 1], b[:, 0], np.ones(len(beads))),
+             "L": (np.empty(0), np.empty(0), np.empty(0))}
+    kept = det._screen_faces(img, found)["S"]
+    assert kept[0].size == len(beads) - 1 and x7 not in kept[0][kept[1] == y7]
+    # its face alone passes: without the sectors, every detection is kept
+    det._lit_round = False
+    assert det._screen_faces(img, found)["S"][0].size == len(beads)
+    # the rule is for bright faces in dark rims with light round them only
+    h = 30
+    rho = np.hypot(*np.mgrid[-h:h + 1, -h:h + 1])
+    lit = np.where(rho <= 12, 0.8 - 0.5 * (rho / 12) ** 2, 0.1)  # front-lit, on dark gaps
+    dark = np.where(rho <= 12, 0.1, 0.9)  # an opaque bead in backlight
+    ring = np.where(np.abs(rho - 10) < 2, 0.8, 0.1)  # dark field: a bright rim
+    assert _lit_round_rim(_lens_appearance(d_s, d_l).templates["S"], r)
+    assert not any(_lit_round_rim(t, r) for t in (lit, dark, ring))

@@ -100,11 +100,13 @@ from ._kernels import (
 from .cell import PackingBounds, inside_packing, packing_bounds
 from .faces import (
     _GRID_STEP,
+    _bright_sectors,
     _covered_score,
     _face_radius,
     _face_taps,
     _flat_face_ncc,
     _flat_taps,
+    _lit_round_rim,
     _ring_table,
     _rotational_mean,
 )
@@ -144,6 +146,10 @@ _COVERED_RESCORE = 0.9
 #: is a bead in front of it where it scores better by more than this
 #: (:meth:`Detector._under_small`).
 _OVER_LARGE = 0.0
+#: Where beads are bright faces in dark rims with light round them, a small detection brighter
+#: than its template by this fraction of its centre's contrast in one sector of its face is the
+#: gap between beads (:meth:`Detector._gaps_lit_through`).
+_GAP_SECTOR = 0.3
 #: A small detection whose outline overlaps this many other detections' by more than
 #: ``_MAX_OVERLAP`` of its diameter lies in the space they ring: the gap between them, or a
 #: bead behind seen through it (issue 11: the gap between three beads is never a bead).
@@ -463,6 +469,9 @@ class Detector(FringedPath):
         diam = {"S": self.d_small_px, "L": self.d_large_px}
         app = self.appearance
         self._dark = app is not None and app.polarity["S"] < 0 and app.polarity["L"] < 0
+        # bright faces in dark rims with light round them: the gaps between beads look alike
+        self._lit_round = (app is not None and app.method["S"] == "learned"
+                           and _lit_round_rim(app.templates["S"], 0.5 * self.d_small_px))
         # the centres are refined on the ring of the given radius: on a bead symmetric about
         # its outline its maximum is the centre even where the radius is a little off, and the
         # radius measured on a template depends on how the rim looks (a dark rim line, limb
@@ -1055,8 +1064,28 @@ class Detector(FringedPath):
             lim = limit.get(s, limit.get(other) if self._filters[s].scaled else None)
             if lim is not None:
                 keep = c >= lim
+                if s == "S" and self._lit_round:
+                    keep &= ~self._gaps_lit_through(img, found[s])
                 out[s] = tuple(a[keep] for a in found[s])  # type: ignore[assignment]
         return out
+
+    def _gaps_lit_through(self, img: NDArray[np.float32],
+                          small: tuple[NDArray, NDArray, NDArray]) -> NDArray[np.bool_]:
+        """Which small detections ``(x, y, score)`` are the gap between beads, where beads are
+        bright faces in dark rims with light round them (:func:`~.faces._lit_round_rim`:
+        backlit glass): brighter than the template by ``_GAP_SECTOR`` of its centre's
+        contrast in one sector of the face (:func:`~.faces._bright_sectors`), where the light
+        through the gap runs out between two neighbours. A front bead's face is its own all
+        round (render3d backlit glass, 3 packings: median 0.06, 99th percentile 0.12, at most
+        0.23); gaps 0.19-0.70, and beads behind seen through a gap up to 1.35."""
+        f = self._filters["S"]
+        iy, ix = _nearest_pixel(small[1], small[0], img.shape)
+        r = 0.5 * self.d_small_px
+        blur = ((self.appearance.edge_sigma_px or {}).get("S", 0.0)
+                if self.appearance is not None else 0.0)
+        bright = _bright_sectors(img, iy, ix, (f.disc_dy, f.disc_dx, f.disc_val),
+                                 _face_radius(r, blur), r)
+        return bright >= _GAP_SECTOR
 
     @staticmethod
     def _score(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],

@@ -15,6 +15,10 @@ taps and scores that are not the plain correlation (``_kernels.patch_ncc``):
 * **the covered-shadow score** (``_covered_score``): the correlation on the taps that no
   accepted large bead covers (backlight: a bead another's shadow covers in part is darker
   there than its template);
+* **bright sectors** (``_lit_round_rim``, ``_bright_sectors``): where beads are bright faces
+  in dark rims with light round them (backlit glass), the gap between beads looks like one
+  on the whole but is brighter than a bead's face in some direction, where the light runs out
+  between the neighbours;
 * the tabulated Newton step of the ring refinement (``_ring_table``, on a ``_GRID_STEP`` grid).
 
 Units: pixels.
@@ -40,6 +44,11 @@ _GRID_STEP = 0.1
 #: A bead's face: the disc within this fraction of its radius (what no neighbour covers in a
 #: front layer where outlines overlap by at most a quarter of the small diameter).
 _FACE = 0.8
+#: A look is a bright face inside a dark rim with light round it (:func:`_lit_round_rim`) where
+#: its surround is brighter than its darkest ring by this fraction of its centre's contrast
+#: (backlit glass 0.25-0.27 for either size; plain, lit, ring-like and fringed beads 0.05 at
+#: most, or a centre no brighter than the rim).
+_LIT_ROUND = 0.15
 
 
 def _rotational_mean(template: NDArray[np.floating], bin_px: float = 0.5) -> NDArray[np.float64]:
@@ -299,4 +308,72 @@ def _covered_score(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[
     enough = n[:, 0] >= 0.5 * inside.sum(axis=1)
     ok = enough & (den > 0)
     out[ok] = num[ok] / den[ok]
+    return out
+
+
+def _lit_round_rim(template: NDArray[np.floating], r_px: float) -> bool:
+    """Whether a bead of this look is a bright face inside a dark rim with light round it
+    (``_LIT_ROUND``): a transparent bead in backlight, whose centre passes the light and whose
+    rim refracts it away, on the bright gaps. Then the gap between beads, bright and ringed by
+    their dark rims, looks like such a bead (:func:`_bright_sectors`). Read on the template's
+    rotational mean: its centre (within 0.2 ``r_px``), its darkest ring (0.5-1.0 ``r_px``) and
+    its surround (1.1-1.4 ``r_px``)."""
+    rm = _rotational_mean(template)
+    h = rm.shape[0] // 2
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    rho = np.hypot(yy, xx) / r_px
+    centre = float(np.nanmean(rm[rho <= 0.2]))
+    rims = [np.nanmean(rm[(rho >= a) & (rho < a + 0.1)]) for a in np.arange(0.5, 1.0, 0.1)]
+    rim = float(np.nanmin(rims))
+    out = (rho >= 1.1) & (rho < 1.4)
+    # (a centre brighter than the rim by a quarter of the template's range at least)
+    if not out.any() or not centre - rim > 0.25 * float(np.nanmax(rm) - np.nanmin(rm)):
+        return False
+    return float(np.nanmean(rm[out])) - rim > _LIT_ROUND * (centre - rim)
+
+
+def _bright_sectors(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
+                    taps: tuple[NDArray, NDArray, NDArray], r_face_px: float, r_px: float,
+                    n_sectors: int = 16) -> NDArray[np.float64]:
+    """How much brighter than its template each candidate ``(iy, ix)`` (px) is in the
+    brightest of ``n_sectors`` sectors of its face (``0.3 r_px`` to ``r_face_px`` from the
+    centre), for beads that are a bright centre in a dark rim (:func:`_lit_round_rim`). The
+    patch and the template (the score's ``taps`` ``(dy, dx, val)``) are each put on the scale
+    of their own centre (within ``0.3 r_px``: 1) and median sector (0), so that a bead
+    darkened on up to half its sides (a shadow, a speck) keeps its other sectors where they
+    were; then the largest excess of a sector's mean over the template's. A bead's face is its
+    own in every direction (no neighbour covers it in a front layer). 0 where the patch's
+    centre is no brighter than its median sector. Readable numpy, vectorised over the
+    candidates (a frame's small detections: a few ms)."""
+    dy, dx, val = taps[0], taps[1], np.asarray(taps[2], np.float64)
+    out = np.zeros(iy.size)
+    if iy.size == 0:
+        return out
+    rho = np.hypot(dy, dx)
+    keep = rho < r_face_px
+    dy, dx, val, rho = dy[keep], dx[keep], val[keep], rho[keep]
+    py = iy[:, None] + dy[None, :]
+    px = ix[:, None] + dx[None, :]
+    w = ((py >= 0) & (px >= 0) & (py < img.shape[0]) & (px < img.shape[1])).astype(float)
+    v = img[np.clip(py, 0, img.shape[0] - 1), np.clip(px, 0, img.shape[1] - 1)].astype(float)
+    sector = (((np.arctan2(dy, dx) + np.pi) / (2 * np.pi) * n_sectors).astype(np.int64)
+              % n_sectors)
+    centre = rho < 0.3 * r_px
+    ring = ~centre
+    member = np.stack([ring & (sector == s) for s in range(n_sectors)])  # (sectors, taps)
+    n_img = w @ member.T.astype(float)  # (candidates, sectors)
+    have = n_img > 0
+    s_img = (w * v) @ member.T.astype(float) / np.maximum(n_img, 1.0)
+    s_tpl = member.astype(float) @ val / np.maximum(member.sum(axis=1), 1)
+    c_img = (w * v)[:, centre].sum(axis=1) / np.maximum(w[:, centre].sum(axis=1), 1.0)
+    c_tpl = float(val[centre].mean())
+    dark_img = np.nanmedian(np.where(have, s_img, np.nan), axis=1)
+    dark_tpl = float(np.median(s_tpl))
+    if not c_tpl > dark_tpl:
+        return out
+    rel_tpl = (s_tpl - dark_tpl) / (c_tpl - dark_tpl)
+    span = c_img - dark_img
+    ok = (span > 0) & np.isfinite(span) & (w[:, centre].sum(axis=1) > 0)
+    rel = (s_img[ok] - dark_img[ok, None]) / span[ok, None]
+    out[ok] = np.where(have[ok], rel - rel_tpl[None, :], -np.inf).max(axis=1)
     return out
