@@ -901,9 +901,10 @@ def test_a_small_bead_on_a_large_detection_makes_it_a_bead_behind():
     img = np.random.default_rng(8).normal(0.5, 0.01, shape).astype(np.float32)
     det = Detector(d_s, d_l, shape, appearance=_lens_appearance(d_s, d_l))
     large = (np.array([150.0]), np.array([100.0]), np.array([0.65]))
-    # (10 px: inside its disc, scoring better but by less than the same-place margin)
-    for dist, score, kept in ((26.0, 0.8, False), (26.0, 0.6, True), (10.0, 0.7, True),
-                              (33.0, 0.8, True)):
+    # (10 px: inside its disc, scoring better but by less than the same-place margin; 20 px:
+    # its disc mostly inside the large one, where a low lamp puts a sphere's highlight)
+    for dist, score, kept in ((26.0, 0.8, False), (23.0, 0.8, False), (26.0, 0.6, True),
+                              (10.0, 0.7, True), (20.0, 0.8, True), (33.0, 0.8, True)):
         small = (np.array([150.0 + dist]), np.array([100.0]), np.array([score]))
         (lx, _, _), (sx, _, _) = det._compete(large, small, img)
         # kept: the large one stays and the small one inside it goes (its highlight, its

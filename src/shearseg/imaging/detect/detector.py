@@ -1004,11 +1004,12 @@ class Detector(FringedPath):
                      small: tuple[NDArray, NDArray, NDArray]) -> tuple[NDArray, NDArray, NDArray]:
         """The large detections ``(x, y, score)`` less those that a small detection lies on
         (``_OVER_LARGE``): a small one whose centre lies inside the large one's outline while
-        its disc crosses that outline (``r_L - r_S`` to ``r_L`` from the large centre), and
-        which scores better. In a front layer a small bead's centre lies at least
-        ``2 sqrt(r_S r_L)`` (0.94 (r_S + r_L)) from a large one's, and a bead behind a large
-        one cannot show its centre through it; nor is such a small one the large one's
-        highlight or texture, which stays inside its disc. So the small bead is in front and
+        a fifth or more of its disc lies outside it (``r_L - r_S / 2`` to ``r_L`` from the
+        large centre), and which scores better. In a front layer a small bead's centre lies at
+        least ``2 sqrt(r_S r_L)`` (0.94 (r_S + r_L)) from a large one's, and a bead behind a
+        large one cannot show its centre through it; nor is such a small one the large one's
+        highlight or texture, which stays inside its disc (a lamp at 60 degrees puts a
+        sphere's highlight at ``r_L / 2``). So the small bead is in front and
         the large detection is a bead behind it, seen through the gaps (backlit glass, a
         render3d packing never tuned on: 8 front beads lost to 4 such large detections,
         which score 0.63-0.71 against the small beads' 0.70-0.88)."""
@@ -1018,7 +1019,7 @@ class Detector(FringedPath):
             return large
         r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
         dist, idx = neighbours_within(lx, ly, sx, sy, min(8, sx.size), r_l)
-        over = np.isfinite(dist) & (dist >= r_l - r_s)
+        over = np.isfinite(dist) & (dist >= r_l - 0.5 * r_s)
         over &= ss[np.where(over, idx, 0)] > ls[:, None] + _OVER_LARGE
         keep = ~over.any(axis=1)
         return lx[keep], ly[keep], ls[keep]
