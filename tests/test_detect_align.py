@@ -303,3 +303,33 @@ def test_a_shadow_covered_in_part_is_scored_on_what_is_not_covered():
     # mostly covered: no score
     deep = _covered_score(img, iy, ix, taps, np.array([cy]), np.array([cx + 12.0]), R_L)
     assert deep[0] == 0.0
+
+
+def test_a_small_shadow_that_three_large_ones_darken_is_found():
+    # backlight: the shadows multiply, so a small bead that large ones overlap is darker than
+    # its template and scores 0.41 (0.83 of the smallest score 0.5); on its taps outside the
+    # large beads it scores 0.96. Candidates from 0.8 of the smallest score are scored so
+    # (render3d backlit, packing k20: a small bead at 0.45 between three large ones and a
+    # small one was missed with 0.9)
+    from shearseg.imaging.detect.detector import Detector
+    from shearseg.imaging.detect.templates import Appearance
+
+    t = {"S": _shadows((41, 41), [(20, 20, R_S, 0.45)]).astype(np.float32),
+         "L": _shadows((73, 73), [(36, 36, R_L, 0.3)]).astype(np.float32)}
+    app = Appearance(2 * R_S, 2 * R_L, t, {"S": -1, "L": -1}, {"S": R_S, "L": R_L},
+                     {"S": 50, "L": 50}, {"S": "learned", "L": "learned"}, "shadows")
+    shape = (200, 200)
+    ang = np.deg2rad([90.0, 210.0, 330.0])
+    dist = R_S + R_L - 4.0  # each large shadow overlaps the small one by 4 px
+    beads = [(100.0, 100.0, R_S, 0.45)]
+    beads += [(100.0 + dist * np.sin(a), 100.0 + dist * np.cos(a), R_L, 0.42) for a in ang]
+    img = _shadows(shape, beads).astype(np.float32)
+    det = Detector(2 * R_S, 2 * R_L, shape, appearance=app)
+    f = det.detect(img)
+    assert (f["size"] == "L").sum() == 3
+    small = f[f["size"] == "S"]
+    assert len(small) == 1
+    assert np.hypot(small.x_px.iloc[0] - 100.0, small.y_px.iloc[0] - 100.0) < 0.5
+    f_s = det._filters["S"]
+    score = Detector._score(img, np.array([100]), np.array([100]), f_s)
+    assert 0.8 * 0.5 < score[0] < 0.9 * 0.5  # the case the rule is for

@@ -139,9 +139,10 @@ _PAIR_MIN = 2
 _MAX_OVERLAP = 0.25
 #: Dark beads (backlight: the shadows multiply) scoring at least this fraction of the smallest
 #: score are scored again on their taps that no large bead accepted covers (backlit, 6 frames:
-#: the 2 small beads missed at 0.489 and 0.498 found, precision 1.000; 0.8 finds the same
-#: beads and costs 5 ms a frame, 0.9 ~1 ms).
-_COVERED_RESCORE = 0.9
+#: the 2 small beads missed at 0.489 and 0.498 found, precision 1.000. 0.9, ~1 ms a frame,
+#: missed a small bead at 0.45 between three large ones and a small one on render3d's
+#: packing k20, 0.78 on its uncovered taps; 0.8 finds it, about 5 ms a frame).
+_COVERED_RESCORE = 0.8
 #: A small detection whose centre lies inside a large one's outline and whose disc crosses it
 #: is a bead in front of it where it scores better by more than this
 #: (:meth:`Detector._under_small`).
