@@ -345,35 +345,53 @@ def _bright_sectors(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray
     own in every direction (no neighbour covers it in a front layer). 0 where the patch's
     centre is no brighter than its median sector. Readable numpy, vectorised over the
     candidates (a frame's small detections: a few ms)."""
-    dy, dx, val = taps[0], taps[1], np.asarray(taps[2], np.float64)
+    dy, dx, val = (np.asarray(taps[0], np.int64), np.asarray(taps[1], np.int64),
+                   np.asarray(taps[2], np.float64))
     out = np.zeros(iy.size)
-    if iy.size == 0:
-        return out
     rho = np.hypot(dy, dx)
-    keep = rho < r_face_px
-    dy, dx, val, rho = dy[keep], dx[keep], val[keep], rho[keep]
-    py = iy[:, None] + dy[None, :]
-    px = ix[:, None] + dx[None, :]
-    w = ((py >= 0) & (px >= 0) & (py < img.shape[0]) & (px < img.shape[1])).astype(float)
-    v = img[np.clip(py, 0, img.shape[0] - 1), np.clip(px, 0, img.shape[1] - 1)].astype(float)
     sector = (((np.arctan2(dy, dx) + np.pi) / (2 * np.pi) * n_sectors).astype(np.int64)
               % n_sectors)
     centre = rho < 0.3 * r_px
-    ring = ~centre
-    member = np.stack([ring & (sector == s) for s in range(n_sectors)])  # (sectors, taps)
-    n_img = w @ member.T.astype(float)  # (candidates, sectors)
+    ring = ~centre & (rho < r_face_px)
+    if iy.size == 0 or not centre.any() or not ring.any():
+        return out
+    # the taps in segments: the centre, then the ring's sectors (those with a tap)
+    by_sector = np.flatnonzero(ring)[np.argsort(sector[ring], kind="stable")]
+    order = np.r_[np.flatnonzero(centre), by_sector]
+    counts = np.bincount(sector[by_sector], minlength=n_sectors)
+    counts = np.r_[centre.sum(), counts[counts > 0]]
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    dy, dx, val = dy[order], dx[order], val[order]
+    rows, cols = img.shape
+    inside = ((iy + dy.min() >= 0) & (iy + dy.max() < rows) & (ix + dx.min() >= 0)
+              & (ix + dx.max() < cols))
+    flat = img.ravel()
+    v = np.empty((iy.size, dy.size), np.float32)
+    k = np.flatnonzero(inside)
+    v[k] = flat[(iy[k] * cols + ix[k])[:, None] + (dy * cols + dx)[None, :]]
+    n_img = np.broadcast_to(counts.astype(np.float64), (iy.size, counts.size)).copy()
+    k = np.flatnonzero(~inside)
+    if k.size:  # candidates whose face leaves the frame: its taps inside only
+        py = iy[k, None] + dy[None, :]
+        px = ix[k, None] + dx[None, :]
+        w = (py >= 0) & (px >= 0) & (py < rows) & (px < cols)
+        v[k] = np.where(w, img[np.clip(py, 0, rows - 1), np.clip(px, 0, cols - 1)], 0.0)
+        n_img[k] = np.add.reduceat(w.astype(np.float64), starts, axis=1)
+    sums = np.add.reduceat(v.astype(np.float64), starts, axis=1) / np.maximum(n_img, 1.0)
     have = n_img > 0
-    s_img = (w * v) @ member.T.astype(float) / np.maximum(n_img, 1.0)
-    s_tpl = member.astype(float) @ val / np.maximum(member.sum(axis=1), 1)
-    c_img = (w * v)[:, centre].sum(axis=1) / np.maximum(w[:, centre].sum(axis=1), 1.0)
-    c_tpl = float(val[centre].mean())
-    dark_img = np.nanmedian(np.where(have, s_img, np.nan), axis=1)
+    c_img, s_img, have_c, have = sums[:, 0], sums[:, 1:], have[:, 0], have[:, 1:]
+    tpl = np.add.reduceat(val, starts) / counts
+    c_tpl, s_tpl = float(tpl[0]), tpl[1:]
+    # (the median of the sectors inside the frame; np.nanmedian loops over small arrays' rows)
+    dark_img = np.median(s_img, axis=1)
+    for i in np.flatnonzero(~have.all(axis=1)):
+        dark_img[i] = np.median(s_img[i, have[i]]) if have[i].any() else np.nan
     dark_tpl = float(np.median(s_tpl))
     if not c_tpl > dark_tpl:
         return out
     rel_tpl = (s_tpl - dark_tpl) / (c_tpl - dark_tpl)
     span = c_img - dark_img
-    ok = (span > 0) & np.isfinite(span) & (w[:, centre].sum(axis=1) > 0)
+    ok = (span > 0) & np.isfinite(span) & have_c
     rel = (s_img[ok] - dark_img[ok, None]) / span[ok, None]
     out[ok] = np.where(have[ok], rel - rel_tpl[None, :], -np.inf).max(axis=1)
     return out
