@@ -100,11 +100,13 @@ from ._kernels import (
 from .cell import PackingBounds, inside_packing, packing_bounds
 from .faces import (
     _GRID_STEP,
+    _bright_sectors,
     _covered_score,
     _face_radius,
     _face_taps,
     _flat_face_ncc,
     _flat_taps,
+    _lit_round_rim,
     _ring_table,
     _rotational_mean,
 )
@@ -137,9 +139,18 @@ _PAIR_MIN = 2
 _MAX_OVERLAP = 0.25
 #: Dark beads (backlight: the shadows multiply) scoring at least this fraction of the smallest
 #: score are scored again on their taps that no large bead accepted covers (backlit, 6 frames:
-#: the 2 small beads missed at 0.489 and 0.498 found, precision 1.000; 0.8 finds the same
-#: beads and costs 5 ms a frame, 0.9 ~1 ms).
-_COVERED_RESCORE = 0.9
+#: the 2 small beads missed at 0.489 and 0.498 found, precision 1.000. 0.9, ~1 ms a frame,
+#: missed a small bead at 0.45 between three large ones and a small one on render3d's
+#: packing k20, 0.78 on its uncovered taps; 0.8 finds it, about 5 ms a frame).
+_COVERED_RESCORE = 0.8
+#: A small detection whose centre lies inside a large one's outline and whose disc crosses it
+#: is a bead in front of it where it scores better by more than this
+#: (:meth:`Detector._under_small`).
+_OVER_LARGE = 0.0
+#: Where beads are bright faces in dark rims with light round them, a small detection brighter
+#: than its template by this fraction of its centre's contrast in one sector of its face is the
+#: gap between beads (:meth:`Detector._gaps_lit_through`).
+_GAP_SECTOR = 0.3
 #: A small detection whose outline overlaps this many other detections' by more than
 #: ``_MAX_OVERLAP`` of its diameter lies in the space they ring: the gap between them, or a
 #: bead behind seen through it (issue 11: the gap between three beads is never a bead).
@@ -459,6 +470,9 @@ class Detector(FringedPath):
         diam = {"S": self.d_small_px, "L": self.d_large_px}
         app = self.appearance
         self._dark = app is not None and app.polarity["S"] < 0 and app.polarity["L"] < 0
+        # bright faces in dark rims with light round them: the gaps between beads look alike
+        self._lit_round = (app is not None and app.method["S"] == "learned"
+                           and _lit_round_rim(app.templates["S"], 0.5 * self.d_small_px))
         # the centres are refined on the ring of the given radius: on a bead symmetric about
         # its outline its maximum is the centre even where the radius is a little off, and the
         # radius measured on a template depends on how the rim looks (a dark rim line, limb
@@ -975,6 +989,8 @@ class Detector(FringedPath):
                     keep_cut = np.ones(lx.size, bool)
                     keep_cut[ci[rival.any(axis=1)]] = False
                     lx, ly, ls = lx[keep_cut], ly[keep_cut], ls[keep_cut]
+        if img is not None and not self.learning and not outline:
+            lx, ly, ls = self._under_small((lx, ly, ls), small)
         if lx.size:
             d = neighbours_within(sx, sy, lx, ly, 1, lim * (1.0 + 1e-9))[0][:, 0]
             # a small bead does not overlap a large one by more than _MAX_OVERLAP of its
@@ -984,6 +1000,30 @@ class Detector(FringedPath):
             keep_s = d >= lim
             sx, sy, ss = sx[keep_s], sy[keep_s], ss[keep_s]
         return (lx, ly, ls), (sx, sy, ss)
+
+    def _under_small(self, large: tuple[NDArray, NDArray, NDArray],
+                     small: tuple[NDArray, NDArray, NDArray]) -> tuple[NDArray, NDArray, NDArray]:
+        """The large detections ``(x, y, score)`` less those that a small detection lies on
+        (``_OVER_LARGE``): a small one whose centre lies inside the large one's outline while
+        a fifth or more of its disc lies outside it (``r_L - r_S / 2`` to ``r_L`` from the
+        large centre), and which scores better. In a front layer a small bead's centre lies at
+        least ``2 sqrt(r_S r_L)`` (0.94 (r_S + r_L)) from a large one's, and a bead behind a
+        large one cannot show its centre through it; nor is such a small one the large one's
+        highlight or texture, which stays inside its disc (a lamp at 60 degrees puts a
+        sphere's highlight at ``r_L / 2``). So the small bead is in front and
+        the large detection is a bead behind it, seen through the gaps (backlit glass, a
+        render3d packing never tuned on: 8 front beads lost to 4 such large detections,
+        which score 0.63-0.71 against the small beads' 0.70-0.88)."""
+        lx, ly, ls = large
+        sx, sy, ss = small
+        if lx.size == 0 or sx.size == 0:
+            return large
+        r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
+        dist, idx = neighbours_within(lx, ly, sx, sy, min(8, sx.size), r_l)
+        over = np.isfinite(dist) & (dist >= r_l - 0.5 * r_s)
+        over &= ss[np.where(over, idx, 0)] > ls[:, None] + _OVER_LARGE
+        keep = ~over.any(axis=1)
+        return lx[keep], ly[keep], ls[keep]
 
     @staticmethod
     def _faces_vary(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
@@ -1026,8 +1066,28 @@ class Detector(FringedPath):
             lim = limit.get(s, limit.get(other) if self._filters[s].scaled else None)
             if lim is not None:
                 keep = c >= lim
+                if s == "S" and self._lit_round:
+                    keep &= ~self._gaps_lit_through(img, found[s])
                 out[s] = tuple(a[keep] for a in found[s])  # type: ignore[assignment]
         return out
+
+    def _gaps_lit_through(self, img: NDArray[np.float32],
+                          small: tuple[NDArray, NDArray, NDArray]) -> NDArray[np.bool_]:
+        """Which small detections ``(x, y, score)`` are the gap between beads, where beads are
+        bright faces in dark rims with light round them (:func:`~.faces._lit_round_rim`:
+        backlit glass): brighter than the template by ``_GAP_SECTOR`` of its centre's
+        contrast in one sector of the face (:func:`~.faces._bright_sectors`), where the light
+        through the gap runs out between two neighbours. A front bead's face is its own all
+        round (render3d backlit glass, 3 packings: median 0.06, 99th percentile 0.12, at most
+        0.23); gaps 0.19-0.70, and beads behind seen through a gap up to 1.35."""
+        f = self._filters["S"]
+        iy, ix = _nearest_pixel(small[1], small[0], img.shape)
+        r = 0.5 * self.d_small_px
+        blur = ((self.appearance.edge_sigma_px or {}).get("S", 0.0)
+                if self.appearance is not None else 0.0)
+        bright = _bright_sectors(img, iy, ix, (f.disc_dy, f.disc_dx, f.disc_val),
+                                 _face_radius(r, blur), r)
+        return bright >= _GAP_SECTOR
 
     @staticmethod
     def _score(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
