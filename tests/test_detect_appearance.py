@@ -768,6 +768,48 @@ def test_the_silhouette_is_found_where_the_outline_along_rays_is_led_astray_by_t
     assert _silhouette(plain, r) is None
 
 
+def test_lit_beads_are_centred_on_where_their_patches_start_to_disagree():
+    # lit glass in a packing: beyond a bead's unlit side the gap shows its neighbours' and the
+    # beads behind's lit faces, more of them further out, so the patches' spread there keeps
+    # rising past the silhouette and each ray's half-step lies further out: the spread's
+    # centre moves away from the lamp. The fraction of patches that disagree saturates there.
+    from scipy.ndimage import gaussian_filter
+
+    from shearseg.imaging.detect.learn import _lit_silhouette, _silhouette
+
+    rng = np.random.default_rng(5)
+    h, r, c0 = 22, 15.0, (0.4, -0.6)
+    big = h + 6  # drawn wider, blurred, then cut: no border in the blur
+    yy, xx = np.mgrid[-big:big + 1, -big:big + 1].astype(float)
+    rho = np.hypot(yy, xx)
+    # the lamp lights the beads from +x, +y (_lit_bead)
+    unlit = np.clip(-(0.83 * xx + 0.55 * yy) / np.maximum(rho, 1.0), 0.0, 1.0)
+    behind = 0.15 + 0.3 * unlit * np.clip((rho - r) / 6.0, 0.0, 1.0)
+    own = np.hypot(yy - c0[0], xx - c0[1]) - r
+    stack = []
+    for _ in range(120):
+        img = 0.05 + behind * (1 + np.tanh(30 * (gaussian_filter(rng.random(yy.shape), 2.5)
+                                                  - 0.5)))
+        masked = np.zeros(yy.shape, bool)
+        for t in rng.uniform(0, 2 * np.pi, 3):  # touching neighbours, lit by the same lamp
+            dist = 2 * r + rng.uniform(-1.0, 3.0)
+            ny, nx = c0[0] + dist * np.sin(t), c0[1] + dist * np.cos(t)
+            img = np.where(np.hypot(yy - ny, xx - nx) < r, _lit_bead(yy, xx, ny, nx, r), img)
+            nb = np.hypot(yy - ny, xx - nx) - (r + 2.0)  # masked as _LIT_MASK_PX does
+            masked |= (nb < own) & (nb < 1.5)
+        img = np.where(own < 0, _lit_bead(yy, xx, *c0, r=r), img)
+        # vignetting and the lamp's distance: each bead's own gain
+        img = rng.uniform(0.6, 1.4) * gaussian_filter(img, 1.5) + rng.normal(0, 0.01, yy.shape)
+        img[masked] = np.nan
+        stack.append(img[6:-6, 6:-6])
+    stack = np.array(stack, np.float32)
+    dy, dx, _r = _lit_silhouette(stack, r)
+    assert abs(dy - c0[0]) < 0.2 and abs(dx - c0[1]) < 0.2, (dy, dx)
+    # each ray's half-step of the spread: 0.5-0.7 px away from the lamp
+    sy, sx, _r = _silhouette(stack, r)
+    assert sy - c0[0] < -0.25 and sx - c0[1] < -0.25, (sy, sx)
+
+
 def test_beads_next_to_the_plate_are_not_inside_the_packing():
     from shearseg.imaging.detect.learn import _surrounded
 

@@ -94,6 +94,22 @@ _SILHOUETTE_SETTLED = 0.05
 #: fraction of the mean bead's grey-level range (render3d packings: 3-5 %; the project's own
 #: renderer without noise: 0.1 %, where a silhouette "found" was 23 px for 30 px beads).
 _SILHOUETTE_MIN_SPREAD = 0.01
+#: A lit bead's patch disagrees with the mean bead at a pixel where its residual, in units of
+#: its gain, exceeds this many times the median such residual on the face
+#: (:func:`_disagreement_map`; Gaussian noise alone: in about 30 % of the pixels).
+_DISAGREE = 1.5
+#: For the silhouette of lit beads a neighbour is masked to this far beyond its outline, px
+#: (not to its template's support, 3-4.5 px: that masks the beads' own outlines where they
+#: touch, and at their outline, r, 40-60 % of the patches were left, those with a gap on that
+#: side. Measured on patches centred on the truth, glass with clutter, large beads: 0.37 ->
+#: 0.26 px off on packing 10, 0.17 -> 0.11 px on 20; at 1.5-2.5 px every lit family and size
+#: within 0.31 px, at 1 px up to 0.45 px).
+_LIT_MASK_PX = 2.0
+#: Added to the fraction that disagrees, so that a face where none does has a level.
+_DISAGREE_FLOOR = 1e-3
+#: The rays' least ratio of the fraction outside to that inside for the silhouette to be seen
+#: in it (noise alone: 1; the gaps of a packing: 2-3).
+_DISAGREE_CONTRAST = 1.5
 #: The detector aligns the beads of a size on the pixels inside their silhouette where that lies
 #: inside the given outline, by at most this fraction (further, the given diameter is in doubt:
 #: :func:`_check` warns). Backlit glass: the large silhouette at 29.1-29.2 px for r = 30 px
@@ -234,10 +250,19 @@ def _spread_map(stack: NDArray[np.float32], median: NDArray[np.float32],
     patch first fitted to it on the face (within ``0.8 r_px``) by a gain, an offset and a
     plane: beads nearer the window or the lamp are brighter, vignetting tilts a patch, and only
     what differs in form counts."""
+    return _nanmedian0(_face_residuals(stack, median, r_px)[0])
+
+
+def _face_residuals(stack: NDArray[np.float32], median: NDArray[np.float32], r_px: float
+                    ) -> tuple[NDArray[np.float32], NDArray[np.float64]]:
+    """Absolute residuals of the patches ``stack`` about ``median`` (NaN where unknown, and
+    for a patch with fewer than 10 face pixels), each patch fitted to it on the face by a gain,
+    an offset and a plane (:func:`_spread_map`), and each patch's gain (NaN where not fitted)."""
     h = median.shape[0] // 2
     yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
     face = (np.hypot(yy, xx) < 0.8 * r_px) & np.isfinite(median)
     res = np.full(stack.shape, np.nan, np.float32)
+    gain = np.full(stack.shape[0], np.nan)
     basis = np.stack([median, np.ones_like(median), yy / h, xx / h]).astype(float)
     for k, p in enumerate(stack):
         m = face & np.isfinite(p)
@@ -245,7 +270,36 @@ def _spread_map(stack: NDArray[np.float32], median: NDArray[np.float32],
             continue
         coef, *_ = np.linalg.lstsq(basis[:, m].T, p[m].astype(float), rcond=None)
         res[k] = np.abs(p - np.tensordot(coef, basis, axes=1))
-    return _nanmedian0(res)
+        gain[k] = coef[0]
+    return res, gain
+
+
+def _disagreement_map(stack: NDArray[np.float32], median: NDArray[np.float32],
+                      r_px: float) -> NDArray[np.float64]:
+    """Per-pixel fraction of the patches ``stack`` that disagree with ``median``: whose
+    residual (:func:`_face_residuals`), in units of that patch's own gain, exceeds
+    ``_DISAGREE`` times the median such residual on the face (within ``0.7 r_px``); NaN where
+    fewer than 3 patches are known.
+
+    A count, not a size: just outside a lit bead's unlit side the gap shows, more often than
+    elsewhere, a neighbour's lit face, whose large residuals raise the patches' spread there
+    (and the level half-way up its step) without moving where the bead's own pixels end. Each
+    residual is in units of its bead's brightness (vignetting, the distance to the lamp), so
+    that the beads in the bright middle of the frame do not decide alone.
+    """
+    res, gain = _face_residuals(stack, median, r_px)
+    keep = np.isfinite(gain) & (gain > 0)
+    rel = res[keep] / gain[keep, None, None]
+    h = median.shape[0] // 2
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    face = rel[:, np.hypot(yy, xx) < 0.7 * r_px]
+    if not np.isfinite(face).any():
+        return np.full(median.shape, np.nan)
+    limit = _DISAGREE * float(np.nanmedian(face))
+    n = np.isfinite(rel).sum(axis=0)
+    with np.errstate(invalid="ignore"):
+        frac = (rel > limit).sum(axis=0) / np.maximum(n, 1)
+    return np.where(n >= 3, frac, np.nan)
 
 
 def _surrounded(y: NDArray[np.float64], x: NDArray[np.float64], ny: NDArray[np.float64],
@@ -272,16 +326,18 @@ def _surrounded(y: NDArray[np.float64], x: NDArray[np.float64], ny: NDArray[np.f
 
 
 def _spread_patches(frames: list[tuple[Any, ...]], s: str, d: dict[str, float],
-                    h_cut: int) -> NDArray[np.float32]:
+                    h_cut: int, mask_px: float | None = None) -> NDArray[np.float32]:
     """Patches (half-size ``h_cut``) of every bead of size ``s`` inside the packing in each
-    ``(img, beads)`` of ``frames``, every other bead masked (a stack, maybe empty)."""
+    ``(img, beads)`` of ``frames``, every other bead masked (a stack, maybe empty) to its
+    template's support, or to ``mask_px`` beyond its outline."""
     out = []
     for img, ev in frames:
         evy = np.concatenate([ev[k][0] for k in SIZES])
         evx = np.concatenate([ev[k][1] for k in SIZES])
         # a neighbour's light reaches past its outline by the blur: masked to the edge of its
         # template's support (lit glass at 60 deg: small beads 0.3 -> 0.1 px off)
-        evr = np.concatenate([np.full(ev[k][0].size, support_radius_px(d[k])) for k in SIZES])
+        evr = np.concatenate([np.full(ev[k][0].size, support_radius_px(d[k]) if mask_px is None
+                                      else 0.5 * d[k] + mask_px) for k in SIZES])
         # beads next to the plate or a wall are left out (glass with a plate along the bottom:
         # large beads 0.57 -> 0.23 px off)
         inner = _surrounded(ev[s][0], ev[s][1], evy, evx, 0.5 * d[s] + d["L"],
@@ -302,6 +358,18 @@ def _silhouette(stack: NDArray[np.float32], r_px: float
     lo, hi = np.nanpercentile(med, [1.0, 99.0]) if np.isfinite(med).any() else (0.0, 0.0)
     return silhouette_centre(_spread_map(stack, med, r_px), r_px,
                              min_spread=_SILHOUETTE_MIN_SPREAD * float(hi - lo))
+
+
+def _lit_silhouette(stack: NDArray[np.float32], r_px: float
+                    ) -> tuple[float, float, float] | None:
+    """The silhouette's centre of lit beads: in the fraction of the patches ``stack`` that
+    disagree with their median (:func:`_disagreement_map`), by
+    :func:`~.outline.silhouette_centre` (each ray's half-step, a circle); None where it is not
+    seen (then :func:`_silhouette`'s stands)."""
+    med = _nanmedian0(stack)
+    # inside, the patches disagree by noise alone (about 30 % of them), outside by the gaps
+    frac = _disagreement_map(stack, med, r_px) + _DISAGREE_FLOOR
+    return silhouette_centre(frac, r_px, min_contrast=_DISAGREE_CONTRAST)
 
 
 def _shifted(t: NDArray[np.floating], dy: float, dx: float) -> NDArray[np.float32]:
@@ -448,6 +516,7 @@ def learn_appearance(
             spread_args.append((img, cen if every is None else every[k_img]))
 
         sil_cache: dict[str, tuple[float, float, float] | None] = {}
+        lit_cache: dict[str, tuple[float, float, float] | None] = {}
 
         def silhouette(s: str, args: list[tuple[Any, ...]] = spread_args,
                        cache: dict[str, tuple[float, float, float] | None] = sil_cache
@@ -458,8 +527,22 @@ def learn_appearance(
                 cache[s] = _silhouette(st, 0.5 * d[s]) if st.shape[0] >= 5 else None
             return cache[s]
 
+        def lit_silhouette(s: str, args: list[tuple[Any, ...]] = spread_args,
+                           cache: dict[str, tuple[float, float, float] | None] = lit_cache
+                           ) -> tuple[float, float, float] | None:
+            # the templates' centres where both look lit: from the fraction of the patches that
+            # disagree (_lit_silhouette), where their spread shows a surround that varies (a
+            # monolayer on a plain background shows none: the project's own renderer)
+            if s not in cache:
+                cache[s] = spread = silhouette(s)
+                if spread is not None:
+                    st = _spread_patches(args, s, d, h_cut[s], _LIT_MASK_PX)
+                    if st.shape[0] >= 5:
+                        cache[s] = _lit_silhouette(st, 0.5 * d[s]) or spread
+            return cache[s]
+
         app, q_app, by_silhouette = _assemble(d, patches, polarity, h, counts, source, app,
-                                              q_app, silhouette)
+                                              q_app, lit_silhouette)
         if app is None:
             break
         app = choose_ring(app, probe.sigma_px)
