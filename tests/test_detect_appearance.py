@@ -828,6 +828,26 @@ def test_the_gap_that_beads_ring_is_no_bead():
     assert _not_ringed(empty, (lx, ly, np.array([0.9])), r_s, r_l)[0].size == 0
 
 
+def test_not_ringed_is_its_readable_reference(rng):
+    # the compiled neighbours' pairs give the cKDTree's: random packings, dense enough that
+    # gaps are ringed, and one so dense that a detection has more neighbours than it looks at
+    from shearseg.imaging.detect.detector import _RING_NEIGHBOURS, _not_ringed, _not_ringed_py
+
+    r_s, r_l = 15.0, 30.0
+    for trial in range(60):
+        n_s, n_l = int(rng.integers(0, 120)), int(rng.integers(0, 30))
+        side = 400.0 if trial % 6 else 60.0  # (60 px: >= _RING_NEIGHBOURS within reach)
+        small = (rng.uniform(0, side, n_s), rng.uniform(0, side / 2, n_s),
+                 rng.uniform(0.5, 1.0, n_s))
+        large = (rng.uniform(0, side, n_l), rng.uniform(0, side / 2, n_l),
+                 rng.uniform(0.5, 1.0, n_l))
+        got = _not_ringed(small, large, r_s, r_l)
+        want = _not_ringed_py(small, large, r_s, r_l)
+        for a, b in zip(got, want, strict=True):
+            np.testing.assert_array_equal(a, b)
+    assert _RING_NEIGHBOURS >= 10
+
+
 def test_a_lens_inside_a_dark_rim_is_not_warned_when_the_rim_ends_at_the_diameter():
     # a glass sphere in backlight: a bright lens inside a dark rim on a bright gap; its outline
     # (where the lens's fall ends) measures 27-28 % small, and before this was warned on every
