@@ -154,3 +154,20 @@ def test_remeasure_of_front_beads_needs_the_same_beads():
     # all of a size's beads in contact (the plain test): re-measured as before
     plain = B._Size(26.6, 30.4, 30.4, 60, yx_px=mine)
     assert B._remeasure(plain, 60, [plain, near]) == 32.6
+
+
+def test_remeasure_is_the_median_of_the_trials_about_the_diameter():
+    # glass frame 5 (30 / 60 px): the winning 53.2 px trial measured its 52 large beads at
+    # 55.3 px (its ring well inside the outline); the trial nearest 55.3 px, 53.5 px, at
+    # 58.2 px; the trials about 60 px at 59.7-60.1. The median of the trials about the
+    # diameter, chosen again about it, settles there (the nearest trial alone gave 58.2)
+    won = B._Size(53.2, 55.3, 55.3, 52)
+    sizes = [won, B._Size(53.5, 58.2, 58.2, 51), B._Size(57.8, 59.8, 59.8, 52),
+             B._Size(50.3, 60.1, 60.1, 60), B._Size(61.2, 59.9, 59.9, 55),
+             B._Size(52.8, 59.7, 59.7, 58), B._Size(60.7, 60.0, 60.0, 54),
+             B._Size(61.2, 63.3, 63.3, 20)]  # too few beads: not used
+    d = B._remeasure(won, 52, sizes)
+    assert d == pytest.approx(59.85, abs=0.2)
+    # no trial about the diameter: the nearest one, as before
+    far = B._Size(20.0, 28.6, 28.6, 300)
+    assert B._remeasure(B._Size(20.0, 28.0, None, 300), 300, [far]) == 28.6

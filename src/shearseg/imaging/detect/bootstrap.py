@@ -44,6 +44,7 @@ from ..._io import to_jsonable
 from ...errors import InputError
 from ._kernels import greedy_nms, local_maxima
 from .detector import _bin
+from .outline import outline_centres
 from .templates import SIZES
 
 __all__ = ["DiameterEstimate", "estimate_diameters", "radial_coherence"]
@@ -213,9 +214,11 @@ _CONTACT_TOL = 0.07
 _HIDDEN = 0.9
 #: Two trials' beads closer than this fraction of the contact distance are one bead.
 _SAME_BEAD = 0.1
-#: A size's diameter is re-measured on the trial nearest it that found at least this fraction
-#: of the winning trial's beads of that size.
+#: A size's diameter is re-measured on the trials about it that found at least this fraction
+#: of the winning trial's beads of that size (:func:`_remeasure`).
 _REMEASURE_MIN_BEADS = 0.5
+#: Most rounds of that re-measure (it settles in 2-3).
+_REMEASURE_ITER = 6
 
 
 def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: float,
@@ -224,21 +227,29 @@ def _bootstrap_beads(img: NDArray[np.float32], d: dict[str, float], threshold: f
     """The bootstrap's beads ``{size: (y, x, coherence)}``, px, with the diameters ``d``, under
     the polarity that accepts more of them; ``coherence`` is each bead's :math:`|C_r|` at its
     size's radius. ``own_outline``: as in :func:`_bootstrap`."""
+    return _bootstrap_beads_polarity(img, d, threshold, own_outline)[0]
+
+
+def _bootstrap_beads_polarity(img: NDArray[np.float32], d: dict[str, float], threshold: float,
+                              own_outline: bool = False
+                              ) -> tuple[dict[str, tuple[NDArray, NDArray, NDArray]], int]:
+    """:func:`_bootstrap_beads` and the polarity chosen (+1: beads brighter than their
+    surround)."""
     b = 2 if d["S"] >= 16 else 1
     g = _bootstrap_gradient(img, d, b)
-    best: tuple[float, dict[str, tuple[NDArray, NDArray]]] | None = None
-    for pol in (1.0, -1.0):
+    best: tuple[float, dict[str, tuple[NDArray, NDArray]], int] | None = None
+    for pol in (1, -1):
         beads, _vote_sum = _bootstrap(g, d, b, threshold, pol, own_outline)
         cov = sum(len(beads[s][0]) * d[s] ** 2 for s in SIZES)
         if best is None or cov > best[0]:
-            best = (cov, beads)
+            best = (cov, beads, pol)
     assert best is not None
     out = {}
     for s in SIZES:
         y, x = best[1][s]
         iy, ix = _grid_index(y, x, b)
         out[s] = (y, x, np.abs(g[1][s][iy, ix]).astype(float))
-    return out
+    return out, best[2]
 
 
 def _grid_index(y_px: NDArray[np.float64], x_px: NDArray[np.float64], b: int
@@ -429,15 +440,17 @@ def estimate_diameters(
        but front beads of one size never overlap: the beads are taken most coherent first and
        one closer than 0.9 ``D`` to a bead already taken is left out as hidden, for each mode
        ``D`` of the distances, and the ``D`` at which most kept beads touch wins
-       (:func:`_front_contact_distance`). It is then re-measured on the trial whose diameter
-       is nearest it, among those that measured it within 7 % and found at least half as
-       many beads (half of them the same beads where only the front ones touch;
-       :func:`_remeasure`): a coherence ring far inside the outline pulls the centres
-       towards the neighbours.
+       (:func:`_front_contact_distance`). It is then re-measured on the trials whose
+       diameters lie within 15 % of it, among those that measured it within 7 % and found at
+       least half as many beads (half of them the same beads where only the front ones
+       touch): the median of their measures, until it settles (:func:`_remeasure`); a
+       coherence ring far inside the outline pulls the centres towards the neighbours, and
+       one trial's measure is 1-3 % off.
 
     4. **Textured large beads.** Where one size is found in contact, the trials about it
        are run again with a test of the large beads' outline that a textured face passes
        (:func:`_textured_large`): a loaded photoelastic disc's fringes fail the plain one.
+       Their contact distance is measured again on the beads centred on their outlines.
 
     A size holding under 5 % of the beads is not reported (a movie of one size).
 
@@ -535,12 +548,13 @@ def _textured_large(img: NDArray[np.float32], threshold: float, step_px: float, 
     size was found: on plain faces the looser test also passes gaps ringed by beads (glass,
     at every trial: a large size of 72 px for 60).
     """
-    best: tuple[float, _Size] | None = None
+    best: tuple[float, _Size, int] | None = None
     larges: list[_Size] = []
     for d_s, d_l, cov_plain in trials:
         if abs(math.log(d_s / d_px)) >= math.log(_TRIAL_STEP):
             continue
-        beads = _bootstrap_beads(img, {"S": d_s, "L": d_l}, threshold, own_outline=True)
+        beads, pol = _bootstrap_beads_polarity(img, {"S": d_s, "L": d_l}, threshold,
+                                               own_outline=True)
         cov, found = _measure(img.shape, beads, {"S": d_s, "L": d_l}, step_px)
         small, large = found.get("S"), found.get("L")
         if (cov <= cov_plain or small is None or large is None or large.contact_px is None
@@ -558,43 +572,71 @@ def _textured_large(img: NDArray[np.float32], threshold: float, step_px: float, 
             continue
         larges.append(large)
         if best is None or cov > best[0]:
-            best = (cov, large)
+            best = (cov, large, pol)
     if best is None:
         return None
     large = best[1]
-    return _remeasure(large, large.beads, larges), large.beads, large
+    d_l = _remeasure(large, large.beads, larges)
+    # the large trials are 15-25 % apart, and the coherence peak of a ring well inside a
+    # fringed disc's outline lies off its centre, towards its neighbours (photoelastic frame
+    # 2: the 53.2 px trial, the only one to find the large discs in contact, measured them at
+    # 57.8 px for 60, and a trial at 57.8 px finds too few): the beads are centred on their
+    # outlines (the circle through them, as the learning's first pass) and measured again
+    assert large.yx_px is not None
+    cy, cx, _r = outline_centres(img, large.yx_px[:, 0], large.yx_px[:, 1], 0.5 * d_l,
+                                 best[2])
+    again = _contact_distance(cy, cx, d_l)
+    if again is not None and abs(math.log(again / d_l)) < _CONTACT_TOL:
+        d_l = again
+    return d_l, large.beads, large
 
 
 def _remeasure(size: _Size, beads: int, sizes: list[_Size]) -> float:
     """The diameter of a size in contact, px: its front contact distance, re-measured on the
-    trial nearest it.
+    trials about it.
 
     The winning trial's diameter can be a third off (its beads' outlines are what it matched:
     a lens's bright centre, a ring's inner rim), and the coherence peak of a ring far inside
     the outline lies off the centre, towards the neighbours (backlit glass at 20 px for 30 px
-    beads: 0.4 px each, the contact distance 4.6 % short). A ring on the outline has its
-    peak at the centre, so of the trials that measured the same size (front contact distance
-    within 7 %) and found at least half as many beads of it, the one whose trial diameter is
-    nearest gives the diameter. Where only the front beads of the size are in contact
-    (``front_only``: too few of all its beads for the plain test), that trial must have found
-    at least half of these very beads (each within a tenth of the contact distance), or it
-    measured others: a ring on or beyond the outline crosses the edges of the beads a bead
+    beads: 0.4 px each, the contact distance 4.6 % short). A ring near the outline has its
+    peak at the centre, so the trials that measured the same size (front contact distance
+    within 7 %), found at least half as many beads of it and whose trial diameter is within
+    one trial step (15 %) of the diameter give it: the median of their contact distances,
+    the trials chosen again about that median until it settles. One trial alone is a
+    measurement on some 30-100 beads, 1-3 % off (render3d large beads: 57.8-62.3 px for 60
+    on the trials of one frame); a median of several is not (glass frame 5: the winning trial,
+    53.2 px, measured its large beads at 55.3 px, the trial nearest that at 58.2, the median
+    of the trials about the diameter 59.8). Where only the front beads of the size are in
+    contact (``front_only``: too few of all its beads for the plain test), a trial must have
+    found at least half of these very beads (each within a tenth of the contact distance), or
+    it measured others: a ring on or beyond the outline crosses the edges of the beads a bead
     touches and loses it, and keeps beads apart (backlit frame 5, 30 px beads: the 30.6 px
     trial's small beads, 18 % of them shared with the 26.6 px trial's, touch at 32.6 px,
     the 26.6 px trial's front beads at 30.4 px). Not for the others: the large beads of lit
-    glass found at neighbouring trials share fewer than half and re-measure well (glass_lamp60
-    frame 2: 61.1 px for 60 with the test, 59.4 without).
+    glass found at neighbouring trials share fewer than half and re-measure well.
     """
     own = size.contact_px if size.front_px is None else size.front_px
     assert own is not None
-    same = [f for f in sizes if f.front_px is not None and f.beads >= _REMEASURE_MIN_BEADS * beads
-            and abs(math.log(f.front_px / own)) < _CONTACT_TOL
-            and (not size.front_only or _shared(size, f, own) >= _REMEASURE_MIN_BEADS)]
-    if not same:
-        return own
-    nearest = min(same, key=lambda f: abs(math.log(f.trial_px / own)))
-    assert nearest.front_px is not None
-    return nearest.front_px
+    usable = [f for f in sizes if f.front_px is not None
+              and f.beads >= _REMEASURE_MIN_BEADS * beads
+              and (not size.front_only or _shared(size, f, own) >= _REMEASURE_MIN_BEADS)]
+    d_px = own
+    for k in range(_REMEASURE_ITER):
+        near = [f for f in usable if f.front_px is not None
+                and abs(math.log(f.front_px / d_px)) < _CONTACT_TOL]
+        same = [f.front_px for f in near
+                if abs(math.log(f.trial_px / d_px)) < math.log(_TRIAL_STEP)]
+        if not same:
+            if k == 0 and near:  # no trial about the diameter: the nearest one
+                nearest = min(near, key=lambda f: abs(math.log(f.trial_px / own)))
+                assert nearest.front_px is not None
+                return nearest.front_px
+            break
+        new = float(np.median(same))
+        if abs(new - d_px) <= 1e-9 * d_px:
+            break
+        d_px = new
+    return d_px
 
 
 def _shared(size: _Size, other: _Size, contact_px: float) -> float:
