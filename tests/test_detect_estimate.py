@@ -171,3 +171,17 @@ def test_remeasure_is_the_median_of_the_trials_about_the_diameter():
     # no trial about the diameter: the nearest one, as before
     far = B._Size(20.0, 28.6, 28.6, 300)
     assert B._remeasure(B._Size(20.0, 28.0, None, 300), 300, [far]) == 28.6
+
+
+@pytest.mark.slow
+def test_hydrogel_frame_49_is_one_size():
+    # the real hydrogel (one size) frame 49: a textured trial's "large" beads touched at
+    # 38.45 px, 1.25 times its own small ones (30.8 px) but 1.26 times the trials' median
+    # (30.5 px): a second size, had the ratio been read against the median. Measured 30.5 px
+    # (the curated beads' nearest-neighbour median 30.3 px)
+    import imageio.v3 as iio
+
+    png = Path(__file__).resolve().parent / "data" / "hydrogel" / "frame49.png"
+    est = estimate_diameters(iio.imread(png).astype(np.float32) / 255)
+    assert len(est.diameters_px) == 1, est.report()
+    assert est.diameters_px[0] == pytest.approx(30.3, rel=0.02)

@@ -542,7 +542,8 @@ def _textured_large(img: NDArray[np.float32], threshold: float, step_px: float, 
     all round on their own outline radius (:func:`_round_at_own_outline`). A trial counts
     where it covers more of the frame than with the plain test, finds its small beads at the
     same front contact distance (within 7 %), and its large ones in contact at a distance at
-    least 1.25 ``d_px`` and within the outline tolerance (30 %) of its large trial diameter
+    least 1.25 times its small ones' and within the outline tolerance (30 %) of its large
+    trial diameter
     (beads whose outlines are that size cannot touch further apart); the best-covering one
     gives the large size, re-measured (:func:`_remeasure`) on those trials. Only where one
     size was found: on plain faces the looser test also passes gaps ringed by beads (glass,
@@ -560,7 +561,7 @@ def _textured_large(img: NDArray[np.float32], threshold: float, step_px: float, 
         if (cov <= cov_plain or small is None or large is None or large.contact_px is None
                 or small.front_px is None
                 or abs(math.log(small.front_px / d_px)) >= _CONTACT_TOL
-                or large.contact_px < 1.25 * d_px
+                or large.contact_px < _TEXTURED_RATIO * small.front_px
                 or abs(math.log(large.contact_px / d_l)) >= _OUTLINE_TOL
                 or large.beads < 0.05 * (small.beads + large.beads)):
             continue
@@ -817,6 +818,12 @@ def _bootstrap(g: tuple[_Gradient, dict[str, Any], dict[str, Any]], d: dict[str,
 _OWN_OUTLINE_AT = (0.8, 0.9)
 #: With that test, large candidates need this fraction of the coherence threshold.
 _OWN_THRESHOLD = 0.75
+#: A textured trial's large beads must touch at least this many times further apart than its
+#: small ones (the ratio read on one trial: its own small beads, not the diameter the trials
+#: gave, which is re-measured on others; the real hydrogel, one size, frame 49: a "large"
+#: size at 38.45 px, 1.25 times the 30.8 px that its trial measured, 1.26 times the 30.5 px
+#: of the trials' median).
+_TEXTURED_RATIO = 1.25
 #: At most this fraction of a textured trial's large beads may overlap a small one.
 _OVERLAP_MAX = 0.15
 
