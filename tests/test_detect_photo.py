@@ -777,3 +777,71 @@ def test_bead_on_a_merged_blob_makes_room_for_a_front_disc(monkeypatch: pytest.M
     monkeypatch.setattr(fringed_module, "_moved_aside", lambda *args: None)
     x, y, _ = det._add_on_silhouette(img, none, found, faint)
     assert x.size == found[0].size and x[0] == 194.0
+
+
+def test_front_disc_overlapping_a_bead_behind_it_is_added(monkeypatch: pytest.MonkeyPatch
+                                                          ) -> None:
+    """A front disc drawn over a disc behind it whose centre lies 18 px away (closer than a
+    front layer allows), the one behind found and the front one not: the front disc's circle
+    on the silhouette, fitted from a faint candidate 2 px off it, is added at its centre, and
+    the bead behind stays (``Detector._add_overlapping``). The disc behind, where the front
+    one was found, is not added: its arc inside the front disc is no edge, the front disc's
+    is (``fringed._in_front``). A candidate 10 px from a bead found (less than a radius) is
+    not added, nor one beside two beads found that cover more than half of its disc; without
+    each of the rule's limits it would be."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    # behind, drawn first and dimmer; then the discs in front
+    behind = [(100.0, 218.0), (60.0, 408.0), (60.0, 432.0), (100.0, 530.0)]
+    for y, x in behind:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.3
+    row = [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in [(100.0, 200.0), (73.0, 420.0), (100.0, 540.0)] + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+
+    def added(known: list[tuple[float, float]], faint_yx: list[tuple[float, float]]
+              ) -> np.ndarray:
+        found = (np.array([p[1] for p in known]), np.array([p[0] for p in known]),
+                 np.full(len(known), 0.8))
+        faint = {"S": (np.array([p[1] for p in faint_yx]), np.array([p[0] for p in faint_yx]),
+                       np.full(len(faint_yx), 0.3))}
+        x, y, _ = det._add_overlapping(img, none, found, faint)
+        np.testing.assert_array_equal(x[:found[0].size], found[0])
+        return np.c_[x[found[0].size:], y[found[0].size:]]
+
+    # found: the discs behind and the row; faint: the three front discs, 1-2 px off
+    front = [(101.0, 202.0), (74.0, 421.0), (101.0, 541.0)]
+    new = added(behind + row, front)
+    assert new.shape[0] == 1
+    np.testing.assert_allclose(new[0], [200.0, 100.0], atol=0.5)
+    # the front disc found, the one behind it a candidate: not added, but for the arc test
+    assert added([(100.0, 200.0)] + row, [(101.0, 219.0)]).shape[0] == 0
+    monkeypatch.setattr(fringed_module, "_ARC_MARGIN", -np.inf)
+    assert added([(100.0, 200.0)] + row, [(101.0, 219.0)]).shape[0] == 1
+    monkeypatch.setattr(fringed_module, "_ARC_MARGIN", 0.05)
+    # a disc covered more than half by the beads found, or less than a radius from one: not
+    monkeypatch.setattr(fringed_module, "_OVERLAP_COVERED", 1.0)
+    new = added(behind + row, front)
+    assert new.shape[0] == 2 and np.abs(new[:, 0] - 420.0).min() < 1.0
+    monkeypatch.setattr(fringed_module, "_OVERLAP_APART", 0.2)
+    assert np.abs(added(behind + row, front)[:, 0] - 540.0).min() < 1.0
+    # and without the rule (no distance allowed) nothing is added
+    monkeypatch.setattr(fringed_module, "_OVERLAP_APART", 0.85)
+    assert added(behind + row, front).shape[0] == 0
+
+
+def test_lens_fraction() -> None:
+    """The lens of two equal discs, as a fraction of one: 1 at the same centre, 0.391 a radius
+    apart (2 pi / 3 - sqrt(3) / 2 over pi), 0 touching and beyond; against a pixel count."""
+    lens = fringed_module._lens_fraction(np.array([0.0, 15.0, 30.0, 45.0]), 15.0)
+    np.testing.assert_allclose(lens, [1.0, (2 * np.pi / 3 - np.sqrt(3) / 2) / np.pi, 0.0, 0.0],
+                               atol=1e-12)
+    g = (np.arange(-200, 200) + 0.5) / 10.0
+    yy, xx = np.meshgrid(g, g, indexing="ij")
+    a = np.hypot(yy, xx) <= 15.0
+    b = np.hypot(yy, xx - 9.0) <= 15.0
+    np.testing.assert_allclose(fringed_module._lens_fraction(np.array([9.0]), 15.0),
+                               (a & b).sum() / a.sum(), atol=2e-3)

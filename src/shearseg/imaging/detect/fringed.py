@@ -154,6 +154,23 @@ _BETWEEN_MORE_RAYS = 4
 #: their disc show more; photoelastic: the same figures as asking all, at two thirds of the
 #: cost).
 _BETWEEN_MAX_SEEN = 30
+#: Two disc circles on the silhouette closer than a front layer allows (``_PAIR_OVERLAP``) but
+#: at least this many small diameters apart are two beads, one in front and one behind
+#: (:meth:`Detector._add_overlapping`): two discs a radius apart overlap by 39 % of a disc's
+#: area, so the one behind still shows most of its face.
+_OVERLAP_APART = 0.5
+#: ... and where the beads found overlapping it cover at most this fraction of its disc
+#: (:func:`_lens_fraction`, summed): it shows the greater part of its face, as a bead does
+#: (beside two discs 14 and 16 px away, 78 % of it would be covered).
+_OVERLAP_COVERED = 0.5
+#: ... and where it is in front of the bead it overlaps most: its arc inside that bead's circle
+#: is more of an edge (:func:`_arc_edge`) than that bead's arc inside its own, by at least this
+#: fraction of the faces' contrast (``face - gap``). Photoelastic, the circles that reach this
+#: test: 3 frames, front discs 0.071-0.106 (one -0.074), discs behind a bead found at most
+#: 0.046 (13 of 98 above 0); packings 10-12, front discs 0.057-0.205, discs behind 2 above
+#: 0.05 (0.079, 0.080). A circle's edge is read at the best of these radial offsets, px.
+_ARC_MARGIN = 0.05
+_ARC_OFFSETS_PX = (-1.0, -0.5, 0.0, 0.5, 1.0)
 
 __all__ = ["FringedPath"]
 
@@ -691,6 +708,87 @@ class FringedPath:
         return (np.concatenate([px[:n], cx[added]]), np.concatenate([py[:n], cy[added]]),
                 np.concatenate([small[2], fs[added]]))
 
+    def _add_overlapping(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]],
+        smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px) with the discs found on the silhouette that
+        :meth:`_add_on_silhouette` left because a small bead found overlaps them beyond a front
+        layer's limit (``_PAIR_OVERLAP``), where every such bead lies at least
+        ``_OVERLAP_APART`` d_S from them (bright discs whose faces have a floor,
+        :class:`SilhouetteLevels`; otherwise as given).
+
+        The candidates are those of :meth:`_add_on_silhouette` (faint and dim small candidates,
+        the centres the rim against the gap points to), held to the same circle: fitted from
+        them (:func:`_silhouette_circle`, ``_SHIFT_PASSES``, within ``_SHIFT_STARTS_PX[-1]``),
+        ``_SILHOUETTE_RAYS`` rays on the gap, no gap inside, clear of the large beads (most
+        rays first). Such a circle at least a radius from the bead found is another disc
+        than that bead's, and the two are one in front of the other, since a front layer's
+        discs barely overlap; which one was found first is chance (:meth:`_add_on_silhouette`
+        keeps the first). The circle is a bead in front where the beads found cover at most
+        ``_OVERLAP_COVERED`` of its disc (:func:`_lens_fraction`; beside two it may be a disc
+        behind both, seen between them) and where its outline runs on across the overlap with
+        the bead it overlaps most while that bead's does not (:func:`_arc_edge`, by
+        ``_ARC_MARGIN`` of the faces' contrast): a disc in front hides the one behind, so
+        its rim is the edge between the two faces, and the arc of the one behind lies inside
+        the front face, which its fringes cross at any angle. The bead found stays (a bead
+        behind, well seen beside the front one, is a bead). Added beads are re-centred on the
+        silhouette with the levels of the beads found, which keep their places."""
+        cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
+        read = self._small_silhouette_radius(img, small, smooth)
+        if read is None:
+            return small
+        smooth, levels, radius = read
+        cands.append(_gap_rim_centres(smooth, levels, radius))
+        fx = np.concatenate([c[0] for c in cands])
+        fy = np.concatenate([c[1] for c in cands])
+        fs = np.concatenate([c[2] for c in cands])
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        apart, reach = _OVERLAP_APART * self.d_small_px, _SHIFT_STARTS_PX[-1]
+        # only candidates whose circle (within ``reach`` of them) can lie between ``apart``
+        # and ``same`` of the nearest bead found are fitted
+        d = neighbours_within(fx, fy, small[0], small[1], 1, same + reach)[0][:, 0]
+        ask = np.isfinite(d) & (d >= apart - reach)
+        if large[0].size:
+            d = neighbours_within(fx, fy, large[0], large[1], 1, lim_ls - reach - 1e-6)[0][:, 0]
+            ask &= ~np.isfinite(d)
+        fx, fy, fs = fx[ask], fy[ask], fs[ask]
+        if fx.size == 0:
+            return small
+        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
+                                                  n_pass=_SHIFT_PASSES)
+        ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+                            & (np.hypot(cy - fy, cx - fx) <= reach))
+        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        px, py = small[0], small[1]
+        added = []
+        for j in ok:
+            if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
+                continue
+            d = np.hypot(px - cx[j], py - cy[j])
+            k = int(np.argmin(d))
+            # the beads found leave it the greater part of its disc, and it is in front of
+            # the one it overlaps most: its outline is the edge across their overlap
+            if (apart <= d[k] < same
+                    and _lens_fraction(d, 0.5 * self.d_small_px).sum() <= _OVERLAP_COVERED
+                    and _in_front(smooth, levels, (cy[j], cx[j]), (py[k], px[k]), radius)):
+                added.append(j)
+                px, py = np.append(px, cx[j]), np.append(py, cy[j])
+        if not added:
+            return small
+        # re-centred on the silhouette as the beads found were (:meth:`_centre_on_silhouette`),
+        # with the levels of those beads: the ones found stay where they are
+        lev = self._levels_of_both(smooth, large, small)
+        n = small[0].size
+        if lev.usable:
+            yn, xn, _ = silhouette_centres(img.astype(np.float64), py[n:], px[n:],
+                                           0.5 * self.d_small_px, lev, smooth=smooth,
+                                           max_shift_px=max(1.5, _ALIGN_REACH * self.d_small_px))
+            px, py = np.concatenate([px[:n], xn]), np.concatenate([py[:n], yn])
+        return px, py, np.concatenate([small[2], fs[added]])
+
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
         """``beads`` ``(x, y, score)`` of size ``f`` (px, best first) re-centred on their
@@ -813,6 +911,60 @@ def _moved_aside(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_p
         return None
     best = int(np.argmax(np.where(ok, n_on, -1)))
     return float(cx[best]), float(cy[best])
+
+
+def _lens_fraction(d_px: NDArray[np.float64], r_px: float) -> NDArray[np.float64]:
+    """Fraction of a disc of radius ``r_px`` (px) that a disc of the same radius whose centre
+    lies ``d_px`` (px) from its own covers: the lens of the two, ``2 r^2 acos(d / 2r) -
+    (d / 2) sqrt(4 r^2 - d^2)``, over ``pi r^2``; 1 at ``d = 0``, 0 from ``d = 2 r`` on."""
+    q = np.clip(np.asarray(d_px, np.float64) / (2.0 * r_px), 0.0, 1.0)
+    return (2.0 * np.arccos(q) - 2.0 * q * np.sqrt(1.0 - q * q)) / np.pi
+
+
+def _in_front(smooth: NDArray[np.float64], levels: SilhouetteLevels, a_px: tuple[float, float],
+              b_px: tuple[float, float], radius_px: float) -> bool:
+    """Whether of two overlapping discs of radius ``radius_px`` about ``a_px`` and ``b_px``
+    (``(y, x)``, px) the first is in front: its arc inside the other's circle is more of an
+    edge than the other's arc inside its own (:func:`_arc_edge`) by ``_ARC_MARGIN`` of the
+    faces' contrast (``levels``); never where either arc is too short to read."""
+    e_a = _arc_edge(smooth, a_px[0], a_px[1], b_px[0], b_px[1], radius_px)
+    e_b = _arc_edge(smooth, b_px[0], b_px[1], a_px[0], a_px[1], radius_px)
+    return bool(e_a - e_b >= _ARC_MARGIN * (levels.face - levels.gap))
+
+
+def _arc_edge(smooth: NDArray[np.float64], y_px: float, x_px: float, other_y_px: float,
+              other_x_px: float, radius_px: float, n_samples: int = 180) -> float:
+    """How much the arc of the circle of radius ``radius_px`` about ``(y_px, x_px)`` (px) that
+    lies inside the circle of the same radius about ``(other_y_px, other_x_px)`` is an edge:
+    the mean over the arc (every ``2 pi / n_samples``, at least 2 px inside the other circle,
+    in the frame) of ``|dI/dn| - |dI/dt|``, the brightness gradient across the arc less that
+    along it (central differences of ``smooth`` 1 px apart, bilinear), each sample's largest
+    over the radial offsets ``_ARC_OFFSETS_PX``; NaN where fewer than 6 samples are.
+
+    Of two overlapping discs the front one hides the other: its outline runs on across the
+    overlap as the edge between its face and the face behind, the brightness changing across
+    the arc, while the arc of the one behind lies inside the front face, whose fringes cross
+    it at any angle. So the front disc's arc scores more. Each sample is read at the best of
+    ``_ARC_OFFSETS_PX`` along the radius, as a circle found lies within about 1 px of its
+    outline (at the circle's radius alone, photoelastic's front discs and discs behind a
+    bead found overlapped more); measurements at ``_ARC_MARGIN``."""
+    th = 2.0 * np.pi * np.arange(n_samples) / n_samples
+    uy, ux = np.sin(th), np.cos(th)
+    py, px = y_px + radius_px * uy, x_px + radius_px * ux
+    h, w = smooth.shape
+    ok = ((np.hypot(py - other_y_px, px - other_x_px) < radius_px - 2.0)
+          & (py >= 1.0) & (py <= h - 2.0) & (px >= 1.0) & (px <= w - 2.0))
+    if np.count_nonzero(ok) < 6:
+        return float("nan")
+    uy, ux, py, px = uy[ok], ux[ok], py[ok], px[ok]
+    best = np.full(py.size, -np.inf)
+    for dr in _ARC_OFFSETS_PX:
+        qy, qx = py + dr * uy, px + dr * ux
+        yy = np.concatenate([qy + uy, qy - uy, qy + ux, qy - ux])
+        xx = np.concatenate([qx + ux, qx - ux, qx - uy, qx + uy])
+        v = ndimage.map_coordinates(smooth, [yy, xx], order=1, mode="nearest").reshape(4, -1)
+        best = np.maximum(best, np.abs(v[0] - v[1]) - np.abs(v[2] - v[3]))
+    return float(np.mean(best) / 2.0)
 
 
 def _between_two(x_px: NDArray[np.float64], y_px: NDArray[np.float64], same_px: float,
