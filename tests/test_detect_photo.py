@@ -845,3 +845,38 @@ def test_lens_fraction() -> None:
     b = np.hypot(yy, xx - 9.0) <= 15.0
     np.testing.assert_allclose(fringed_module._lens_fraction(np.array([9.0]), 15.0),
                                (a & b).sum() / a.sum(), atol=2e-3)
+
+
+def test_front_disc_ringed_by_its_neighbours_is_added(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A front disc ringed by six touching neighbours, discs behind filling four of the six
+    gaps between them, shows its rim against the gap along 10 of 72 rays: too few for
+    ``Detector._add_on_silhouette``, enough for ``Detector._add_ringed``, which adds it at its
+    centre (its circle has no gap inside and clears every bead found). A disc cut by the top
+    border (``_add_on_silhouette``'s, which adds it from its rim votes), and a candidate on the
+    bare gap, are not added; asked of more rays than there are, nothing is."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    ang = np.deg2rad(np.arange(0.0, 360.0, 60.0))
+    for a in ang[[0, 1, 4, 5]] + np.deg2rad(30.0):
+        img[np.hypot(rows - 100.0 - 26.0 * np.sin(a), cols - 300.0 - 26.0 * np.cos(a))
+            <= 0.5 * D_S] = 0.3  # behind, drawn first
+    ring = [(100.0 + 30.0 * np.sin(a), 300.0 + 30.0 * np.cos(a)) for a in ang]
+    row = [(175.0, x) for x in np.arange(40.0, 640.0, 70.0) if abs(x - 300.0) > 40.0]
+    for y, x in [(100.0, 300.0), (8.0, 500.0)] + ring + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    known = ring + row
+    found = (np.array([p[1] for p in known]), np.array([p[0] for p in known]),
+             np.full(len(known), 0.8))
+    faint = {"S": (np.array([301.0, 501.0, 450.0]), np.array([101.0, 9.0, 60.0]),
+                   np.full(3, 0.3))}
+    x, y, _ = det._add_on_silhouette(img, none, found, faint)
+    assert np.hypot(x - 300.0, y - 100.0).min() > 10.0
+    x, y, _ = det._add_ringed(img, none, found, faint)
+    np.testing.assert_array_equal(x[:found[0].size], found[0])
+    assert x.size == found[0].size + 1
+    np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.6)
+    monkeypatch.setattr(fringed_module, "_RINGED_RAYS", 73)
+    assert det._add_ringed(img, none, found, faint)[0].size == found[0].size

@@ -639,6 +639,7 @@ class Detector(FringedPath):
                     large, small = self._centre_on_silhouette(img, large, small, smooth)
                     small = self._small_between_discs(img, large, small, smooth)
                     small = self._add_overlapping(img, large, small, faint, smooth)
+                    small = self._add_ringed(img, large, small, faint, smooth)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
         # small precision 0.991 -> 1.000)

@@ -170,6 +170,13 @@ _OVERLAP_COVERED = 0.5
 #: 0.046 (13 of 98 above 0); packings 10-12, front discs 0.057-0.205, discs behind 2 above
 #: 0.05 (0.079, 0.080). A circle's edge is read at the best of these radial offsets, px.
 _ARC_MARGIN = 0.05
+#: A circle of the small silhouette radius with no gap inside, whole in the frame and clear of
+#: every bead found by front-layer limits is a disc with this many of its 72 rays on the gap,
+#: fewer than ``_SILHOUETTE_RAYS`` (:meth:`Detector._add_ringed`): a front disc ringed by
+#: touching neighbours, discs behind filling the gaps, shows little of its rim against the gap
+#: (photoelastic, 3 frames: 3 such front discs missed, 9-12 rays). Small recall at 3 frames
+#: 0.985 -> 0.988 with 6 or 8, 0.986 with 10; packings 10-12 the same, 20-22 +1 disc.
+_RINGED_RAYS = 8
 _ARC_OFFSETS_PX = (-1.0, -0.5, 0.0, 0.5, 1.0)
 
 __all__ = ["FringedPath"]
@@ -778,15 +785,87 @@ class FringedPath:
                 px, py = np.append(px, cx[j]), np.append(py, cy[j])
         if not added:
             return small
-        # re-centred on the silhouette as the beads found were (:meth:`_centre_on_silhouette`),
-        # with the levels of those beads: the ones found stay where they are
+        px, py = self._centre_added(img, smooth, large, small, px, py)
+        return px, py, np.concatenate([small[2], fs[added]])
+
+    def _centre_added(
+        self, img: NDArray[np.float32], smooth: NDArray[np.float64],
+        large: tuple[NDArray, NDArray, NDArray], small: tuple[NDArray, NDArray, NDArray],
+        x_px: NDArray[np.float64], y_px: NDArray[np.float64],
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """``(x_px, y_px)`` (px), the ``small`` beads found followed by beads added after the
+        centring on the silhouette (:meth:`_centre_on_silhouette`), with the added ones
+        re-centred as the others were, on the levels of the beads found (which keep their
+        places: the levels' floor does not move with what is added)."""
         lev = self._levels_of_both(smooth, large, small)
         n = small[0].size
-        if lev.usable:
-            yn, xn, _ = silhouette_centres(img.astype(np.float64), py[n:], px[n:],
-                                           0.5 * self.d_small_px, lev, smooth=smooth,
-                                           max_shift_px=max(1.5, _ALIGN_REACH * self.d_small_px))
-            px, py = np.concatenate([px[:n], xn]), np.concatenate([py[:n], yn])
+        if not lev.usable or x_px.size == n:
+            return x_px, y_px
+        yn, xn, _ = silhouette_centres(img.astype(np.float64), y_px[n:], x_px[n:],
+                                       0.5 * self.d_small_px, lev, smooth=smooth,
+                                       max_shift_px=max(1.5, _ALIGN_REACH * self.d_small_px))
+        return np.concatenate([x_px[:n], xn]), np.concatenate([y_px[:n], yn])
+
+    def _add_ringed(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]],
+        smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px) with the discs ringed by their neighbours: circles
+        fitted from the candidates of :meth:`_add_on_silhouette` (:func:`_silhouette_circle`,
+        ``_SHIFT_PASSES``, within ``_SHIFT_STARTS_PX[-1]``) with at least ``_RINGED_RAYS``
+        rays on the gap (fewer than ``_SILHOUETTE_RAYS``), no gap inside, whole in the frame
+        and clear of every bead found, and of those added before them (most rays first), by a
+        front layer's limits (``_PAIR_OVERLAP``, :meth:`_small_in_large_px`). Bright discs whose
+        faces have a floor only (:class:`SilhouetteLevels`); otherwise as given.
+
+        A disc's face never falls to the gap, so a whole circle with no gap inside is faces
+        throughout; clear of every bead found it holds no bead found, and with part of its rim
+        on the gap it is a disc. A front disc whose neighbours touch it all round, with discs
+        behind filling the gaps between them, shows its rim against the gap along a few rays
+        only, and fewer than the large discs' test asks (a large circle about one or two small
+        beads shows up to 12 rays; here no bead lies inside)."""
+        cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
+        read = self._small_silhouette_radius(img, small, smooth)
+        if read is None:
+            return small
+        smooth, levels, radius = read
+        cands.append(_gap_rim_centres(smooth, levels, radius))
+        fx = np.concatenate([c[0] for c in cands])
+        fy = np.concatenate([c[1] for c in cands])
+        fs = np.concatenate([c[2] for c in cands])
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        reach = _SHIFT_STARTS_PX[-1]
+        # (as in _add_on_silhouette: a candidate that close to a bead found cannot be added)
+        d = neighbours_within(fx, fy, small[0], small[1], 1, same - reach)[0][:, 0]
+        free = ~np.isfinite(d)
+        if large[0].size:
+            d = neighbours_within(fx, fy, large[0], large[1], 1, lim_ls - reach - 1e-6)[0][:, 0]
+            free &= ~np.isfinite(d)
+        fx, fy, fs = fx[free], fy[free], fs[free]
+        if fx.size == 0:
+            return small
+        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
+                                                  n_pass=_SHIFT_PASSES)
+        h_px, w_px = img.shape
+        whole = ((cx >= radius) & (cx <= w_px - 1 - radius) & (cy >= radius)
+                 & (cy <= h_px - 1 - radius))
+        ok = np.flatnonzero((n_on >= _RINGED_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+                            & (np.hypot(cy - fy, cx - fx) <= reach) & whole)
+        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        px, py = small[0], small[1]
+        added = []
+        for j in ok:
+            if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
+                continue
+            if px.size and np.hypot(px - cx[j], py - cy[j]).min() < same:
+                continue
+            added.append(j)
+            px, py = np.append(px, cx[j]), np.append(py, cy[j])
+        if not added:
+            return small
+        px, py = self._centre_added(img, smooth, large, small, px, py)
         return px, py, np.concatenate([small[2], fs[added]])
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
