@@ -771,9 +771,14 @@ class FringedPath:
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
         px, py = small[0], small[1]
         added = []
+        judged: list[int] = []
         for j in ok:
             if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
                 continue
+            # circles fitted from nearby candidates settle on one disc: judged once
+            if judged and np.hypot(cx[judged] - cx[j], cy[judged] - cy[j]).min() < 0.5:
+                continue
+            judged.append(j)
             d = np.hypot(px - cx[j], py - cy[j])
             k = int(np.argmin(d))
             # the beads found leave it the greater part of its disc, and it is in front of
@@ -1036,13 +1041,15 @@ def _arc_edge(smooth: NDArray[np.float64], y_px: float, x_px: float, other_y_px:
     if np.count_nonzero(ok) < 6:
         return float("nan")
     uy, ux, py, px = uy[ok], ux[ok], py[ok], px[ok]
-    best = np.full(py.size, -np.inf)
-    for dr in _ARC_OFFSETS_PX:
-        qy, qx = py + dr * uy, px + dr * ux
-        yy = np.concatenate([qy + uy, qy - uy, qy + ux, qy - ux])
-        xx = np.concatenate([qx + ux, qx - ux, qx - uy, qx + uy])
-        v = ndimage.map_coordinates(smooth, [yy, xx], order=1, mode="nearest").reshape(4, -1)
-        best = np.maximum(best, np.abs(v[0] - v[1]) - np.abs(v[2] - v[3]))
+    # (offsets, 4 taps, samples): across the arc +-1 px, along it +-1 px
+    dr = np.asarray(_ARC_OFFSETS_PX)[:, None, None]
+    ty = np.array([1.0, -1.0, 0.0, 0.0])[None, :, None]
+    tn = np.array([0.0, 0.0, 1.0, -1.0])[None, :, None]
+    yy = py + (dr + ty) * uy + tn * ux
+    xx = px + (dr + ty) * ux - tn * uy
+    v = ndimage.map_coordinates(smooth, [yy.ravel(), xx.ravel()], order=1,
+                                mode="nearest").reshape(yy.shape)
+    best = (np.abs(v[:, 0] - v[:, 1]) - np.abs(v[:, 2] - v[:, 3])).max(axis=0)
     return float(np.mean(best) / 2.0)
 
 
