@@ -216,6 +216,37 @@ def test_robust_template_alignment_matches_the_references(rng):
     assert np.hypot(a[0][:-1] - ys, a[1][:-1] - xs).max() < 0.05  # the speck does not pull
 
 
+def test_robust_alignment_with_the_scale_kept_matches_the_reference(rng):
+    # the scale kept after a short step (the final detection's alignment), against the
+    # readable reference; and it takes effect: kept from the first step on (an infinite
+    # tolerance), the start's scale gives other centres than one estimated on every step
+    from shearseg.imaging.detect import _align_kernels as AK
+
+    img, ys, xs = beads(rng)
+    img[50:58, 30:36] = 0.9
+    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
+    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
+    tab = AK.align_table(template, D_S / 2)
+    y0 = ys + rng.uniform(-1.0, 1.0, ys.size)
+    x0 = xs + rng.uniform(-1.0, 1.0, xs.size)
+    args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+    every = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0)
+    for scale_tol_px in (0.03, 0.3, np.inf):
+        a = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, scale_tol_px)
+        c = AK.align_centres_robust_py(img, y0, x0, tab, 8, 0.01, 1.0,
+                                       scale_tol_px=scale_tol_px)
+        w = AK.align_centres(img, y0, x0, tab, 8, 0.01, 1.0, robust=True,
+                             scale_tol_px=scale_tol_px)
+        for ref in (c, w):
+            np.testing.assert_array_equal(a[2], ref[2])
+            np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
+        if scale_tol_px == np.inf:
+            assert np.abs(a[0] - every[0]).max() + np.abs(a[1] - every[1]).max() > 1e-6
+        else:
+            assert np.hypot(a[0] - ys, a[1] - xs).max() < 0.05  # the speck does not pull
+
+
 def test_plain_template_alignment_matches_the_align_kernels_reference(rng):
     from shearseg.imaging.detect import _align_kernels as AK
 

@@ -168,12 +168,15 @@ def align_centres_py(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArr
 
 def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
                   tab: AlignTable, steps: int = 6, tol_px: float = 0.01,
-                  max_step_px: float = 1.0, robust: bool = False
+                  max_step_px: float = 1.0, robust: bool = False,
+                  scale_tol_px: float = 0.0
                   ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Align each bead at ``(y, x)`` to the template of ``tab`` (module docstring).
 
     ``robust``: Tukey-weighted steps (:func:`align_centres_robust_py`), so that what lies
-    over part of a bead (a neighbour, a speck, an overlapping shadow) does not pull its centre.
+    over part of a bead (a neighbour, a speck, an overlapping shadow) does not pull its centre;
+    ``scale_tol_px``: the robust scale of the residuals is estimated again after each step of
+    at least this length (px), kept after a shorter one (0: on every step).
 
     Returns
     -------
@@ -190,7 +193,8 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     if robust:
         return template_align_robust(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc,
                                      float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach),
-                                     int(steps), float(tol_px), float(max_step_px))
+                                     int(steps), float(tol_px), float(max_step_px),
+                                     float(scale_tol_px))
     return template_align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy,
                           tab.gx, tab.minv, float(tab.stt), int(tab.reach), int(steps),
                           float(tol_px), float(max_step_px))
@@ -200,8 +204,15 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
 TUKEY_C = 4.685
 
 
-def _tukey_weights_py(res: NDArray[np.float64]) -> NDArray[np.float64]:
-    s = 1.4826 * float(np.median(np.abs(res - np.median(res)))) + 1e-12
+def _robust_scale_py(res: NDArray[np.float64]) -> float:
+    """1.4826 times the median absolute deviation of ``res`` (the standard deviation of normal
+    residuals)."""
+    return 1.4826 * float(np.median(np.abs(res - np.median(res)))) + 1e-12
+
+
+def _tukey_weights_py(res: NDArray[np.float64], s: float | None = None) -> NDArray[np.float64]:
+    """Tukey's biweights of ``res`` at the robust scale ``s`` (None: ``res``'s own)."""
+    s = _robust_scale_py(res) if s is None else s
     u = res / (TUKEY_C * s)
     return np.where(np.abs(u) < 1, (1 - u * u) ** 2, 0.0)
 
@@ -210,7 +221,8 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
                             x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
                             tol_px: float = 0.01, max_step_px: float = 1.0,
                             min_inside: float | None = None,
-                            keep: NDArray[np.bool_] | None = None
+                            keep: NDArray[np.bool_] | None = None,
+                            scale_tol_px: float = 0.0
                             ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Readable reference of :func:`align_centres` with ``robust=True``.
 
@@ -225,6 +237,9 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
     ``keep``: ``(n, n_samples)`` bool, the samples each bead is aligned on (False: left out, a
     neighbour lies there, :func:`neighbour_keep`); at least ``min_inside`` of the samples (and
     12) must be both kept and inside the frame.
+
+    ``scale_tol_px``: the robust scale of the residuals (1.4826 MAD) is estimated again after
+    each step of at least this length (px) and kept after a shorter one (0: on every step).
     """
     rows, cols = img.shape
     y_out = np.asarray(y, float).copy()
@@ -233,6 +248,7 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
     for k in range(y_out.size):
         cy, cx = y_out[k], x_out[k]
         a0, b0 = np.nan, 0.0
+        scale, n = np.nan, np.inf
         for _ in range(steps):
             iy, ix = int(np.floor(cy)), int(np.floor(cx))
             r, c = iy + tab.dy, ix + tab.dx
@@ -251,7 +267,9 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
             if not a0 > 0:
                 ok[k] = False
                 break
-            w = _tukey_weights_py(v - a0 * t - b0)
+            if n >= scale_tol_px:
+                scale = _robust_scale_py(v - a0 * t - b0)
+            w = _tukey_weights_py(v - a0 * t - b0, scale)
             X = np.c_[-a0 * ty, -a0 * tx, t, np.ones_like(t)]
             A = X.T @ (w[:, None] * X)
             rhs = X.T @ (w * v)

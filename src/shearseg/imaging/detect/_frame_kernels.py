@@ -609,12 +609,14 @@ def template_align_robust(
     steps: int,
     tol_px: float,
     max_step_px: float,
+    scale_tol_px: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Tukey-weighted alignment of each bead at ``(y, x)`` (px) to a template given by its
     sample pixels (``t``, ``ty``, ``tx``: the template and its gradient at the samples;
-    ``tc = t - mean``, ``stt = sum tc**2``); readable reference
-    ``_align_kernels.align_centres_robust_py``, the same arithmetic up to the order of the sums
-    (module comment)."""
+    ``tc = t - mean``, ``stt = sum tc**2``); the residuals' robust scale is estimated again
+    after each step of at least ``scale_tol_px`` (px) and kept after a shorter one; readable
+    reference ``_align_kernels.align_centres_robust_py``, the same arithmetic up to the order
+    of the sums (module comment)."""
     rows, cols = img.shape
     flat = img.ravel()
     n_s = dy.shape[0]
@@ -647,6 +649,7 @@ def template_align_robust(
         a0 = 0.0
         b0 = 0.0
         at = -1  # the pixel whose corners are gathered (none yet)
+        n = np.inf  # the last step's length
         for _ in range(steps):
             iy = int(np.floor(cy))
             ix = int(np.floor(cx))
@@ -671,18 +674,20 @@ def template_align_robust(
                 break
             for j in range(n_s):
                 res[j] = v[j] - a0 * t[j] - b0
-            if first_med:  # the median lies within one standard deviation of the mean
-                mean, std = _mean_std(res, n_s)
-                med = _median_binned(res, n_s, mean - std, mean + std, work, counts, q, flags)
-                mad_hi = 2.0 * std
-            else:  # near the last step's: the residuals change little from step to step
-                med = _median_binned(res, n_s, med - _MED_WIN * mad, med + _MED_WIN * mad,
-                                     work, counts, q, flags)
-                mad_hi = _MAD_WIN * mad
-            for j in range(n_s):
-                dev[j] = abs(res[j] - med)
-            mad = _median_binned(dev, n_s, 0.0, mad_hi, work, counts, q, flags)
-            first_med = False
+            if n >= scale_tol_px:  # (after a shorter step, the last scale is kept)
+                if first_med:  # the median lies within one standard deviation of the mean
+                    mean, std = _mean_std(res, n_s)
+                    med = _median_binned(res, n_s, mean - std, mean + std, work, counts, q,
+                                         flags)
+                    mad_hi = 2.0 * std
+                else:  # near the last step's: the residuals change little from step to step
+                    med = _median_binned(res, n_s, med - _MED_WIN * mad, med + _MED_WIN * mad,
+                                         work, counts, q, flags)
+                    mad_hi = _MAD_WIN * mad
+                for j in range(n_s):
+                    dev[j] = abs(res[j] - med)
+                mad = _median_binned(dev, n_s, 0.0, mad_hi, work, counts, q, flags)
+                first_med = False
             scale = 1.4826 * mad + 1e-12
             _tukey_normal_equations(v, res, t, ty, tx, a0, scale, A, rhs)
             if abs(_solve4(A, rhs)) < 1e-300:
