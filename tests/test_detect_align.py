@@ -333,3 +333,31 @@ def test_a_small_shadow_that_three_large_ones_darken_is_found():
     f_s = det._filters["S"]
     score = Detector._score(img, np.array([100]), np.array([100]), f_s)
     assert 0.8 * 0.5 < score[0] < 0.9 * 0.5  # the case the rule is for
+
+
+
+def test_the_final_alignment_keeps_the_scale_and_the_centres(rng):
+    # the final detection keeps the residuals' robust scale after a short step
+    # (_ALIGN_FINAL_KW): clean beads started up to 1 px off land within 0.01 px of the
+    # alignment that estimates it on every step, and covered ones, aligned again without
+    # their covered samples as the detector does, within 0.15 px of the truth
+    from shearseg.imaging.detect._common import _ALIGN_FINAL_KW, _ALIGN_KW
+
+    assert _ALIGN_FINAL_KW["scale_tol_px"] > 0
+    tab = _small_table()
+    yt, xt = 30.0 + rng.uniform(-0.5, 0.5, 6), 60.0 + 100.0 * np.arange(6)
+    clean = _shadows((60, 640), [(y, x, R_S, 0.45) for y, x in zip(yt, xt, strict=True)])
+    clean = (clean + 0.005 * rng.standard_normal(clean.shape)).astype(np.float32)
+    y0, x0 = yt + rng.uniform(-1, 1, 6), xt + rng.uniform(-1, 1, 6)
+    every = AK.align_centres(clean, y0, x0, tab, **_ALIGN_KW)
+    kept = AK.align_centres(clean, y0, x0, tab, **_ALIGN_FINAL_KW)
+    assert every[2].all() and kept[2].all()
+    assert np.hypot(kept[0] - every[0], kept[1] - every[1]).max() < 0.01
+    assert np.hypot(kept[0] - yt, kept[1] - xt).max() < 0.05
+    img, ys, xs, ly, lx = _covered_scene(rng)
+    y0, x0 = ys + rng.uniform(-1, 1, ys.size), xs + rng.uniform(-1, 1, xs.size)
+    first = AK.align_centres(img, y0, x0, tab, **_ALIGN_FINAL_KW)
+    cov = AK.align_covered(img, *first[:2], tab, R_S, ly, lx, np.full(ly.size, R_L),
+                           steps=_ALIGN_KW["steps"])
+    assert cov[2].all()
+    assert np.hypot(cov[0] - ys, cov[1] - xs).max() < 0.15

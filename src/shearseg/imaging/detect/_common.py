@@ -22,6 +22,18 @@ _PAIR_OVERLAP = 0.15
 #: large 0.24 -> 0.40 px, backlit small 0.42 -> 0.68 px with 2; the rings' small template
 #: learned from gaps again with 4 or 8: the learning re-detects with the detector).
 _ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
+#: The same alignment of the beads inside the frame at the final detection (while learning, the
+#: templates are learned with ``_ALIGN_KW``), but the residuals' robust scale (two medians per
+#: step, half the step's time) is estimated again only after a step of at least
+#: ``scale_tol_px``: after a shorter one the residuals, and their scale, are those of the last
+#: step to within the change a 0.015 px shift makes. Measured (bench_detect's frames, 50
+#: interleaved, load 1.6): 10.33 -> 9.72 ms/frame, centres within 0.001 px, F1 and RMS the same.
+#: Not adopted: 0.03 px (9.52 ms/frame; photoelastic small, 2 frames, 0.686 -> 0.724 px: one
+#: bead ends 5 px off downstream of an alignment that moved it 0.003 px), 0.1 px (photoelastic
+#: small 0.641 -> 0.645 px at 3 frames), the scale of the first 3 or 4 steps only (a
+#: photoelastic small bead lost), a step tolerance of 0.02 px instead of 0.01 (backlit small
+#: 0.160 -> 0.166 px, large 0.178 -> 0.183: shadowed beads walk slowly).
+_ALIGN_FINAL_KW: dict[str, Any] = {**_ALIGN_KW, "scale_tol_px": 0.015}
 #: Furthest an alignment may move a centre from its matched-filter peak, in diameters (further,
 #: the peak stands and the ring refines it); while learning, with templates not yet right, less.
 #: Measured at the final detection: 0.15 against 0.1 finds 4 more hydrogel beads squeezed

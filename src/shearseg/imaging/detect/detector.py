@@ -79,6 +79,7 @@ from ._align_kernels import (
     align_table,
 )
 from ._common import (
+    _ALIGN_FINAL_KW,
     _ALIGN_KW,
     _ALIGN_REACH,
     _ALIGN_REACH_LEARNING,
@@ -823,7 +824,8 @@ class Detector(FringedPath):
         y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
         todo = np.arange(y.size)
         if f.align is not None and y.size:
-            ya, xa, ok = align_centres(img, y, x, f.align, **_ALIGN_KW)
+            ya, xa, ok = align_centres(img, y, x, f.align,
+                                       **(_ALIGN_KW if self.learning else _ALIGN_FINAL_KW))
             # beads whose template box leaves the frame: on its part inside the frame
             cut = ~ok & _box_cut(y, x, f.align.reach, img.shape)
             if cut.any():
