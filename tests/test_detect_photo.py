@@ -746,6 +746,57 @@ def test_large_disc_found_from_its_rim_when_its_lobe_is_off_centre(
     assert small_out[0].size == small[0].size - 1 and 209.0 not in small_out[0]
     monkeypatch.setattr(fringed_module, "_gap_rim_centres",
                         lambda *args: (np.zeros(0), np.zeros(0), np.zeros(0)))
+    # (the lobe lies inside the face, so the starts about it reach the disc too)
+    monkeypatch.setattr(fringed_module, "_lobe_starts", lambda *args: (np.zeros(0), np.zeros(0)))
+    large, small_out = det._large_on_silhouette(img, none, small)
+    assert large[0].size == 0 and small_out[0].size == small[0].size
+
+
+def test_large_disc_found_from_starts_about_a_lobe_inside_its_face(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    """A fringed large disc whose one lobe was found as a small bead 7 px off its centre, its
+    rim too little on the gap for the rim's votes (removed here): the lobe's small circle has
+    none of its rim on the gap (it lies inside the face), so the large circles are also fitted
+    from 3 and 6 px about it (``fringed._lobe_starts``), and the disc is found there and the lobe
+    goes; the small discs, their rims on the gap, give no starts; without the lobe's starts
+    the fit from the lobe does not reach the disc. The same disc cut by the frame's border is
+    not added from them (part of its circle is not seen)."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+
+    def frame(cy: float, cx: float) -> np.ndarray:
+        img = np.full(SHAPE, 0.05)
+        inside = np.hypot(rows - cy, cols - cx) <= 0.5 * D_L
+        img[inside] = 0.35 + 0.1 * np.cos(2 * np.pi * np.abs(cols[inside] - cx - 7.0) / 24.0
+                                          + np.pi)
+        for y, x in [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]:
+            img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+        return ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+
+    row = np.arange(40.0, 640.0, 70.0)
+    monkeypatch.setattr(fringed_module, "_gap_rim_centres",
+                        lambda *args: (np.zeros(0), np.zeros(0), np.zeros(0)))
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+    for cy, cx, whole in ((100.0, 300.0, True), (100.0, 20.0, False)):
+        img = frame(cy, cx)
+        small = (np.r_[cx + 7.0, row], np.r_[cy, np.full(row.size, 170.0)],
+                 np.full(row.size + 1, 0.8))
+        smooth = fringed_module._smoothed(img)
+        levels = det._small_silhouette(img, small, smooth)[1]
+        oy, ox = fringed_module._lobe_starts(smooth, levels, small, 0.5 * D_S)
+        # the lobe's only, 3 and 6 px from it in 8 directions
+        np.testing.assert_allclose(np.hypot(oy - cy, ox - cx - 7.0), np.repeat([3.0, 6.0], 8))
+        large, small_out = det._large_on_silhouette(img, none, small)
+        if whole:
+            assert large[0].size == 1
+            np.testing.assert_allclose([large[0][0], large[1][0]], [cx, cy], atol=0.3)
+            np.testing.assert_allclose(small_out[0], row)
+        else:
+            assert large[0].size == 0 and small_out[0].size == small[0].size
+    img = frame(100.0, 300.0)
+    small = (np.r_[307.0, row], np.r_[100.0, np.full(row.size, 170.0)],
+             np.full(row.size + 1, 0.8))
+    monkeypatch.setattr(fringed_module, "_lobe_starts", lambda *args: (np.zeros(0), np.zeros(0)))
     large, small_out = det._large_on_silhouette(img, none, small)
     assert large[0].size == 0 and small_out[0].size == small[0].size
 

@@ -443,7 +443,9 @@ class FringedPath:
         no gap, inside: from each small detection and from the mid-point of each two within
         ``0.8 d_L`` of each other (as :meth:`_compete`'s pair), and from the centres its rim
         against the gap points to (:func:`_gap_rim_centres` at the large radius: a lobe may
-        lie too far off the centre for the fit to reach it), a circle of the frame's large
+        lie too far off the centre for the fit to reach it), and from 3 and 6 px about each
+        small detection none of whose rim lies on the gap (:func:`_lobe_starts`: a lobe
+        inside a face; those circles must lie whole in the frame), a circle of the frame's large
         silhouette radius is fitted to the rays that find the gap (:func:`_silhouette_circle`),
         and it is a large disc where ``_SILHOUETTE_RAYS`` of them lie on it and no gap inside
         it, and it overlaps no large bead found by more than ``_PAIR_OVERLAP`` of ``d_L``
@@ -478,15 +480,23 @@ class FringedPath:
         # a large disc's rim against the gap points to its centre, wherever its fringes put
         # the small detections (lobes 7-22 px off it, from which the fit does not reach it)
         rx, ry, _ = _gap_rim_centres(smooth, levels, radius)
-        cx, cy = np.concatenate([cx, rx]), np.concatenate([cy, ry])
+        # a lobe inside a face lies further off its disc's centre than the fit reaches
+        oy, ox = _lobe_starts(smooth, levels, small, 0.5 * self.d_small_px)
+        lobe_start = np.r_[np.zeros(cx.size + rx.size, bool), np.ones(ox.size, bool)]
+        cx, cy = np.concatenate([cx, rx, ox]), np.concatenate([cy, ry, oy])
         apart = (1 - _PAIR_OVERLAP) * self.d_large_px
         if large[0].size:
             d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
             cx, cy = cx[~np.isfinite(d)], cy[~np.isfinite(d)]
+            lobe_start = lobe_start[~np.isfinite(d)]
         if cx.size == 0:
             return large, small
         cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, cy, cx, radius)
         ok = (n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+        h_px, w_px = img.shape
+        # (a circle from a lobe's starts says a face throughout only where all of it is seen)
+        ok &= ~lobe_start | ((cx >= radius) & (cx <= w_px - 1 - radius) & (cy >= radius)
+                             & (cy <= h_px - 1 - radius))
         if large[0].size:
             d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
             ok &= ~np.isfinite(d)
@@ -1000,6 +1010,29 @@ def _moved_aside(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_p
         return None
     best = int(np.argmax(np.where(ok, n_on, -1)))
     return float(cx[best]), float(cy[best])
+
+
+def _lobe_starts(smooth: NDArray[np.float64], levels: SilhouetteLevels,
+                 small: tuple[NDArray, NDArray, NDArray], r_small_px: float
+                 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Starts ``(y, x)`` (px) for the large circles of
+    :meth:`FringedPath._large_on_silhouette` about the small detections (``(x, y, score)``,
+    px; nominal radius ``r_small_px``) none of whose rim lies on the gap: ``_SHIFT_STARTS_PX``
+    from each in 8 directions.
+
+    A small bead in front shows part of its rim against the gap; a circle of the small
+    silhouette radius (:func:`_silhouette_radius`) with none of its 72 rays on the gap lies
+    inside a face: a fringed large disc's lobe, 6-8 px off the disc's centre (photoelastic,
+    packing 30), or a disc ringed by its neighbours. From the lobe the large circle's rays
+    seek the gap within 2 px of it (:func:`_silhouette_circle`) and do not reach it; from 6 px
+    they do. The large circle's own tests (rays on it, no gap inside) judge what is found."""
+    if small[0].size == 0:
+        return np.zeros(0), np.zeros(0)
+    r_s = _silhouette_radius(smooth, levels, small[1], small[0], r_small_px)
+    _, _, n_on, _ = _silhouette_circle(smooth, levels, small[1], small[0], r_s, n_pass=0)
+    inner = np.flatnonzero(n_on == 0)
+    oy, ox = _starts_px(_SHIFT_STARTS_PX)
+    return ((small[1][inner, None] + oy).ravel(), (small[0][inner, None] + ox).ravel())
 
 
 def _lens_fraction(d_px: NDArray[np.float64], r_px: float) -> NDArray[np.float64]:
