@@ -1157,30 +1157,14 @@ def _not_ringed(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, N
     j = idx[i, col]
     deep = pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim
     i, j = i[deep], j[deep]
-    alive = np.ones(px.size, bool)
-    while i.size:
-        count = np.bincount(np.r_[i, j], minlength=px.size)[:x.size]
-        worst = int(count.max())
-        if worst < _RINGED:
-            break
-        cand = np.flatnonzero(count == worst)
-        kk = int(cand[np.argmin(sc[cand])])
-        alive[kk] = False
-        gone = (i == kk) | (j == kk)
-        i, j = i[~gone], j[~gone]
-    keep = alive[:x.size]
+    keep = _ringed_kept(i, j, px.size, sc)
     return x[keep], y[keep], sc[keep]
 
 
 def _not_ringed_py(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, NDArray, NDArray],
                 r_small_px: float, r_large_px: float) -> tuple[NDArray, NDArray, NDArray]:
-    """The small detections ``(x, y, score)`` less those that ring-shaped company gives away
-    (``_RINGED``): in a front layer beads at most touch (their outlines overlap by up to 15 %
-    of d), so a small detection whose outline overlaps ``_RINGED`` others' by more than
-    ``_MAX_OVERLAP`` of its diameter is the gap they ring (backlit glass: a bright gap
-    between dark rims looks like a lens), or a bead behind seen through it. The one with most
-    such overlaps goes first (the lower score of equals), and the rest are counted again.
-    Readable reference of :func:`_not_ringed` (a cKDTree's pairs)."""
+    """Readable reference of :func:`_not_ringed`: the same rule, with the overlapping pairs
+    from a cKDTree."""
     x, y, sc = small
     if x.size == 0:
         return small
@@ -1195,19 +1179,29 @@ def _not_ringed_py(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray
     i, j = pairs[:, 0], pairs[:, 1]
     deep = pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim
     i, j = i[deep], j[deep]
-    alive = np.ones(px.size, bool)
+    keep = _ringed_kept(i, j, px.size, sc)
+    return x[keep], y[keep], sc[keep]
+
+
+def _ringed_kept(i: NDArray[np.int64], j: NDArray[np.int64], n_all: int,
+                 score: NDArray[np.floating]) -> NDArray[np.bool_]:
+    """Which of the ``score.size`` small detections :func:`_not_ringed` keeps, given the pairs
+    ``(i, j)`` of the ``n_all`` detections (the small ones first) whose outlines overlap too
+    deep: the one with most such overlaps goes while that is ``_RINGED`` or more (the lower
+    score of equals), and the rest are counted again."""
+    n_small = score.size
+    alive = np.ones(n_all, bool)
     while i.size:
-        count = np.bincount(np.r_[i, j], minlength=px.size)[:x.size]
+        count = np.bincount(np.r_[i, j], minlength=n_all)[:n_small]
         worst = int(count.max())
         if worst < _RINGED:
             break
         cand = np.flatnonzero(count == worst)
-        k = int(cand[np.argmin(sc[cand])])
+        k = int(cand[np.argmin(score[cand])])
         alive[k] = False
         gone = (i == k) | (j == k)
         i, j = i[~gone], j[~gone]
-    keep = alive[:x.size]
-    return x[keep], y[keep], sc[keep]
+    return alive[:n_small]
 
 
 def _align_mask(app: Appearance, label: str, r_px: float) -> float:

@@ -429,6 +429,66 @@ class FringedPath:
         return smooth, levels, _silhouette_radius(smooth, levels, small[1], small[0],
                                                   0.5 * self.d_small_px)
 
+    def _silhouette_candidates(
+        self, img: NDArray[np.float32], small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]], smooth: NDArray[np.float64] | None,
+    ) -> tuple[NDArray[np.float64], SilhouetteLevels, float, NDArray, NDArray, NDArray] | None:
+        """:meth:`_small_silhouette_radius` and the candidates ``(x, y, score)`` (px) of the
+        rules that add small discs found on the silhouette: the faint and dim small candidates
+        (``faint["S"]``, ``faint[_DIM]``, :meth:`_find`) and the centres the rim against the
+        gap points to (:func:`_gap_rim_centres`: a disc whose fringes match no template still
+        shows its rim against the gap)."""
+        cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
+        read = self._small_silhouette_radius(img, small, smooth)
+        if read is None:
+            return None
+        smooth, levels, radius = read
+        cands.append(_gap_rim_centres(smooth, levels, radius))
+        return (smooth, levels, radius, np.concatenate([c[0] for c in cands]),
+                np.concatenate([c[1] for c in cands]), np.concatenate([c[2] for c in cands]))
+
+    def _addable_circles(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray],
+        faint: dict[str, tuple[NDArray, NDArray, NDArray]], smooth: NDArray[np.float64] | None,
+        min_rays: int, whole_only: bool = False,
+    ) -> tuple[NDArray[np.float64], SilhouetteLevels, float, NDArray, NDArray, NDArray,
+               NDArray[np.int64]] | None:
+        """The circles of the small silhouette radius fitted from the candidates of
+        :meth:`_silhouette_candidates` that may be added: ``(smooth, levels, radius, x, y,
+        score, order)``,
+        ``order`` the circles (most rays first) with ``min_rays`` rays on the gap and no gap
+        inside, within ``_SHIFT_STARTS_PX[-1]`` of their candidate (further, another disc's),
+        and (``whole_only``) whole in the frame; None where the silhouette cannot be read.
+        Candidates that close to a bead found by a front layer's limits (``_PAIR_OVERLAP``,
+        :meth:`_small_in_large_px`; a small margin for the rounding at the large beads) are
+        not fitted: their circles cannot be added."""
+        read = self._silhouette_candidates(img, small, faint, smooth)
+        if read is None:
+            return None
+        smooth, levels, radius, fx, fy, fs = read
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        reach = _SHIFT_STARTS_PX[-1]
+        d = neighbours_within(fx, fy, small[0], small[1], 1, same - reach)[0][:, 0]
+        free = ~np.isfinite(d)
+        if large[0].size:
+            d = neighbours_within(fx, fy, large[0], large[1], 1, lim_ls - reach - 1e-6)[0][:, 0]
+            free &= ~np.isfinite(d)
+        fx, fy, fs = fx[free], fy[free], fs[free]
+        if fx.size == 0:
+            return None
+        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
+                                                  n_pass=_SHIFT_PASSES)
+        ok = ((n_on >= min_rays) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+              & (np.hypot(cy - fy, cx - fx) <= reach))
+        if whole_only:
+            h_px, w_px = img.shape
+            ok &= ((cx >= radius) & (cx <= w_px - 1 - radius) & (cy >= radius)
+                   & (cy <= h_px - 1 - radius))
+        order = np.flatnonzero(ok)
+        return (smooth, levels, radius, cx, cy, fs,
+                order[np.argsort(-n_on[order], kind="mergesort")])
+
     def _large_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
@@ -675,34 +735,11 @@ class FringedPath:
         (nor one added before it, most rays first) more than beads of a front layer do
         (``_PAIR_OVERLAP``, :meth:`_small_in_large_px`). Bright discs whose faces have a
         floor only (:class:`SilhouetteLevels`); otherwise as given."""
-        cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
-        read = self._small_silhouette_radius(img, small, smooth)
-        if read is None:
+        found = self._addable_circles(img, large, small, faint, smooth, _SILHOUETTE_RAYS)
+        if found is None:
             return small
-        smooth, levels, radius = read
-        # a disc whose fringes match no template still shows its rim against the gap
-        cands.append(_gap_rim_centres(smooth, levels, radius))
-        fx = np.concatenate([c[0] for c in cands])
-        fy = np.concatenate([c[1] for c in cands])
-        fs = np.concatenate([c[2] for c in cands])
+        smooth, levels, radius, cx, cy, fs, ok = found
         same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
-        # a circle is the candidate's within _SHIFT_STARTS_PX[-1] of it (further, another
-        # disc's): those that close to a bead found cannot be added
-        reach = _SHIFT_STARTS_PX[-1]
-        d = neighbours_within(fx, fy, small[0], small[1], 1, same - reach)[0][:, 0]
-        free = ~np.isfinite(d)
-        if large[0].size:
-            # ... nor those that close to a large bead (a small margin for the rounding)
-            d = neighbours_within(fx, fy, large[0], large[1], 1, lim_ls - reach - 1e-6)[0][:, 0]
-            free &= ~np.isfinite(d)
-        fx, fy, fs = fx[free], fy[free], fs[free]
-        if fx.size == 0:
-            return small
-        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
-                                                  n_pass=_SHIFT_PASSES)
-        ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
-                            & (np.hypot(cy - fy, cx - fx) <= reach))
-        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
         # a circle between two others that can both be added goes after them
         ok = ok[np.argsort(_between_two(cx[ok], cy[ok], same, *small[:2], *large[:2],
                                         lim_ls), kind="mergesort")]
@@ -758,15 +795,10 @@ class FringedPath:
         the front face, which its fringes cross at any angle. The bead found stays (a bead
         behind, well seen beside the front one, is a bead). Added beads are re-centred on the
         silhouette with the levels of the beads found, which keep their places."""
-        cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
-        read = self._small_silhouette_radius(img, small, smooth)
+        read = self._silhouette_candidates(img, small, faint, smooth)
         if read is None:
             return small
-        smooth, levels, radius = read
-        cands.append(_gap_rim_centres(smooth, levels, radius))
-        fx = np.concatenate([c[0] for c in cands])
-        fy = np.concatenate([c[1] for c in cands])
-        fs = np.concatenate([c[2] for c in cands])
+        smooth, levels, radius, fx, fy, fs = read
         same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
         apart, reach = _OVERLAP_APART * self.d_small_px, _SHIFT_STARTS_PX[-1]
         # only candidates whose circle (within ``reach`` of them) can lie between ``apart``
@@ -846,34 +878,12 @@ class FringedPath:
         behind filling the gaps between them, shows its rim against the gap along a few rays
         only, and fewer than the large discs' test asks (a large circle about one or two small
         beads shows up to 12 rays; here no bead lies inside)."""
-        cands = [c for c in (faint.get("S"), faint.get(_DIM)) if c is not None and c[0].size]
-        read = self._small_silhouette_radius(img, small, smooth)
-        if read is None:
+        found = self._addable_circles(img, large, small, faint, smooth, _RINGED_RAYS,
+                                      whole_only=True)
+        if found is None:
             return small
-        smooth, levels, radius = read
-        cands.append(_gap_rim_centres(smooth, levels, radius))
-        fx = np.concatenate([c[0] for c in cands])
-        fy = np.concatenate([c[1] for c in cands])
-        fs = np.concatenate([c[2] for c in cands])
+        smooth, levels, radius, cx, cy, fs, ok = found
         same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
-        reach = _SHIFT_STARTS_PX[-1]
-        # (as in _add_on_silhouette: a candidate that close to a bead found cannot be added)
-        d = neighbours_within(fx, fy, small[0], small[1], 1, same - reach)[0][:, 0]
-        free = ~np.isfinite(d)
-        if large[0].size:
-            d = neighbours_within(fx, fy, large[0], large[1], 1, lim_ls - reach - 1e-6)[0][:, 0]
-            free &= ~np.isfinite(d)
-        fx, fy, fs = fx[free], fy[free], fs[free]
-        if fx.size == 0:
-            return small
-        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
-                                                  n_pass=_SHIFT_PASSES)
-        h_px, w_px = img.shape
-        whole = ((cx >= radius) & (cx <= w_px - 1 - radius) & (cy >= radius)
-                 & (cy <= h_px - 1 - radius))
-        ok = np.flatnonzero((n_on >= _RINGED_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
-                            & (np.hypot(cy - fy, cx - fx) <= reach) & whole)
-        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
         px, py = small[0], small[1]
         added = []
         for j in ok:
