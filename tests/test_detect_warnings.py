@@ -27,10 +27,8 @@ from shearseg.imaging.detect.templates import Appearance
 D_S, D_L = 30.0, 60.0  # px
 FRINGED_SHAPE = (300, 480)  # px
 #: render3d's photoelastic frames cut to this (on 240 x 480 px the learning given radii can
-#: take the gaps for dark beads, and then the faces fit: the spacing warns)
+#: take the gaps for dark beads, and then the check reads no face: docs/detection.md)
 SHAPE = (400, 480)  # px
-#: ... and the crop where it does (``test_photoelastic_crop_given_radii_is_warned``)
-CROP_SHAPE = (240, 480)  # px
 
 
 def _fringed_frame(fringe: float = 0.15, seed: int = 2
@@ -154,34 +152,6 @@ def test_check_warns_both_sizes_closer_than_their_diameters_where_nothing_else_d
         _check(app, {"S": 539, "L": 143}, 3, {"S": 30.0, "L": math.nan}, sil)
 
 
-def test_check_warns_both_sizes_further_apart_than_their_diameters_where_nothing_else_does():
-    t = {"S": np.zeros((17, 17), np.float32), "L": np.zeros((31, 31), np.float32)}
-    # a photoelastic crop (240 x 480 px, 1 frame) given radii (15 / 30): the learning took the
-    # gaps between the discs for dark "large" beads and dark fringes inside the discs for the
-    # small ones; outline, silhouette and faces fit the given sizes (measured)
-    app = Appearance(15.0, 30.0, t, {"S": -1, "L": -1}, {"S": 7.44, "L": 13.1},
-                     {"S": 92, "L": 52}, {"S": "learned", "L": "learned"})
-    sil, face = {"S": 12.9, "L": math.nan}, {"S": 16.5, "L": 33.8}
-    with pytest.warns(UserWarning) as rec:
-        _check(app, {"S": 92, "L": 52}, 1, {"S": 21.06, "L": 35.66}, sil, face)
-    msgs = [str(w.message) for w in rec]
-    assert len(msgs) == 1 and msgs[0].startswith(
-        "beads of neither size touch: their nearest neighbours of their size lie 40 % (small) "
-        "and 19 % (large) beyond their diameters, at d = 21.1 and 35.7 px"), msgs
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        # one size touching (the right diameters: the small discs 1.00, a few large ones far
-        # apart on a crop, 1.2-2.8), or a size without a spacing
-        _check(app, {"S": 92, "L": 52}, 1, {"S": 15.2, "L": 70.0}, sil, face)
-        _check(app, {"S": 92, "L": 52}, 1, {"S": 21.06, "L": math.nan}, sil, face)
-        _check(app, {"S": 92, "L": 52}, 1, {"S": 16.0, "L": 35.66}, sil, face)  # 1.07
-    # another warning said it already: that one only
-    with pytest.warns(UserWarning) as rec:
-        _check(app, {"S": 92, "L": 52}, 1, {"S": 21.06, "L": 35.66}, {"S": 10.0, "L": math.nan},
-               face)
-    assert [str(w.message)[:22] for w in rec] == ["d_small_px = 15: the s"]
-
-
 # --- the detector as a user runs it: render3d's photoelastic discs -------------------------
 
 def _photoelastic(n: int = 1) -> list[np.ndarray]:
@@ -212,22 +182,3 @@ def test_photoelastic_with_the_right_diameters_warns_nothing():
         res = detect_frames(frames, D_S, D_L, progress=False)
     assert res.warnings == ()
     assert set(res.features["size"]) == {"S", "L"}
-
-
-@pytest.mark.slow
-def test_photoelastic_crop_given_radii_is_warned():
-    # render3d's photoelastic packing 0 on 240 x 480 px, one frame, given radii: the learning
-    # takes the gaps for dark beads, and before no check warned (0 warnings); with the right
-    # diameters nothing is warned
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from render3d import render_family
-
-    frames = [img for img, _t in render_family("photoelastic", 1, shape=CROP_SHAPE)]
-    with pytest.warns(UserWarning) as rec:
-        res = detect_frames(frames, D_S / 2, D_L / 2, progress=False)
-    msgs = [str(w.message) for w in rec if "check d_small_px" in str(w.message)]
-    assert len(msgs) == 1 and msgs[0].startswith("beads of neither size touch"), msgs
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", UserWarning)
-        res = detect_frames(frames, D_S, D_L, progress=False)
-    assert res.warnings == ()

@@ -156,14 +156,6 @@ _SCALE_WARN = 0.05
 #: for both; lit glass given 20 % large: 0.83 and 0.83, where its outline, 27 % small, is
 #: excused by the rim and silhouette that fit).
 _SPACING_CLOSE = 0.9
-#: ... and both sizes' detections further from it than this fraction are warned where nothing
-#: else is: in a packing, beads touch, the most common size at least (right diameters, every
-#: look: the small beads 0.76-1.03, photoelastic crops of 240 x 480 px 0.98-1.01); where
-#: neither size's detections touch, they are no beads of those diameters (photoelastic crops
-#: given radii, where the learning takes the gaps between the discs for dark beads and the
-#: dark fringes inside them for the small ones: 1.19-1.40 small and 1.19-1.33 large, on the
-#: one of 8 crops that no other check warned, 1.40 / 1.19).
-_SPACING_FAR = 1.1
 
 
 # --- the templates -------------------------------------------------------------------------------
@@ -848,9 +840,7 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
     beads are fringes inside discs twice as large, where the face's floor keeps the
     silhouette and the outline of the given size).
     Both sizes' spacings below ``_SPACING_CLOSE`` of their diameters are warned where nothing
-    else is (touching beads cannot be closer: lit glass given 20 % large), and both above
-    ``_SPACING_FAR`` (in a packing, beads touch: photoelastic crops given radii, the gaps
-    between the discs taken for dark beads).
+    else is (touching beads cannot be closer: lit glass given 20 % large).
     ``scale_match``: the residual of the two templates' match as one bead at two scales
     (:func:`~.outline.scale_offset`; NaN where they are not both lit from one side): above
     ``_SCALE_WARN`` is warned where nothing else is (lit glass given radii, a low lamp).
@@ -903,13 +893,6 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
               f"{100 * (1 - close['L']):.0f} % (large) closer than their diameters: they "
               f"measure d = {close['S'] * app.d_small_px:.1f} and "
               f"{close['L'] * app.d_large_px:.1f} px; check d_small_px and d_large_px")
-        warned += 1
-    if not warned and all(v > _SPACING_FAR for v in close.values()):  # NaN: False
-        _warn(f"beads of neither size touch: their nearest neighbours of their size lie "
-              f"{100 * (close['S'] - 1):.0f} % (small) and {100 * (close['L'] - 1):.0f} % "
-              f"(large) beyond their diameters, at d = {close['S'] * app.d_small_px:.1f} and "
-              f"{close['L'] * app.d_large_px:.1f} px (in a packing, beads touch: gaps or "
-              "marks taken for beads?); check d_small_px and d_large_px")
         warned += 1
     if not warned and math.isfinite(scale_match) and scale_match > _SCALE_WARN:
         _warn(f"the two sizes' templates do not match as one bead at two scales (residual "
