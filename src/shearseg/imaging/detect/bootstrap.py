@@ -602,12 +602,13 @@ def _remeasure(size: _Size, beads: int, sizes: list[_Size]) -> float:
     beads: 0.4 px each, the contact distance 4.6 % short). A ring near the outline has its
     peak at the centre, so the trials that measured the same size (front contact distance
     within 7 %), found at least half as many beads of it and whose trial diameter is within
-    one trial step (15 %) of the diameter give it: the median of their contact distances,
-    the trials chosen again about that median until it settles. One trial alone is a
-    measurement on some 30-100 beads, 1-3 % off (render3d large beads: 57.8-62.3 px for 60
-    on the trials of one frame); a median of several is not (glass frame 5: the winning trial,
-    53.2 px, measured its large beads at 55.3 px, the trial nearest that at 58.2, the median
-    of the trials about the diameter 59.8). Where only the front beads of the size are in
+    one trial step (15 %) of the diameter give it: the median of their contact distances (one
+    per trial diameter, the median of its pairs'), the trials chosen again about that median
+    until it settles. One trial alone is a measurement on some 30-100 beads, 1-3 % off
+    (render3d large beads: 57.8-62.3 px for 60 on the trials of one frame); a median of
+    several is not (glass frame 5: the winning trial, 53.2 px, measured its large beads at
+    55.3 px, the trial nearest that at 58.2, the median of the trials about the diameter
+    59.8). Where only the front beads of the size are in
     contact (``front_only``: too few of all its beads for the plain test), a trial must have
     found at least half of these very beads (each within a tenth of the contact distance), or
     it measured others: a ring on or beyond the outline crosses the edges of the beads a bead
@@ -625,15 +626,21 @@ def _remeasure(size: _Size, beads: int, sizes: list[_Size]) -> float:
     for k in range(_REMEASURE_ITER):
         near = [f for f in usable if f.front_px is not None
                 and abs(math.log(f.front_px / d_px)) < _CONTACT_TOL]
-        same = [f.front_px for f in near
-                if abs(math.log(f.trial_px / d_px)) < math.log(_TRIAL_STEP)]
-        if not same:
+        # one measure per trial diameter: a small diameter is tried in a pair with each size
+        # ratio, and counted once per pair it would outweigh the others (a lattice of 20 px
+        # pitch: a 17.5 px diameter in three pairs, 19.0-19.1 px, pulled the median from
+        # 19.7 to 19.4 px)
+        by_trial: dict[float, list[float]] = {}
+        for f in near:
+            if f.front_px is not None and abs(math.log(f.trial_px / d_px)) < math.log(_TRIAL_STEP):
+                by_trial.setdefault(round(f.trial_px, 6), []).append(f.front_px)
+        if not by_trial:
             if k == 0 and near:  # no trial about the diameter: the nearest one
                 nearest = min(near, key=lambda f: abs(math.log(f.trial_px / own)))
                 assert nearest.front_px is not None
                 return nearest.front_px
             break
-        new = float(np.median(same))
+        new = float(np.median([np.median(v) for v in by_trial.values()]))
         if abs(new - d_px) <= 1e-9 * d_px:
             break
         d_px = new

@@ -322,14 +322,23 @@ def _lit_round_rim(template: NDArray[np.floating], r_px: float) -> bool:
     h = rm.shape[0] // 2
     yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
     rho = np.hypot(yy, xx) / r_px
-    centre = float(np.nanmean(rm[rho <= 0.2]))
-    rims = [np.nanmean(rm[(rho >= a) & (rho < a + 0.1)]) for a in np.arange(0.5, 1.0, 0.1)]
-    rim = float(np.nanmin(rims))
-    out = (rho >= 1.1) & (rho < 1.4)
-    # (a centre brighter than the rim by a quarter of the template's range at least)
-    if not out.any() or not centre - rim > 0.25 * float(np.nanmax(rm) - np.nanmin(rm)):
+    def mean(where: NDArray[np.bool_]) -> float:
+        # (a ring of a small template may hold no pixel, or none the rotational mean reached)
+        v = rm[where]
+        v = v[np.isfinite(v)]
+        return float(v.mean()) if v.size else math.nan
+
+    centre = mean(rho <= 0.2)
+    rims = [mean((rho >= a) & (rho < a + 0.1)) for a in np.arange(0.5, 1.0, 0.1)]
+    rims = [v for v in rims if math.isfinite(v)]
+    surround = mean((rho >= 1.1) & (rho < 1.4))
+    if not rims or not math.isfinite(surround):
         return False
-    return float(np.nanmean(rm[out])) - rim > _LIT_ROUND * (centre - rim)
+    rim = min(rims)
+    # (a centre brighter than the rim by a quarter of the template's range at least)
+    if not centre - rim > 0.25 * float(np.nanmax(rm) - np.nanmin(rm)):
+        return False
+    return surround - rim > _LIT_ROUND * (centre - rim)
 
 
 def _bright_sectors(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
