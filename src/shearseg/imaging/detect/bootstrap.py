@@ -624,21 +624,20 @@ def _remeasure(size: _Size, beads: int, sizes: list[_Size]) -> float:
               and (not size.front_only or _shared(size, f, own) >= _REMEASURE_MIN_BEADS)]
     d_px = own
     for k in range(_REMEASURE_ITER):
-        near = [f for f in usable if f.front_px is not None
+        # (trial diameter, its measure), px
+        near = [(f.trial_px, f.front_px) for f in usable if f.front_px is not None
                 and abs(math.log(f.front_px / d_px)) < _CONTACT_TOL]
         # one measure per trial diameter: a small diameter is tried in a pair with each size
         # ratio, and counted once per pair it would outweigh the others (a lattice of 20 px
         # pitch: a 17.5 px diameter in three pairs, 19.0-19.1 px, pulled the median from
         # 19.7 to 19.4 px)
         by_trial: dict[float, list[float]] = {}
-        for f in near:
-            if f.front_px is not None and abs(math.log(f.trial_px / d_px)) < math.log(_TRIAL_STEP):
-                by_trial.setdefault(round(f.trial_px, 6), []).append(f.front_px)
+        for trial_px, front_px in near:
+            if abs(math.log(trial_px / d_px)) < math.log(_TRIAL_STEP):
+                by_trial.setdefault(round(trial_px, 6), []).append(front_px)
         if not by_trial:
             if k == 0 and near:  # no trial about the diameter: the nearest one
-                nearest = min(near, key=lambda f: abs(math.log(f.trial_px / own)))
-                assert nearest.front_px is not None
-                return nearest.front_px
+                return min(near, key=lambda t: abs(math.log(t[0] / own)))[1]
             break
         new = float(np.median([np.median(v) for v in by_trial.values()]))
         if abs(new - d_px) <= 1e-9 * d_px:

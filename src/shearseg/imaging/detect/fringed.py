@@ -456,10 +456,9 @@ class FringedPath:
                NDArray[np.int64]] | None:
         """The circles of the small silhouette radius fitted from the candidates of
         :meth:`_silhouette_candidates` that may be added: ``(smooth, levels, radius, x, y,
-        score, order)``,
-        ``order`` the circles (most rays first) with ``min_rays`` rays on the gap and no gap
-        inside, within ``_SHIFT_STARTS_PX[-1]`` of their candidate (further, another disc's),
-        and (``whole_only``) whole in the frame; None where the silhouette cannot be read.
+        score, order)``, ``order`` the discs among them (:func:`_disc_circles`: ``min_rays``
+        rays on the gap, no gap inside, most rays first) and (``whole_only``) whole in the
+        frame; None where the silhouette cannot be read.
         Candidates that close to a bead found by a front layer's limits (``_PAIR_OVERLAP``,
         :meth:`_small_in_large_px`; a small margin for the rounding at the large beads) are
         not fitted: their circles cannot be added."""
@@ -477,17 +476,13 @@ class FringedPath:
         fx, fy, fs = fx[free], fy[free], fs[free]
         if fx.size == 0:
             return None
-        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
-                                                  n_pass=_SHIFT_PASSES)
-        ok = ((n_on >= min_rays) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
-              & (np.hypot(cy - fy, cx - fx) <= reach))
+        cy, cx, order = _disc_circles(smooth, levels, fy, fx, radius, min_rays)
         if whole_only:
             h_px, w_px = img.shape
-            ok &= ((cx >= radius) & (cx <= w_px - 1 - radius) & (cy >= radius)
-                   & (cy <= h_px - 1 - radius))
-        order = np.flatnonzero(ok)
-        return (smooth, levels, radius, cx, cy, fs,
-                order[np.argsort(-n_on[order], kind="mergesort")])
+            # (a stable sort: those left keep their order)
+            order = order[(cx[order] >= radius) & (cx[order] <= w_px - 1 - radius)
+                          & (cy[order] >= radius) & (cy[order] <= h_px - 1 - radius)]
+        return smooth, levels, radius, cx, cy, fs, order
 
     def _large_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
@@ -811,11 +806,7 @@ class FringedPath:
         fx, fy, fs = fx[ask], fy[ask], fs[ask]
         if fx.size == 0:
             return small
-        cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, fy, fx, radius,
-                                                  n_pass=_SHIFT_PASSES)
-        ok = np.flatnonzero((n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
-                            & (np.hypot(cy - fy, cx - fx) <= reach))
-        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        cy, cx, ok = _disc_circles(smooth, levels, fy, fx, radius, _SILHOUETTE_RAYS)
         px, py = small[0], small[1]
         added = []
         judged: list[int] = []
@@ -1330,6 +1321,21 @@ def _vote_peaks_py(votes: NDArray[np.int64], least: float) -> NDArray[np.bool_]:
     px reach ``least`` and are the most within 5 x 5 px of them."""
     votes = ndimage.uniform_filter(votes.astype(np.float64), 5) * 25.0
     return (votes == ndimage.maximum_filter(votes, 5)) & (votes >= least)
+
+
+def _disc_circles(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: NDArray,
+                  x_px: NDArray, radius_px: float, min_rays: int
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Circles of radius ``radius_px`` fitted from the candidates ``(y_px, x_px)`` (px) on the
+    silhouette (:func:`_silhouette_circle`, ``_SHIFT_PASSES``): their centres ``(y, x)`` (px)
+    and the indices of those that are discs, most rays first: ``min_rays`` rays on the gap,
+    no gap inside, within ``_SHIFT_STARTS_PX[-1]`` of their candidate (further, another
+    disc's), for the rules that add small discs."""
+    cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, y_px, x_px, radius_px,
+                                              n_pass=_SHIFT_PASSES)
+    ok = np.flatnonzero((n_on >= min_rays) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
+                        & (np.hypot(cy - y_px, cx - x_px) <= _SHIFT_STARTS_PX[-1]))
+    return cy, cx, ok[np.argsort(-n_on[ok], kind="mergesort")]
 
 
 def _silhouette_circle(
