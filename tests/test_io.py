@@ -265,6 +265,28 @@ class TestPngDecoder:
         with pytest.raises(FrameReadError, match=r"frame_1\.png: frame 1: cannot read frame"):
             src[1]
 
+    @pytest.mark.parametrize("content, why", [
+        (b"", "the file is empty \\(0 bytes\\)"),
+        (b"hello, not an image\n", "not a PNG file \\(it starts with b'hello, n'"),
+    ])
+    def test_png_that_is_no_png_is_named_so_not_by_the_reader(self, tmp_path, rng, content,
+                                                               why):
+        # the header read (the first frame) and the frame read (a later one) both say what
+        # is wrong with the file, not which of Pillow's internals failed on it
+        paths = write_png_folder(tmp_path, rng.integers(0, 256, (2, 40, 60), dtype=np.uint8))
+        paths[1].write_bytes(content)
+        read = rf"frame_1\.png: frame 1: cannot read frame: {why}"
+        with pytest.raises(FrameReadError, match=read):
+            open_frames(tmp_path)[1]
+        with pytest.raises(FrameReadError, match=rf"cannot read image header: {why}"):
+            _ = ImageFolderSource([paths[1]]).shape
+
+    def test_tiff_that_is_no_tiff_is_named_so(self, tmp_path):
+        path = tmp_path / "movie.tif"
+        path.write_bytes(b"hi\n")
+        with pytest.raises(FrameReadError, match=r"not a TIFF file \(it starts with b'hi\\n'"):
+            open_frames(path)
+
 
 def _png_bytes(samples, filters, level=6, interlace=0):
     """A grey PNG of ``samples`` (uint8 or uint16, rows x cols) written with the given row

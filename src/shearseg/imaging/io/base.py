@@ -132,6 +132,36 @@ def _reason(exc: BaseException, limit: int = 300) -> str:
     return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
 
 
+#: The format and first bytes of each image suffix: a file so named without them is not of
+#: that format (a reader's own message would name its internals instead).
+_TIFF_SIGNATURES = (b"II*\x00", b"MM\x00*", b"II+\x00", b"MM\x00+")
+_SIGNATURES = {
+    ".png": ("PNG", (b"\x89PNG\r\n\x1a\n",)),
+    ".tif": ("TIFF", _TIFF_SIGNATURES),
+    ".tiff": ("TIFF", _TIFF_SIGNATURES),
+}
+
+
+def _file_reason(path: str | os.PathLike[str], exc: BaseException) -> str:
+    """Why the file ``path`` could not be read: empty, or not the format its suffix names.
+
+    Falls back on the reader's exception (:func:`_reason`) when the file looks like its format.
+    """
+    p = Path(path)
+    try:
+        size = p.stat().st_size
+        with p.open("rb") as fh:
+            head = fh.read(8)
+    except OSError:
+        return _reason(exc)
+    if size == 0:
+        return "the file is empty (0 bytes)"
+    fmt, signatures = _SIGNATURES.get(p.suffix.lower(), ("", ()))
+    if signatures and not head.startswith(signatures):
+        return f"not a {fmt} file (it starts with {head!r}, not the {fmt} signature)"
+    return _reason(exc)
+
+
 def _positions(index: Any, n: int, what: str) -> NDArray[np.int64]:
     """Positions selected by a slice or a sequence of ints (negative counted from the end)."""
     if isinstance(index, slice):
@@ -203,7 +233,7 @@ class FrameSource(abc.ABC):
             raise
         except Exception as exc:  # readers raise many types for corrupt data
             raise FrameReadError(
-                self._where(k), number, f"cannot read frame: {_reason(exc)}"
+                self._where(k), number, f"cannot read frame: {_file_reason(self._where(k), exc)}"
             ) from exc
         frame = to_gray_float(raw, where=self._where(k), frame=number)
         shape = getattr(self, "shape", None)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from .base import FrameReadError, FrameSource, _check_scale, _image_shape, _reason
+from .base import FrameReadError, FrameSource, _check_scale, _file_reason, _image_shape
 
 __all__ = ["TiffStackSource", "VideoSource", "PimsSource"]
 
@@ -112,7 +112,9 @@ class TiffStackSource(_LazyHandle, FrameSource):
         except FrameReadError:
             raise
         except Exception as exc:
-            raise FrameReadError(self.path, None, f"cannot read TIFF: {_reason(exc)}") from exc
+            raise FrameReadError(
+                self.path, None, f"cannot read TIFF: {_file_reason(self.path, exc)}"
+            ) from exc
         finally:
             logger.removeHandler(collect)
         broken = [m for m in collect.messages if "page" in m.lower() or "corrupt" in m.lower()]
@@ -296,7 +298,9 @@ class VideoSource(_LazyHandle, FrameSource):
             self._readable = int(imageio_ffmpeg.count_frames_and_secs(str(self.path))[0])
             errors = _demux_errors(self.path)
         except Exception as exc:
-            raise FrameReadError(self.path, None, f"cannot read video: {_reason(exc)}") from exc
+            raise FrameReadError(
+                self.path, None, f"cannot read video: {_file_reason(self.path, exc)}"
+            ) from exc
         if self._readable == 0:
             raise FrameReadError(self.path, None, f"video has no readable frames {errors}".strip())
         width, height = meta["size"]
@@ -370,7 +374,7 @@ class PimsSource(_LazyHandle, FrameSource):
             file_fps = getattr(reader, "frame_rate", None)
         except Exception as exc:
             raise FrameReadError(
-                self.path, None, f"cannot read with pims: {_reason(exc)}"
+                self.path, None, f"cannot read with pims: {_file_reason(self.path, exc)}"
             ) from exc
         if self._n == 0:
             raise FrameReadError(self.path, None, "file has no frames")

@@ -20,9 +20,9 @@ from .base import (
     FrameReadError,
     FrameSource,
     _check_scale,
+    _file_reason,
     _image_shape,
     _natural_key,
-    _reason,
     _trailing_number,
 )
 
@@ -198,7 +198,7 @@ class ImageFolderSource(FrameSource):
                 shape = iio.improps(f, plugin="pillow").shape
         except Exception as exc:
             raise FrameReadError(
-                f, int(self._index[k]), f"cannot read image header: {_reason(exc)}"
+                f, int(self._index[k]), f"cannot read image header: {_file_reason(f, exc)}"
             ) from exc
         return _image_shape(shape, str(f), int(self._index[k]))
 
