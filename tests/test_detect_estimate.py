@@ -185,3 +185,48 @@ def test_hydrogel_frame_49_is_one_size():
     est = estimate_diameters(iio.imread(png).astype(np.float32) / 255)
     assert len(est.diameters_px) == 1, est.report()
     assert est.diameters_px[0] == pytest.approx(30.3, rel=0.02)
+
+
+def _size(trial_px: float, contact_px: float | None, front_px: float | None,
+          beads: int) -> B._Size:
+    return B._Size(trial_px, contact_px, front_px, beads)
+
+
+def test_a_trial_that_measures_both_sizes_replaces_one_leaving_a_size_unmeasured():
+    # rings, packing 10-12 frame 2: the best-covering trial's large beads do not touch (its
+    # 46.3 px trial diameter stood for 60 px); a trial covering 95 % as much measures the same
+    # small size and the large one
+    best = (0.488, {"S": _size(23.1, 29.5, 29.5, 286), "L": _size(46.3, None, None, 35)})
+    both = (0.465, {"S": _size(20.1, 23.1, 30.1, 181), "L": _size(40.2, 59.9, 59.9, 59)})
+    low = (0.40, {"S": _size(26.6, 29.8, 29.8, 200), "L": _size(53.2, 60.0, 60.0, 60)})
+    assert B._measured_better(best, [best, both, low]) is both
+    # under 90 % of the winner's coverage: no
+    assert B._measured_better(best, [best, low]) is best
+    # a trial that measures the small size elsewhere (35 px, beyond 7 %) does not agree
+    other = (0.47, {"S": _size(30.6, 35.0, 35.0, 100), "L": _size(61.2, 60.0, 60.0, 40)})
+    assert B._measured_better(best, [best, other]) is best
+
+
+def test_one_size_in_one_layer_or_beads_apart_keep_the_best_covering_trial():
+    both = (0.46, {"S": _size(26.6, 29.8, 29.8, 80), "L": _size(53.2, 59.9, 59.9, 60)})
+    # one size whose beads all touch at their front beads' distance: a movie of one size (or
+    # textured large beads, sought by _textured_large)
+    one = (0.47, {"L": _size(40.2, 59.7, 59.9, 130)})
+    assert B._measured_better(one, [one, both]) is one
+    # one size of beads of two sizes (backlit packing 20-22 frame 2: all beads' nearest
+    # neighbours at 49.3 px, the front beads' at 59.9 px)
+    mixed = (0.464, {"L": _size(40.2, 49.3, 59.9, 130)})
+    assert B._measured_better(mixed, [mixed, both]) is both
+    # two sizes apart: nothing measured to agree with
+    apart = (0.47, {"S": _size(30.0, None, None, 100), "L": _size(60.0, None, None, 30)})
+    assert B._measured_better(apart, [apart, both]) is apart
+    # both sizes measured: the winner stands
+    winner = (0.47, {"S": _size(30.6, 34.8, 34.8, 100), "L": _size(61.2, 61.4, 61.4, 36)})
+    assert B._measured_better(winner, [winner, both]) is winner
+
+
+def test_a_second_size_must_be_a_second_size():
+    # a trial whose two sizes touch at distances under 1.25 apart measures one size twice
+    best = (0.488, {"S": _size(23.1, 29.5, 29.5, 286), "L": _size(46.3, None, None, 35)})
+    twice = (0.47, {"S": _size(26.6, 29.8, 29.8, 200), "L": _size(35.2, 33.0, 33.0, 60)})
+    assert B._measured_better(best, [best, twice]) is best

@@ -495,6 +495,7 @@ def estimate_diameters(
     trials: list[tuple[float, float, float]] = []
     sizes: list[_Size] = []
     best: tuple[float, dict[str, _Size]] | None = None
+    measured: list[tuple[float, dict[str, _Size]]] = []
     d_s = float(d_min_px)
     while d_s * min(_TRIAL_RATIOS) <= d_max:
         for ratio in _TRIAL_RATIOS:
@@ -504,10 +505,12 @@ def estimate_diameters(
             cov, found = _trial(img, d, threshold, 0.25 * d_min_px)
             trials.append((d["S"], d["L"], cov))
             sizes.extend(found.values())
+            measured.append((cov, found))
             if best is None or cov > best[0]:
                 best = (cov, found)
         d_s *= _TRIAL_STEP
     assert best is not None
+    best = _measured_better(best, measured)
     won = sorted(((f.trial_px if f.contact_px is None else f.contact_px, f.beads, f)
                   for f in best[1].values()), key=lambda w: (w[0], w[1]))
     # one size where both measure the same diameter, or where one holds under 5 % of the beads
@@ -525,6 +528,68 @@ def estimate_diameters(
             diameters = (*diameters, large[0])
     return DiameterEstimate(diameters, tuple(w[1] for w in won),
                             tuple(w[2].contact_px is not None for w in won), tuple(trials))
+
+
+def _measure_px(size: _Size) -> float | None:
+    """A size's measured diameter, px: its front beads' contact distance, else all its
+    beads'; ``None`` where they are not in contact."""
+    return size.contact_px if size.front_px is None else size.front_px
+
+
+def _measured_sizes(found: dict[str, _Size]) -> list[_Size]:
+    """The sizes of one trial that hold at least 5 % of its beads (the others are not
+    reported)."""
+    total = sum(f.beads for f in found.values())
+    return [f for f in found.values() if f.beads >= 0.05 * total]
+
+
+def _measured_better(best: tuple[float, dict[str, _Size]],
+                     trials: list[tuple[float, dict[str, _Size]]]
+                     ) -> tuple[float, dict[str, _Size]]:
+    """The trial that gives the diameters: the best-covering one ``best``, or, where that one
+    leaves a size unmeasured, one that covers nearly as much and measures both.
+
+    The coverage decides between trials by a few per cent, and the winner can cover the frame
+    with a size it cannot measure: two sizes, one of them not in contact (its trial diameter
+    stands, 15 % steps: rings, packing 10-12 frame 2, its large beads taken by their inner rim
+    at a 46.3 px trial, not touching, for 60 px), or one size whose beads are not one layer of
+    one size: the most common nearest-neighbour distance of all its beads is more than 7 % off
+    that of its front beads (a 40.2 px trial that accepts beads of both sizes, backlit packing
+    20-22 frame 2: 49.3 against 59.9 px). A trial that covers at least ``_MEASURED_COVER`` of
+    the winner's coverage, finds both sizes in contact at distances at least
+    ``_TEXTURED_RATIO`` apart (two sizes, not one), and measures every size the winner
+    measured (within 7 %) explains the same beads and more: the best-covering such trial wins.
+    Not for one size in one layer (its nearest-neighbour distances agree): there a second size
+    is sought by :func:`_textured_large` (photoelastic frame 3: a 45.9 px trial covering 0.90
+    of the winner's frame would give 28 false large beads at 48.6 px).
+    """
+    def sizes_of(found: dict[str, _Size]) -> list[float | None]:
+        return [_measure_px(f) for f in _measured_sizes(found)]
+
+    own = sizes_of(best[1])
+    if len(own) == 2 and None not in own:
+        return best
+    if len(own) == 1:
+        one = _measured_sizes(best[1])[0]
+        if one.contact_px is None or one.front_px is None or (
+                abs(math.log(one.contact_px / one.front_px)) < _CONTACT_TOL):
+            return best  # one size, one layer: a movie of one size, or textured large beads
+    kept = [d for d in own if d is not None]
+    if not kept:
+        return best  # beads apart: nothing measured to agree with
+    choice = best
+    for trial in trials:
+        cov, found = trial
+        two = sizes_of(found)
+        if (cov < _MEASURED_COVER * best[0] or len(two) != 2 or None in two
+                or (choice is not best and cov <= choice[0])):
+            continue
+        d_s, d_l = sorted(d for d in two if d is not None)
+        if d_l < _TEXTURED_RATIO * d_s:
+            continue
+        if all(min(abs(math.log(d / t)) for t in (d_s, d_l)) < _CONTACT_TOL for d in kept):
+            choice = trial
+    return choice
 
 
 def _textured_large(img: NDArray[np.float32], threshold: float, step_px: float, d_px: float,
@@ -832,6 +897,9 @@ _OWN_THRESHOLD = 0.75
 _TEXTURED_RATIO = 1.25
 #: At most this fraction of a textured trial's large beads may overlap a small one.
 _OVERLAP_MAX = 0.15
+#: A trial that measures both sizes replaces the best-covering one that leaves a size
+#: unmeasured where it covers at least this fraction of its coverage (:func:`_measured_better`).
+_MEASURED_COVER = 0.9
 
 
 def _round_at_own_outline(grad: _Gradient, iy: NDArray[np.int64], ix: NDArray[np.int64],
