@@ -27,8 +27,10 @@ from shearseg.imaging.detect.templates import Appearance
 D_S, D_L = 30.0, 60.0  # px
 FRINGED_SHAPE = (300, 480)  # px
 #: render3d's photoelastic frames cut to this (on 240 x 480 px the learning given radii can
-#: take the gaps for dark beads, and then the check reads no face: docs/detection.md)
+#: take the gaps for dark beads, and then the faces fit: the spacing and the faces warn)
 SHAPE = (400, 480)  # px
+#: ... and the crop where they do (``test_photoelastic_crop_given_radii_is_warned``)
+CROP_SHAPE = (240, 480)  # px
 
 
 def _fringed_frame(fringe: float = 0.15, seed: int = 2
@@ -152,6 +154,40 @@ def test_check_warns_both_sizes_closer_than_their_diameters_where_nothing_else_d
         _check(app, {"S": 539, "L": 143}, 3, {"S": 30.0, "L": math.nan}, sil)
 
 
+
+def test_check_warns_beads_apart_in_faces_larger_than_themselves():
+    t = {"S": np.zeros((17, 17), np.float32), "L": np.zeros((31, 31), np.float32)}
+    # a photoelastic crop (240 x 480 px, 1 frame) given radii (15 / 30): the learning took the
+    # gaps between the discs for dark "large" beads and dark fringes inside the discs for the
+    # small ones; outline, silhouette and faces lie within their tolerances (measured)
+    app = Appearance(15.0, 30.0, t, {"S": -1, "L": -1}, {"S": 7.44, "L": 13.1},
+                     {"S": 92, "L": 52}, {"S": "learned", "L": "learned"})
+    sil, face = {"S": 12.9, "L": math.nan}, {"S": 16.5, "L": 33.8}
+    with pytest.warns(UserWarning) as rec:
+        _check(app, {"S": 92, "L": 52}, 1, {"S": 21.06, "L": 35.66}, sil, face)
+    msgs = [str(w.message) for w in rec]
+    assert len(msgs) == 1 and msgs[0].startswith(
+        "beads of neither size touch (their nearest neighbours of their size lie 40 % (small) "
+        "and 19 % (large) beyond their diameters), yet they lie in faces larger than "
+        "themselves (d = 16.5 and 33.8 px)"), msgs
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # beads apart in faces of their own size (the project's synthetic frames: spacing
+        # 1.15 / 1.18, faces 0.95 / 0.94), one size touching (the right diameters on a crop:
+        # the small discs 1.00, a few large ones far apart), or a size not read
+        _check(app, {"S": 92, "L": 52}, 1, {"S": 17.3, "L": 35.4}, sil, {"S": 14.3, "L": 28.2})
+        _check(app, {"S": 92, "L": 52}, 1, {"S": 15.2, "L": 70.0}, sil, face)
+        _check(app, {"S": 92, "L": 52}, 1, {"S": 21.06, "L": 35.66}, sil,
+               {"S": 16.5, "L": math.nan})
+        _check(app, {"S": 92, "L": 52}, 1, {"S": 21.06, "L": math.nan}, sil, face)
+        _check(app, {"S": 92, "L": 52}, 1, {"S": 16.0, "L": 35.66}, sil, face)  # 1.07
+    # another warning said it already: that one only
+    with pytest.warns(UserWarning) as rec:
+        _check(app, {"S": 92, "L": 52}, 1, {"S": 21.06, "L": 35.66}, {"S": 10.0, "L": math.nan},
+               face)
+    assert [str(w.message)[:22] for w in rec] == ["d_small_px = 15: the s"]
+
+
 # --- the detector as a user runs it: render3d's photoelastic discs -------------------------
 
 def _photoelastic(n: int = 1) -> list[np.ndarray]:
@@ -182,3 +218,36 @@ def test_photoelastic_with_the_right_diameters_warns_nothing():
         res = detect_frames(frames, D_S, D_L, progress=False)
     assert res.warnings == ()
     assert set(res.features["size"]) == {"S", "L"}
+
+
+@pytest.mark.slow
+def test_photoelastic_crop_given_radii_is_warned(monkeypatch):
+    # render3d's photoelastic packing 0 on 240 x 480 px, one frame, given radii: the learning
+    # takes the gaps between the discs for dark beads (polarity -1). The silhouette warns it
+    # (-18 %, 15 % allowed); the beads apart in larger faces are seen too (measured: spacing
+    # 1.21 / 1.26, faces 1.29 / 1.18). The right diameters warn nothing
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from render3d import render_family
+
+    from shearseg.imaging.detect import learn
+
+    seen = []
+
+    def spy(app, counts, n_frames, spacing=None, silhouette_d=None, face_d=None,
+            scale_match=math.nan):
+        seen.append((app.d_small_px, app.d_large_px, spacing, face_d))
+        return check(app, counts, n_frames, spacing, silhouette_d, face_d, scale_match)
+
+    check = learn._check
+    monkeypatch.setattr(learn, "_check", spy)
+    frames = [img for img, _t in render_family("photoelastic", 1, shape=CROP_SHAPE)]
+    with pytest.warns(UserWarning) as rec:
+        detect_frames(frames, D_S / 2, D_L / 2, progress=False)
+    assert [w for w in rec if "check" in str(w.message)]
+    d_s, d_l, spacing, face = seen[-1]
+    assert spacing["S"] > learn._SPACING_FAR * d_s and spacing["L"] > learn._SPACING_FAR * d_l
+    assert face["S"] > learn._FACE_BEYOND * d_s and face["L"] > learn._FACE_BEYOND * d_l
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        res = detect_frames(frames, D_S, D_L, progress=False)
+    assert res.warnings == ()

@@ -425,7 +425,9 @@ def estimate_diameters(
        bootstrap of the learning (radial coherence, outline radius, module docstring) accepts
        beads of each size; the pair whose beads cover most of the frame wins. A packing is
        covered best by its own diameters: halved, the large beads are not found, doubled, the
-       small ones are not.
+       small ones are not. Where that pair leaves a size unmeasured (not in contact, or two
+       sizes taken as one), a pair covering nearly as much that measures both wins
+       (:func:`_measured_better`).
     2. **The contact distance of each size.** A bead's outline as the bootstrap sees it can
        be 25 % off its diameter (a lens's bright centre, a ring's inner rim, a blurred edge),
        but in a packing beads touch: the most common distance from a bead to its nearest

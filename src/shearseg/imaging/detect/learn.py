@@ -156,6 +156,19 @@ _SCALE_WARN = 0.05
 #: for both; lit glass given 20 % large: 0.83 and 0.83, where its outline, 27 % small, is
 #: excused by the rim and silhouette that fit).
 _SPACING_CLOSE = 0.9
+#: Both sizes' detections further than this fraction of the given diameter from their nearest
+#: neighbour of their size (median: beads apart) that lie in faces more than ``_FACE_BEYOND``
+#: of it (:func:`_face_diameters_px`) are warned where nothing else is. A bead apart from the
+#: others lies in a face of its own size with gap all round (the project's synthetic frames,
+#: beads apart, spacing 1.15 / 1.18: faces 0.94-0.96 / 0.94); one in a larger face is part of
+#: a larger bead or of the space between beads (photoelastic crops of 240 x 480 px given
+#: radii, where the learning takes the gaps between the discs for dark beads and dark fringes
+#: for the small ones, 5 of 8 packings: spacing 1.19-1.75 / 1.17-1.30, faces 1.29-1.51 /
+#: 1.10-1.18). Touching beads pass: their faces can measure more than their diameter
+#: (photoelastic crops, the right diameters: small faces 1.04-1.13 at spacing 0.98-1.01). The
+#: spacing alone warned the synthetic frames.
+_SPACING_FAR = 1.1
+_FACE_BEYOND = 1.05
 
 
 # --- the templates -------------------------------------------------------------------------------
@@ -840,7 +853,10 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
     beads are fringes inside discs twice as large, where the face's floor keeps the
     silhouette and the outline of the given size).
     Both sizes' spacings below ``_SPACING_CLOSE`` of their diameters are warned where nothing
-    else is (touching beads cannot be closer: lit glass given 20 % large).
+    else is (touching beads cannot be closer: lit glass given 20 % large), and both above
+    ``_SPACING_FAR`` where both sizes' faces are more than ``_FACE_BEYOND`` of their diameters
+    (beads apart lie in faces of their own size: photoelastic crops given radii, the gaps
+    between the discs taken for dark beads).
     ``scale_match``: the residual of the two templates' match as one bead at two scales
     (:func:`~.outline.scale_offset`; NaN where they are not both lit from one side): above
     ``_SCALE_WARN`` is warned where nothing else is (lit glass given radii, a low lamp).
@@ -893,6 +909,17 @@ def _check(app: Appearance, counts: dict[str, int], n_frames: int,
               f"{100 * (1 - close['L']):.0f} % (large) closer than their diameters: they "
               f"measure d = {close['S'] * app.d_small_px:.1f} and "
               f"{close['L'] * app.d_large_px:.1f} px; check d_small_px and d_large_px")
+        warned += 1
+    wide = {s: (face_d or {}).get(s, math.nan) / (app.d_small_px if s == "S" else
+                                                  app.d_large_px) for s in SIZES}
+    if not warned and all(close[s] > _SPACING_FAR and wide[s] > _FACE_BEYOND
+                          for s in SIZES):  # NaN: False
+        _warn(f"beads of neither size touch (their nearest neighbours of their size lie "
+              f"{100 * (close['S'] - 1):.0f} % (small) and {100 * (close['L'] - 1):.0f} % "
+              f"(large) beyond their diameters), yet they lie in faces larger than themselves "
+              f"(d = {wide['S'] * app.d_small_px:.1f} and {wide['L'] * app.d_large_px:.1f} px): "
+              "parts of larger beads or gaps taken for beads? check d_small_px and d_large_px "
+              "(px, not radii)")
         warned += 1
     if not warned and math.isfinite(scale_match) and scale_match > _SCALE_WARN:
         _warn(f"the two sizes' templates do not match as one bead at two scales (residual "
