@@ -1023,3 +1023,64 @@ def test_light_in_one_direction_of_a_lens_face_is_the_gap_between_beads():
     ring = np.where(np.abs(rho - 10) < 2, 0.8, 0.1)  # dark field: a bright rim
     assert _lit_round_rim(_lens_appearance(d_s, d_l).templates["S"], r)
     assert not any(_lit_round_rim(t, r) for t in (lit, dark, ring))
+
+
+def test_small_detections_on_a_large_face_are_those_compete_drops_wherever_they_align():
+    det = Detector(30.0, 60.0, (300, 300))
+    f = det._filters["S"]
+    lim = det._small_in_large_px()  # 37.5 px
+    shift = max(1.5, 0.15 * f.d_px)  # 4.5 px: the most an alignment moves a centre
+    large = (np.array([100.0, 220.0]), np.array([100.0, 100.0]), np.array([0.8, 0.8]))
+
+    def on_face(x, y, s):
+        return det._on_large_face(np.asarray(y, float), np.asarray(x, float),
+                                  np.asarray(s, float), large, f)
+
+    # on the face, scoring no better: dropped wherever it aligns; at the limit less the shift,
+    # it may align out of the large bead and stay
+    np.testing.assert_array_equal(on_face([102.0, 100.0 + lim - shift - 0.1,
+                                           100.0 + lim - shift + 0.1], [100.0] * 3, [0.6] * 3),
+                                  [True, True, False])
+    # one that scores better may take the large one's place (_compete): it stays, and so does
+    # any other small detection on that large bead, which may then be no large bead at all
+    np.testing.assert_array_equal(on_face([102.0, 90.0], [100.0, 100.0], [0.9, 0.6]),
+                                  [False, False])
+    # ... while the other large bead, which nothing outscores, still holds its face
+    np.testing.assert_array_equal(on_face([102.0, 222.0], [100.0, 100.0], [0.9, 0.6]),
+                                  [False, True])
+    # a large bead with more small detections about it than _compete's rules look at: those
+    # lists would change without the one on its face
+    ring = 100.0 + 38.0 * np.exp(2j * np.pi * np.arange(8) / 8)
+    np.testing.assert_array_equal(on_face(np.r_[102.0, ring.real], np.r_[100.0, 100.0 + ring.imag],
+                                          [0.6] * 9)[0], False)
+    # near a large bead cut by the frame's border, whose rival small ones must overlap no
+    # other small detection
+    cut = (np.array([10.0, 75.0]), np.array([150.0, 150.0]), np.array([0.8, 0.8]))
+    np.testing.assert_array_equal(det._on_large_face(np.array([150.0, 150.0]),
+                                                     np.array([77.0, 10.0]),
+                                                     np.array([0.6, 0.6]), cut, f),
+                                  [False, False])
+    np.testing.assert_array_equal(det._on_large_face(np.array([150.0]), np.array([102.0]),
+                                                     np.array([0.6]), (cut[0] + 90.0, *cut[1:]),
+                                                     f), [True])
+
+
+def test_small_detections_on_a_large_face_go_unaligned_with_the_same_result(dense, monkeypatch):
+    exp, frames = dense
+    app = learn_appearance(frames, exp.d_small_px, exp.d_large_px)
+    det = Detector(exp.d_small_px, exp.d_large_px, exp.shape, appearance=app)
+    found = []
+    rule = Detector._on_large_face
+
+    def spy(self, *args):
+        out = rule(self, *args)
+        found.append(int(out.sum()))
+        return out
+
+    monkeypatch.setattr(Detector, "_on_large_face", spy)
+    fast = det.detect(frames[0])
+    # a small candidate on most large beads' faces (their highlight)
+    assert found and found[0] > 0.5 * int((fast["size"] == "L").sum())
+    monkeypatch.setattr(Detector, "_on_large_face",
+                        lambda self, y, *args: np.zeros(y.size, bool))
+    pd.testing.assert_frame_equal(fast, det.detect(frames[0]))

@@ -176,6 +176,11 @@ _REFINE_TOL_PX = 0.02
 #: Template pixels the alignment uses (the steepest): 200 or 120 cost backlit beads 0.73 and
 #: 0.94 px RMS against 0.33 px with 400.
 _ALIGN_SAMPLES = 400
+#: Large detections within reach of a small one that :meth:`Detector._on_large_face` looks at
+#: (more than fit there: large beads overlap by at most a front layer's limit).
+_ON_FACE_NEIGHBOURS = 16
+#: Nearest small detections of a large one that :meth:`Detector._compete`'s rules look at.
+_COMPETE_NEIGHBOURS = 8
 
 __all__ = ["FEATURE_COLUMNS", "Detector", "ring_kernel"]
 
@@ -622,15 +627,26 @@ class Detector(FringedPath):
         if self.appearance is None:
             small = self._find(resp["S"], img, self._filters["S"], large)
         else:
-            # small candidates deep inside a large bead (its highlight, its face) are dropped
-            # before scoring; those that may be one of a pair are scored, for the competition
+            # the small candidates are scored wherever they lie, those inside a large bead (its
+            # highlight, its face) too: they may be one of a pair, for the competition
+            screened = None
+            if not self.learning and not (self._filters["L"].scaled
+                                          or self._filters["S"].scaled):
+                # (the face screening of a size learned holds its detections to their own
+                # faces: the large ones are screened before the small ones are found, so that
+                # those on a large face that _compete drops anyway are not aligned)
+                screened = self._screen_faces(img, {"L": large})["L"]
             small = self._find(resp["S"], img, self._filters["S"], None, outline=outline,
-                               cover=None if self.learning else large, faint=faint)
+                               cover=None if self.learning else large, faint=faint,
+                               faces_of=screened)
             if not self.learning:
                 # the gap between beads and overlapping shadows match a template by the rims
                 # around them, not by their face
-                kept = self._screen_faces(img, {"L": large, "S": small})
-                large, small = kept["L"], kept["S"]
+                if screened is None:
+                    kept = self._screen_faces(img, {"L": large, "S": small})
+                    large, small = kept["L"], kept["S"]
+                else:
+                    large, small = screened, self._screen_faces(img, {"S": small})["S"]
             large, small = self._compete(large, small, img,
                                          outline.get("L", False) and outline.get("S", False))
             if not self.learning and outline.get("L", False) and outline.get("S", False):
@@ -739,6 +755,7 @@ class Detector(FringedPath):
         outline: dict[str, bool] | None = None,
         cover: tuple[NDArray, NDArray, NDArray] | None = None,
         faint: dict[str, tuple[NDArray, NDArray, NDArray]] | None = None,
+        faces_of: tuple[NDArray, NDArray, NDArray] | None = None,
     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
         """The beads of size ``f`` in one frame: ``(x, y, score)``, px, best first. Their
         candidates are scored on the whole template, and again on their outline where their
@@ -749,7 +766,11 @@ class Detector(FringedPath):
         the small size the dim candidates as ``faint[_DIM]`` (:meth:`_dim_candidates`). Dark
         beads (backlight) that just miss the score are scored again on their taps outside the
         large beads ``cover`` (``(x, y, score)``; :func:`_covered_score`,
-        ``_COVERED_RESCORE``)."""
+        ``_COVERED_RESCORE``). The small detections on the face of a large bead of
+        ``faces_of`` (``(x, y, score)``, past the face screening) that :meth:`_compete` drops
+        wherever they align (:meth:`_on_large_face`) are left out before the alignment,
+        except where both sizes are scored on their outline (the fringed path's rules use
+        them)."""
         iy, ix = local_maxima(resp, self.min_contrast, 1)
         empty = np.empty(0)
         if iy.size == 0:
@@ -824,6 +845,12 @@ class Detector(FringedPath):
                 keep = self._accept(iy, ix, score, f, min_score)
         iy, ix, score = iy[keep], ix[keep], score[keep]
         y, x = _refine(resp, iy, ix) if seed is None else (seed[0][keep], seed[1][keep])
+        if (faces_of is not None and faces_of[0].size and y.size
+                and not (outline is not None and outline.get("L", False)
+                         and outline.get(f.label, False))):
+            inner = self._on_large_face(y, x, score, faces_of, f)
+            if inner.any():
+                y, x, score = y[~inner], x[~inner], score[~inner]
         todo = np.arange(y.size)
         if f.align is not None and y.size:
             ya, xa, ok = align_centres(img, y, x, f.align,
@@ -854,6 +881,55 @@ class Detector(FringedPath):
             x = np.where(moved, x1, x)
         order = np.argsort(-score, kind="mergesort")
         return x[order], y[order], score[order]
+
+    def _on_large_face(self, y: NDArray[np.float64], x: NDArray[np.float64],
+                       score: NDArray[np.float64], large: tuple[NDArray, NDArray, NDArray],
+                       f: _SizeFilter) -> NDArray[np.bool_]:
+        """Which small detections, at ``(y, x)`` px (their peaks, before the alignment) with
+        ``score``, :meth:`_compete` drops as inside a large bead of ``large`` ``(x, y, score)``
+        (past the face screening), wherever their alignment takes them; they are the large
+        bead's face (its highlight or texture) and need no alignment (a small template on a
+        large face walks the longest: all 8 steps on bench_detect's frames, where they are a
+        fifth of the small detections).
+
+        The alignment moves a centre at most ``shift = max(1.5, _ALIGN_REACH d_S)`` px from
+        its peak (or keeps the peak), so a small one closer than ``_small_in_large_px -
+        shift`` to a large one lies inside it after the alignment too. That large one stays
+        (every rule of :meth:`_compete` that drops a large detection needs a small one within
+        ``_small_in_large_px`` that scores better) where no small detection within
+        ``_small_in_large_px + shift`` of it scores better, and the small one changes no
+        other large one's fate where it scores no better than any large one within that
+        reach, none of those has more than ``_COMPETE_NEIGHBOURS`` small detections within it
+        (the rules' lists of nearest small ones are whole), and no large one cut by the
+        frame's border lies where the small one could be the other small detection beside a
+        rival of it (``_small_in_large_px + d_S + 3 shift``). What the small ones left out
+        still change: the median and spread of the small faces' correlations
+        (:meth:`_screen_faces`), without them."""
+        lim = self._small_in_large_px()
+        shift = max(1.5, _ALIGN_REACH * f.d_px)
+        r_s = 0.5 * self.d_small_px
+        lx, ly, ls = large
+        k = min(_ON_FACE_NEIGHBOURS, lx.size)
+        dist, idx = neighbours_within(x, y, lx, ly, k, lim + shift)
+        near = np.isfinite(dist)
+        idx = np.where(near, idx, 0)
+        better = near & (score[:, None] > ls[idx])
+        safe = np.ones(lx.size, bool)  # no small one near it outscores it: _compete keeps it
+        safe[idx[better]] = False
+        crowd = neighbours_within(lx, ly, x, y, min(_COMPETE_NEIGHBOURS + 1, x.size),
+                                  lim + shift)[0]
+        whole = (~np.isfinite(crowd[:, -1]) if x.size > _COMPETE_NEIGHBOURS
+                 else np.ones(lx.size, bool))
+        deep = (near & (dist < lim - shift) & safe[idx]).any(axis=1)
+        out = deep & ~better.any(axis=1) & ~(near & ~whole[idx]).any(axis=1)
+        h_px, w_px = self.shape
+        cut = ((lx < r_s - 0.5) | (lx > w_px - 0.5 - r_s)
+               | (ly < r_s - 0.5) | (ly > h_px - 0.5 - r_s))
+        if cut.any() and out.any():
+            ci = np.flatnonzero(cut)
+            d_cut = neighbours_within(x, y, lx[ci], ly[ci], 1, lim + 2 * r_s + 3 * shift)[0]
+            out &= ~np.isfinite(d_cut[:, 0])
+        return out
 
     def _accept(self, iy: NDArray[np.int64], ix: NDArray[np.int64], score: NDArray[np.float64],
                 f: _SizeFilter, min_score: float) -> NDArray[np.int64]:
@@ -921,7 +997,7 @@ class Detector(FringedPath):
             return large, small
         r_l = 0.5 * self.d_large_px
         r_s = 0.5 * self.d_small_px
-        k = min(8, sx.size)
+        k = min(_COMPETE_NEIGHBOURS, sx.size)
         # (compiled: cKDTree's query with this bound, without building a tree)
         dist, idx = neighbours_within(lx, ly, sx, sy, k, 0.8 * r_l)
         near = np.isfinite(dist)
@@ -1026,7 +1102,7 @@ class Detector(FringedPath):
         if lx.size == 0 or sx.size == 0:
             return large
         r_l, r_s = 0.5 * self.d_large_px, 0.5 * self.d_small_px
-        dist, idx = neighbours_within(lx, ly, sx, sy, min(8, sx.size), r_l)
+        dist, idx = neighbours_within(lx, ly, sx, sy, min(_COMPETE_NEIGHBOURS, sx.size), r_l)
         over = np.isfinite(dist) & (dist >= r_l - 0.5 * r_s)
         over &= ss[np.where(over, idx, 0)] > ls[:, None] + _OVER_LARGE
         keep = ~over.any(axis=1)
