@@ -37,6 +37,7 @@ from .faces import (
     _flat_face_ncc,
 )
 from .outline import outline_all_round, outline_sectors
+from .rim import clear_of_neighbours
 from .silhouette import (
     SMOOTH_SIGMA_PX,
     SilhouetteLevels,
@@ -888,6 +889,39 @@ class FringedPath:
             return small
         px, py = self._centre_added(img, smooth, large, small, px, py)
         return px, py, np.concatenate([small[2], fs[added]])
+
+    def _clear_small(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px), each that cuts into the beads found about it moved
+        out of them where its rim is seen better there (:mod:`~shearseg.imaging.detect.rim`),
+        re-centred as :meth:`_centre_on_silhouette` does; bright discs whose faces have a
+        floor only, otherwise as given."""
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0):
+            return small
+        smooth = _smoothed(img) if smooth is None else smooth
+        lev = self._levels_of_both(smooth, large, small)
+        if not lev.usable:
+            return small
+        img64, r_s = img.astype(np.float64), 0.5 * self.d_small_px
+        r_sil = _silhouette_radius(smooth, lev, small[1], small[0], r_s)
+
+        def refit(x: float, y: float) -> tuple[float, float]:
+            yn, xn = _gap_first_centres(img64, np.array([y]), np.array([x]), r_s, lev, smooth,
+                                        max(1.5, _ALIGN_REACH * self.d_small_px))
+            return float(xn[0]), float(yn[0])
+
+        def clear_inside(x: float, y: float) -> bool:
+            return bool(_gap_inside(smooth, np.array([y]), np.array([x]), r_sil, lev.reach,
+                                    _SILHOUETTE_INSET_PX)[0] <= _SILHOUETTE_GAP_INSIDE)
+
+        x, y, _ = clear_of_neighbours(
+            small[0], small[1], r_s, large[0], large[1], np.full(large[0].size,
+                                                                0.5 * self.d_large_px),
+            refit, lambda yy, xx: _rim_seen(smooth, lev, yy, xx, r_sil), clear_inside)
+        return x, y, small[2]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
