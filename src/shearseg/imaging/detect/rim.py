@@ -198,10 +198,21 @@ def clear_of_neighbours(
         return (np.concatenate([x[keep], nx]), np.concatenate([y[keep], ny]),
                 np.concatenate([np.full(n - 1, r_px), nr]))
 
-    worst = np.array([excess_overlap_px(x[i], y[i], r_px, *neighbours(i)).max(initial=-np.inf)
-                      for i in range(n)])
-    for i in np.argsort(-worst, kind="stable"):
-        if worst[i] <= trigger_px:
+    # (each disc's deepest cut at the start, all pairs at once: the same sums as
+    # excess_overlap_px's)
+    ax, ay = np.concatenate([x, nx]), np.concatenate([y, ny])
+    ar = np.concatenate([np.full(n, r_px), nr])
+    cut = (r_px + ar - touching_overlap_px(r_px, ar)
+           - np.hypot(ax[None, :] - x[:, None], ay[None, :] - y[:, None]))
+    cut[np.arange(n), np.arange(n)] = -np.inf
+    worst = cut.max(axis=1)
+    look = np.argsort(-worst, kind="stable")
+    look = look[worst[look] > trigger_px]
+    # (a disc's rim where it is, read at once for all: none moves before its turn)
+    seen_at = np.zeros(n, np.int64)
+    seen_at[look] = seen(y[look], x[look])
+    for i in look:
+        if seen_at[i] >= max_seen:
             continue
         ax, ay, ar = neighbours(i)
         near = np.hypot(ax - x[i], ay - y[i]) < r_px + ar + 2.0
@@ -209,9 +220,7 @@ def clear_of_neighbours(
         ex = excess_overlap_px(x[i], y[i], r_px, ax, ay, ar).max(initial=-np.inf)
         if ex <= trigger_px:
             continue
-        old = int(seen(np.array([y[i]]), np.array([x[i]]))[0])
-        if old >= max_seen:
-            continue
+        old = int(seen_at[i])
         px, py = refit(*pushed_clear(x[i], y[i], r_px, ax, ay, ar))
         if np.hypot(px - x[i], py - y[i]) > max_move_px or not clear_inside(px, py):
             continue
