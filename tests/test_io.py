@@ -60,6 +60,21 @@ class TestToGrayFloat:
         out16 = to_gray_float(np.array([[0, 65535]], dtype=np.uint16))
         np.testing.assert_array_equal(out16, [[0.0, 1.0]])
 
+    @pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+    def test_every_sample_value_exact(self, dtype):
+        # the compiled fast path against numpy's float32 division and the float64 path, on
+        # every value of the dtype, bit for bit (also through a strided single-channel view)
+        from shearseg.imaging.io._convert import unit_float, unit_float_py
+
+        values = np.arange(np.iinfo(dtype).max + 1, dtype=np.int64)
+        grey = values.astype(dtype).reshape(-1, 256)
+        want = (values / float(np.iinfo(dtype).max)).astype(np.float32).reshape(grey.shape)
+        for got in (unit_float(grey), unit_float_py(grey), to_gray_float(grey),
+                    to_gray_float(np.stack([grey, grey[::-1]], axis=-1)[..., :1])):
+            assert got.dtype == np.float32 and got.shape == grey.shape
+            np.testing.assert_array_equal(got.view(np.uint32), want.view(np.uint32))
+        assert unit_float(grey[:, ::3]).tobytes() == want[:, ::3].tobytes()
+
     def test_signed_integers_clipped_at_zero(self):
         out = to_gray_float(np.array([[-5, 32767]], dtype=np.int16))
         np.testing.assert_array_equal(out, [[0.0, 1.0]])
