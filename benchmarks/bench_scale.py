@@ -267,12 +267,15 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
     """CPU ms per frame of each stage on one core, in-process (medians over frames; linking:
     the whole ``n`` frames, the shear predictor estimated beforehand, velocities included).
 
+    Detection is timed as ``detect_frames`` runs it in the pipeline: ``Detector.detect_arrays``
+    per frame (median), plus the share of a frame in building the features table of all the
+    frames at once.
+
     Each frame is read, detected and dropped, as in the pipeline (holding every frame would
     add the page faults of fresh memory to the reading time).
     """
-    import pandas as pd
-
     from shearseg.imaging.detect import Detector, learn_appearance
+    from shearseg.imaging.detect.detector import _arrays_to_frame
     from shearseg.imaging.io import open_frames
     from shearseg.imaging.track import estimate_shear_profile, link_tracks
 
@@ -298,7 +301,7 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
     digests: dict[str, list[str]] = {}
     t_read: dict[str, list[float]] = {name: [] for name in readers}
     t_det: dict[str, list[float]] = {name: [] for name in dets}
-    feats = []
+    found: dict[str, list[Any]] = {name: [] for name in dets}
     for i in range(m):
         for name, src in readers.items():
             t0 = time.process_time()
@@ -306,19 +309,25 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
             t_read[name].append(time.process_time() - t0)
             digests.setdefault(name, []).append(hashlib.sha1(fr.tobytes()).hexdigest())
         for name, det in dets.items():  # interleaved: the same load
+            # what detect_frames does per frame: the detector's arrays (its one table a chunk
+            # is built below); Detector.detect's table per frame would add 0.4-1.2 ms of
+            # pandas that the pipeline never pays
             t0 = time.process_time()
-            f = det.detect(fr, frame_number=i)
+            f = det.detect_arrays(fr, i)
             t_det[name].append(time.process_time() - t0)
-            if name == "detect":
-                feats.append(f)
+            found[name].append(f)
         del fr
     ref = next(iter(digests.values()))
     assert all(d == ref for d in digests.values()), "the sources hold different frames"
     for name in readers:
         out[f"read {name}"] = 1e3 * statistics.median(t_read[name])
+    tables = {}
     for name in dets:
-        out[name] = 1e3 * statistics.median(t_det[name])
-    features = pd.concat(feats, ignore_index=True)
+        t0 = time.process_time()
+        tables[name] = _arrays_to_frame(found[name])  # the chunk's table, as detect_frames
+        per_frame = (time.process_time() - t0) / m
+        out[name] = 1e3 * (statistics.median(t_det[name]) + per_frame)
+    features = tables["detect"]
     features.attrs["shearseg"] = {"d_small_px": 30.0, "d_large_px": 60.0}
     pred = estimate_shear_profile(features, bin_px=30.0, max_disp_px=30.0)
     for linker in ("trackpy", "fast"):
