@@ -333,3 +333,31 @@ def test_fast_linker_many_candidates_equals_trackpy(rng):
     for memory in (0, 2):
         kw = dict(search_range_px=30.0, memory=memory, min_length=1, predictor="none")
         assert same_partition(link_tracks(f, **kw), link_tracks(f, linker="fast", **kw))
+
+
+@pytest.mark.parametrize("scale_px, sr_px", [(5.0, 2.0), (40.0, 7.5), (200.0, 15.0)])
+def test_candidates_match_the_kdtree_reference_bit_for_bit(rng, scale_px, sr_px):
+    """The compiled scan of the fast linker's candidate links against cKDTree (its reference):
+    the same pairs and distances (bits), on sparse and crowded levels (the crowded ones go to
+    the KD-tree), with features exactly on a source and at exactly the search range."""
+    from shearseg.imaging.track import _candidates, _candidates_kdtree
+
+    def canon(res):
+        i, j, d, count = res
+        o = np.lexsort((j, i))
+        return i[o], j[o], d[o].view(np.int64), count
+
+    compiled = 0
+    for trial in range(300):
+        ns, nd = int(rng.integers(0, 40)), int(rng.integers(1, 40))
+        p, dest = rng.random((ns, 2)) * scale_px, rng.random((nd, 2)) * scale_px
+        m = min(ns, nd)
+        if trial % 3 == 0:
+            p[:m] = dest[:m]  # a feature exactly on its prediction
+        elif trial % 3 == 1:
+            p[:m] = dest[:m] + [sr_px, 0.0]  # exactly at the search range: not a candidate
+        got, want = _candidates(p, dest, sr_px, 4), _candidates_kdtree(p, dest, sr_px, 4)
+        for a, b in zip(canon(got), canon(want), strict=True):
+            np.testing.assert_array_equal(a, b)
+        compiled += not (len(got[3]) and got[3].max() >= 4 and nd > 4)
+    assert compiled > 30  # the compiled scan answered many of the levels

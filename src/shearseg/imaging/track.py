@@ -35,6 +35,7 @@ import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
@@ -399,7 +400,6 @@ def _link_fast(
     Features that are not taken start new trajectories, numbered in order of appearance.
     """
     from scipy.optimize import linear_sum_assignment
-    from scipy.spatial import cKDTree
 
     n = len(frame)
     ids = np.empty(n, np.int64)
@@ -425,27 +425,7 @@ def _link_fast(
         if ns:
             p = s_pos.copy()
             p[:, 0] += pred.u(p[:, 1]) * (t - s_t)
-            tree = cKDTree(dest)
-            k = min(k_query, nd)
-            dist, j = tree.query(p, k=k, distance_upper_bound=sr)
-            dist = dist.reshape(ns, k)
-            j = j.reshape(ns, k)
-            ok = np.isfinite(dist)
-            ncand = ok.sum(axis=1)
-            full = np.flatnonzero(ncand == k) if k < nd else np.empty(0, np.int64)
-            rows_i = np.repeat(np.arange(ns), ncand)
-            rows_j = j[ok]
-            rows_d = dist[ok]
-            if full.size:  # more candidates than queried: take them all
-                extra = tree.query_ball_point(p[full], sr)
-                keep = ~np.isin(rows_i, full)
-                ei = np.concatenate([np.full(len(e), i) for i, e in zip(full, extra, strict=True)])
-                ej = np.concatenate([np.asarray(e, np.int64) for e in extra])
-                ed = np.hypot(*(dest[ej] - p[ei]).T)
-                rows_i = np.r_[rows_i[keep], ei]
-                rows_j = np.r_[rows_j[keep], ej]
-                rows_d = np.r_[rows_d[keep], ed]
-                ncand = np.bincount(rows_i, minlength=ns)
+            rows_i, rows_j, rows_d, ncand = _candidates(p, dest, sr, k_query)
             dcount = np.bincount(rows_j, minlength=nd)
             simple = (ncand[rows_i] == 1) & (dcount[rows_j] == 1)
             take[rows_j[simple]] = rows_i[simple]
@@ -478,6 +458,99 @@ def _link_fast(
         s_lvl = np.concatenate([s_lvl[alive], np.full(nd, lvl, np.int64)])
         s_id = np.concatenate([s_id[alive], ids_here])
     return ids
+
+
+@numba.njit(cache=True, nogil=True)
+def _pairs_within(p: NDArray[np.float64], dest: NDArray[np.float64], sr: float, k_query: int
+                  ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64], bool]:
+    """The pairs (source ``i``, feature ``j``) with ``dx**2 + dy**2 < sr**2``, by source, and
+    their distances ``sqrt(dx**2 + dy**2)``: the squared distance summed, compared and rooted as
+    cKDTree's query does for ``p=2``, so the same bits. The features are sorted by ``y`` once
+    and each source looks at those within ``sr + 1`` px of its height. Last: True when a source
+    has ``k_query`` or more features in range while there are more than ``k_query`` features
+    (then cKDTree's path, :func:`_candidates_kdtree`, is taken for the level)."""
+    ns = p.shape[0]
+    nd = dest.shape[0]
+    order = np.argsort(dest[:, 1], kind="mergesort")
+    ys = np.empty(nd)
+    for m in range(nd):
+        ys[m] = dest[order[m], 1]
+    sr2 = sr * sr
+    lo = np.searchsorted(ys, p[:, 1] - (sr + 1.0))
+    hi = np.searchsorted(ys, p[:, 1] + (sr + 1.0), side="right")
+    cap = 0
+    for i in range(ns):
+        cap += hi[i] - lo[i]
+    ri = np.empty(cap, np.int64)
+    rj = np.empty(cap, np.int64)
+    rd = np.empty(cap)
+    n = 0
+    many = False
+    for i in range(ns):
+        c = 0
+        for m in range(lo[i], hi[i]):
+            j = order[m]
+            dx = p[i, 0] - dest[j, 0]
+            dy = p[i, 1] - dest[j, 1]
+            d2 = dx * dx + dy * dy
+            if d2 < sr2:
+                ri[n] = i
+                rj[n] = j
+                rd[n] = np.sqrt(d2)
+                n += 1
+                c += 1
+        if c >= k_query and k_query < nd:
+            many = True
+    return ri[:n], rj[:n], rd[:n], many
+
+
+def _candidates(p: NDArray[np.float64], dest: NDArray[np.float64], sr: float, k_query: int
+                ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.float64],
+                           NDArray[np.int64]]:
+    """The candidate links of one level: source rows, feature rows, distances (px) and the
+    number of candidates of each source, as :func:`_candidates_kdtree` finds them (the same
+    pairs and distances, in another order, which :func:`_link_fast` does not depend on).
+
+    A compiled scan (:func:`_pairs_within`; 0.02 against 0.2 ms a level of ~280 beads for the
+    KD-tree's build and query); a level where a source has ``k_query`` or more candidates goes
+    to the KD-tree (its distances there come from ``np.hypot``)."""
+    ri, rj, rd, many = _pairs_within(p, dest, sr, k_query)
+    if many:
+        return _candidates_kdtree(p, dest, sr, k_query)
+    return ri, rj, rd, np.bincount(ri, minlength=len(p))
+
+
+def _candidates_kdtree(p: NDArray[np.float64], dest: NDArray[np.float64], sr: float,
+                       k_query: int) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                              NDArray[np.float64], NDArray[np.int64]]:
+    """Readable reference of :func:`_candidates`: cKDTree's ``k_query`` nearest features within
+    ``sr`` of each source, and all of them (``query_ball_point``) for a source whose
+    ``k_query`` nearest are all in range."""
+    from scipy.spatial import cKDTree
+
+    ns, nd = len(p), len(dest)
+    tree = cKDTree(dest)
+    k = min(k_query, nd)
+    dist, j = tree.query(p, k=k, distance_upper_bound=sr)
+    dist = dist.reshape(ns, k)
+    j = j.reshape(ns, k)
+    ok = np.isfinite(dist)
+    ncand = ok.sum(axis=1)
+    full = np.flatnonzero(ncand == k) if k < nd else np.empty(0, np.int64)
+    rows_i = np.repeat(np.arange(ns), ncand)
+    rows_j = j[ok]
+    rows_d = dist[ok]
+    if full.size:  # more candidates than queried: take them all
+        extra = tree.query_ball_point(p[full], sr)
+        keep = ~np.isin(rows_i, full)
+        ei = np.concatenate([np.full(len(e), i) for i, e in zip(full, extra, strict=True)])
+        ej = np.concatenate([np.asarray(e, np.int64) for e in extra])
+        ed = np.hypot(*(dest[ej] - p[ei]).T)
+        rows_i = np.r_[rows_i[keep], ei]
+        rows_j = np.r_[rows_j[keep], ej]
+        rows_d = np.r_[rows_d[keep], ed]
+        ncand = np.bincount(rows_i, minlength=ns)
+    return rows_i, rows_j, rows_d, ncand
 
 
 def _diameters(
