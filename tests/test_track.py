@@ -39,6 +39,22 @@ def test_windowed_slopes_match_reference_with_gaps(rng):
                                    atol=1e-12)
 
 
+def test_windowed_slopes_of_x_and_y_in_one_pass_are_the_same_bits(rng):
+    from shearseg.imaging.velocity import _windowed_slopes_xy
+
+    for _ in range(50):
+        lens = rng.integers(1, 60, size=6)
+        starts = np.r_[0, np.cumsum(lens)].astype(np.int64)
+        t = np.concatenate([np.sort(rng.choice(200, n, replace=False)) for n in lens]) * 1.0
+        x, y = rng.normal(size=len(t)) * 300, rng.normal(size=len(t))
+        half = rng.integers(1, 21, size=len(t)).astype(np.int64)
+        sx, sy = _windowed_slopes_xy(starts, t, x, y, half)
+        for got, v in ((sx, x), (sy, y)):
+            want = windowed_slopes(starts, t, v, half)
+            assert np.isnan(want).any() and np.isfinite(want).any()
+            np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+
+
 def test_windowed_mean_matches_reference(rng):
     for _ in range(30):
         lens = rng.integers(1, 25, size=4)

@@ -74,6 +74,64 @@ def windowed_slopes(
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _windowed_slopes_xy(
+    starts: NDArray[np.int64],
+    t: NDArray[np.float64],
+    x: NDArray[np.float64],
+    y: NDArray[np.float64],
+    half: NDArray[np.int64],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`windowed_slopes` of ``x`` and of ``y`` in one pass: the windows, the sums over
+    ``t`` and the denominator are found once for both, and each sum takes its terms in the same
+    order as in :func:`windowed_slopes`, so both slopes are the same bits (tested) at about the
+    cost of one (the sums' chains of additions run side by side)."""
+    n = t.shape[0]
+    ox = np.full(n, np.nan)
+    oy = np.full(n, np.nan)
+    for k in range(starts.shape[0] - 1):
+        a = starts[k]
+        b = starts[k + 1]
+        lo = a
+        hi = a
+        for i in range(a, b):
+            while t[lo] < t[i] - half[i]:
+                lo += 1
+            while lo > a and t[lo - 1] >= t[i] - half[i]:
+                lo -= 1
+            if hi < i:
+                hi = i
+            while hi + 1 < b and t[hi + 1] <= t[i] + half[i]:
+                hi += 1
+            while hi > i and t[hi] > t[i] + half[i]:
+                hi -= 1
+            m = hi - lo + 1
+            if m < 3:
+                continue
+            st = 0.0
+            sx = 0.0
+            sy = 0.0
+            for j in range(lo, hi + 1):
+                st += t[j] - t[i]
+                sx += x[j]
+                sy += y[j]
+            mt = st / m
+            mx = sx / m
+            my = sy / m
+            nx = 0.0
+            ny = 0.0
+            den = 0.0
+            for j in range(lo, hi + 1):
+                dt = t[j] - t[i] - mt
+                nx += dt * (x[j] - mx)
+                ny += dt * (y[j] - my)
+                den += dt * dt
+            if den > 0.0:
+                ox[i] = nx / den
+                oy[i] = ny / den
+    return ox, oy
+
+
 def windowed_slopes_py(
     starts: NDArray[np.int64],
     t: NDArray[np.float64],
@@ -141,15 +199,14 @@ def track_velocities(
     x = out["x_px"].to_numpy(np.float64)
     y = out["y_px"].to_numpy(np.float64)
     h0 = np.full(n, probe_window // 2, np.int64)
-    speed = np.hypot(windowed_slopes(starts, t, x, h0), windowed_slopes(starts, t, y, h0))
+    speed = np.hypot(*_windowed_slopes_xy(starts, t, x, y, h0))
     # smooth the probe speed along the track (running mean over the probe window, NaN-aware)
     sm = windowed_mean(starts, t, np.nan_to_num(speed), np.isfinite(speed).astype(float), h0)
     with np.errstate(divide="ignore", invalid="ignore"):
         width = 1.0 + target_disp_px / sm
     width = np.where(np.isfinite(width), width, max_window)
     half = np.clip(np.round((width - 1) / 2), min_window // 2, max_window // 2).astype(np.int64)
-    out["vx_px_fr"] = windowed_slopes(starts, t, x, half)
-    out["vy_px_fr"] = windowed_slopes(starts, t, y, half)
+    out["vx_px_fr"], out["vy_px_fr"] = _windowed_slopes_xy(starts, t, x, y, half)
     out["window_fr"] = (2 * half + 1).astype(np.int64)
     return out
 
