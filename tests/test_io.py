@@ -372,6 +372,17 @@ class TestFastPngDecoder:
             raw[::stride + 1] = types
             np.testing.assert_array_equal(png_unfilter(raw, rows, stride, 1),
                                           png_unfilter_py(raw, rows, stride, 1))
+        # runs of 12-31 Paeth rows: one block with idle lanes (its rows past a multiple of 8
+        # moved byte by byte), the last one ending at the image's last row
+        for stride in (1, 7, 39, 40, 41, 64, 203):
+            runs = [12, 13, 16, 17, 23, 24, 31, 11, 20]
+            rows = sum(runs) + len(runs) - 1
+            raw = rng.integers(0, 256, rows * (stride + 1)).astype(np.uint8)
+            types = np.full(rows, 4)
+            types[np.cumsum(np.array(runs[:-1]) + 1) - 1] = rng.integers(0, 4, len(runs) - 1)
+            raw[::stride + 1] = types
+            np.testing.assert_array_equal(png_unfilter(raw, rows, stride, 1),
+                                          png_unfilter_py(raw, rows, stride, 1))
 
     def test_other_pngs_are_left_to_the_general_decoders(self, rng):
         samples = rng.integers(0, 256, (6, 7), dtype=np.uint8)

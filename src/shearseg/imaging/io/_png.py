@@ -123,6 +123,9 @@ def _paeth_rows4(s0: NDArray[np.uint8], s1: NDArray[np.uint8], s2: NDArray[np.ui
 
 #: Paeth rows unfiltered together by :func:`_paeth_block` (a wavefront across them).
 _LANES = 32
+#: Fewer Paeth rows than this in a run go four (or one) at a time instead of as a wavefront
+#: block with idle lanes (a block costs about as much as 12 rows four at a time).
+_MIN_BLOCK = 12
 #: The 8 x 8 transposes of words (:func:`_transpose8`) take byte ``j`` of a word as its bits
 #: ``8 j .. 8 j + 7``: little-endian machines only (elsewhere the bytes move one by one).
 _WORD_TILES = sys.byteorder == "little"
@@ -256,8 +259,9 @@ def _transpose_tile(src: NDArray[np.uint8], p: int, pitch: int, dst: NDArray[np.
 @numba.njit(cache=True, nogil=True)
 def _paeth_block(raw: NDArray[np.uint8], i0: int, above: NDArray[np.uint8],
                  out: NDArray[np.uint8], stride: int, sk: NDArray[np.uint8],
-                 out8: NDArray[np.uint8]) -> None:
-    """Rows ``i0 .. i0 + _LANES - 1`` of ``raw``, all Paeth-filtered with one byte per pixel,
+                 out8: NDArray[np.uint8], nrows: int = _LANES) -> None:
+    """Rows ``i0 .. i0 + nrows - 1`` of ``raw`` (``nrows <= _LANES``; lanes past them carry
+    zeros and are not written), all Paeth-filtered with one byte per pixel,
     into ``out`` (``above``: the row before ``i0``): a wavefront across the rows, row ``l`` at
     byte ``t - l`` at time ``t``, so that its upper and upper-left bytes are done; the rows are
     the lanes of one vector. The filtered bytes are skewed into ``sk`` (time-major), the
@@ -275,18 +279,23 @@ def _paeth_block(raw: NDArray[np.uint8], i0: int, above: NDArray[np.uint8],
     base0 = i0 * s1 + 1
     lo = min(lanes - 1, stride)  # from time lo on every lane is inside its row ...
     hi = max(stride, lo)  # ... up to time hi
+    tiled = nrows - nrows % 8  # the rows that move as 8 x 8 tiles
     fs = sk.ravel()
     t = 0
     while t < steps:  # sk[t, l]: byte t - l of row i0 + l (0 outside the row)
         if _WORD_TILES and lo <= t and t + 8 <= hi:
-            for g in range(0, lanes, 8):  # rows g .. g + 7, times t .. t + 7
+            for g in range(0, tiled, 8):  # rows g .. g + 7, times t .. t + 7
                 _transpose_tile(raw, base0 + t + g * stride, stride, fs, t * lanes + g, lanes)
+            for u in range(tiled, lanes):
+                for q in range(t, t + 8):
+                    j = q - u
+                    sk[q, u] = raw[base0 + u * s1 + j] if u < nrows and 0 <= j < stride else 0
             t += 8
             continue
         row = sk[t]
         for u in range(lanes):
             j = t - u
-            row[u] = raw[base0 + u * s1 + j] if 0 <= j < stride else 0
+            row[u] = raw[base0 + u * s1 + j] if u < nrows and 0 <= j < stride else 0
         t += 1
     _paeth_wave(sk, above, out8, stride, steps, lanes)
     fo = out.ravel()
@@ -294,13 +303,16 @@ def _paeth_block(raw: NDArray[np.uint8], i0: int, above: NDArray[np.uint8],
     t = 0
     while t < steps:  # lane l at time t: byte t - l of row i0 + l
         if _WORD_TILES and lo <= t and t + 8 <= hi:
-            for g in range(0, lanes, 8):
+            for g in range(0, tiled, 8):
                 _transpose_tile(f8, t * lanes + g, lanes, fo,
                                 i0 * stride + t + g * (stride - 1), stride - 1)
+            for u in range(tiled, nrows):
+                for q in range(t, t + 8):
+                    out[i0 + u, q - u] = out8[q, u]
             t += 8
             continue
         xr = out8[t]
-        for u in range(lanes):
+        for u in range(nrows):
             j = t - u
             if 0 <= j < stride:
                 out[i0 + u, j] = xr[u]
@@ -321,17 +333,17 @@ def png_unfilter(raw: NDArray[np.uint8], rows: int, stride: int, bpp: int) -> ND
     out8 = np.empty((0, _LANES), np.uint8)
     i = 0
     while i < rows:
-        if bpp == 1 and i + _LANES <= rows:
-            block = True
-            for u in range(_LANES):
-                block &= raw[(i + u) * s1] == 4
-            if block:  # 32 Paeth rows of one byte per pixel (most of a camera frame)
+        if bpp == 1:
+            run = 0  # Paeth rows of one byte per pixel from row i on, up to _LANES
+            while run < _LANES and i + run < rows and raw[(i + run) * s1] == 4:
+                run += 1
+            if run >= _MIN_BLOCK:  # most of a camera frame: 32 rows (fewer: idle lanes)
                 if sk.shape[0] == 0:
                     sk = np.empty((stride + _LANES - 1, _LANES), np.uint8)
                     out8 = np.empty((stride + _LANES - 1, _LANES), np.uint8)
-                _paeth_block(raw, i, prev, out, stride, sk, out8)
-                prev = out[i + _LANES - 1]
-                i += _LANES
+                _paeth_block(raw, i, prev, out, stride, sk, out8, run)
+                prev = out[i + run - 1]
+                i += run
                 continue
         if (bpp == 1 and i + 4 <= rows and raw[i * s1] == 4 and raw[(i + 1) * s1] == 4
                 and raw[(i + 2) * s1] == 4 and raw[(i + 3) * s1] == 4):
