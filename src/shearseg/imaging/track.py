@@ -15,8 +15,9 @@ the layer". This module does that, in pixels and frames:
    fluctuations (by default a quarter of the bead diameter). Particle ids are unique across both
    sizes (large ids follow the small ones). Trajectories shorter than ``min_length`` frames
    (stubs) are dropped. ``linker="fast"`` solves the same linking problem (the same predictor,
-   search range, memory and objective) with a KD-tree per frame and a global assignment for the
-   few ambiguous beads (:func:`_link_fast`): the same trajectories, several times faster.
+   search range, memory and objective) with a compiled search of each frame's candidate links
+   (a KD-tree where a prediction has many) and a global assignment for the few ambiguous beads
+   (:func:`_link_fast`): the same trajectories, several times faster.
 3. **Velocity** (:mod:`shearseg.imaging.velocity`). :func:`track_velocities` fits ``x(t)`` and
    ``y(t)`` by a straight line over a centred window of an odd number of frames chosen per point
    from the local speed, so that the displacement over the window is about ``target_disp_px``;
@@ -275,8 +276,8 @@ def link_tracks(
     linker : "trackpy" or "fast"
         ``"trackpy"`` (default, the reference): ``trackpy.link`` with the predictor and
         ``filter_stubs``. ``"fast"``: the same linking problem solved by :func:`_link_fast`
-        (KD-tree candidates, unambiguous pairs linked directly, the rest by a global
-        assignment), the same trajectories on clean data at a fraction of the time.
+        (candidates by a compiled search, unambiguous pairs linked directly, the rest by a
+        global assignment), the same trajectories on clean data at a fraction of the time.
 
     Returns
     -------
@@ -398,6 +399,7 @@ def _link_fast(
     pairs (a candidate with a single feature in range that no other candidate reaches) are
     linked directly; what remains is solved by ``scipy.optimize.linear_sum_assignment``.
     Features that are not taken start new trajectories, numbered in order of appearance.
+    The candidate links of a level come from :func:`_candidates`.
     """
     from scipy.optimize import linear_sum_assignment
 
