@@ -37,6 +37,13 @@ from .faces import (
     _flat_face_ncc,
 )
 from .outline import outline_all_round, outline_sectors
+from .overlap import (
+    _FRONT_MAX_MOVE_PX,
+    _FRONT_PASSES,
+    _FRONT_STARTS_PX,
+    front_moves,
+    front_starts,
+)
 from .silhouette import (
     SMOOTH_SIGMA_PX,
     SilhouetteLevels,
@@ -888,6 +895,44 @@ class FringedPath:
             return small
         px, py = self._centre_added(img, smooth, large, small, px, py)
         return px, py, np.concatenate([small[2], fs[added]])
+
+    def _move_to_front(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px), each that sits on a disc behind a front disc
+        moved to the front disc and re-centred on its silhouette (:func:`.overlap.front_moves`:
+        circles fitted from :func:`.overlap.front_starts`, the lens read for the front disc's
+        rim); bright discs whose faces have a floor only, otherwise as given."""
+        read = self._small_silhouette_radius(img, small, smooth)
+        if read is None:
+            return small
+        smooth, levels, r_s = read
+        x, y, sc = small
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        sy, sx, free = front_starts(smooth, levels.reach, x, y, *_starts_px(_FRONT_STARTS_PX),
+                                    same, large[0], large[1], lim_ls)
+        cy, cx, disc = sy.copy(), sx.copy(), np.zeros(free.shape, bool)
+        if free.any():
+            cy[free], cx[free], n_on, g = _silhouette_circle(smooth, levels, sy[free], sx[free],
+                                                             r_s, n_pass=_FRONT_PASSES)
+            disc[free] = ((n_on >= _SILHOUETTE_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
+                          & (np.hypot(cy[free] - sy[free], cx[free] - sx[free])
+                             <= _FRONT_MAX_MOVE_PX))
+        moves = front_moves(smooth, levels, r_s, x, y, cx, cy, disc, same, large[0], large[1],
+                            lim_ls)
+        if not moves:
+            return small
+        x, y = x.copy(), y.copy()
+        moved = [j for j, _, _ in moves]
+        x[moved], y[moved] = [m[1] for m in moves], [m[2] for m in moves]
+        lev = self._levels_of_both(smooth, large, (x, y, sc))
+        if lev.usable:
+            yn, xn, _ = silhouette_centres(img.astype(np.float64), y[moved], x[moved],
+                                           0.5 * self.d_small_px, lev, smooth=smooth,
+                                           max_shift_px=max(1.5, _ALIGN_REACH * self.d_small_px))
+            y[moved], x[moved] = yn, xn
+        return x, y, sc
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
