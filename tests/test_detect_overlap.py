@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from shearseg.imaging.detect.overlap import front_moves, front_starts, rim_shade
+from shearseg.imaging.detect.overlap import front_moves, front_starts, hole_starts, rim_shade
 from shearseg.imaging.detect.silhouette import SilhouetteLevels
 
 R_PX = 15.0
@@ -102,3 +102,16 @@ def test_starts_off_the_gap_and_clear_of_other_beads():
     _, _, free = front_starts(img, 0.1, x, y, oy, ox, 25.5, np.array([30.0]),
                               np.array([40.0]), 30.0)
     assert not free[0, 0]
+
+
+def test_hole_starts_keep_a_small_diameter_from_the_frame_edge():
+    # a face over the whole frame, no bead found: starts from d_S inside the edge only
+    img = np.ones((100, 120))
+    y, x = hole_starts(img, 0.5, 14.5, 30.0, np.zeros(0), np.zeros(0), 25.5, np.zeros(0),
+                       np.zeros(0), 30.0)
+    assert y.min() == 30.0 and x.min() == 30.0
+    assert y.max() <= 99 - 30.0 and x.max() <= 119 - 30.0
+    # a large bead in the middle leaves no start within its limit less the fit's reach
+    y, x = hole_starts(img, 0.5, 14.5, 30.0, np.zeros(0), np.zeros(0), 25.5, np.array([60.0]),
+                       np.array([50.0]), 30.0)
+    assert np.hypot(x - 60.0, y - 50.0).min() >= 30.0 - 6.0

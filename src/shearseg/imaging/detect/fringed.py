@@ -41,8 +41,10 @@ from .overlap import (
     _FRONT_MAX_MOVE_PX,
     _FRONT_PASSES,
     _FRONT_STARTS_PX,
+    _HOLE_BORDER,
     front_moves,
     front_starts,
+    hole_starts,
 )
 from .silhouette import (
     SMOOTH_SIGMA_PX,
@@ -933,6 +935,46 @@ class FringedPath:
                                            max_shift_px=max(1.5, _ALIGN_REACH * self.d_small_px))
             y[moved], x[moved] = yn, xn
         return x, y, sc
+
+    def _add_in_holes(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px) with the discs that no candidate pointed to:
+        circles fitted from :func:`.overlap.hole_starts` (``_FRONT_PASSES``, kept within
+        ``_FRONT_MAX_MOVE_PX`` of their start) held to :meth:`_add_ringed`'s test
+        (``_RINGED_RAYS`` rays on the gap, no gap inside, clear of every bead found and added
+        before, most rays first); bright discs whose faces have a floor only, otherwise as
+        given. Score 0: no face score."""
+        read = self._small_silhouette_radius(img, small, smooth)
+        if read is None:
+            return small
+        smooth, levels, r_s = read
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        sy, sx = hole_starts(smooth, levels.reach, r_s, self.d_small_px, small[0], small[1],
+                             same, large[0], large[1], lim_ls)
+        if sy.size == 0:
+            return small
+        cy, cx, n_on, g = _silhouette_circle(smooth, levels, sy, sx, r_s, n_pass=_FRONT_PASSES)
+        m = max(r_s, _HOLE_BORDER * self.d_small_px)
+        h_px, w_px = img.shape
+        ok = np.flatnonzero((n_on >= _RINGED_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
+                            & (np.hypot(cy - sy, cx - sx) <= _FRONT_MAX_MOVE_PX)
+                            & (cx >= m) & (cx <= w_px - 1 - m) & (cy >= m) & (cy <= h_px - 1 - m))
+        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        px, py = small[0], small[1]
+        added = []
+        for j in ok:
+            if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
+                continue
+            if px.size and np.hypot(px - cx[j], py - cy[j]).min() < same:
+                continue
+            added.append(j)
+            px, py = np.append(px, cx[j]), np.append(py, cy[j])
+        if not added:
+            return small
+        px, py = self._centre_added(img, smooth, large, small, px, py)
+        return px, py, np.concatenate([small[2], np.zeros(len(added))])
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:

@@ -64,8 +64,17 @@ _ARC_INSIDE_PX = 3.0
 _ARC_SAMPLES = 180
 #: Fewer samples than this on an arc: too short to read.
 _ARC_LEAST = 6
+#: Starts for the discs no candidate pointed to (:func:`hole_starts`): a grid of this pitch,
+#: px, over the faces that no small disc within ``_FRONT_MAX_MOVE_PX`` of a start could clear.
+_HOLE_PITCH_PX = 4.0
+#: ... and circles whose centre lies at least this many small diameters inside the frame: a
+#: large disc cut by the frame (its centre outside, so not detected) shows a face with rim
+#: against the gap that a small circle inside it fits (photoelastic, 15 frames: the 3 circles
+#: added that were no bead lay 17-27 px from the frame's edge, front discs 39 px and more but
+#: one at 17 px).
+_HOLE_BORDER = 1.0
 
-__all__ = ["front_moves", "front_starts", "rim_shade"]
+__all__ = ["front_moves", "front_starts", "hole_starts", "rim_shade"]
 
 
 def rim_shade(smooth: NDArray[np.float64], y_px: float, x_px: float, other_y_px: float,
@@ -243,3 +252,44 @@ def front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px
             moves.append((j, float(xs[j]), float(ys[j])))
     return moves
 
+
+def hole_starts(smooth: NDArray[np.float64], reach: float, radius_px: float, d_small_px: float,
+                x_px: NDArray[np.float64], y_px: NDArray[np.float64], same_px: float,
+                large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
+                small_in_large_px: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Starts ``(y, x)`` (px) for small discs that no candidate points to: the points of a grid
+    of pitch ``_HOLE_PITCH_PX`` on a face (the nearest pixel at least ``reach``), at least
+    ``_HOLE_BORDER`` of ``d_small_px`` (and ``radius_px``) inside the frame, from which a circle
+    within ``_FRONT_MAX_MOVE_PX`` may clear every small detection ``(x_px, y_px)`` by ``same_px``
+    and every large one by ``small_in_large_px`` (px).
+
+    Examples
+    --------
+    A face of 60 x 60 px, a small detection at ``(50, 95)`` beside it:
+
+    >>> img = np.zeros((100, 140)); img[20:80, 30:90] = 1.0
+    >>> y, x = hole_starts(img, 0.5, 15.0, 30.0, np.array([95.0]), np.array([50.0]), 25.5,
+    ...                    np.zeros(0), np.zeros(0), 30.0)
+    >>> float(x.min()), float(x.max()), float(y.min()), float(y.max())
+    (30.0, 86.0, 30.0, 66.0)
+    >>> bool(np.all(np.hypot(x - 95.0, y - 50.0) >= 25.5 - 6.0))
+    True
+    """
+    from ._kernels import neighbours_within
+
+    h_px, w_px = smooth.shape
+    m = max(float(radius_px), _HOLE_BORDER * float(d_small_px))
+    gy, gx = np.mgrid[m:h_px - 1 - m + 1e-9:_HOLE_PITCH_PX, m:w_px - 1 - m + 1e-9:_HOLE_PITCH_PX]
+    gy, gx = gy.ravel(), gx.ravel()
+    free = smooth[np.round(gy).astype(np.int64), np.round(gx).astype(np.int64)] >= reach
+    gy, gx = gy[free], gx[free]
+    if np.size(x_px):
+        d = neighbours_within(gx, gy, np.asarray(x_px, np.float64), np.asarray(y_px, np.float64),
+                              1, same_px - _FRONT_MAX_MOVE_PX)[0][:, 0]
+        gy, gx = gy[~np.isfinite(d)], gx[~np.isfinite(d)]
+    if np.size(large_x_px):
+        d = neighbours_within(gx, gy, np.asarray(large_x_px, np.float64),
+                              np.asarray(large_y_px, np.float64), 1,
+                              small_in_large_px - _FRONT_MAX_MOVE_PX)[0][:, 0]
+        gy, gx = gy[~np.isfinite(d)], gx[~np.isfinite(d)]
+    return gy, gx
