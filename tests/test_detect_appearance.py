@@ -810,6 +810,54 @@ def test_lit_beads_are_centred_on_where_their_patches_start_to_disagree():
     assert sy - c0[0] < -0.25 and sx - c0[1] < -0.25, (sy, sx)
 
 
+def test_lit_beads_are_centred_where_their_own_step_to_the_surround_is_half_way():
+    # lit from +x: beyond the lit edge most patches differ from the mean bead a little (the
+    # gap darker than the edge); beyond the unlit edge, as dark as the gap, most agree and a
+    # few differ by much (a lit bead behind). A count of the patches that disagree crosses
+    # its level further out on the unlit side; each patch's own step is half-way at the
+    # silhouette on both (outline.step_centre)
+    from scipy.ndimage import gaussian_filter
+
+    from shearseg.imaging.detect.learn import (
+        _DISAGREE_CONTRAST,
+        _DISAGREE_FLOOR,
+        _disagreement_map,
+        _lit_silhouette,
+        _nanmedian0,
+    )
+    from shearseg.imaging.detect.outline import silhouette_centre
+
+    rng = np.random.default_rng(1)
+    h, r, c0 = 22, 15.0, (0.4, -0.6)
+    big = h + 6  # drawn wider, blurred, then cut: no border in the blur
+    yy, xx = np.mgrid[-big:big + 1, -big:big + 1].astype(float)
+    own = np.hypot(yy - c0[0], xx - c0[1]) - r
+    bead = 0.35 + 0.3 * (xx - c0[1]) / r
+    stack = []
+    for _ in range(150):
+        a_lit = rng.choice([-1, 1]) * rng.uniform(0.05, 0.15)
+        a_unlit = 0.0 if rng.random() < 0.6 else rng.uniform(0.3, 0.6)
+        img = np.where(own < 0, bead, 0.05 + np.where(xx > c0[1], a_lit, a_unlit))
+        stack.append((gaussian_filter(img, 1.5) + rng.normal(0, 0.01, yy.shape))[6:-6, 6:-6])
+    stack = np.array(stack, np.float32)
+    dy, dx, _r = _lit_silhouette(stack, r)
+    assert abs(dy - c0[0]) < 0.2 and abs(dx - c0[1]) < 0.2, (dy, dx)
+    # the count alone: 0.6-0.8 px towards the lamp
+    frac = _disagreement_map(stack, _nanmedian0(stack), r) + _DISAGREE_FLOOR
+    fy, fx, _r = silhouette_centre(frac, r, min_contrast=_DISAGREE_CONTRAST)
+    assert fx - c0[1] > 0.4, (fy, fx)
+
+
+def test_step_centre_needs_residuals_wide_enough_and_a_step():
+    from shearseg.imaging.detect.outline import step_centre
+
+    with pytest.raises(ValueError, match="1.3 r_px"):
+        step_centre(np.zeros((5, 31, 31)), 15.0, 1.0)
+    rng = np.random.default_rng(0)
+    assert step_centre(rng.normal(0, 0.01, (20, 45, 45)), 15.0, 1.0) is None  # noise only
+    assert step_centre(np.full((20, 45, 45), np.nan), 15.0, 1.0) is None
+
+
 def test_beads_next_to_the_plate_are_not_inside_the_packing():
     from shearseg.imaging.detect.learn import _surrounded
 

@@ -45,7 +45,7 @@ from ._kernels import bead_patches, compact_weight_table, refine_table
 from .bootstrap import _bootstrap, _bootstrap_gradient, _rimmed, _vote
 from .detector import Detector
 from .faces import _ring_table
-from .outline import outline_centres, scale_offset, silhouette_centre, symmetry_centre
+from .outline import outline_centres, scale_offset, silhouette_centre, step_centre, symmetry_centre
 from .silhouette import SMOOTH_SIGMA_PX, silhouette_levels
 from .templates import (
     SIZES,
@@ -107,6 +107,22 @@ _DISAGREE = 1.5
 _LIT_MASK_PX = 2.0
 #: Added to the fraction that disagrees, so that a face where none does has a level.
 _DISAGREE_FLOOR = 1e-3
+#: A lit bead's patch counts on a ray of :func:`~.outline.step_centre` where its surround
+#: differs from the mean bead by this many robust deviations of the face's residuals.
+#: Measured on the last learning pass's patches (RMS of the large template's centre against
+#: the truth over 5 sets of 3 frames, glass with clutter / glass / lamp 60 deg): 0 -> 0.14 /
+#: 0.06 / 0.07 px, 0.5 -> 0.14 / 0.06 / 0.08, 1 -> 0.14 / 0.06 / 0.09, 2.5 -> 0.26 / 0.09 /
+#: 0.17 px (with A over 1.1-1.2 r); the count of disagreeing patches gave 0.33 / 0.15 / 0.10.
+#: Patches of high contrast are the fewer, and those with another edge nearest.
+_STEP_CONTRAST = 1.0
+#: The most the centre from the beads' own steps may lie from the count's, px (further, the
+#: steps were not seen: too few patches).
+_STEP_AGREE_PX = 1.0
+#: Where :func:`~.outline.step_centre` reads each patch's surround, fractions of the radius
+#: (1.5-4.5 px beyond a large bead's outline). On the patches measured for
+#: ``_STEP_CONTRAST``: 1.03-1.12 r 0.15 / 0.07 / 0.08 px, 1.05-1.15 r 0.14 / 0.06 / 0.09,
+#: 1.05-1.2 r 0.12 / 0.07 / 0.09, 1.1-1.2 r 0.19 / 0.08 / 0.13, 1.1-1.3 r 0.24 / 0.12 / 0.15.
+_STEP_WINDOW = (1.05, 1.15)
 #: The rays' least ratio of the fraction outside to that inside for the silhouette to be seen
 #: in it (noise alone: 1; the gaps of a packing: 2-3).
 _DISAGREE_CONTRAST = 1.5
@@ -258,6 +274,14 @@ def _face_residuals(stack: NDArray[np.float32], median: NDArray[np.float32], r_p
     """Absolute residuals of the patches ``stack`` about ``median`` (NaN where unknown, and
     for a patch with fewer than 10 face pixels), each patch fitted to it on the face by a gain,
     an offset and a plane (:func:`_spread_map`), and each patch's gain (NaN where not fitted)."""
+    res, gain = _face_fit(stack, median, r_px)
+    return np.abs(res), gain
+
+
+def _face_fit(stack: NDArray[np.float32], median: NDArray[np.float32], r_px: float
+              ) -> tuple[NDArray[np.float32], NDArray[np.float64]]:
+    """Signed residuals of the patches ``stack`` about ``median``, each fitted to it on the
+    face (:func:`_face_residuals`, whose absolute values they are), and each patch's gain."""
     h = median.shape[0] // 2
     yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
     face = (np.hypot(yy, xx) < 0.8 * r_px) & np.isfinite(median)
@@ -269,7 +293,7 @@ def _face_residuals(stack: NDArray[np.float32], median: NDArray[np.float32], r_p
         if m.sum() < 10:
             continue
         coef, *_ = np.linalg.lstsq(basis[:, m].T, p[m].astype(float), rcond=None)
-        res[k] = np.abs(p - np.tensordot(coef, basis, axes=1))
+        res[k] = p - np.tensordot(coef, basis, axes=1)
         gain[k] = coef[0]
     return res, gain
 
@@ -369,7 +393,29 @@ def _lit_silhouette(stack: NDArray[np.float32], r_px: float
     med = _nanmedian0(stack)
     # inside, the patches disagree by noise alone (about 30 % of them), outside by the gaps
     frac = _disagreement_map(stack, med, r_px) + _DISAGREE_FLOOR
-    return silhouette_centre(frac, r_px, min_contrast=_DISAGREE_CONTRAST)
+    seen = silhouette_centre(frac, r_px, min_contrast=_DISAGREE_CONTRAST)
+    if seen is None:
+        return None
+    # ... and where it is seen, the centre is where each bead's own step to its surround is
+    # half-way (outline.step_centre): a count crosses its level nearer the bead on one side
+    # than the other, by how much the surround differs there (lit glass with clutter, large
+    # beads 0.2-0.4 px along the lamp's direction, on patches centred on the truth)
+    res, gain = _face_fit(stack, med, r_px)
+    keep = np.isfinite(gain) & (gain > 0)
+    # each patch's surround is read beyond the outline: not where the silhouette seen lies
+    # beyond the start of that window (a diameter given 20 % small: the window inside the
+    # beads, and a circle 1.9 px inside the count's)
+    if (keep.sum() < 5 or med.shape[0] // 2 < 1.3 * r_px + 1
+            or seen[2] >= _STEP_WINDOW[0] * r_px):
+        return seen
+    step = step_centre(res[keep] / gain[keep, None, None], r_px, _STEP_CONTRAST,
+                       window=_STEP_WINDOW, start=seen[:2])
+    # the count's bias measured 0.2-0.4 px; a step further off was not seen (few patches: 17
+    # large beads of a 240 x 640 px frame moved 4-5 px from the count's centre, started at
+    # the middle pixel, 6 px off)
+    if step is None or math.hypot(step[0] - seen[0], step[1] - seen[1]) > _STEP_AGREE_PX:
+        return seen
+    return step
 
 
 def _shifted(t: NDArray[np.floating], dy: float, dx: float) -> NDArray[np.float32]:

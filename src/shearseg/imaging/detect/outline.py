@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 __all__ = ["outline_all_round", "outline_centres", "outline_points", "outline_sectors",
-           "scale_offset", "silhouette_centre", "symmetry_centre"]
+           "scale_offset", "silhouette_centre", "step_centre", "symmetry_centre"]
 
 
 def outline_points(
@@ -392,14 +392,159 @@ def silhouette_centre(
         f = np.clip((lev - a) / np.where(b > a, b - a, 1.0), 0.0, 1.0)
         rr_k = rho[k - 1] + f * step
         ey, ex = cy + rr_k * np.sin(th), cx + rr_k * np.cos(th)
-        g = good
-        for _rej in range(3):
-            fy, fx, fr = _kasa(ey[g], ex[g])
-            res = np.hypot(ey - fy, ex - fx) - fr
-            mad = float(np.median(np.abs(res[g] - np.median(res[g]))))
-            g2 = good & (np.abs(res) <= max(3 * 1.4826 * mad, 0.3))
-            if g2.sum() < n_rays // 2 or (g2 == g).all():
-                break
-            g = g2
-        cy, cx = fy, fx
+        cy, cx, fr = _circle_rejecting(ey, ex, good)
     return float(cy), float(cx), float(fr)
+
+
+def _circle_rejecting(ey: NDArray[np.float64], ex: NDArray[np.float64],
+                      good: NDArray[np.bool_]) -> tuple[float, float, float]:
+    """Kasa circle through the ``good`` points ``(ey, ex)`` (px), points more than 3 MAD
+    (at least 0.3 px) off rejected, up to three times, keeping at least half of all points."""
+    g = good
+    for _rej in range(3):
+        fy, fx, fr = _kasa(ey[g], ex[g])
+        res = np.hypot(ey - fy, ex - fx) - fr
+        mad = float(np.median(np.abs(res[g] - np.median(res[g]))))
+        g2 = good & (np.abs(res) <= max(3 * 1.4826 * mad, 0.3))
+        if g2.sum() < ey.size // 2 or (g2 == g).all():
+            break
+        g = g2
+    return fy, fx, fr
+
+
+def _ray_samples(stack: NDArray[np.floating], cy: float, cx: float, th: NDArray[np.float64],
+                 rho: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Bilinear samples of every image of ``stack`` (``(n, m, m)``) along rays ``th`` at radii
+    ``rho`` (px) from ``(cy, cx)`` relative to the middle pixel: ``(n, rays, radii)``, NaN
+    where a corner is NaN or the point leaves the images."""
+    n, rows, cols = stack.shape
+    py = rows // 2 + cy + rho[None, :] * np.sin(th)[:, None]
+    px = cols // 2 + cx + rho[None, :] * np.cos(th)[:, None]
+    y0 = np.floor(py).astype(np.int64)
+    x0 = np.floor(px).astype(np.int64)
+    fy, fx = py - y0, px - x0
+    out_of = (y0 < 0) | (x0 < 0) | (y0 > rows - 2) | (x0 > cols - 2)
+    y0, x0 = np.clip(y0, 0, rows - 2), np.clip(x0, 0, cols - 2)
+    s = np.asarray(stack, np.float64)
+    val = (s[:, y0, x0] * ((1 - fy) * (1 - fx)) + s[:, y0, x0 + 1] * ((1 - fy) * fx)
+           + s[:, y0 + 1, x0] * (fy * (1 - fx)) + s[:, y0 + 1, x0 + 1] * (fy * fx))
+    val[:, out_of] = np.nan
+    return val
+
+
+def step_centre(
+    residuals: NDArray[np.floating], r_px: float, min_contrast: float, n_rays: int = 90,
+    window: tuple[float, float] = (1.05, 1.15), min_rays: float = 0.75,
+    start: tuple[float, float] = (0.0, 0.0),
+) -> tuple[float, float, float] | None:
+    """Centre of the silhouette where each bead's own step from its face to its surround is
+    half-way.
+
+    ``residuals`` are patches of many beads of one size, aligned on one centre, less the mean
+    bead (each fitted to it on its face), in units of each patch's gain. Outside a bead each
+    patch differs from the mean bead by its own surround: across a blurred outline at radius
+    ``R`` its residual is ``w(rho - R) A``, where ``A`` is the surround's difference a few
+    pixels out and ``w`` the blur's step response, one half at ``R`` whatever ``A``. So along
+    each of ``n_rays`` rays the per-patch ratio of the residual to ``A`` (its mean over
+    ``window``, fractions of ``r_px``; patches with ``|A|`` under ``min_contrast`` robust
+    deviations of the residuals on the face, within ``0.7 r_px``, left out) has a
+    median across patches that rises from 0 on the face to 1 outside, and the silhouette is
+    put where it first exceeds one half, walking out from ``0.8 r_px``. A circle is fitted
+    (Kasa, points more than 3 MAD off rejected), three times, from ``start`` then from the
+    new centre (``A`` is read from where the outline is: the window must lie beyond it).
+
+    A count of the patches that disagree, or their spread, is not used here: where a lit
+    bead's edge and its gap are both dark (its unlit side) only a brighter surround differs,
+    by much, and where its edge is bright most do, by less, so such a count crosses a given
+    level nearer to or further from the bead on each side, and the centre moves along the
+    lamp's direction (lit glass with clutter, large beads: 0.2-0.4 px).
+
+    Parameters
+    ----------
+    residuals : 3-D array
+        ``(n, 2 h + 1, 2 h + 1)``, the patches' centre at the middle pixel; NaN where unknown
+        (a masked neighbour). ``h`` must reach ``1.3 r_px + 1``.
+    r_px : float
+        The bead's radius, px.
+    min_contrast : float
+        Least ``|A|`` for a patch to count on a ray, in robust deviations (1.4826 MAD) of the
+        residuals on the face. (Smoothing the residuals over 3 px first made glass at 60
+        degrees worse: 0.08 / 0.10 -> 0.11 / 0.15 px, small / large, 3 frames.)
+    n_rays : int
+        Rays.
+    window : (float, float)
+        Where ``A`` is measured, fractions of the radius from the current centre.
+    min_rays : float
+        Least fraction of the rays that must see the step.
+    start : (float, float)
+        The first centre (dy, dx), px from the middle pixel: a silhouette found otherwise.
+
+    Returns
+    -------
+    (dy, dx, r) or None
+        The centre relative to the middle pixel and the radius, px; None where fewer than
+        ``min_rays`` of the rays see the step, or the face has no residuals.
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[-30:31, -30:31]
+    >>> rng = np.random.default_rng(0)
+    >>> out = np.hypot(yy - 0.6, xx + 1.2) > 15.0
+    >>> res = np.stack([np.where(out, a, 0.0) for a in rng.uniform(-1, 1, 200)])
+    >>> res += rng.normal(0.0, 0.01, res.shape)
+    >>> dy, dx, r = step_centre(res, 15.0, 1.0)
+    >>> round(dy, 1), round(dx, 1), round(r)
+    (0.6, -1.2, 15)
+    """
+    res = np.asarray(residuals, np.float64)
+    h = res.shape[1] // 2
+    if h < 1.3 * r_px + 1:
+        raise ValueError(f"step_centre: residuals are {res.shape[1]} px wide, expected at "
+                         f"least {2 * math.ceil(1.3 * r_px + 1) + 1} px (1.3 r_px each side)")
+    yy, xx = np.mgrid[-h:h + 1, -h:h + 1]
+    face = res[:, np.hypot(yy, xx) < 0.7 * r_px]
+    if not np.isfinite(face).any():
+        return None
+    noise = 1.4826 * float(np.nanmedian(np.abs(face)))
+    if not noise > 0:
+        return None
+    th = np.linspace(0.0, 2 * np.pi, n_rays, endpoint=False)
+    step = 0.25
+    rho = np.arange(0.7 * r_px, 1.3 * r_px, step)
+    win = (rho >= window[0] * r_px) & (rho <= window[1] * r_px)
+    k0 = int(np.searchsorted(rho, 0.8 * r_px))
+    cy, cx = float(start[0]), float(start[1])
+    fr = r_px
+    for _ in range(3):
+        prof = _ray_samples(res, cy, cx, th, rho)
+        pw = prof[:, :, win]
+        cnt = np.isfinite(pw).sum(axis=2)
+        a = np.where(cnt > 0, np.nansum(pw, axis=2) / np.maximum(cnt, 1), np.nan)
+        use = np.isfinite(a) & (np.abs(a) >= min_contrast * noise)
+        ratio = np.where(use[:, :, None], prof / np.where(use, a, 1.0)[:, :, None], np.nan)
+        known = np.isfinite(ratio).sum(axis=0)
+        w = np.where(known >= 3, _nanmedian_cols(ratio), np.nan)
+        with np.errstate(invalid="ignore"):
+            above = w > 0.5
+        above[:, :k0] = False
+        good = above.any(axis=1)
+        if good.sum() < min_rays * n_rays:
+            return None
+        k = np.clip(np.argmax(above, axis=1), 1, rho.size - 1)
+        lo = w[np.arange(n_rays), k - 1]
+        hi = w[np.arange(n_rays), k]
+        f = np.clip((0.5 - lo) / np.where(hi > lo, hi - lo, 1.0), 0.0, 1.0)
+        f = np.where(np.isfinite(f), f, 0.0)
+        rr = rho[k - 1] + f * step
+        ey, ex = cy + rr * np.sin(th), cx + rr * np.cos(th)
+        cy, cx, fr = _circle_rejecting(ey, ex, good)
+    return float(cy), float(cx), float(fr)
+
+
+def _nanmedian_cols(a: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Median over the first axis, NaN left out (NaN where all are)."""
+    srt = np.sort(a, axis=0)  # NaN sort last
+    n = np.isfinite(srt).sum(axis=0)
+    lo = np.take_along_axis(srt, np.maximum((n - 1) // 2, 0)[None], axis=0)[0]
+    hi = np.take_along_axis(srt, np.maximum(n // 2, 0)[None], axis=0)[0]
+    return np.where(n > 0, 0.5 * (lo + hi), np.nan)
