@@ -247,6 +247,37 @@ def test_robust_alignment_with_the_scale_kept_matches_the_reference(rng):
             assert np.hypot(a[0] - ys, a[1] - xs).max() < 0.05  # the speck does not pull
 
 
+def test_robust_alignment_extrapolated_stop_matches_the_reference(rng):
+    # the final detection's stop after a step whose successor, extrapolated at the ratio of
+    # the last two steps, would be shorter than the tolerance: kernel and readable reference
+    # agree, the stop takes effect (other centres than the plain stop), and the centres stay
+    # within a few hundredths of a pixel of the plain stop's and of the truth
+    from shearseg.imaging.detect import _align_kernels as AK
+
+    img, ys, xs = beads(rng)
+    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
+    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
+    tab = AK.align_table(template, D_S / 2)
+    y0 = ys + rng.uniform(-1.0, 1.0, ys.size)
+    x0 = xs + rng.uniform(-1.0, 1.0, xs.size)
+    args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+    plain = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, 0.015)
+    a = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, 0.015, True)
+    c = AK.align_centres_robust_py(img, y0, x0, tab, 8, 0.01, 1.0, scale_tol_px=0.015,
+                                   extrapolate=True)
+    w = AK.align_centres(img, y0, x0, tab, 8, 0.01, 1.0, robust=True, scale_tol_px=0.015,
+                         extrapolate=True)
+    for ref in (c, w):
+        np.testing.assert_array_equal(a[2], ref[2])
+        np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
+    assert a[2].all()
+    shift = np.hypot(a[0] - plain[0], a[1] - plain[1])
+    assert shift.max() > 1e-6  # it stops earlier somewhere
+    assert shift.max() < 0.03
+    assert np.hypot(a[0] - ys, a[1] - xs).max() < 0.05
+
+
 def test_plain_template_alignment_matches_the_align_kernels_reference(rng):
     from shearseg.imaging.detect import _align_kernels as AK
 
@@ -275,16 +306,33 @@ def test_robust_alignment_of_beads_cut_by_the_frame_matches_the_references(rng):
     y0 = np.r_[8.3, 60.2, 6.0, -12.0, ys[:3]] + rng.uniform(-0.5, 0.5, 7)
     x0 = np.r_[100.4, 7.7, 9.1, 60.0, xs[:3]] + rng.uniform(-0.5, 0.5, 7)
     args = (tab.dy, tab.dx, tab.t, tab.ty, tab.tx)
-    for steps, min_inside in ((8, 0.6), (3, 0.6), (8, 0.9)):
-        a = AK.template_align_robust_edge(img, y0, x0, *args, steps, 0.01, 1.0, min_inside)
+    for steps, min_inside, extra in ((8, 0.6, False), (3, 0.6, False), (8, 0.9, False),
+                                     (8, 0.6, True)):
+        a = AK.template_align_robust_edge(img, y0, x0, *args, steps, 0.01, 1.0, min_inside,
+                                          extra)
         c = AK.align_centres_robust_py(img, y0, x0, tab, steps, 0.01, 1.0,
-                                       min_inside=min_inside)
-        for ref in (c,):
+                                       min_inside=min_inside, extrapolate=extra)
+        w = AK.align_centres_cut(img, y0, x0, tab, steps, 0.01, 1.0, min_inside, extra)
+        for ref in (c, w):
             np.testing.assert_array_equal(a[2], ref[2])
             np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
             np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
     a = AK.template_align_robust_edge(img, y0, x0, *args, 8, 0.01, 1.0, 0.6)
     assert not a[2][3] and a[2][4:].all()  # mostly outside: not aligned; inside ones are
+    # the extrapolated stop takes effect, within a few hundredths of a pixel (on these beads
+    # and on the others started up to 1 px off)
+    y1 = np.r_[y0, ys + rng.uniform(-1.0, 1.0, ys.size)]
+    x1 = np.r_[x0, xs + rng.uniform(-1.0, 1.0, xs.size)]
+    a = AK.template_align_robust_edge(img, y1, x1, *args, 8, 0.01, 1.0, 0.6)
+    e = AK.template_align_robust_edge(img, y1, x1, *args, 8, 0.01, 1.0, 0.6, True)
+    c = AK.align_centres_robust_py(img, y1, x1, tab, 8, 0.01, 1.0, min_inside=0.6,
+                                   extrapolate=True)
+    np.testing.assert_array_equal(a[2], e[2])
+    np.testing.assert_array_equal(e[2], c[2])
+    np.testing.assert_allclose(e[0], c[0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(e[1], c[1], rtol=0, atol=1e-9)
+    shift = np.hypot(a[0] - e[0], a[1] - e[1])[a[2]]
+    assert 1e-6 < shift.max() < 0.03
 
 
 def test_neighbours_within_match_the_reference_and_ckdtree(rng):

@@ -169,14 +169,17 @@ def align_centres_py(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArr
 def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
                   tab: AlignTable, steps: int = 6, tol_px: float = 0.01,
                   max_step_px: float = 1.0, robust: bool = False,
-                  scale_tol_px: float = 0.0
+                  scale_tol_px: float = 0.0, extrapolate: bool = False
                   ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Align each bead at ``(y, x)`` to the template of ``tab`` (module docstring).
 
     ``robust``: Tukey-weighted steps (:func:`align_centres_robust_py`), so that what lies
     over part of a bead (a neighbour, a speck, an overlapping shadow) does not pull its centre;
     ``scale_tol_px``: the robust scale of the residuals is estimated again after each step of
-    at least this length (px), kept after a shorter one (0: on every step).
+    at least this length (px), kept after a shorter one (0: on every step); ``extrapolate``
+    (with ``robust``): a bead also stops after a step where the distance still to go,
+    extrapolated at the ratio of the last two steps' lengths, is shorter than ``tol_px``
+    (:func:`align_centres_robust_py`).
 
     Returns
     -------
@@ -194,7 +197,7 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         return template_align_robust(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc,
                                      float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach),
                                      int(steps), float(tol_px), float(max_step_px),
-                                     float(scale_tol_px))
+                                     float(scale_tol_px), bool(extrapolate))
     return template_align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy,
                           tab.gx, tab.minv, float(tab.stt), int(tab.reach), int(steps),
                           float(tol_px), float(max_step_px))
@@ -222,7 +225,7 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
                             tol_px: float = 0.01, max_step_px: float = 1.0,
                             min_inside: float | None = None,
                             keep: NDArray[np.bool_] | None = None,
-                            scale_tol_px: float = 0.0
+                            scale_tol_px: float = 0.0, extrapolate: bool = False
                             ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Readable reference of :func:`align_centres` with ``robust=True``.
 
@@ -240,6 +243,12 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
 
     ``scale_tol_px``: the robust scale of the residuals (1.4826 MAD) is estimated again after
     each step of at least this length (px) and kept after a shorter one (0: on every step).
+
+    ``extrapolate``: also stop after a step (the second or later) where the distance still to
+    go, extrapolated as a geometric series at the ratio ``r = n_k / n_(k-1) < 1`` of the last
+    two steps' lengths (Gauss-Newton converges geometrically near the solution),
+    ``n_k r / (1 - r)``, is shorter than ``tol_px``: ``n_k**2 < tol_px (n_(k-1) - n_k)``. The
+    plain stop takes one more step, of about ``n_k r``, there.
     """
     rows, cols = img.shape
     y_out = np.asarray(y, float).copy()
@@ -248,7 +257,7 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
     for k in range(y_out.size):
         cy, cx = y_out[k], x_out[k]
         a0, b0 = np.nan, 0.0
-        scale, n = np.nan, np.inf
+        scale, n, n_last = np.nan, np.inf, np.inf
         for _ in range(steps):
             iy, ix = int(np.floor(cy)), int(np.floor(cx))
             r, c = iy + tab.dy, ix + tab.dx
@@ -278,10 +287,12 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
             except np.linalg.LinAlgError:
                 ok[k] = False
                 break
+            n_last = n
             d, n = _capped_py(p[:2], max_step_px)
             a0, b0 = float(p[2]), float(p[3])
             cy, cx = cy + d[0], cx + d[1]
-            if n < tol_px:
+            if n < tol_px or (extrapolate and n < n_last < np.inf
+                              and n * n < tol_px * (n_last - n)):
                 break
         if ok[k]:
             y_out[k], x_out[k] = cy, cx
@@ -290,11 +301,13 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
 
 def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
                       x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
-                      tol_px: float = 0.01, max_step_px: float = 1.0, min_inside: float = 0.6
+                      tol_px: float = 0.01, max_step_px: float = 1.0, min_inside: float = 0.6,
+                      extrapolate: bool = False
                       ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """:func:`align_centres` (robust) for beads cut by the frame: aligned on the template's
     samples that fall inside it, where at least ``min_inside`` of them do
-    (:func:`align_centres_robust_py` with ``min_inside`` is the readable reference).
+    (:func:`align_centres_robust_py` with ``min_inside`` is the readable reference);
+    ``extrapolate`` as :func:`align_centres`.
 
     Why: a bead at the frame's edge refined another way (the ring) would carry that method's
     bias, and a bead crossing into the edge band would jump by the difference, a velocity
@@ -307,7 +320,7 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
     # the steps of align_centres_robust_py(min_inside=...), compiled (_frame_kernels)
     return template_align_robust_edge(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.t,
                                       tab.ty, tab.tx, int(steps), float(tol_px),
-                                      float(max_step_px), float(min_inside))
+                                      float(max_step_px), float(min_inside), bool(extrapolate))
 
 
 # --- beads that a neighbour covers in part -----------------------------------------------------
@@ -425,6 +438,7 @@ def template_align_robust_kept(
     max_step_px: float,
     min_inside: float,
     min_offset: float,
+    extrapolate: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """Tukey-weighted alignment of each bead ``k`` on its samples ``keep[k]`` that lie inside
     the frame, where at least ``min_inside`` of them (and 12) do: the steps of
@@ -436,6 +450,7 @@ def template_align_robust_kept(
     :func:`covered_offset_py`, from the same regression and medians; NaN where the first step
     fails, or where no sample is covered or one leaves the frame): where ``min_offset > 0``,
     a bead whose ``|z|`` is not at least ``min_offset`` keeps its start (``ok`` True).
+    ``extrapolate``: the stop of :func:`align_centres_robust_py` with ``extrapolate``.
     """
     rows, cols = img.shape
     flat = img.ravel()
@@ -471,6 +486,8 @@ def template_align_robust_kept(
         at_y = -(1 << 40)  # the pixel whose samples are gathered (none yet)
         at_x = 0
         m = 0
+        n = np.inf  # the last step's length
+        n_last = np.inf  # the one before
         for _ in range(steps):
             iy = int(np.floor(cy))
             ix = int(np.floor(cx))
@@ -557,12 +574,14 @@ def template_align_robust_kept(
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
                 break
+            n_last = n
             d0, d1, n = _capped_step(rhs, max_step_px)
             a0 = rhs[2]
             b0 = rhs[3]
             cy += d0
             cx += d1
-            if n < tol_px:
+            if n < tol_px or (extrapolate and n < n_last < np.inf
+                              and n * n < tol_px * (n_last - n)):
                 break
         ok[k] = good
         if good and moved:
@@ -585,14 +604,16 @@ def template_align_robust_edge(
     tol_px: float,
     max_step_px: float,
     min_inside: float,
+    extrapolate: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """:func:`_frame_kernels.template_align_robust` for beads cut by the frame: each step uses
     the samples whose bilinear stencil lies inside the frame, where at least ``min_inside`` of
     them (and 12) do (:func:`template_align_robust_kept` with every sample kept); readable
-    reference :func:`align_centres_robust_py` with ``min_inside``."""
+    reference :func:`align_centres_robust_py` with ``min_inside`` (and ``extrapolate``)."""
     keep = np.ones((y.shape[0], dy.shape[0]), np.bool_)
     ya, xa, ok, _z = template_align_robust_kept(img, y, x, dy, dx, t, ty, tx, keep, steps,
-                                                tol_px, max_step_px, min_inside, 0.0)
+                                                tol_px, max_step_px, min_inside, 0.0,
+                                                extrapolate)
     return ya, xa, ok
 
 

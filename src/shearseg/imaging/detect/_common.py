@@ -33,7 +33,16 @@ _ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
 #: small 0.641 -> 0.645 px at 3 frames), the scale of the first 3 or 4 steps only (a
 #: photoelastic small bead lost), a step tolerance of 0.02 px instead of 0.01 (backlit small
 #: 0.160 -> 0.166 px, large 0.178 -> 0.183: shadowed beads walk slowly).
-_ALIGN_FINAL_KW: dict[str, Any] = {**_ALIGN_KW, "scale_tol_px": 0.015}
+#: And a bead stops after a step where the distance still to go, extrapolated as a geometric
+#: series at the ratio of its last two steps' lengths, is under the step tolerance
+#: (``extrapolate``; also for the beads cut by the frame): most beads converge in two steps and
+#: the plain stop spends a third, shorter than the tolerance, confirming it; a slow walker
+#: (ratio near 1) goes on. Measured (bench_detect's frames, 30 x 3 interleaved against
+#: dad20dc, load 2.2): learned 9.94 -> 8.96 ms/frame (disc 7.95: x0.80 -> x0.89); P and R of the
+#: 8 families (3 frames) and of the packings k10-k40 the same, no RMS worse by over 0.006 px but
+#: photoelastic small at k40 (0.615 -> 0.626 px: one detection 5.4 px off, on a fringe, moves
+#: to 6.2 px; the others within 0.07 px).
+_ALIGN_FINAL_KW: dict[str, Any] = {**_ALIGN_KW, "scale_tol_px": 0.015, "extrapolate": True}
 #: Furthest an alignment may move a centre from its matched-filter peak, in diameters (further,
 #: the peak stands and the ring refines it); while learning, with templates not yet right, less.
 #: Measured at the final detection: 0.15 against 0.1 finds 4 more hydrogel beads squeezed

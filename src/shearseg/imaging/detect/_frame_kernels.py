@@ -610,11 +610,15 @@ def template_align_robust(
     tol_px: float,
     max_step_px: float,
     scale_tol_px: float = 0.0,
+    extrapolate: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Tukey-weighted alignment of each bead at ``(y, x)`` (px) to a template given by its
     sample pixels (``t``, ``ty``, ``tx``: the template and its gradient at the samples;
     ``tc = t - mean``, ``stt = sum tc**2``); the residuals' robust scale is estimated again
-    after each step of at least ``scale_tol_px`` (px) and kept after a shorter one; readable
+    after each step of at least ``scale_tol_px`` (px) and kept after a shorter one; with
+    ``extrapolate``, a bead also stops after a step (the second or later) where the distance
+    still to go, extrapolated at the ratio of the last two steps' lengths, is shorter than
+    ``tol_px`` (``n_k**2 < tol_px (n_(k-1) - n_k)``); readable
     reference ``_align_kernels.align_centres_robust_py``, the same arithmetic up to the order
     of the sums (module comment)."""
     rows, cols = img.shape
@@ -650,6 +654,7 @@ def template_align_robust(
         b0 = 0.0
         at = -1  # the pixel whose corners are gathered (none yet)
         n = np.inf  # the last step's length
+        n_last = np.inf  # the one before
         for _ in range(steps):
             iy = int(np.floor(cy))
             ix = int(np.floor(cx))
@@ -693,12 +698,14 @@ def template_align_robust(
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
                 break
+            n_last = n
             d0, d1, n = _capped_step(rhs, max_step_px)
             a0 = rhs[2]
             b0 = rhs[3]
             cy += d0
             cx += d1
-            if n < tol_px:
+            if n < tol_px or (extrapolate and n < n_last < np.inf
+                              and n * n < tol_px * (n_last - n)):
                 break
         ok[k] = good
         if good:

@@ -858,8 +858,9 @@ class Detector(FringedPath):
             # beads whose template box leaves the frame: on its part inside the frame
             cut = ~ok & _box_cut(y, x, f.align.reach, img.shape)
             if cut.any():
-                ya[cut], xa[cut], ok[cut] = align_centres_cut(img, y[cut], x[cut], f.align,
-                                                              steps=_ALIGN_KW["steps"])
+                ya[cut], xa[cut], ok[cut] = align_centres_cut(
+                    img, y[cut], x[cut], f.align, steps=_ALIGN_KW["steps"],
+                    extrapolate=not self.learning and _ALIGN_FINAL_KW["extrapolate"])
             # a wild step keeps the peak estimate (and goes to the ring)
             # (with the final templates a bead's peak may be off by up to _ALIGN_REACH d and the
             # alignment is trusted that far: a bead squeezed against a wall, 3-4 px at d = 29 px)
