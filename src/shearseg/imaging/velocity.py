@@ -22,6 +22,24 @@ __all__ = ["track_velocities", "windowed_slopes", "windowed_slopes_py", "windowe
            "windowed_mean_py"]
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _window(t: NDArray[np.float64], half: NDArray[np.int64], a: int, b: int, i: int, lo: int,
+            hi: int) -> tuple[int, int]:
+    """First and last index of ``|t - t_i| <= half_i`` in the track ``a:b``, moved on from the
+    previous point's ``lo, hi`` (the windows of a track slide forward with ``i``)."""
+    while t[lo] < t[i] - half[i]:
+        lo += 1
+    while lo > a and t[lo - 1] >= t[i] - half[i]:
+        lo -= 1
+    if hi < i:
+        hi = i
+    while hi + 1 < b and t[hi + 1] <= t[i] + half[i]:
+        hi += 1
+    while hi > i and t[hi] > t[i] + half[i]:
+        hi -= 1
+    return lo, hi
+
+
 @numba.njit(cache=True, nogil=True)
 def windowed_slopes(
     starts: NDArray[np.int64],
@@ -43,16 +61,7 @@ def windowed_slopes(
         lo = a
         hi = a
         for i in range(a, b):
-            while t[lo] < t[i] - half[i]:
-                lo += 1
-            while lo > a and t[lo - 1] >= t[i] - half[i]:
-                lo -= 1
-            if hi < i:
-                hi = i
-            while hi + 1 < b and t[hi + 1] <= t[i] + half[i]:
-                hi += 1
-            while hi > i and t[hi] > t[i] + half[i]:
-                hi -= 1
+            lo, hi = _window(t, half, a, b, i, lo, hi)
             m = hi - lo + 1
             if m < 3:
                 continue
@@ -95,16 +104,7 @@ def _windowed_slopes_xy(
         lo = a
         hi = a
         for i in range(a, b):
-            while t[lo] < t[i] - half[i]:
-                lo += 1
-            while lo > a and t[lo - 1] >= t[i] - half[i]:
-                lo -= 1
-            if hi < i:
-                hi = i
-            while hi + 1 < b and t[hi + 1] <= t[i] + half[i]:
-                hi += 1
-            while hi > i and t[hi] > t[i] + half[i]:
-                hi -= 1
+            lo, hi = _window(t, half, a, b, i, lo, hi)
             m = hi - lo + 1
             if m < 3:
                 continue

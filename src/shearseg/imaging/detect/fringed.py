@@ -884,10 +884,22 @@ class FringedPath:
         if found is None:
             return small
         smooth, levels, radius, cx, cy, fs, ok = found
+        return self._add_clear(img, smooth, large, small, cx, cy, ok, fs)
+
+    def _add_clear(
+        self, img: NDArray[np.float32], smooth: NDArray[np.float64],
+        large: tuple[NDArray, NDArray, NDArray], small: tuple[NDArray, NDArray, NDArray],
+        cx: NDArray[np.float64], cy: NDArray[np.float64], order: NDArray[np.intp],
+        score: NDArray[np.float64],
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` with the circles ``cx, cy`` (px) taken in ``order`` that are clear of every
+        bead found and of those added before them by a front layer's limits
+        (``_PAIR_OVERLAP``, :meth:`_small_in_large_px`), re-centred by :meth:`_centre_added`,
+        with their ``score``."""
         same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
         px, py = small[0], small[1]
         added = []
-        for j in ok:
+        for j in order:
             if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
                 continue
             if px.size and np.hypot(px - cx[j], py - cy[j]).min() < same:
@@ -897,7 +909,7 @@ class FringedPath:
         if not added:
             return small
         px, py = self._centre_added(img, smooth, large, small, px, py)
-        return px, py, np.concatenate([small[2], fs[added]])
+        return px, py, np.concatenate([small[2], score[added]])
 
     def _move_to_front(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
@@ -963,19 +975,7 @@ class FringedPath:
                             & (np.hypot(cy - sy, cx - sx) <= _FRONT_MAX_MOVE_PX)
                             & (cx >= m) & (cx <= w_px - 1 - m) & (cy >= m) & (cy <= h_px - 1 - m))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
-        px, py = small[0], small[1]
-        added = []
-        for j in ok:
-            if large[0].size and np.hypot(large[0] - cx[j], large[1] - cy[j]).min() < lim_ls:
-                continue
-            if px.size and np.hypot(px - cx[j], py - cy[j]).min() < same:
-                continue
-            added.append(j)
-            px, py = np.append(px, cx[j]), np.append(py, cy[j])
-        if not added:
-            return small
-        px, py = self._centre_added(img, smooth, large, small, px, py)
-        return px, py, np.concatenate([small[2], np.zeros(len(added))])
+        return self._add_clear(img, smooth, large, small, cx, cy, ok, np.zeros(cx.size))
 
     def _clear_small(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
