@@ -50,6 +50,7 @@ from ._frame_kernels import (
     _median_binned,
     _sample_corners,
     _solve4,
+    _step_stops,
     _tukey_normal_equations,
     template_align,
     template_align_robust,
@@ -580,8 +581,7 @@ def template_align_robust_kept(
             b0 = rhs[3]
             cy += d0
             cx += d1
-            if n < tol_px or (extrapolate and n < n_last < np.inf
-                              and n * n < tol_px * (n_last - n)):
+            if _step_stops(n, n_last, tol_px, extrapolate):
                 break
         ok[k] = good
         if good and moved:

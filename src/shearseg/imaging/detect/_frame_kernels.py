@@ -593,6 +593,16 @@ def _capped_step(sol: NDArray[np.float64], max_step_px: float) -> tuple[float, f
     return d0, d1, n
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _step_stops(n: float, n_last: float, tol_px: float, extrapolate: bool) -> bool:
+    """Whether an alignment stops after a step of length ``n`` (px) that followed one of
+    ``n_last``: the step is under ``tol_px``, or, with ``extrapolate`` (from the second step
+    on), the distance still to go, the geometric series ``n r / (1 - r)`` at ``r = n /
+    n_last``, is (``n**2 < tol_px (n_last - n)``)."""
+    return n < tol_px or (extrapolate and n < n_last < np.inf
+                          and n * n < tol_px * (n_last - n))
+
+
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def template_align_robust(
     img: NDArray[np.float32],
@@ -704,8 +714,7 @@ def template_align_robust(
             b0 = rhs[3]
             cy += d0
             cx += d1
-            if n < tol_px or (extrapolate and n < n_last < np.inf
-                              and n * n < tol_px * (n_last - n)):
+            if _step_stops(n, n_last, tol_px, extrapolate):
                 break
         ok[k] = good
         if good:
