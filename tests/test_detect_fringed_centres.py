@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import ndimage
 
-from shearseg.imaging.detect.fringed import _gap_first_centres, _smoothed
+from shearseg.imaging.detect.circles import _gap_first_centres, _smoothed
 from shearseg.imaging.detect.silhouette import silhouette_centres, silhouette_levels
 
 GAP = 0.05

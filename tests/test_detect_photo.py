@@ -14,7 +14,7 @@ from scipy import ndimage
 from scipy.spatial import cKDTree
 
 from shearseg.errors import InputError
-from shearseg.imaging.detect import Detector
+from shearseg.imaging.detect import Detector, circles
 from shearseg.imaging.detect import detector as detector_module
 from shearseg.imaging.detect import fringed as fringed_module
 from shearseg.imaging.detect.faces import (
@@ -27,6 +27,13 @@ from shearseg.imaging.detect.templates import Appearance
 
 D_S, D_L = 30.0, 60.0
 SHAPE = (200, 640)
+
+
+def _set_both(monkeypatch: pytest.MonkeyPatch, name: str, value: object) -> None:
+    """Set ``name`` in the fringed path and in its circle geometry (``detect/circles.py``),
+    which each read their own import of it."""
+    for module in (fringed_module, circles):
+        monkeypatch.setattr(module, name, value)
 
 
 def _grid() -> tuple[np.ndarray, np.ndarray]:
@@ -531,12 +538,12 @@ def test_large_disc_read_as_lobes_found_on_its_silhouette(monkeypatch: pytest.Mo
     pair = (np.array([415.0]), np.array([100.0]), np.array([0.6]))
     large, small_out = det._large_on_silhouette(img, pair, small)
     np.testing.assert_allclose(large[0], [200.0], atol=0.3)
-    monkeypatch.setattr(fringed_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
+    _set_both(monkeypatch, "_SILHOUETTE_GAP_INSIDE", 1.0)
     large, _ = det._large_on_silhouette(img, pair, small)
     assert 415.0 in large[0]
     # asked of more rays than there are, nothing
-    monkeypatch.setattr(fringed_module, "_SILHOUETTE_GAP_INSIDE", 0.002)
-    monkeypatch.setattr(fringed_module, "_SILHOUETTE_RAYS", 73)
+    _set_both(monkeypatch, "_SILHOUETTE_GAP_INSIDE", 0.002)
+    _set_both(monkeypatch, "_SILHOUETTE_RAYS", 73)
     large, small_out = det._large_on_silhouette(img, none, small)
     assert large[0].size == 0 and small_out[0].size == xs.size
 
@@ -563,7 +570,7 @@ def test_merged_detection_moves_to_the_front_disc(monkeypatch: pytest.MonkeyPatc
     np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.6)
     assert (x[1], y[1]) == (400.2, 100.0)
     # without the rule the bead stays on the blob
-    monkeypatch.setattr(fringed_module, "_SILHOUETTE_GAP_INSIDE", 1.0)
+    _set_both(monkeypatch, "_SILHOUETTE_GAP_INSIDE", 1.0)
     x, _, _ = det._small_on_silhouette(img, none, small)
     assert x[0] == 210.0
 
@@ -591,13 +598,13 @@ def test_detection_between_two_discs_moves_to_the_front_disc(monkeypatch: pytest
     small = (np.r_[205.0, 400.2, row], ys, np.full(ys.size, 0.7))
     assert det._small_on_silhouette(img, none, small)[0][0] == 205.0
     fitted: list[int] = []
-    fit = fringed_module._silhouette_circle
+    fit = circles._silhouette_circle
 
     def counted(smooth, levels, y_px, x_px, *args, **kwargs):  # type: ignore[no-untyped-def]
         fitted.append(np.size(y_px))
         return fit(smooth, levels, y_px, x_px, *args, **kwargs)
 
-    monkeypatch.setattr(fringed_module, "_silhouette_circle", counted)
+    _set_both(monkeypatch, "_silhouette_circle", counted)
     x, y, _ = det._small_between_discs(img, none, small)
     np.testing.assert_allclose([x[0], y[0]], [200.0, 100.0], atol=0.3)
     # the one detection whose rim is not seen all round is asked, from one ring of 8 starts
@@ -631,13 +638,13 @@ def test_faint_candidate_added_on_its_silhouette(monkeypatch: pytest.MonkeyPatch
     x, y, _ = det._add_on_silhouette(img, none, found, faint)
     assert x.size == found[0].size + 1
     np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
-    monkeypatch.setattr(fringed_module, "_SILHOUETTE_RAYS", 73)
+    _set_both(monkeypatch, "_SILHOUETTE_RAYS", 73)
     assert det._add_on_silhouette(img, none, found, faint)[0].size == found[0].size
 
 
 def test_disc_with_no_candidate_added_from_its_rim(monkeypatch: pytest.MonkeyPatch) -> None:
     """A disc with no faint candidate at all (its fringes match no template) is added at its
-    centre from the votes of its rim against the gap (``fringed._gap_rim_centres``); asking
+    centre from the votes of its rim against the gap (``circles._gap_rim_centres``); asking
     more votes than a rim has adds nothing, and the rim's centre is found where the disc is."""
     det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
     rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
@@ -651,7 +658,7 @@ def test_disc_with_no_candidate_added_from_its_rim(monkeypatch: pytest.MonkeyPat
     x, y, _ = det._add_on_silhouette(img, none, found, {})
     assert x.size == found[0].size + 1
     np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.3)
-    monkeypatch.setattr(fringed_module, "_RIM_VOTES", 2.0)
+    monkeypatch.setattr(circles, "_RIM_VOTES", 2.0)
     assert det._add_on_silhouette(img, none, found, {})[0].size == found[0].size
 
 
@@ -661,7 +668,7 @@ def test_circle_between_two_front_discs_goes_after_them(monkeypatch: pytest.Monk
     disc behind them seen in the gap below, 24 px from each (more rays on the gap): all three
     are candidates of ``Detector._add_on_silhouette``. The one between overlaps both beyond a
     front layer's limit while they are compatible, so the two are added and it is not
-    (``fringed._between_two``); taken by its rays alone, it would be added and block both."""
+    (``circles._between_two``); taken by its rays alone, it would be added and block both."""
     det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
     rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
     img = np.full(SHAPE, 0.05)
@@ -722,7 +729,7 @@ def test_large_disc_found_from_its_rim_when_its_lobe_is_off_centre(
         monkeypatch: pytest.MonkeyPatch, step_deg: float) -> None:
     """A fringed large disc ringed by touching small discs, whose one lobe was found as a small
     bead 9 px off its centre: the circle fitted from the lobe does not reach the disc, but its
-    rim against the gap points to its centre (``fringed._gap_rim_centres`` at the large
+    rim against the gap points to its centre (``circles._gap_rim_centres`` at the large
     radius, starts of ``Detector._large_on_silhouette``): it is found there and the lobe goes;
     without those starts it is not found."""
     det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
@@ -757,7 +764,7 @@ def test_large_disc_found_from_starts_about_a_lobe_inside_its_face(
     """A fringed large disc whose one lobe was found as a small bead 7 px off its centre, its
     rim too little on the gap for the rim's votes (removed here): the lobe's small circle has
     none of its rim on the gap (it lies inside the face), so the large circles are also fitted
-    from 3 and 6 px about it (``fringed._lobe_starts``), and the disc is found there and the lobe
+    from 3 and 6 px about it (``circles._lobe_starts``), and the disc is found there and the lobe
     goes; the small discs, their rims on the gap, give no starts; without the lobe's starts
     the fit from the lobe does not reach the disc. The same disc cut by the frame's border is
     not added from them (part of its circle is not seen)."""
@@ -781,9 +788,9 @@ def test_large_disc_found_from_starts_about_a_lobe_inside_its_face(
         img = frame(cy, cx)
         small = (np.r_[cx + 7.0, row], np.r_[cy, np.full(row.size, 170.0)],
                  np.full(row.size + 1, 0.8))
-        smooth = fringed_module._smoothed(img)
+        smooth = circles._smoothed(img)
         levels = det._small_silhouette(img, small, smooth)[1]
-        oy, ox = fringed_module._lobe_starts(smooth, levels, small, 0.5 * D_S)
+        oy, ox = circles._lobe_starts(smooth, levels, small, 0.5 * D_S)
         # the lobe's only, 3 and 6 px from it in 8 directions
         np.testing.assert_allclose(np.hypot(oy - cy, ox - cx - 7.0), np.repeat([3.0, 6.0], 8))
         large, small_out = det._large_on_silhouette(img, none, small)
@@ -806,7 +813,7 @@ def test_bead_on_a_merged_blob_makes_room_for_a_front_disc(monkeypatch: pytest.M
     """A bead found on the blob of a front disc and the disc behind it, 6 px off the front
     disc, lies 24 px from a front neighbour not found (closer than front discs lie): the
     neighbour's circle on the silhouette is added, and the bead moves to its front disc's
-    circle, clear of it (``fringed._moved_aside``, in ``Detector._add_on_silhouette``);
+    circle, clear of it (``circles._moved_aside``, in ``Detector._add_on_silhouette``);
     without the move the neighbour is not added and the bead stays."""
     det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
     rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
@@ -837,7 +844,7 @@ def test_front_disc_overlapping_a_bead_behind_it_is_added(monkeypatch: pytest.Mo
     on the silhouette, fitted from a faint candidate 2 px off it, is added at its centre, and
     the bead behind stays (``Detector._add_overlapping``). The disc behind, where the front
     one was found, is not added: its arc inside the front disc is no edge, the front disc's
-    is (``fringed._in_front``). A candidate 10 px from a bead found (less than a radius) is
+    is (``circles._in_front``). A candidate 10 px from a bead found (less than a radius) is
     not added, nor one beside two beads found that cover more than half of its disc; without
     each of the rule's limits it would be."""
     det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
@@ -870,9 +877,9 @@ def test_front_disc_overlapping_a_bead_behind_it_is_added(monkeypatch: pytest.Mo
     np.testing.assert_allclose(new[0], [200.0, 100.0], atol=0.5)
     # the front disc found, the one behind it a candidate: not added, but for the arc test
     assert added([(100.0, 200.0)] + row, [(101.0, 219.0)]).shape[0] == 0
-    monkeypatch.setattr(fringed_module, "_ARC_MARGIN", -np.inf)
+    monkeypatch.setattr(circles, "_ARC_MARGIN", -np.inf)
     assert added([(100.0, 200.0)] + row, [(101.0, 219.0)]).shape[0] == 1
-    monkeypatch.setattr(fringed_module, "_ARC_MARGIN", 0.05)
+    monkeypatch.setattr(circles, "_ARC_MARGIN", 0.05)
     # a disc covered more than half by the beads found, or less than a radius from one: not
     monkeypatch.setattr(fringed_module, "_OVERLAP_COVERED", 1.0)
     new = added(behind + row, front)
@@ -887,14 +894,14 @@ def test_front_disc_overlapping_a_bead_behind_it_is_added(monkeypatch: pytest.Mo
 def test_lens_fraction() -> None:
     """The lens of two equal discs, as a fraction of one: 1 at the same centre, 0.391 a radius
     apart (2 pi / 3 - sqrt(3) / 2 over pi), 0 touching and beyond; against a pixel count."""
-    lens = fringed_module._lens_fraction(np.array([0.0, 15.0, 30.0, 45.0]), 15.0)
+    lens = circles._lens_fraction(np.array([0.0, 15.0, 30.0, 45.0]), 15.0)
     np.testing.assert_allclose(lens, [1.0, (2 * np.pi / 3 - np.sqrt(3) / 2) / np.pi, 0.0, 0.0],
                                atol=1e-12)
     g = (np.arange(-200, 200) + 0.5) / 10.0
     yy, xx = np.meshgrid(g, g, indexing="ij")
     a = np.hypot(yy, xx) <= 15.0
     b = np.hypot(yy, xx - 9.0) <= 15.0
-    np.testing.assert_allclose(fringed_module._lens_fraction(np.array([9.0]), 15.0),
+    np.testing.assert_allclose(circles._lens_fraction(np.array([9.0]), 15.0),
                                (a & b).sum() / a.sum(), atol=2e-3)
 
 

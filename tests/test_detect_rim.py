@@ -7,7 +7,7 @@ import pytest
 from scipy import ndimage
 
 from shearseg.errors import InputError
-from shearseg.imaging.detect import fringed
+from shearseg.imaging.detect import circles
 from shearseg.imaging.detect import silhouette as sil
 from shearseg.imaging.detect.rim import (
     clear_of_neighbours,
@@ -115,12 +115,12 @@ def _mechanism(img: np.ndarray, truths: list[tuple[float, float]]):
     assert lev.usable
 
     def refit(x: float, y: float) -> tuple[float, float]:
-        yn, xn = fringed._gap_first_centres(img, np.array([y]), np.array([x]), R_PX, lev,
+        yn, xn = circles._gap_first_centres(img, np.array([y]), np.array([x]), R_PX, lev,
                                             smooth, 4.5)
         return float(xn[0]), float(yn[0])
 
     def seen(yy: np.ndarray, xx: np.ndarray) -> np.ndarray:
-        return fringed._rim_seen(smooth, lev, yy, xx, R_PX)
+        return circles._rim_seen(smooth, lev, yy, xx, R_PX)
 
     def clear_inside(x: float, y: float) -> bool:
         return bool(sil.gap_inside(smooth, np.array([y]), np.array([x]), R_PX, lev.reach,

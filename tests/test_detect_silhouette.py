@@ -132,7 +132,7 @@ def test_rim_votes_equal_the_reference(rng: np.random.Generator) -> None:
     (erosion, Sobel, ``hypot``, ``rint``, ``bincount``) count for count: on a fringed frame,
     on noise with flat patches (zero gradients) and on frames one or two pixels wide
     (reflected borders)."""
-    from shearseg.imaging.detect import fringed
+    from shearseg.imaging.detect import circles
 
     img = _fringed((70, 90), [(34.3, 40.6), (20.0, 80.0)], R_PX, seed=3)
     frames = [(ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX), 0.5 * float(img.max()))]
@@ -142,10 +142,10 @@ def test_rim_votes_equal_the_reference(rng: np.random.Generator) -> None:
         frames.append((noise, 0.5))
     for frame, reach in frames:
         for radius_px in [R_PX, 2.3]:
-            got = fringed._rim_votes(frame, reach, radius_px)
-            ref = fringed._rim_votes_py(frame, reach, radius_px)
+            got = circles._rim_votes(frame, reach, radius_px)
+            ref = circles._rim_votes_py(frame, reach, radius_px)
             assert np.array_equal(got, ref)
-    assert fringed._rim_votes(frames[0][0], frames[0][1], R_PX).sum() > 50
+    assert circles._rim_votes(frames[0][0], frames[0][1], R_PX).sum() > 50
 
 
 def test_vote_peaks_equal_the_reference(rng: np.random.Generator) -> None:
@@ -153,17 +153,17 @@ def test_vote_peaks_equal_the_reference(rng: np.random.Generator) -> None:
     ``maximum_filter`` (``mode="reflect"``) pixel for pixel: on the votes of a fringed frame,
     on random counts with ties, at thresholds that keep all, some and none, and on frames
     one to three pixels wide."""
-    from shearseg.imaging.detect import fringed
+    from shearseg.imaging.detect import circles
 
     img = _fringed((70, 90), [(34.3, 40.6), (20.0, 80.0)], R_PX, seed=3)
     sm = ndimage.gaussian_filter(img, sil.SMOOTH_SIGMA_PX)
-    cases = [fringed._rim_votes(sm, 0.5 * float(img.max()), R_PX)]
+    cases = [circles._rim_votes(sm, 0.5 * float(img.max()), R_PX)]
     cases += [rng.integers(0, 6, shape) for shape in [(30, 41), (1, 9), (7, 1), (2, 2), (3, 5)]]
     for votes in cases:
         for least in [0.0, 20.0, 40.0, 1e9]:
-            assert np.array_equal(fringed._vote_peaks(votes, least),
-                                  fringed._vote_peaks_py(votes, least))
-    assert fringed._vote_peaks(cases[0], 0.15 * 2 * np.pi * R_PX).any()
+            assert np.array_equal(circles._vote_peaks(votes, least),
+                                  circles._vote_peaks_py(votes, least))
+    assert circles._vote_peaks(cases[0], 0.15 * 2 * np.pi * R_PX).any()
 
 
 def test_edges_match_reference() -> None:

@@ -99,6 +99,7 @@ from ._kernels import (
     refine_table_steps,
 )
 from .cell import PackingBounds, inside_packing, packing_bounds
+from .circles import _smoothed
 from .faces import (
     _GRID_STEP,
     _bright_sectors,
@@ -117,7 +118,6 @@ from .fringed import (
     _ROUND_SAMPLES,
     _TEXTURED_MIN_CONTRAST,
     FringedPath,
-    _smoothed,
 )
 from .outline import outline_all_round
 from .templates import Appearance

@@ -9,7 +9,7 @@ two cues read it there:
 - the rim's shading (:func:`rim_shade`): a disc's face darkens towards its own rim (the
   darkening that makes its silhouette against the gap), so the front disc's arc inside the
   other's circle is dark, while the arc of the one behind lies inside the front face;
-- the arc's edge (:func:`~shearseg.imaging.detect.fringed._arc_edge`): the front disc's outline
+- the arc's edge (:func:`~shearseg.imaging.detect.circles._arc_edge`): the front disc's outline
   runs on across the lens as the edge between the two faces, while the fringes of the front
   face cross the other arc at any angle.
 
@@ -32,6 +32,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage
 
+from .circles import _arc_edge
+
 if TYPE_CHECKING:
     from .silhouette import SilhouetteLevels
 
@@ -53,7 +55,7 @@ _FRONT_MIN_APART_PX = 8.0
 #: pairs 8-20 px apart: median 0.32-0.35, 5th percentile -0.40...-0.08.
 _FRONT_SHADE = 0.1
 #: ... and the detection's arc inside the circle must not be more of an edge than the
-#: circle's arc inside it (:func:`~shearseg.imaging.detect.fringed._arc_edge`) by more than
+#: circle's arc inside it (:func:`~shearseg.imaging.detect.circles._arc_edge`) by more than
 #: this fraction of the contrast (the 15 frames: from 0 to -0.05, 8 moves to the front disc
 #: against 6; from -0.08 on, the first move onto a disc behind).
 _FRONT_EDGE = -0.05
@@ -85,7 +87,7 @@ def rim_shade(smooth: NDArray[np.float64], y_px: float, x_px: float, other_y_px:
     Parameters
     ----------
     smooth : ndarray (rows, cols)
-        The smoothed frame (:func:`~shearseg.imaging.detect.fringed._smoothed`).
+        The smoothed frame (:func:`~shearseg.imaging.detect.circles._smoothed`).
     y_px, x_px : float
         The circle's centre, px.
     other_y_px, other_x_px : float
@@ -221,8 +223,6 @@ def front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px
     inside it is not more of an edge than its own arc (``_FRONT_EDGE``); of several, the
     darkest.
     """
-    from .fringed import _arc_edge
-
     contrast = float(levels.face - levels.gap)
     if contrast <= 0 or x_px.size == 0:
         return []

@@ -521,7 +521,7 @@ _FLOORS_MIN_RAYS = 10_000
 def _floors_for(img: NDArray[np.float64], n_rays: int) -> NDArray[np.float64]:
     """The block floors (:func:`_block_floors`) of ``img`` for a call of ``n_rays`` rays in
     all: kept between calls for a read-only frame (the detector's smoothed frame,
-    :func:`~shearseg.imaging.detect.fringed._smoothed`, which every rule of a frame reads; a
+    :func:`~shearseg.imaging.detect.circles._smoothed`, which every rule of a frame reads; a
     frame that can be written to may change between calls); none (empty) for a call of few
     rays on another frame."""
     if not img.flags.writeable:
