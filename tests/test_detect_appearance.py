@@ -742,8 +742,8 @@ def test_the_silhouette_is_found_where_the_outline_along_rays_is_led_astray_by_t
     # surround (other beads behind, other gaps): the patches agree on the bead only
     from scipy.ndimage import gaussian_filter
 
-    from shearseg.imaging.detect.learn import _silhouette
     from shearseg.imaging.detect.outline import outline_centres
+    from shearseg.imaging.detect.stack import _silhouette
 
     rng = np.random.default_rng(21)
     h, r, c0 = 22, 15.0, (0.7, -1.3)
@@ -775,7 +775,7 @@ def test_lit_beads_are_centred_on_where_their_patches_start_to_disagree():
     # centre moves away from the lamp. The fraction of patches that disagree saturates there.
     from scipy.ndimage import gaussian_filter
 
-    from shearseg.imaging.detect.learn import _lit_silhouette, _silhouette
+    from shearseg.imaging.detect.stack import _lit_silhouette, _silhouette
 
     rng = np.random.default_rng(5)
     h, r, c0 = 22, 15.0, (0.4, -0.6)
@@ -818,14 +818,14 @@ def test_lit_beads_are_centred_where_their_own_step_to_the_surround_is_half_way(
     # silhouette on both (outline.step_centre)
     from scipy.ndimage import gaussian_filter
 
-    from shearseg.imaging.detect.learn import (
+    from shearseg.imaging.detect.outline import silhouette_centre
+    from shearseg.imaging.detect.stack import (
         _DISAGREE_CONTRAST,
         _DISAGREE_FLOOR,
         _disagreement_map,
         _lit_silhouette,
         _nanmedian0,
     )
-    from shearseg.imaging.detect.outline import silhouette_centre
 
     rng = np.random.default_rng(1)
     h, r, c0 = 22, 15.0, (0.4, -0.6)
@@ -859,7 +859,7 @@ def test_step_centre_needs_residuals_wide_enough_and_a_step():
 
 
 def test_beads_next_to_the_plate_are_not_inside_the_packing():
-    from shearseg.imaging.detect.learn import _surrounded
+    from shearseg.imaging.detect.stack import _surrounded
 
     # a square lattice of beads 30 px apart above a plate at y = 200 (no beads below it)
     gy, gx = np.mgrid[15:200:30, 15:600:30].astype(float)

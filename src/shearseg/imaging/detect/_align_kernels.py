@@ -329,7 +329,7 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
 # Beads at different depths behind the window overlap in projection (up to ~15 % of d): where a
 # neighbour covers part of a bead, the bead's samples there see the neighbour (in front of it, or
 # its shadow: in a backlit cell the transmissions multiply, so the overlap is darker than either
-# bead). The template, the mean bead learned with the neighbours masked (``learn._patches``),
+# bead). The template, the mean bead learned with the neighbours masked (``stack._patches``),
 # does not model that, and the covered samples, all on one side, pull the centre: the Tukey
 # weights drop the samples that differ much, not a darkening of a fraction of the contrast over
 # a lens-shaped region, which moved centres by up to 2.2 px (backlit render, d = 30 px). Those
