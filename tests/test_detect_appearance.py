@@ -127,7 +127,7 @@ def _front_and_behind(seed):
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_front_contact_distance_leaves_out_the_beads_seen_behind(seed):
-    from shearseg.imaging.detect.bootstrap import _contact_distance, _front_contact_distance
+    from shearseg.imaging.detect.diameters import _contact_distance, _front_contact_distance
 
     front, behind = _front_and_behind(seed)
     p = np.r_[front, behind]
@@ -143,7 +143,7 @@ def test_front_contact_distance_leaves_out_the_beads_seen_behind(seed):
 
 
 def test_remeasure_takes_the_trial_nearest_the_diameter():
-    from shearseg.imaging.detect.bootstrap import _remeasure, _Size
+    from shearseg.imaging.detect.diameters import _remeasure, _Size
 
     won = _Size(20.0, 28.0, 28.6, 300)
     sizes = [won,

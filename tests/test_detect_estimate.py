@@ -15,6 +15,7 @@ import pytest
 from scipy import ndimage
 
 from shearseg.imaging.detect import bootstrap as B
+from shearseg.imaging.detect import diameters as D
 from shearseg.imaging.detect import estimate_diameters
 
 R_PX = 30.0  # px
@@ -111,9 +112,9 @@ def _front_and_behind(behind_fraction: float, d_px: float = 30.0, seed: int = 0
     return np.r_[front[:, 0], behind[:, 0]], np.r_[front[:, 1], behind[:, 1]], coh
 
 
-def _small_size(y: np.ndarray, x: np.ndarray, coh: np.ndarray, trial_px: float) -> B._Size:
+def _small_size(y: np.ndarray, x: np.ndarray, coh: np.ndarray, trial_px: float) -> D._Size:
     empty = np.empty(0)
-    _cov, found = B._measure((400, 400), {"S": (y, x, coh), "L": (empty, empty, empty)},
+    _cov, found = D._measure((400, 400), {"S": (y, x, coh), "L": (empty, empty, empty)},
                              {"S": trial_px, "L": 2 * trial_px}, 2.5)
     return found["S"]
 
@@ -123,7 +124,7 @@ def test_front_beads_in_contact_among_many_behind_give_the_contact_distance():
     # 30 px, under the 30 % of the plain test (the trial's 26.6 px stood: backlit frame 5
     # gave 26.6 px for 30); the front beads alone are in contact at 30 px
     y, x, coh = _front_and_behind(0.5)
-    assert B._contact_distance(y, x, 26.6) is None
+    assert D._contact_distance(y, x, 26.6) is None
     size = _small_size(y, x, coh, 26.6)
     assert size.contact_px == pytest.approx(30.0, rel=0.01)
     assert size.front_px is None and size.front_only
@@ -134,7 +135,7 @@ def test_front_contact_distance_beyond_the_outline_tolerance_is_no_contact():
     # do not touch 30 px apart (in backlit frame 0 a 40 px trial's "large" beads, small
     # beads, had a front contact distance of 59 px); at 38 px, within 30 %, they do
     y, x, coh = _front_and_behind(0.5)
-    assert B._front_contact_distance(y, x, 40.0, coh) == pytest.approx(30.0, rel=0.01)
+    assert D._front_contact_distance(y, x, 40.0, coh) == pytest.approx(30.0, rel=0.01)
     assert _small_size(y, x, coh, 40.0).contact_px is None
     assert _small_size(y, x, coh, 38.0).contact_px == pytest.approx(30.0, rel=0.01)
 
@@ -146,14 +147,14 @@ def test_remeasure_of_front_beads_needs_the_same_beads():
     rng = np.random.default_rng(2)
     mine = rng.uniform(0, 400, (60, 2))
     others = rng.uniform(0, 400, (60, 2))
-    won = B._Size(26.6, 30.4, None, 60, yx_px=mine, front_only=True)
-    near = B._Size(30.6, 32.6, 32.6, 60, yx_px=others)
-    assert B._remeasure(won, 60, [won, near]) == 30.4
-    same = B._Size(30.6, 32.6, 32.6, 60, yx_px=mine + 1.0)
-    assert B._remeasure(won, 60, [won, same]) == 32.6
+    won = D._Size(26.6, 30.4, None, 60, yx_px=mine, front_only=True)
+    near = D._Size(30.6, 32.6, 32.6, 60, yx_px=others)
+    assert D._remeasure(won, 60, [won, near]) == 30.4
+    same = D._Size(30.6, 32.6, 32.6, 60, yx_px=mine + 1.0)
+    assert D._remeasure(won, 60, [won, same]) == 32.6
     # all of a size's beads in contact (the plain test): re-measured as before
-    plain = B._Size(26.6, 30.4, 30.4, 60, yx_px=mine)
-    assert B._remeasure(plain, 60, [plain, near]) == 32.6
+    plain = D._Size(26.6, 30.4, 30.4, 60, yx_px=mine)
+    assert D._remeasure(plain, 60, [plain, near]) == 32.6
 
 
 def test_remeasure_is_the_median_of_the_trials_about_the_diameter():
@@ -161,16 +162,16 @@ def test_remeasure_is_the_median_of_the_trials_about_the_diameter():
     # 55.3 px (its ring well inside the outline); the trial nearest 55.3 px, 53.5 px, at
     # 58.2 px; the trials about 60 px at 59.7-60.1. The median of the trials about the
     # diameter, chosen again about it, settles there (the nearest trial alone gave 58.2)
-    won = B._Size(53.2, 55.3, 55.3, 52)
-    sizes = [won, B._Size(53.5, 58.2, 58.2, 51), B._Size(57.8, 59.8, 59.8, 52),
-             B._Size(50.3, 60.1, 60.1, 60), B._Size(61.2, 59.9, 59.9, 55),
-             B._Size(52.8, 59.7, 59.7, 58), B._Size(60.7, 60.0, 60.0, 54),
-             B._Size(61.2, 63.3, 63.3, 20)]  # too few beads: not used
-    d = B._remeasure(won, 52, sizes)
+    won = D._Size(53.2, 55.3, 55.3, 52)
+    sizes = [won, D._Size(53.5, 58.2, 58.2, 51), D._Size(57.8, 59.8, 59.8, 52),
+             D._Size(50.3, 60.1, 60.1, 60), D._Size(61.2, 59.9, 59.9, 55),
+             D._Size(52.8, 59.7, 59.7, 58), D._Size(60.7, 60.0, 60.0, 54),
+             D._Size(61.2, 63.3, 63.3, 20)]  # too few beads: not used
+    d = D._remeasure(won, 52, sizes)
     assert d == pytest.approx(59.85, abs=0.2)
     # no trial about the diameter: the nearest one, as before
-    far = B._Size(20.0, 28.6, 28.6, 300)
-    assert B._remeasure(B._Size(20.0, 28.0, None, 300), 300, [far]) == 28.6
+    far = D._Size(20.0, 28.6, 28.6, 300)
+    assert D._remeasure(D._Size(20.0, 28.0, None, 300), 300, [far]) == 28.6
 
 
 @pytest.mark.slow
@@ -188,8 +189,8 @@ def test_hydrogel_frame_49_is_one_size():
 
 
 def _size(trial_px: float, contact_px: float | None, front_px: float | None,
-          beads: int) -> B._Size:
-    return B._Size(trial_px, contact_px, front_px, beads)
+          beads: int) -> D._Size:
+    return D._Size(trial_px, contact_px, front_px, beads)
 
 
 def test_a_trial_that_measures_both_sizes_replaces_one_leaving_a_size_unmeasured():
@@ -199,12 +200,12 @@ def test_a_trial_that_measures_both_sizes_replaces_one_leaving_a_size_unmeasured
     best = (0.488, {"S": _size(23.1, 29.5, 29.5, 286), "L": _size(46.3, None, None, 35)})
     both = (0.465, {"S": _size(20.1, 23.1, 30.1, 181), "L": _size(40.2, 59.9, 59.9, 59)})
     low = (0.40, {"S": _size(26.6, 29.8, 29.8, 200), "L": _size(53.2, 60.0, 60.0, 60)})
-    assert B._measured_better(best, [best, both, low]) is both
+    assert D._measured_better(best, [best, both, low]) is both
     # under 90 % of the winner's coverage: no
-    assert B._measured_better(best, [best, low]) is best
+    assert D._measured_better(best, [best, low]) is best
     # a trial that measures the small size elsewhere (35 px, beyond 7 %) does not agree
     other = (0.47, {"S": _size(30.6, 35.0, 35.0, 100), "L": _size(61.2, 60.0, 60.0, 40)})
-    assert B._measured_better(best, [best, other]) is best
+    assert D._measured_better(best, [best, other]) is best
 
 
 def test_one_size_in_one_layer_or_beads_apart_keep_the_best_covering_trial():
@@ -212,21 +213,21 @@ def test_one_size_in_one_layer_or_beads_apart_keep_the_best_covering_trial():
     # one size whose beads all touch at their front beads' distance: a movie of one size (or
     # textured large beads, sought by _textured_large)
     one = (0.47, {"L": _size(40.2, 59.7, 59.9, 130)})
-    assert B._measured_better(one, [one, both]) is one
+    assert D._measured_better(one, [one, both]) is one
     # one size of beads of two sizes (backlit packing 20-22 frame 2: all beads' nearest
     # neighbours at 49.3 px, the front beads' at 59.9 px)
     mixed = (0.464, {"L": _size(40.2, 49.3, 59.9, 130)})
-    assert B._measured_better(mixed, [mixed, both]) is both
+    assert D._measured_better(mixed, [mixed, both]) is both
     # two sizes apart: nothing measured to agree with
     apart = (0.47, {"S": _size(30.0, None, None, 100), "L": _size(60.0, None, None, 30)})
-    assert B._measured_better(apart, [apart, both]) is apart
+    assert D._measured_better(apart, [apart, both]) is apart
     # both sizes measured: the winner stands
     winner = (0.47, {"S": _size(30.6, 34.8, 34.8, 100), "L": _size(61.2, 61.4, 61.4, 36)})
-    assert B._measured_better(winner, [winner, both]) is winner
+    assert D._measured_better(winner, [winner, both]) is winner
 
 
 def test_a_second_size_must_be_a_second_size():
     # a trial whose two sizes touch at distances under 1.25 apart measures one size twice
     best = (0.488, {"S": _size(23.1, 29.5, 29.5, 286), "L": _size(46.3, None, None, 35)})
     twice = (0.47, {"S": _size(26.6, 29.8, 29.8, 200), "L": _size(35.2, 33.0, 33.0, 60)})
-    assert B._measured_better(best, [best, twice]) is best
+    assert D._measured_better(best, [best, twice]) is best

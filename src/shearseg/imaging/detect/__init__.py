@@ -21,8 +21,9 @@ from .batch import (
     resolve_appearance,
     templates_path,
 )
-from .bootstrap import DiameterEstimate, estimate_diameters, radial_coherence
+from .bootstrap import radial_coherence
 from .detector import FEATURE_COLUMNS, Detector, _arrays_to_frame, _bin, ring_kernel
+from .diameters import DiameterEstimate, estimate_diameters
 from .learn import learn_appearance
 from .overlay import plot_detections, write_overlays
 from .scoring import DetectionScore, evaluate_detection
