@@ -98,6 +98,7 @@ from ._kernels import (
     patch_ncc,
     refine_table_steps,
 )
+from ._rules_kernels import median, median_mad
 from .cell import PackingBounds, inside_packing, packing_bounds
 from .faces import (
     _GRID_STEP,
@@ -1126,7 +1127,7 @@ class Detector(FringedPath):
         # median is 0.15 or more from the threshold) at a fraction of the cost
         step = -(-iy.size // _FACE_SAMPLE)
         c = patch_ncc(img, iy[::step], ix[::step], *f.face)
-        return float(np.median(c)) < _FACE_SIGNATURE
+        return median(c) < _FACE_SIGNATURE
 
     def _screen_faces(self, img: NDArray[np.float32],
                       found: dict[str, tuple[NDArray, NDArray, NDArray]]
@@ -1143,10 +1144,9 @@ class Detector(FringedPath):
             iy, ix = _nearest_pixel(y, x, img.shape)
             corr[s] = c = patch_ncc(img, iy, ix, *f.face)
             if f.learned and c.size >= _FACE_MIN_BEADS:
-                med = float(np.median(c))
+                med, mad = median_mad(c)
                 if med >= _FACE_SIGNATURE:
-                    mad = 1.4826 * float(np.median(np.abs(c - med)))
-                    limit[s] = min(_FACE_MIN, med - _FACE_MADS * mad)
+                    limit[s] = min(_FACE_MIN, med - _FACE_MADS * (1.4826 * mad))
         out = dict(found)
         for s, c in corr.items():
             other = "S" if s == "L" else "L"

@@ -1,0 +1,74 @@
+"""Compiled helpers of the detector's screening rules (the statistics of a frame's face
+correlations), each beside a readable reference.
+
+Like :mod:`~shearseg.imaging.detect._kernels` (the same conventions): every compiled ``foo`` has
+a readable twin ``foo_py``, and ``tests/test_speed_kernels.py`` checks that both agree bit for
+bit. Units: pixels; arrays are indexed ``[row, col]`` = ``[y_px, x_px]``.
+
+Why compiled: a rule reads a few hundred correlations a frame and takes their median, which
+numpy's ``np.median`` does in ~20 us of Python and dispatch (a compiled selection: ~1 us); the
+face screening takes three such medians a frame and the face test two.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "median",
+    "median_mad",
+    "median_mad_py",
+    "median_py",
+    "row_counts",
+    "row_counts_py",
+]
+
+
+@numba.njit(cache=True, nogil=True)
+def median(values: NDArray[np.float64]) -> float:
+    """Median of a non-empty 1-D float array without NaNs: the same bits as ``np.median``
+    (the middle element, or the two middle ones' sum halved)."""
+    return np.median(values)
+
+
+def median_py(values: NDArray[np.float64]) -> float:
+    """Readable reference of :func:`median`."""
+    return float(np.median(values))
+
+
+@numba.njit(cache=True, nogil=True)
+def median_mad(values: NDArray[np.float64]) -> tuple[float, float]:
+    """Median of a non-empty 1-D float array without NaNs and the median of the absolute
+    deviations from it (not scaled to a standard deviation): the same bits as ``np.median``
+    of the values and of ``np.abs(values - med)``."""
+    med = np.median(values)
+    return med, np.median(np.abs(values - med))
+
+
+def median_mad_py(values: NDArray[np.float64]) -> tuple[float, float]:
+    """Readable reference of :func:`median_mad`."""
+    med = float(np.median(values))
+    return med, float(np.median(np.abs(values - med)))
+
+
+@numba.njit(cache=True, nogil=True)
+def row_counts(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """How many entries of each row of a 2-D bool array are True (numpy's ``sum(axis=1)`` of
+    a bool array casts every entry to int64 first: ~0.1 ms for a frame's 350 beads x 400
+    alignment samples, against ~0.01 ms here)."""
+    n, m = mask.shape
+    out = np.zeros(n, np.int64)
+    for i in range(n):
+        c = 0
+        for j in range(m):
+            c += mask[i, j]
+        out[i] = c
+    return out
+
+
+def row_counts_py(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+    """Readable reference of :func:`row_counts`."""
+    return np.asarray(mask, bool).sum(axis=1).astype(np.int64)
+

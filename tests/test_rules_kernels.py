@@ -1,0 +1,49 @@
+"""The compiled helpers of the detector's screening rules against their readable references
+(``shearseg.imaging.detect._rules_kernels``): the same bits."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shearseg.imaging.detect import _rules_kernels as R
+
+
+def _samples(rng):
+    """Correlation-like arrays of odd and even sizes, with ties (rounded) and without."""
+    for n in (*range(1, 40), 63, 64, 65, 354, 1001):
+        c = rng.uniform(-0.2, 1.0, n)
+        yield c
+        yield np.round(c, 2)  # ties, and equal middle elements
+        yield np.full(n, 0.93)
+
+
+def test_median_is_numpys_median_bit_for_bit(rng):
+    for c in _samples(rng):
+        got = R.median(c)
+        assert isinstance(got, float)
+        assert got == R.median_py(c) == np.median(c)
+        # (the two middle elements of an even count: their sum halved, not one of them)
+    assert R.median(np.array([0.1, 0.4])) == 0.25
+
+
+def test_median_mad_is_the_reference_bit_for_bit(rng):
+    for c in _samples(rng):
+        med, mad = R.median_mad(c)
+        ref = R.median_mad_py(c)
+        assert (med, mad) == ref
+        assert mad == np.median(np.abs(c - np.median(c)))
+    med, mad = R.median_mad(np.array([0.9, 0.95, 1.0, 0.2]))
+    assert med == pytest.approx(0.925) and mad == pytest.approx(0.05)
+
+
+def test_row_counts_are_the_row_sums(rng):
+    for shape in ((0, 5), (3, 0), (1, 1), (7, 400), (353, 401)):
+        mask = rng.random(shape) < rng.random()
+        got = R.row_counts(mask)
+        assert got.dtype == np.int64
+        assert np.array_equal(got, R.row_counts_py(mask))
+        assert np.array_equal(got, mask.sum(axis=1))
+    # a strided view (every other column)
+    mask = rng.random((20, 60)) < 0.3
+    assert np.array_equal(R.row_counts(mask[:, ::2]), mask[:, ::2].sum(axis=1))
