@@ -55,6 +55,7 @@ from ._frame_kernels import (
     template_align,
     template_align_robust,
 )
+from ._rules_kernels import row_counts
 
 __all__ = ["AlignTable", "align_table", "align_centres", "align_centres_cut",
            "align_centres_py", "align_centres_robust_py", "TUKEY_C", "align_covered",
@@ -686,7 +687,7 @@ def align_covered(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         o = np.argsort(nx, kind="stable")
         keep = neighbour_keep(y, x, tab.dy, tab.dx, float(r_self_px), ny[o], nx[o], nr[o],
                               float(margin_px))
-        n_kept = keep.sum(axis=1)
+        n_kept = row_counts(keep)  # (compiled: numpy's bool sum, 0.1 ms, casts to int64)
         rows, cols = img.shape
         iy, ix = np.floor(y), np.floor(x)
         inside = ((iy - tab.reach >= 0) & (ix - tab.reach >= 0) & (iy + tab.reach < rows)
