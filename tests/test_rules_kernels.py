@@ -47,3 +47,22 @@ def test_row_counts_are_the_row_sums(rng):
     # a strided view (every other column)
     mask = rng.random((20, 60)) < 0.3
     assert np.array_equal(R.row_counts(mask[:, ::2]), mask[:, ::2].sum(axis=1))
+
+
+def test_face_inner_matches_the_numpy_form(rng):
+    from shearseg.imaging.detect._kernels import neighbours_within
+
+    hits = 0
+    for _ in range(60):
+        n_s, n_l = rng.integers(1, 80), rng.integers(1, 20)
+        sx, sy = rng.uniform(0, 300, n_s), rng.uniform(0, 200, n_s)
+        lx, ly = rng.uniform(0, 300, n_l), rng.uniform(0, 200, n_l)
+        ss, ls = rng.random(n_s), rng.random(n_l)
+        dist, idx = neighbours_within(sx, sy, lx, ly, min(16, n_l), 45.0)
+        whole = rng.random(n_l) < 0.8
+        deep_px = float(rng.uniform(10.0, 40.0))
+        got = R.face_inner(dist, idx, ss, ls, whole, deep_px)
+        assert got.dtype == bool
+        assert np.array_equal(got, R.face_inner_py(dist, idx, ss, ls, whole, deep_px))
+        hits += int(got.sum())
+    assert hits > 0  # (the test reaches small ones inside)

@@ -17,6 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "face_inner",
+    "face_inner_py",
     "median",
     "median_mad",
     "median_mad_py",
@@ -72,3 +74,50 @@ def row_counts_py(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
     """Readable reference of :func:`row_counts`."""
     return np.asarray(mask, bool).sum(axis=1).astype(np.int64)
 
+
+
+@numba.njit(cache=True, nogil=True)
+def face_inner(dist: NDArray[np.float64], idx: NDArray[np.int64], score: NDArray[np.float64],
+               large_score: NDArray[np.float64], whole: NDArray[np.bool_],
+               deep_px: float) -> NDArray[np.bool_]:
+    """The test of ``Detector._on_large_face`` on the neighbour lists of the small detections:
+    ``dist, idx`` their nearest large detections (``_kernels.neighbours_within``: ``inf``
+    past the reach), ``score`` theirs, ``large_score`` the large ones', ``whole`` whether a
+    large one's list of small neighbours is whole, ``deep_px`` the depth (px) inside a large
+    one. A small detection is inside where it lies closer than ``deep_px`` to a large one that
+    no small detection in reach outscores, outscores none in reach itself, and has none in
+    reach whose list is not whole (one pass over the lists instead of ~10 array passes)."""
+    n, k = dist.shape
+    safe = np.ones(large_score.shape[0], np.bool_)
+    better = np.zeros(n, np.bool_)
+    for i in range(n):
+        for j in range(k):
+            if np.isfinite(dist[i, j]) and score[i] > large_score[idx[i, j]]:
+                safe[idx[i, j]] = False
+                better[i] = True
+    out = np.zeros(n, np.bool_)
+    for i in range(n):
+        if better[i]:
+            continue
+        deep = False
+        crowded = False
+        for j in range(k):
+            if np.isfinite(dist[i, j]):
+                q = idx[i, j]
+                deep |= dist[i, j] < deep_px and safe[q]
+                crowded |= not whole[q]
+        out[i] = deep and not crowded
+    return out
+
+
+def face_inner_py(dist: NDArray[np.float64], idx: NDArray[np.int64], score: NDArray[np.float64],
+                  large_score: NDArray[np.float64], whole: NDArray[np.bool_],
+                  deep_px: float) -> NDArray[np.bool_]:
+    """Readable reference of :func:`face_inner` (the code ``_on_large_face`` had)."""
+    near = np.isfinite(dist)
+    idx = np.where(near, idx, 0)
+    better = near & (score[:, None] > large_score[idx])
+    safe = np.ones(large_score.size, bool)  # no small one near it outscores it
+    safe[idx[better]] = False
+    deep = (near & (dist < deep_px) & safe[idx]).any(axis=1)
+    return deep & ~better.any(axis=1) & ~(near & ~whole[idx]).any(axis=1)

@@ -98,7 +98,7 @@ from ._kernels import (
     patch_ncc,
     refine_table_steps,
 )
-from ._rules_kernels import median, median_mad
+from ._rules_kernels import face_inner, median, median_mad
 from .cell import PackingBounds, inside_packing, packing_bounds
 from .faces import (
     _GRID_STEP,
@@ -916,17 +916,12 @@ class Detector(FringedPath):
         lx, ly, ls = large
         k = min(_ON_FACE_NEIGHBOURS, lx.size)
         dist, idx = neighbours_within(x, y, lx, ly, k, lim + shift)
-        near = np.isfinite(dist)
-        idx = np.where(near, idx, 0)
-        better = near & (score[:, None] > ls[idx])
-        safe = np.ones(lx.size, bool)  # no small one near it outscores it: _compete keeps it
-        safe[idx[better]] = False
         crowd = neighbours_within(lx, ly, x, y, min(_COMPETE_NEIGHBOURS + 1, x.size),
                                   lim + shift)[0]
         whole = (~np.isfinite(crowd[:, -1]) if x.size > _COMPETE_NEIGHBOURS
                  else np.ones(lx.size, bool))
-        deep = (near & (dist < lim - shift) & safe[idx]).any(axis=1)
-        out = deep & ~better.any(axis=1) & ~(near & ~whole[idx]).any(axis=1)
+        # (compiled: face_inner_py is the numpy form)
+        out = face_inner(dist, idx, score, ls, whole, lim - shift)
         h_px, w_px = self.shape
         cut = ((lx < r_s - 0.5) | (lx > w_px - 0.5 - r_s)
                | (ly < r_s - 0.5) | (ly > h_px - 0.5 - r_s))
