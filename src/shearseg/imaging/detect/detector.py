@@ -741,8 +741,13 @@ class Detector(FringedPath):
         # margin zero: the 2-D transforms skip its rows (the margin after the frame wraps
         # around to before it, so one kernel radius of margin serves both sides)
         P, Q = self._fft_shape
-        spec = sfft.fft(sfft.rfft(img - fill, n=Q, axis=1, workers=1), n=P, axis=0,
-                        workers=1, overwrite_x=True)
+        # (the difference written into the zero-padded rows themselves: rfft's n=Q would pad
+        # a copy of it, one frame-sized temporary and copy more)
+        wide = np.empty((img.shape[0], Q), np.float32)
+        np.subtract(img, fill, out=wide[:, :img.shape[1]])
+        wide[:, img.shape[1]:] = 0.0
+        spec = sfft.fft(sfft.rfft(wide, axis=1, workers=1), n=P, axis=0, workers=1,
+                        overwrite_x=True)
         out = {}
         for label, f in self._filters.items():
             y = sfft.ifft(spec * f.spectrum, axis=0, workers=1, overwrite_x=True)[:rows]
