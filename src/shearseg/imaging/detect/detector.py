@@ -98,6 +98,7 @@ from ._kernels import (
     patch_ncc,
     refine_table_steps,
 )
+from ._rules_kernels import face_inner, median, median_mad
 from .cell import PackingBounds, inside_packing, packing_bounds
 from .circles import _smoothed
 from .faces import (
@@ -740,8 +741,13 @@ class Detector(FringedPath):
         # margin zero: the 2-D transforms skip its rows (the margin after the frame wraps
         # around to before it, so one kernel radius of margin serves both sides)
         P, Q = self._fft_shape
-        spec = sfft.fft(sfft.rfft(img - fill, n=Q, axis=1, workers=1), n=P, axis=0,
-                        workers=1, overwrite_x=True)
+        # (the difference written into the zero-padded rows themselves: rfft's n=Q would pad
+        # a copy of it, one frame-sized temporary and copy more)
+        wide = np.empty((img.shape[0], Q), np.float32)
+        np.subtract(img, fill, out=wide[:, :img.shape[1]])
+        wide[:, img.shape[1]:] = 0.0
+        spec = sfft.fft(sfft.rfft(wide, axis=1, workers=1), n=P, axis=0, workers=1,
+                        overwrite_x=True)
         out = {}
         for label, f in self._filters.items():
             y = sfft.ifft(spec * f.spectrum, axis=0, workers=1, overwrite_x=True)[:rows]
@@ -915,17 +921,12 @@ class Detector(FringedPath):
         lx, ly, ls = large
         k = min(_ON_FACE_NEIGHBOURS, lx.size)
         dist, idx = neighbours_within(x, y, lx, ly, k, lim + shift)
-        near = np.isfinite(dist)
-        idx = np.where(near, idx, 0)
-        better = near & (score[:, None] > ls[idx])
-        safe = np.ones(lx.size, bool)  # no small one near it outscores it: _compete keeps it
-        safe[idx[better]] = False
         crowd = neighbours_within(lx, ly, x, y, min(_COMPETE_NEIGHBOURS + 1, x.size),
                                   lim + shift)[0]
         whole = (~np.isfinite(crowd[:, -1]) if x.size > _COMPETE_NEIGHBOURS
                  else np.ones(lx.size, bool))
-        deep = (near & (dist < lim - shift) & safe[idx]).any(axis=1)
-        out = deep & ~better.any(axis=1) & ~(near & ~whole[idx]).any(axis=1)
+        # (compiled: face_inner_py is the numpy form)
+        out = face_inner(dist, idx, score, ls, whole, lim - shift)
         h_px, w_px = self.shape
         cut = ((lx < r_s - 0.5) | (lx > w_px - 0.5 - r_s)
                | (ly < r_s - 0.5) | (ly > h_px - 0.5 - r_s))
@@ -1126,7 +1127,7 @@ class Detector(FringedPath):
         # median is 0.15 or more from the threshold) at a fraction of the cost
         step = -(-iy.size // _FACE_SAMPLE)
         c = patch_ncc(img, iy[::step], ix[::step], *f.face)
-        return float(np.median(c)) < _FACE_SIGNATURE
+        return median(c) < _FACE_SIGNATURE
 
     def _screen_faces(self, img: NDArray[np.float32],
                       found: dict[str, tuple[NDArray, NDArray, NDArray]]
@@ -1143,10 +1144,9 @@ class Detector(FringedPath):
             iy, ix = _nearest_pixel(y, x, img.shape)
             corr[s] = c = patch_ncc(img, iy, ix, *f.face)
             if f.learned and c.size >= _FACE_MIN_BEADS:
-                med = float(np.median(c))
+                med, mad = median_mad(c)
                 if med >= _FACE_SIGNATURE:
-                    mad = 1.4826 * float(np.median(np.abs(c - med)))
-                    limit[s] = min(_FACE_MIN, med - _FACE_MADS * mad)
+                    limit[s] = min(_FACE_MIN, med - _FACE_MADS * (1.4826 * mad))
         out = dict(found)
         for s, c in corr.items():
             other = "S" if s == "L" else "L"
