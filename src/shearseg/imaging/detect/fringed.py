@@ -57,6 +57,7 @@ from .circles import (
 from .faces import (
     _flat_face_ncc,
 )
+from .occlusion import crescent_front_moves
 from .outline import outline_all_round, outline_sectors
 from .overlap import (
     _FRONT_MAX_MOVE_PX,
@@ -985,6 +986,28 @@ class FringedPath:
             small[0], small[1], r_s, large[0], large[1], np.full(large[0].size,
                                                                 0.5 * self.d_large_px),
             refit, lambda yy, xx: _rim_seen(smooth, lev, yy, xx, r_sil), clear_inside)
+        return x, y, small[2]
+
+    def _front_by_crescent(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px), each that sits on a disc behind a front disc, or
+        off its disc, moved to the disc circle beside it whose crescent (the part the other
+        circle leaves) is brighter (:func:`.occlusion.crescent_front_moves`); bright discs
+        whose faces have a floor only, otherwise as given."""
+        read = self._small_silhouette_radius(img, small, smooth)
+        if read is None:
+            return small
+        smooth, levels, r_s = read
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        moves = crescent_front_moves(smooth, levels, r_s, small[0], small[1], large[0],
+                                     large[1], 0.5 * self.d_large_px, same, lim_ls)
+        if not moves:
+            return small
+        x, y = small[0].copy(), small[1].copy()
+        for j, xn, yn in moves:
+            x[j], y[j] = xn, yn
         return x, y, small[2]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],

@@ -1,0 +1,317 @@
+"""Which of two overlapping discs is in front, read on the part of each that the other leaves.
+
+A small detection on the fringed path (:class:`~shearseg.imaging.detect.fringed.FringedPath`)
+can sit on a disc behind a front disc: the two make one blob on the silhouette, and the cues
+read on the lens they share (:mod:`~shearseg.imaging.detect.overlap`: the rim's shading and
+the arc's edge) turn towards the disc behind where the front disc carries a bright fringe on its
+own rim. This module reads what lies *outside* the lens instead.
+
+Of two overlapping disc circles, each claims a crescent the other does not cover. The front
+disc's crescent is its own face, whole. The crescent of a disc behind is what shows of it past
+the front disc: a face that lies deeper in the packing, behind the front layer, which less
+light reaches, so it is seen dimmer than a front face (render3d dims every hit by its depth,
+``exp(-z / 60 px)`` for the photoelastic family; a disc behind lies 25-30 px deeper than the
+front layer's faces). And a circle fitted off its
+disc, half on the disc and half beside it, claims a crescent of the dark surround. Either way
+the circle whose crescent is brighter is the front disc (:func:`crescent_level`,
+:func:`brighter_fronts`).
+
+Measured on render3d's photoelastic frames (6 frames and packings 10-12 ... 50-52: 21
+frames, in the state the fringed path's last rule leaves), taking for each small detection the
+disc circle 5 px or more from it whose crescent is brighter than the detection's by at least
+0.1 of the faces' contrast and which shows 3 or more of its own rays on the gap beyond the
+detection's circle (:func:`crescent_front_moves`): 39 moves, 27 from a disc behind (or one cut
+by the frame) onto the front disc over it, 12 from a circle 4.5-7 px off its disc onto that
+disc (to 0.1-1.1 px); none onto a disc behind, none onto no disc. The cue does not read the
+fringes, so a bright fringe on the front disc's rim does not turn it.
+
+Limit: the cue assumes a disc behind is seen dimmer than one in front (light reaches it past
+the front layer). A lamp behind the packing shining through the gaps would turn it round.
+
+Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from ...errors import InputError
+from .circles import _SILHOUETTE_GAP_INSIDE, _SILHOUETTE_TOL_PX, _silhouette_circle, _starts_px
+from .overlap import _FRONT_MAX_MOVE_PX, _FRONT_PASSES, front_starts
+from .silhouette import silhouette_edges
+
+if TYPE_CHECKING:
+    from .silhouette import SilhouetteLevels
+
+#: Circles are fitted from starts this far from each small detection, px, in 8 directions
+#: (``_FRONT_PASSES`` passes of :func:`~shearseg.imaging.detect.circles._silhouette_circle`),
+#: and kept within ``_FRONT_MAX_MOVE_PX`` of their start.
+CRESCENT_STARTS_PX = (6.0, 9.0, 12.0)
+#: A disc circle this far or more from the detection, px, is another disc than the detection's
+#: own (closer, both crescents are a few px wide and the circles mostly one disc's: render3d,
+#: 3.5-5 px from a detection, 4 moves of a well-placed front disc by 4-5 px of 12).
+CRESCENT_MIN_APART_PX = 5.0
+#: Rays (of 72) on the gap that the disc circle needs (a ringed front disc shows 8,
+#: :meth:`~shearseg.imaging.detect.fringed.FringedPath._add_ringed`) ...
+CRESCENT_RAYS = 8
+#: ... and of them, this many beyond the detection's circle (by ``CRESCENT_BEYOND_PX``): a
+#: front disc shows part of its own rim against the gap where the other disc does not reach.
+CRESCENT_OWN_RAYS = 3
+CRESCENT_BEYOND_PX = 1.0
+#: The disc circle's crescent must be brighter than the detection's by this fraction of the
+#: faces' contrast (``face - gap``); front discs against the disc behind them, render3d: 0.10-1.06
+#: (median 0.3); a front disc's crescent against that of a disc behind it beside: below 0.1.
+CRESCENT_BRIGHTER = 0.1
+#: A crescent is read within ``radius - CRESCENT_INSET_PX`` of its centre (clear of the
+#: outline's blur), beyond ``radius + CRESCENT_BEYOND_PX`` of the other circle and of every
+#: other bead found, on a 1 px grid; fewer than ``CRESCENT_LEAST`` samples: unread.
+CRESCENT_INSET_PX = 1.5
+CRESCENT_LEAST = 5
+
+__all__ = ["CRESCENT_BRIGHTER", "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
+           "CRESCENT_STARTS_PX", "brighter_fronts", "crescent_front_moves", "crescent_level",
+           "rays_beyond"]
+
+
+def crescent_level(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: float,
+                   x_px: float, other_y_px: float, other_x_px: float, radius_px: float,
+                   beads_x_px: NDArray[np.float64], beads_y_px: NDArray[np.float64],
+                   beads_r_px: NDArray[np.float64]) -> float:
+    """Mean brightness of the crescent of the disc of radius ``radius_px`` about ``(y_px,
+    x_px)`` that the circle of the same radius about ``(other_y_px, other_x_px)`` and the beads
+    ``(beads_x_px, beads_y_px)`` (radii ``beads_r_px``) leave, in units of the faces' contrast:
+    ``(mean - gap) / (face - gap)`` (all px).
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The smoothed frame (:func:`~shearseg.imaging.detect.circles._smoothed`).
+    levels : SilhouetteLevels
+        The frame's gap and faces.
+    y_px, x_px : float
+        The disc's centre, px.
+    other_y_px, other_x_px : float
+        The other circle's centre, px.
+    radius_px : float
+        Both circles' radius, px.
+    beads_x_px, beads_y_px, beads_r_px : ndarray (k,)
+        Other beads found and their radii, px; their discs are left out too.
+
+    Returns
+    -------
+    float
+        The level of the samples (1 px grid, bilinear) within ``radius_px -
+        CRESCENT_INSET_PX`` of the centre, beyond ``CRESCENT_BEYOND_PX`` outside the other
+        circle and every bead, in the frame; NaN where fewer than ``CRESCENT_LEAST`` are.
+
+    Raises
+    ------
+    InputError
+        Where the faces are no brighter than the gap (no contrast to scale by).
+
+    Examples
+    --------
+    A bright disc at ``(20, 20)`` in front of a dimmer one at ``(20, 30)``: its crescent
+    stands at the faces' level, the other's at 0.4 of it.
+
+    >>> from shearseg.imaging.detect.silhouette import SilhouetteLevels
+    >>> yy, xx = np.mgrid[0:40, 0:50].astype(float)
+    >>> img = np.where(np.hypot(yy - 20, xx - 30) <= 10, 0.4, 0.0)
+    >>> img = np.where(np.hypot(yy - 20, xx - 20) <= 10, 1.0, img)
+    >>> lev, none = SilhouetteLevels(gap=0.0, floor=0.3, face=1.0), np.zeros(0)
+    >>> a = crescent_level(img, lev, 20, 20, 20, 30, 10.0, none, none, none)
+    >>> b = crescent_level(img, lev, 20, 30, 20, 20, 10.0, none, none, none)
+    >>> round(a, 2), round(b, 2)
+    (1.0, 0.4)
+    """
+    contrast = float(levels.face - levels.gap)
+    if not contrast > 0:
+        raise InputError(f"faces at {levels.face:g} are no brighter than the gap at "
+                         f"{levels.gap:g}: a crescent's level cannot be scaled")
+    reach = float(radius_px) - CRESCENT_INSET_PX
+    n = int(np.ceil(reach))
+    dy, dx = np.mgrid[-n:n + 1, -n:n + 1].astype(np.float64)
+    inside = np.hypot(dy, dx) <= reach
+    py, px = y_px + dy[inside], x_px + dx[inside]
+    keep = np.hypot(py - other_y_px, px - other_x_px) > radius_px + CRESCENT_BEYOND_PX
+    bx, by, br = (np.asarray(a, np.float64) for a in (beads_x_px, beads_y_px, beads_r_px))
+    near = np.hypot(bx - x_px, by - y_px) < radius_px + br + CRESCENT_BEYOND_PX
+    for cx, cy, cr in zip(bx[near], by[near], br[near], strict=True):
+        keep &= np.hypot(px - cx, py - cy) > cr + CRESCENT_BEYOND_PX
+    h_px, w_px = smooth.shape
+    keep &= (py >= 0) & (py <= h_px - 1) & (px >= 0) & (px <= w_px - 1)
+    if np.count_nonzero(keep) < CRESCENT_LEAST:
+        return float("nan")
+    v = ndimage.map_coordinates(smooth, [py[keep], px[keep]], order=1, mode="nearest")
+    return float((np.mean(v) - levels.gap) / contrast)
+
+
+def rays_beyond(rho_px: NDArray[np.float64], on: NDArray[np.bool_], y_px: float, x_px: float,
+                other_y_px: float, other_x_px: float, other_r_px: float) -> int:
+    """How many of a circle's rays on the gap put their edge beyond another circle.
+
+    Parameters
+    ----------
+    rho_px : ndarray (n_rays,)
+        The edge's distance from ``(y_px, x_px)`` along each ray (evenly spaced from the
+        ``+x`` axis towards ``+y``), px.
+    on : ndarray of bool (n_rays,)
+        The rays whose edge is on the circle.
+    y_px, x_px : float
+        The circle's centre, px.
+    other_y_px, other_x_px, other_r_px : float
+        The other circle's centre and radius, px.
+
+    Returns
+    -------
+    int
+        The rays in ``on`` whose edge lies more than ``CRESCENT_BEYOND_PX`` outside the other
+        circle.
+
+    Examples
+    --------
+    A circle of radius 10 about the origin, another about ``(0, 8)``: the rays more than
+    about 75 degrees from ``+x`` reach beyond it.
+
+    >>> rays_beyond(np.full(72, 10.0), np.ones(72, bool), 0.0, 0.0, 0.0, 8.0, 10.0)
+    43
+    """
+    th = 2.0 * np.pi * np.arange(np.size(rho_px)) / np.size(rho_px)
+    ey, ex = y_px + rho_px * np.sin(th), x_px + rho_px * np.cos(th)
+    beyond = np.hypot(ey - other_y_px, ex - other_x_px) > other_r_px + CRESCENT_BEYOND_PX
+    return int(np.count_nonzero(on & beyond))
+
+
+def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+                    x_px: NDArray[np.float64], y_px: NDArray[np.float64],
+                    circles_x_px: NDArray[np.float64], circles_y_px: NDArray[np.float64],
+                    is_disc: NDArray[np.bool_], own_rays: NDArray[np.int64], same_px: float,
+                    large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
+                    large_r_px: float, small_in_large_px: float
+                    ) -> list[tuple[int, float, float]]:
+    """The small detections that sit on a disc behind another, or off their disc: ``(index,
+    x, y)`` (px) of each to move to the disc circle whose crescent is brighter.
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The smoothed frame.
+    levels : SilhouetteLevels
+        The frame's gap and faces.
+    radius_px : float
+        The small discs' silhouette radius, px.
+    x_px, y_px : ndarray (n,)
+        The small detections, px.
+    circles_x_px, circles_y_px : ndarray (n, m)
+        Circles fitted on the silhouette from ``m`` starts about each detection, px.
+    is_disc : ndarray of bool (n, m)
+        Which of them are discs (``CRESCENT_RAYS`` rays on the gap, no gap inside).
+    own_rays : ndarray of int (n, m)
+        Of each circle's rays on the gap, those beyond the detection's circle
+        (:func:`rays_beyond`).
+    same_px : float
+        Two front discs lie at least this far apart, px.
+    large_x_px, large_y_px : ndarray (k,)
+        The large detections, px.
+    large_r_px : float
+        Their radius, px.
+    small_in_large_px : float
+        A small disc lies at least this far from a large one in a front layer, px.
+
+    Returns
+    -------
+    list of (int, float, float)
+        For each detection that moves (at most once): its index, the new ``x`` and ``y``, px.
+
+    Notes
+    -----
+    A disc circle ``CRESCENT_MIN_APART_PX`` to ``same_px`` from its detection, with
+    ``CRESCENT_OWN_RAYS`` rays on the gap beyond the detection's circle, inside the frame and
+    clear of every other detection by a front layer's limits (the detections as moved so
+    far), takes the detection where its crescent (:func:`crescent_level`, the other beads
+    left out) is brighter than the detection's by ``CRESCENT_BRIGHTER``; of several, the
+    brightest by most.
+    """
+    xs, ys = np.array(x_px, np.float64), np.array(y_px, np.float64)
+    lx, ly = np.asarray(large_x_px, np.float64), np.asarray(large_y_px, np.float64)
+    moves: list[tuple[int, float, float]] = []
+    if xs.size == 0 or not levels.face > levels.gap:
+        return moves
+    h_px, w_px = smooth.shape
+    for j in range(xs.size):
+        d = np.hypot(circles_x_px[j] - xs[j], circles_y_px[j] - ys[j])
+        cand = np.flatnonzero(is_disc[j] & (own_rays[j] >= CRESCENT_OWN_RAYS)
+                              & (d >= CRESCENT_MIN_APART_PX) & (d < same_px))
+        if cand.size == 0:
+            continue
+        others = np.arange(xs.size) != j
+        bx = np.concatenate([xs[others], lx])
+        by = np.concatenate([ys[others], ly])
+        br = np.concatenate([np.full(xs.size - 1, radius_px), np.full(lx.size, large_r_px)])
+        best, best_gain = -1, CRESCENT_BRIGHTER
+        for k in cand:
+            cx, cy = float(circles_x_px[j, k]), float(circles_y_px[j, k])
+            if not (radius_px <= cx <= w_px - 1 - radius_px
+                    and radius_px <= cy <= h_px - 1 - radius_px):
+                continue
+            if (xs.size > 1 and np.hypot(xs[others] - cx, ys[others] - cy).min() < same_px) or (
+                    lx.size and np.hypot(lx - cx, ly - cy).min() < small_in_large_px):
+                continue
+            gain = (crescent_level(smooth, levels, cy, cx, ys[j], xs[j], radius_px, bx, by, br)
+                    - crescent_level(smooth, levels, ys[j], xs[j], cy, cx, radius_px, bx, by,
+                                     br))
+            if gain >= best_gain:
+                best, best_gain = int(k), gain
+        if best >= 0:
+            xs[j], ys[j] = circles_x_px[j, best], circles_y_px[j, best]
+            moves.append((j, float(xs[j]), float(ys[j])))
+    return moves
+
+
+def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
+                         radius_px: float, small_x_px: NDArray[np.float64],
+                         small_y_px: NDArray[np.float64], large_x_px: NDArray[np.float64],
+                         large_y_px: NDArray[np.float64], large_r_px: float, same_px: float,
+                         small_in_large_px: float) -> list[tuple[int, float, float]]:
+    """:func:`brighter_fronts` on the disc circles fitted about each small detection.
+
+    Circles of radius ``radius_px`` (px) are fitted on the silhouette from
+    ``CRESCENT_STARTS_PX`` about each small detection ``(small_x_px, small_y_px)`` (px;
+    starts in the gap, or from which no circle could clear the other detections, skipped:
+    :func:`~shearseg.imaging.detect.overlap.front_starts`), ``_FRONT_PASSES`` passes, and are
+    discs with ``CRESCENT_RAYS`` rays on the gap, no gap inside and within
+    ``_FRONT_MAX_MOVE_PX`` of their start. The other parameters are :func:`brighter_fronts`'s.
+
+    Returns
+    -------
+    list of (int, float, float)
+        :func:`brighter_fronts`'s moves.
+    """
+    x, y = np.asarray(small_x_px, np.float64), np.asarray(small_y_px, np.float64)
+    if x.size == 0:
+        return []
+    sy, sx, free = front_starts(smooth, levels.reach, x, y, *_starts_px(CRESCENT_STARTS_PX),
+                                same_px, large_x_px, large_y_px, small_in_large_px)
+    cy, cx = sy.copy(), sx.copy()
+    disc = np.zeros(free.shape, bool)
+    own = np.zeros(free.shape, np.int64)
+    if not free.any():
+        return []
+    cy[free], cx[free], n_on, g = _silhouette_circle(smooth, levels, sy[free], sx[free],
+                                                     radius_px, n_pass=_FRONT_PASSES)
+    disc[free] = ((n_on >= CRESCENT_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
+                  & (np.hypot(cy[free] - sy[free], cx[free] - sx[free]) <= _FRONT_MAX_MOVE_PX))
+    jj, kk = np.nonzero(disc)
+    if jj.size == 0:
+        return []
+    rho, found = silhouette_edges(smooth, cy[jj, kk], cx[jj, kk], radius_px, levels.gap,
+                                  levels.reach)
+    on = found & (np.abs(rho - radius_px) < _SILHOUETTE_TOL_PX)
+    for i, (j, k) in enumerate(zip(jj, kk, strict=True)):
+        own[j, k] = rays_beyond(rho[i], on[i], cy[j, k], cx[j, k], y[j], x[j], radius_px)
+    return brighter_fronts(smooth, levels, radius_px, x, y, cx, cy, disc, own, same_px,
+                           large_x_px, large_y_px, large_r_px, small_in_large_px)

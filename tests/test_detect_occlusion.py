@@ -1,0 +1,153 @@
+"""Which of two overlapping discs is in front, read on their crescents (detect/occlusion.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from shearseg.errors import InputError
+from shearseg.imaging.detect import occlusion
+from shearseg.imaging.detect.occlusion import (
+    brighter_fronts,
+    crescent_front_moves,
+    crescent_level,
+    rays_beyond,
+)
+from shearseg.imaging.detect.silhouette import SilhouetteLevels
+
+R_PX = 15.0
+FRONT_YX_PX = (50.0, 50.0)
+BEHIND_YX_PX = (50.0, 58.0)  # 8 px apart: a front disc merged with the disc behind it
+LEVELS = SilhouetteLevels(gap=0.0, floor=0.3, face=1.0)
+NONE = np.zeros(0)
+
+
+def _pair(front_grey: float = 1.0, behind_grey: float = 0.55, rim_fringe: bool = True,
+          shape: tuple[int, int] = (100, 120)) -> np.ndarray:
+    """A disc at FRONT_YX_PX in front of a dimmer one at BEHIND_YX_PX on a dark gap (0); the
+    front face carries a bright fringe along its own rim (the case where the lens cues of
+    detect/overlap.py turn towards the disc behind), both blurred by 1 px."""
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float64)
+    rho_f = np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1])
+    rho_b = np.hypot(yy - BEHIND_YX_PX[0], xx - BEHIND_YX_PX[1])
+    front = front_grey * (0.6 + 0.4 * np.cos(2 * np.pi * rho_f / 8.0) ** 2)
+    if rim_fringe:
+        front = np.where(rho_f > R_PX - 3.0, front_grey, front)
+    img = np.where(rho_b <= R_PX, behind_grey, 0.0)
+    img = np.where(rho_f <= R_PX, front, img)
+    return ndimage.gaussian_filter(img, 1.0)
+
+
+def _moves(img: np.ndarray, det_yx: tuple[float, float], circle_yx: tuple[float, float],
+           own: int = 20, x_more: np.ndarray = NONE, y_more: np.ndarray = NONE):
+    x = np.concatenate([[det_yx[1]], x_more])
+    y = np.concatenate([[det_yx[0]], y_more])
+    n = x.size
+    cx = np.full((n, 1), circle_yx[1])
+    cy = np.full((n, 1), circle_yx[0])
+    disc = np.zeros((n, 1), bool)
+    disc[0, 0] = True
+    return brighter_fronts(img, LEVELS, R_PX, x, y, cx, cy, disc, np.full((n, 1), own), 25.5,
+                           NONE, NONE, 30.0, 30.0)
+
+
+def test_front_crescent_is_brighter():
+    img = _pair()
+    front = crescent_level(img, LEVELS, *FRONT_YX_PX, *BEHIND_YX_PX, R_PX, NONE, NONE, NONE)
+    behind = crescent_level(img, LEVELS, *BEHIND_YX_PX, *FRONT_YX_PX, R_PX, NONE, NONE, NONE)
+    # the front crescent: its face (0.6-1.0, a bright fringe at its rim); behind: 0.55 less
+    # the blur at the front disc's outline
+    assert front > 0.8
+    assert behind < 0.6
+    assert front - behind > occlusion.CRESCENT_BRIGHTER
+
+
+def test_crescent_leaves_out_the_other_beads_and_reads_nan_when_covered():
+    img = _pair()
+    # a bead found over part of the front crescent: only the part clear of it is read; one
+    # over the whole disc leaves nothing to read
+    whole = crescent_level(img, LEVELS, *FRONT_YX_PX, *BEHIND_YX_PX, R_PX, NONE, NONE, NONE)
+    part = crescent_level(img, LEVELS, *FRONT_YX_PX, *BEHIND_YX_PX, R_PX, np.array([50.0]),
+                          np.array([26.0]), np.array([R_PX]))
+    assert np.isfinite(part) and part != whole
+    assert np.isnan(crescent_level(img, LEVELS, *FRONT_YX_PX, *BEHIND_YX_PX, R_PX,
+                                   np.array([FRONT_YX_PX[1]]), np.array([FRONT_YX_PX[0]]),
+                                   np.array([R_PX])))
+    assert np.isnan(crescent_level(img, LEVELS, *FRONT_YX_PX, *FRONT_YX_PX, R_PX, NONE, NONE,
+                                   NONE))
+
+
+def test_crescent_needs_faces_brighter_than_the_gap():
+    flat = SilhouetteLevels(gap=0.5, floor=0.5, face=0.5)
+    with pytest.raises(InputError, match="no brighter than the gap"):
+        crescent_level(_pair(), flat, *FRONT_YX_PX, *BEHIND_YX_PX, R_PX, NONE, NONE, NONE)
+
+
+def test_detection_behind_moves_to_the_front_disc():
+    img = _pair()
+    assert _moves(img, BEHIND_YX_PX, FRONT_YX_PX) == [(0, FRONT_YX_PX[1], FRONT_YX_PX[0])]
+
+
+def test_detection_in_front_stays():
+    assert _moves(_pair(), FRONT_YX_PX, BEHIND_YX_PX) == []
+
+
+def test_equal_faces_give_no_cue():
+    # the same grey behind as in front, no fringes: nothing tells which is in front
+    yy, xx = np.mgrid[0:100, 0:120].astype(np.float64)
+    both = ((np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1]) <= R_PX)
+            | (np.hypot(yy - BEHIND_YX_PX[0], xx - BEHIND_YX_PX[1]) <= R_PX))
+    flat = ndimage.gaussian_filter(np.where(both, 0.8, 0.0), 1.0)
+    assert _moves(flat, BEHIND_YX_PX, FRONT_YX_PX) == []
+
+
+def test_too_close_too_few_own_rays_or_blocked_stays():
+    img = _pair()
+    near = (FRONT_YX_PX[0], FRONT_YX_PX[1] + occlusion.CRESCENT_MIN_APART_PX - 0.5)
+    assert _moves(img, near, FRONT_YX_PX) == []
+    assert _moves(img, BEHIND_YX_PX, FRONT_YX_PX, own=occlusion.CRESCENT_OWN_RAYS - 1) == []
+    # another detection 20 px from the front circle (closer than a front layer allows)
+    assert _moves(img, BEHIND_YX_PX, FRONT_YX_PX, x_more=np.array([FRONT_YX_PX[1] - 20.0]),
+                  y_more=np.array([FRONT_YX_PX[0]])) == []
+
+
+def test_circle_cut_by_the_frame_stays():
+    # the same pair with the front disc's centre 12 px from the top edge: its circle is not
+    # whole in the frame, so its crescent is not read
+    img = _pair()[38:, :]
+    det, front = (BEHIND_YX_PX[0] - 38.0, BEHIND_YX_PX[1]), (FRONT_YX_PX[0] - 38.0,
+                                                              FRONT_YX_PX[1])
+    assert _moves(img, det, front) == []
+
+
+def test_rays_beyond_counts_the_rim_outside_the_other_circle():
+    th = 2 * np.pi * np.arange(72) / 72
+    on = np.ones(72, bool)
+    # a circle about the origin, another of the same radius 8 px along +x: the rays beyond it
+    # point to -x, and fewer where the other circle covers more of it (2 px off)
+    n8 = rays_beyond(np.full(72, R_PX), on, 0.0, 0.0, 0.0, 8.0, R_PX)
+    n2 = rays_beyond(np.full(72, R_PX), on, 0.0, 0.0, 0.0, 2.0, R_PX)
+    assert 0 < n2 < n8 < 72
+    assert rays_beyond(np.full(72, R_PX), ~on, 0.0, 0.0, 0.0, 8.0, R_PX) == 0
+    # the rays counted lie on the far side from the other circle
+    ey = R_PX * np.sin(th)
+    ex = R_PX * np.cos(th)
+    beyond = np.hypot(ey, ex - 8.0) > R_PX + occlusion.CRESCENT_BEYOND_PX
+    assert beyond.sum() == n8 and np.all(ex[beyond] < 4.0)
+
+
+def test_fitted_from_a_detection_on_the_disc_behind():
+    # end to end: circles fitted on the silhouette about a detection on the disc behind find
+    # the front disc, and the detection moves onto it (within a pixel: the blur of the
+    # front disc's outline against the dimmer face behind)
+    img = _pair()
+    moves = crescent_front_moves(img, LEVELS, R_PX, np.array([BEHIND_YX_PX[1]]),
+                                 np.array([BEHIND_YX_PX[0]]), NONE, NONE, 30.0, 25.5, 30.0)
+    assert len(moves) == 1
+    j, x, y = moves[0]
+    assert j == 0
+    assert np.hypot(x - FRONT_YX_PX[1], y - FRONT_YX_PX[0]) < 1.0
+    # and a detection on the front disc stays
+    assert crescent_front_moves(img, LEVELS, R_PX, np.array([FRONT_YX_PX[1]]),
+                                np.array([FRONT_YX_PX[0]]), NONE, NONE, 30.0, 25.5, 30.0) == []
