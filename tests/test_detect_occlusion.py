@@ -151,3 +151,50 @@ def test_fitted_from_a_detection_on_the_disc_behind():
     # and a detection on the front disc stays
     assert crescent_front_moves(img, LEVELS, R_PX, np.array([FRONT_YX_PX[1]]),
                                 np.array([FRONT_YX_PX[0]]), NONE, NONE, 30.0, 25.5, 30.0) == []
+
+
+def _pair_apart(apart_px: float) -> tuple[np.ndarray, tuple[float, float]]:
+    """A bright front disc at FRONT_YX_PX and a dimmer one ``apart_px`` to its right, behind
+    it; returns the frame and the centre of the disc behind."""
+    yy, xx = np.mgrid[0:100, 0:130].astype(np.float64)
+    behind = (FRONT_YX_PX[0], FRONT_YX_PX[1] + apart_px)
+    img = np.where(np.hypot(yy - behind[0], xx - behind[1]) <= R_PX, 0.55, 0.0)
+    img = np.where(np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1]) <= R_PX, 1.0, img)
+    return ndimage.gaussian_filter(img, 1.0), behind
+
+
+def test_front_disc_added_beside_a_bead_seen_behind_it():
+    # 17 px apart the bead behind shows two thirds of its disc: it stays a detection, and
+    # the front disc over it is added (one bead, one detection; two beads, two)
+    img, behind = _pair_apart(17.0)
+    x, y = np.array([behind[1]]), np.array([behind[0]])
+    adds = crescent_front_moves(img, LEVELS, R_PX, x, y, NONE, NONE, 30.0, 25.5, 30.0,
+                                add=True)
+    assert len(adds) == 1 and adds[0][0] == 0
+    assert np.hypot(adds[0][1] - FRONT_YX_PX[1], adds[0][2] - FRONT_YX_PX[0]) < 1.0
+    # the same circle is no move: it lies beyond the moves' starts' reach and, as an add,
+    # only from half a diameter on
+    near_img, near = _pair_apart(10.0)
+    assert crescent_front_moves(near_img, LEVELS, R_PX, np.array([near[1]]),
+                                np.array([near[0]]), NONE, NONE, 30.0, 25.5, 30.0,
+                                add=True) == []
+    # and a detection on the front disc gets nothing added beside it
+    assert crescent_front_moves(img, LEVELS, R_PX, np.array([FRONT_YX_PX[1]]),
+                                np.array([FRONT_YX_PX[0]]), NONE, NONE, 30.0, 25.5, 30.0,
+                                add=True) == []
+
+
+def test_no_disc_added_over_two_beads_found():
+    # a front disc 17 px from each of two detections: it would overlap a second bead found
+    # beyond a front layer's limit, so it is not added beside either (and on the first's
+    # add alone, the second detection is the one it then overlaps)
+    img, behind = _pair_apart(17.0)
+    x = np.array([behind[1], FRONT_YX_PX[1] - 17.0])
+    y = np.array([behind[0], behind[0]])
+    cx, cy = np.full((2, 1), FRONT_YX_PX[1]), np.full((2, 1), FRONT_YX_PX[0])
+    disc, own = np.ones((2, 1), bool), np.full((2, 1), 20)
+    assert brighter_fronts(img, LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE, NONE, 30.0,
+                           30.0, 15.0, add=True) == []
+    assert brighter_fronts(img, LEVELS, R_PX, x[:1], y[:1], cx[:1], cy[:1], disc[:1], own[:1],
+                           25.5, NONE, NONE, 30.0, 30.0, 15.0,
+                           add=True) == [(0, FRONT_YX_PX[1], FRONT_YX_PX[0])]

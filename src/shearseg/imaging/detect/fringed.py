@@ -994,21 +994,26 @@ class FringedPath:
     ) -> tuple[NDArray, NDArray, NDArray]:
         """``small`` ``(x, y, score)`` (px), each that sits on a disc behind a front disc, or
         off its disc, moved to the disc circle beside it whose crescent (the part the other
-        circle leaves) is brighter (:func:`.occlusion.crescent_front_moves`); bright discs
-        whose faces have a floor only, otherwise as given."""
+        circle leaves) is brighter (:func:`.occlusion.crescent_front_moves`), and then the
+        front discs half a small diameter or more from a bead found, in front of it, added
+        (score 0: no face score); bright discs whose faces have a floor only, otherwise as
+        given."""
         read = self._small_silhouette_radius(img, small, smooth)
         if read is None:
             return small
         smooth, levels, r_s = read
         same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
-        moves = crescent_front_moves(smooth, levels, r_s, small[0], small[1], large[0],
-                                     large[1], 0.5 * self.d_large_px, same, lim_ls)
-        if not moves:
-            return small
-        x, y = small[0].copy(), small[1].copy()
-        for j, xn, yn in moves:
-            x[j], y[j] = xn, yn
-        return x, y, small[2]
+        x, y, sc = small[0].copy(), small[1].copy(), small[2]
+        for add in (False, True):
+            moves = crescent_front_moves(smooth, levels, r_s, x, y, large[0], large[1],
+                                         0.5 * self.d_large_px, same, lim_ls, add=add)
+            if add and moves:
+                x = np.concatenate([x, [m[1] for m in moves]])
+                y = np.concatenate([y, [m[2] for m in moves]])
+                sc = np.concatenate([sc, np.zeros(len(moves))])
+            for j, xn, yn in [] if add else moves:
+                x[j], y[j] = xn, yn
+        return x, y, sc
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:

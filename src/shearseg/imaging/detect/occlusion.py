@@ -25,6 +25,12 @@ by the frame) onto the front disc over it, 12 from a circle 4.5-7 px off its dis
 disc (to 0.1-1.1 px); none onto a disc behind, none onto no disc. The cue does not read the
 fringes, so a bright fringe on the front disc's rim does not turn it.
 
+Where the front disc lies half a small diameter or more from the bead found, that bead shows
+at least 61 % of its disc: it is a bead seen behind, and stays; the front disc is added beside
+it (``add``: circles from 15 and 20 px, the same tests). Same frames, after the moves: 5 discs
+added, 4 front discs missed until then and 1 disc behind (listed in the truth, 3.2 px off);
+none false.
+
 Limit: the cue assumes a disc behind is seen dimmer than one in front (light reaches it past
 the front layer). A lamp behind the packing shining through the gaps would turn it round.
 
@@ -55,6 +61,13 @@ CRESCENT_STARTS_PX = (6.0, 9.0, 12.0)
 #: own (closer, both crescents are a few px wide and the circles mostly one disc's: render3d,
 #: 3.5-5 px from a detection, 4 moves of a well-placed front disc by 4-5 px of 12).
 CRESCENT_MIN_APART_PX = 5.0
+#: Starts for the front discs added beside a bead found (:func:`crescent_front_moves` with
+#: ``add``), px, and the least distance of such a disc from that bead, px: from half a small
+#: diameter on, the front disc covers at most 39 % of the bead (:func:`~shearseg.imaging.detect.
+#: circles._lens_fraction`), which stays a bead seen behind it (render3d's truth lists a bead
+#: behind from 25 % seen on), so both are detections.
+CRESCENT_ADD_STARTS_PX = (15.0, 20.0)
+CRESCENT_ADD_APART = 0.5
 #: Rays (of 72) on the gap that the disc circle needs (a ringed front disc shows 8,
 #: :meth:`~shearseg.imaging.detect.fringed.FringedPath._add_ringed`) ...
 CRESCENT_RAYS = 8
@@ -72,7 +85,8 @@ CRESCENT_BRIGHTER = 0.1
 CRESCENT_INSET_PX = 1.5
 CRESCENT_LEAST = 5
 
-__all__ = ["CRESCENT_BRIGHTER", "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
+__all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_BRIGHTER",
+           "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
            "CRESCENT_STARTS_PX", "brighter_fronts", "crescent_front_moves", "crescent_level",
            "rays_beyond"]
 
@@ -191,10 +205,12 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
                     circles_x_px: NDArray[np.float64], circles_y_px: NDArray[np.float64],
                     is_disc: NDArray[np.bool_], own_rays: NDArray[np.int64], same_px: float,
                     large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
-                    large_r_px: float, small_in_large_px: float
+                    large_r_px: float, small_in_large_px: float,
+                    min_apart_px: float = CRESCENT_MIN_APART_PX, add: bool = False,
                     ) -> list[tuple[int, float, float]]:
     """The small detections that sit on a disc behind another, or off their disc: ``(index,
-    x, y)`` (px) of each to move to the disc circle whose crescent is brighter.
+    x, y)`` (px) of each to move to the disc circle whose crescent is brighter; with ``add``,
+    the detections that a front disc overlaps, and that disc, to add.
 
     Parameters
     ----------
@@ -221,15 +237,22 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
         Their radius, px.
     small_in_large_px : float
         A small disc lies at least this far from a large one in a front layer, px.
+    min_apart_px : float
+        The least distance of a disc circle from its detection, px.
+    add : bool
+        Whether the disc circle is added in front of the detection, which stays (and the
+        circles added are beads found for those judged after them), rather than the
+        detection moved there.
 
     Returns
     -------
     list of (int, float, float)
-        For each detection that moves (at most once): its index, the new ``x`` and ``y``, px.
+        For each detection that moves (at most once), or that a disc is added in front of (at
+        most one): its index, the disc's ``x`` and ``y``, px.
 
     Notes
     -----
-    A disc circle ``CRESCENT_MIN_APART_PX`` to ``same_px`` from its detection, with
+    A disc circle ``min_apart_px`` to ``same_px`` from its detection, with
     ``CRESCENT_OWN_RAYS`` rays on the gap beyond the detection's circle, inside the frame and
     clear of every other detection by a front layer's limits (the detections as moved so
     far), takes the detection where its crescent (:func:`crescent_level`, the other beads
@@ -242,23 +265,24 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
     if xs.size == 0 or not levels.face > levels.gap:
         return moves
     h_px, w_px = smooth.shape
-    for j in range(xs.size):
+    for j in range(np.size(x_px)):
         d = np.hypot(circles_x_px[j] - xs[j], circles_y_px[j] - ys[j])
         cand = np.flatnonzero(is_disc[j] & (own_rays[j] >= CRESCENT_OWN_RAYS)
-                              & (d >= CRESCENT_MIN_APART_PX) & (d < same_px))
+                              & (d >= min_apart_px) & (d < same_px))
         if cand.size == 0:
             continue
         others = np.arange(xs.size) != j
         bx = np.concatenate([xs[others], lx])
         by = np.concatenate([ys[others], ly])
         br = np.concatenate([np.full(xs.size - 1, radius_px), np.full(lx.size, large_r_px)])
+        n_others = xs.size - 1
         best, best_gain = -1, CRESCENT_BRIGHTER
         for k in cand:
             cx, cy = float(circles_x_px[j, k]), float(circles_y_px[j, k])
             if not (radius_px <= cx <= w_px - 1 - radius_px
                     and radius_px <= cy <= h_px - 1 - radius_px):
                 continue
-            if (xs.size > 1 and np.hypot(xs[others] - cx, ys[others] - cy).min() < same_px) or (
+            if (n_others and np.hypot(xs[others] - cx, ys[others] - cy).min() < same_px) or (
                     lx.size and np.hypot(lx - cx, ly - cy).min() < small_in_large_px):
                 continue
             gain = (crescent_level(smooth, levels, cy, cx, ys[j], xs[j], radius_px, bx, by, br)
@@ -267,8 +291,12 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
             if gain >= best_gain:
                 best, best_gain = int(k), gain
         if best >= 0:
-            xs[j], ys[j] = circles_x_px[j, best], circles_y_px[j, best]
-            moves.append((j, float(xs[j]), float(ys[j])))
+            bx_, by_ = float(circles_x_px[j, best]), float(circles_y_px[j, best])
+            if add:
+                xs, ys = np.append(xs, bx_), np.append(ys, by_)
+            else:
+                xs[j], ys[j] = bx_, by_
+            moves.append((j, bx_, by_))
     return moves
 
 
@@ -276,11 +304,14 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
                          radius_px: float, small_x_px: NDArray[np.float64],
                          small_y_px: NDArray[np.float64], large_x_px: NDArray[np.float64],
                          large_y_px: NDArray[np.float64], large_r_px: float, same_px: float,
-                         small_in_large_px: float) -> list[tuple[int, float, float]]:
+                         small_in_large_px: float, add: bool = False
+                         ) -> list[tuple[int, float, float]]:
     """:func:`brighter_fronts` on the disc circles fitted about each small detection.
 
     Circles of radius ``radius_px`` (px) are fitted on the silhouette from
-    ``CRESCENT_STARTS_PX`` about each small detection ``(small_x_px, small_y_px)`` (px;
+    ``CRESCENT_STARTS_PX`` (with ``add``: ``CRESCENT_ADD_STARTS_PX``, and those
+    ``CRESCENT_ADD_APART`` of ``2 radius_px`` or more from their detection kept) about each
+    small detection ``(small_x_px, small_y_px)`` (px;
     starts in the gap, or from which no circle could clear the other detections, skipped:
     :func:`~shearseg.imaging.detect.overlap.front_starts`), ``_FRONT_PASSES`` passes, and are
     discs with ``CRESCENT_RAYS`` rays on the gap, no gap inside and within
@@ -294,8 +325,9 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     x, y = np.asarray(small_x_px, np.float64), np.asarray(small_y_px, np.float64)
     if x.size == 0:
         return []
-    sy, sx, free = front_starts(smooth, levels.reach, x, y, *_starts_px(CRESCENT_STARTS_PX),
-                                same_px, large_x_px, large_y_px, small_in_large_px)
+    starts = CRESCENT_ADD_STARTS_PX if add else CRESCENT_STARTS_PX
+    sy, sx, free = front_starts(smooth, levels.reach, x, y, *_starts_px(starts), same_px,
+                                large_x_px, large_y_px, small_in_large_px)
     cy, cx = sy.copy(), sx.copy()
     disc = np.zeros(free.shape, bool)
     own = np.zeros(free.shape, np.int64)
@@ -313,5 +345,6 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     on = found & (np.abs(rho - radius_px) < _SILHOUETTE_TOL_PX)
     for i, (j, k) in enumerate(zip(jj, kk, strict=True)):
         own[j, k] = rays_beyond(rho[i], on[i], cy[j, k], cx[j, k], y[j], x[j], radius_px)
+    apart = CRESCENT_ADD_APART * 2.0 * radius_px if add else CRESCENT_MIN_APART_PX
     return brighter_fronts(smooth, levels, radius_px, x, y, cx, cy, disc, own, same_px,
-                           large_x_px, large_y_px, large_r_px, small_in_large_px)
+                           large_x_px, large_y_px, large_r_px, small_in_large_px, apart, add)
