@@ -74,6 +74,7 @@ from .silhouette import (
     silhouette_levels,
 )
 from .silhouette import gap_inside as _gap_inside
+from .unclaimed import front_of_all, overlapped_starts
 
 if TYPE_CHECKING:
     from .detector import _SizeFilter
@@ -953,6 +954,41 @@ class FringedPath:
                             & (cx >= m) & (cx <= w_px - 1 - m) & (cy >= m) & (cy <= h_px - 1 - m))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
         return self._add_clear(img, smooth, large, small, cx, cy, ok, np.zeros(cx.size))
+
+    def _add_over_behind(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px) with the front discs over a disc behind found first
+        (:mod:`~shearseg.imaging.detect.unclaimed`): circles fitted from
+        :func:`.unclaimed.overlapped_starts` as :meth:`_add_in_holes` fits its own, held to its
+        test but for the beads found: between ``_OVERLAP_APART`` d_S and a front layer's limit of
+        one or more small ones, and in front of each (:func:`.unclaimed.front_of_all`); bright
+        discs whose faces have a floor only, otherwise as given. Score 0: no face score."""
+        read = self._small_silhouette_radius(img, small, smooth)
+        if read is None:
+            return small
+        smooth, levels, r_s = read
+        same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        apart, m = _OVERLAP_APART * self.d_small_px, max(r_s, _HOLE_BORDER * self.d_small_px)
+        sy, sx = overlapped_starts(smooth, levels.reach, r_s, m, small[0], small[1], apart,
+                                   large[0], large[1], lim_ls, _FRONT_MAX_MOVE_PX)
+        if sy.size == 0:
+            return small
+        cy, cx, n_on, g = _silhouette_circle(smooth, levels, sy, sx, r_s, n_pass=_FRONT_PASSES)
+        h_px, w_px = img.shape
+        ok = np.flatnonzero((n_on >= _RINGED_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
+                            & (np.hypot(cy - sy, cx - sx) <= _FRONT_MAX_MOVE_PX)
+                            & (cx >= m) & (cx <= w_px - 1 - m) & (cy >= m) & (cy <= h_px - 1 - m))
+        ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        taken = front_of_all(smooth, levels, r_s, cx, cy, ok, small[0], small[1], apart, same,
+                             large[0], large[1], lim_ls)
+        if not taken:
+            return small
+        px, py = self._centre_added(img, smooth, large, small,
+                                    np.concatenate([small[0], cx[taken]]),
+                                    np.concatenate([small[1], cy[taken]]))
+        return px, py, np.concatenate([small[2], np.zeros(len(taken))])
 
     def _clear_small(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],

@@ -1,0 +1,199 @@
+"""Front discs that a detection of a disc behind keeps from being added.
+
+On the fringed path (:class:`~shearseg.imaging.detect.fringed.FringedPath`) every rule that adds
+a small disc asks it to clear each bead found by a front layer's limits (``_PAIR_OVERLAP`` of
+d_S). That guards against a second detection of a bead found, but it also keeps out a front disc
+whose face overlaps a disc *behind* that was found first: the disc behind, seen in the gap beside
+the front one, shows much of its rim on the gap, and its detection (optional in the scoring,
+but a bead) then claims the front disc's place. On render3d's photoelastic packings (3 frames
+and packings 10-12 ... 50-52, 18 frames), of the small front discs missed with no detection
+within 15 px, all but two had one or two detections of discs behind 15.7-24 px from them,
+and fitted from their true centre they show 4-29 rays on the gap and no gap inside.
+
+Two overlapping discs are one in front of the other, and the front one's outline runs on
+across the lens as the edge between the two faces, while the arc of the one behind lies inside
+the front face (:func:`~shearseg.imaging.detect.circles._in_front`). So a disc circle that
+overlaps beads found beyond a front layer's limits, but lies at least ``_OVERLAP_APART`` d_S
+from each (another disc than theirs), is a disc in front of them where its arc is the edge
+across *every* such lens (:func:`front_of_all`). Offline on the 18 frames, circles fitted from
+a grid over the faces no bead found claims (:func:`overlapped_starts`), held to the ringed
+discs' test (8 rays on the gap, no gap inside) and overlapping a bead found: 16 lay on a missed
+front disc, 742 on a disc behind, 23 on no bead; in front of every bead they overlap by the
+arc's edge: 9 of the 16, 1 of the 742, none of the 23.
+
+Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ._kernels import neighbours_within
+from .circles import _SILHOUETTE_INSET_PX, _in_front
+from .silhouette import gap_inside
+
+if TYPE_CHECKING:
+    from .silhouette import SilhouetteLevels
+
+__all__ = ["front_of_all", "overlapped_starts"]
+
+#: The grid's pitch, px, as :func:`~shearseg.imaging.detect.overlap.hole_starts`'.
+_PITCH_PX = 4.0
+#: Rays of the test that no gap lies near a start (:func:`overlapped_starts`).
+_START_RAYS = 36
+
+
+def overlapped_starts(smooth: NDArray[np.float64], reach: float, radius_px: float,
+                      border_px: float, x_px: NDArray[np.float64], y_px: NDArray[np.float64],
+                      apart_px: float,
+                      large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
+                      small_in_large_px: float, max_move_px: float
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Starts ``(y, x)`` (px) for the circles of :func:`front_of_all`: the points of a grid of
+    pitch ``_PITCH_PX`` on a face (the nearest pixel at least ``reach``), at least ``border_px``
+    inside the frame, from which a circle within ``max_move_px`` may lie ``apart_px`` from every
+    small detection ``(x_px, y_px)`` and ``small_in_large_px`` from every large one (px), and
+    with no gap within ``radius_px - max_move_px`` of them (:func:`~shearseg.imaging.detect.\
+silhouette.gap_inside`, ``_START_RAYS`` rays, inset as the circles' own test): a disc circle
+    of ``radius_px`` within ``max_move_px`` of its start holds that disc, and has no gap
+    inside. Offline on 18 photoelastic frames this leaves 30 % of the starts and the same
+    circles taken by :func:`front_of_all` (within ``radius_px - 3`` px, one of 10 is lost).
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The smoothed frame.
+    reach : float
+        Grey level below which a pixel is the gap (``SilhouetteLevels.reach``).
+    radius_px : float
+        The small discs' silhouette radius, px.
+    border_px : float
+        Least distance of a start from the frame's edges, px.
+    x_px, y_px : ndarray (n,)
+        The small detections, px.
+    apart_px : float
+        Least distance of a circle from a small detection, px.
+    large_x_px, large_y_px : ndarray (k,)
+        The large detections, px.
+    small_in_large_px : float
+        Least distance of a circle from a large detection, px.
+    max_move_px : float
+        How far a circle may settle from its start, px.
+
+    Returns
+    -------
+    y_px, x_px : ndarray (m,)
+        The starts, px.
+
+    Examples
+    --------
+    A face of 60 x 60 px, a small detection at ``(50, 50)`` on it:
+
+    >>> img = np.zeros((100, 140)); img[20:80, 20:80] = 1.0
+    >>> y, x = overlapped_starts(img, 0.5, 15.0, 15.0, np.array([50.0]), np.array([50.0]),
+    ...                          15.0, np.zeros(0), np.zeros(0), 42.0, 6.0)
+    >>> bool(np.all(np.hypot(x - 50.0, y - 50.0) >= 9.0)), int(x.size)
+    (True, 129)
+    >>> float(x.min()), float(x.max())
+    (27.0, 71.0)
+    """
+    h_px, w_px = smooth.shape
+    m = float(border_px)
+    gy, gx = np.mgrid[m:h_px - 1 - m + 1e-9:_PITCH_PX, m:w_px - 1 - m + 1e-9:_PITCH_PX]
+    gy, gx = gy.ravel(), gx.ravel()
+    on_face = smooth[np.round(gy).astype(np.int64), np.round(gx).astype(np.int64)] >= reach
+    gy, gx = gy[on_face], gx[on_face]
+    for px, py, lim in ((x_px, y_px, apart_px), (large_x_px, large_y_px, small_in_large_px)):
+        if np.size(px) and gx.size:
+            d = neighbours_within(gx, gy, np.asarray(px, np.float64), np.asarray(py, np.float64),
+                                  1, lim - max_move_px)[0][:, 0]
+            gy, gx = gy[~np.isfinite(d)], gx[~np.isfinite(d)]
+    if gx.size:
+        g = gap_inside(smooth, gy, gx, radius_px - max_move_px, reach, _SILHOUETTE_INSET_PX,
+                       _START_RAYS)
+        gy, gx = gy[g <= 0.0], gx[g <= 0.0]
+    return gy, gx
+
+
+def front_of_all(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+                 circles_x_px: NDArray[np.float64], circles_y_px: NDArray[np.float64],
+                 order: NDArray[np.intp], x_px: NDArray[np.float64], y_px: NDArray[np.float64],
+                 apart_px: float, same_px: float, large_x_px: NDArray[np.float64],
+                 large_y_px: NDArray[np.float64], small_in_large_px: float) -> list[int]:
+    """The circles, taken in ``order``, that are front discs over beads found: each lies within
+    ``same_px`` of at least one small detection, at least ``apart_px`` from every one and
+    ``small_in_large_px`` from every large one, and is in front of every small detection within
+    ``same_px`` (:func:`~shearseg.imaging.detect.circles._in_front`, the arc's edge); each
+    clears those taken before it by ``same_px``. A circle within 0.5 px of one judged before
+    is that one's disc (nearby starts settle on one disc) and is not judged again.
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The smoothed frame.
+    levels : SilhouetteLevels
+        The frame's gap and faces.
+    radius_px : float
+        The small discs' silhouette radius, px.
+    circles_x_px, circles_y_px : ndarray (c,)
+        Disc circles, px.
+    order : ndarray of int
+        Which of them to judge, in turn.
+    x_px, y_px : ndarray (n,)
+        The small detections, px.
+    apart_px, same_px : float
+        A circle closer than ``apart_px`` to a detection is its disc; between ``apart_px`` and
+        ``same_px``, one of the two is in front of the other, px.
+    large_x_px, large_y_px : ndarray (k,)
+        The large detections, px.
+    small_in_large_px : float
+        A small disc lies at least this far from a large one in a front layer, px.
+
+    Returns
+    -------
+    list of int
+        The circles taken, by their index.
+
+    Examples
+    --------
+    A bright disc at ``(40, 40)`` in front of one at ``(40, 57)``, detected there:
+
+    >>> from scipy import ndimage
+    >>> from shearseg.imaging.detect.silhouette import SilhouetteLevels
+    >>> yy, xx = np.mgrid[0:80, 0:100].astype(float)
+    >>> img = np.where(np.hypot(yy - 40, xx - 57) <= 15, 0.6, 0.0)
+    >>> img = ndimage.gaussian_filter(np.where(np.hypot(yy - 40, xx - 40) <= 15, 1.0, img), 1)
+    >>> lev = SilhouetteLevels(gap=0.0, floor=0.5, face=1.0)
+    >>> front_of_all(img, lev, 15.0, np.array([40.0]), np.array([40.0]), np.array([0]),
+    ...              np.array([57.0]), np.array([40.0]), 15.0, 25.5, np.zeros(0), np.zeros(0),
+    ...              42.0)
+    [0]
+    >>> front_of_all(img, lev, 15.0, np.array([57.0]), np.array([40.0]), np.array([0]),
+    ...              np.array([40.0]), np.array([40.0]), 15.0, 25.5, np.zeros(0), np.zeros(0),
+    ...              42.0)
+    []
+    """
+    sx, sy = np.asarray(x_px, np.float64), np.asarray(y_px, np.float64)
+    taken: list[int] = []
+    judged: list[int] = []
+    for j in order:
+        cx, cy = float(circles_x_px[j]), float(circles_y_px[j])
+        # circles fitted from nearby starts settle on one disc: judged once
+        if judged and np.hypot(circles_x_px[judged] - cx, circles_y_px[judged] - cy).min() < 0.5:
+            continue
+        judged.append(int(j))
+        if np.size(large_x_px) and np.hypot(large_x_px - cx, large_y_px - cy).min() < \
+                small_in_large_px:
+            continue
+        if taken and np.hypot(circles_x_px[taken] - cx, circles_y_px[taken] - cy).min() < same_px:
+            continue
+        d = np.hypot(sx - cx, sy - cy) if sx.size else np.zeros(0)
+        over = np.flatnonzero(d < same_px)
+        if over.size == 0 or d.min() < apart_px:
+            continue
+        if all(_in_front(smooth, levels, (cy, cx), (sy[k], sx[k]), radius_px) for k in over):
+            taken.append(int(j))
+    return taken

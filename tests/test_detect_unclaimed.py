@@ -1,0 +1,83 @@
+"""Front discs that a detection of a disc behind keeps from being added (detect/unclaimed.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy import ndimage
+
+from shearseg.imaging.detect.silhouette import SilhouetteLevels
+from shearseg.imaging.detect.unclaimed import front_of_all, overlapped_starts
+
+R_PX = 15.0
+FRONT_YX_PX = (40.0, 40.0)
+BEHIND_YX_PX = (40.0, 58.0)  # 18 px apart: closer than a front layer allows (25.5 px)
+LEVELS = SilhouetteLevels(gap=0.0, floor=0.5, face=1.0)
+APART_PX, SAME_PX, LS_PX = 15.0, 25.5, 42.0
+
+
+def _pair(behind_grey: float = 0.6) -> np.ndarray:
+    """A bright disc at FRONT_YX_PX in front of a dimmer one at BEHIND_YX_PX, on a dark gap."""
+    yy, xx = np.mgrid[0:80, 0:110].astype(np.float64)
+    img = np.where(np.hypot(yy - BEHIND_YX_PX[0], xx - BEHIND_YX_PX[1]) <= R_PX, behind_grey, 0.0)
+    img = np.where(np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1]) <= R_PX, 1.0, img)
+    return ndimage.gaussian_filter(img, 1.0)
+
+
+def _take(img: np.ndarray, circles_yx: list[tuple[float, float]],
+          found_yx: list[tuple[float, float]], large_yx: list[tuple[float, float]] = ()):
+    cy = np.array([c[0] for c in circles_yx])
+    cx = np.array([c[1] for c in circles_yx])
+    fy = np.array([f[0] for f in found_yx])
+    fx = np.array([f[1] for f in found_yx])
+    ly = np.array([c[0] for c in large_yx])
+    lx = np.array([c[1] for c in large_yx])
+    return front_of_all(img, LEVELS, R_PX, cx, cy, np.arange(cx.size), fx, fy, APART_PX,
+                        SAME_PX, lx, ly, LS_PX)
+
+
+def test_front_disc_over_a_detection_behind_is_taken():
+    assert _take(_pair(), [FRONT_YX_PX], [BEHIND_YX_PX]) == [0]
+
+
+def test_disc_behind_a_detection_in_front_is_not():
+    assert _take(_pair(), [BEHIND_YX_PX], [FRONT_YX_PX]) == []
+
+
+def test_only_where_the_beads_found_overlap_it():
+    # clear of every bead found: the discs in holes' rule (overlap.hole_starts), not this one
+    assert _take(_pair(), [FRONT_YX_PX], [(40.0, 90.0)]) == []
+    # closer than APART_PX to a bead found: that bead's own disc
+    assert _take(_pair(), [FRONT_YX_PX], [(40.0, 52.0)]) == []
+
+
+def test_in_front_of_every_bead_it_overlaps():
+    # a second detection it overlaps, where the frame shows a disc in front of the circle
+    img = _pair()
+    yy, xx = np.mgrid[0:80, 0:110].astype(np.float64)
+    other = (58.0, 28.0)  # 21.6 px from FRONT_YX_PX
+    img = np.where(np.hypot(yy - other[0], xx - other[1]) <= R_PX - 1, 1.0, img)
+    assert _take(img, [FRONT_YX_PX], [BEHIND_YX_PX]) == [0]
+    assert _take(img, [FRONT_YX_PX], [BEHIND_YX_PX, other]) == []
+
+
+def test_clear_of_large_beads_and_of_those_taken():
+    img = _pair()
+    assert _take(img, [FRONT_YX_PX], [BEHIND_YX_PX], large_yx=[(40.0, 0.0)]) == []
+    # a circle 2 px from one taken is the same disc (as near as a front layer allows: no)
+    assert _take(img, [FRONT_YX_PX, (40.0, 38.0)], [BEHIND_YX_PX]) == [0]
+
+
+def test_starts_keep_off_the_gap_the_border_and_the_beads():
+    img = np.zeros((100, 140))
+    img[20:80, 20:100] = 1.0
+    y, x = overlapped_starts(img, 0.5, R_PX, 30.0, np.array([60.0]), np.array([50.0]),
+                             APART_PX, np.array([95.0]), np.array([50.0]), LS_PX, 6.0)
+    assert x.size > 0
+    # no gap within R_PX - 6 px of a start (samples to 1.5 px inside that)
+    assert x.min() >= 20 + 7 and x.max() <= 99 - 7 and y.min() >= 30 and y.max() <= 69
+    assert np.hypot(x - 60.0, y - 50.0).min() >= APART_PX - 6.0
+    assert np.hypot(x - 95.0, y - 50.0).min() >= LS_PX - 6.0
+    # the frame's border: a start lies at least border_px inside
+    y, x = overlapped_starts(img, 0.5, R_PX, 35.0, np.zeros(0), np.zeros(0), APART_PX,
+                             np.zeros(0), np.zeros(0), LS_PX, 6.0)
+    assert y.min() >= 35.0 and y.max() <= 99 - 35.0
