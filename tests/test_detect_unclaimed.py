@@ -6,7 +6,7 @@ import numpy as np
 from scipy import ndimage
 
 from shearseg.imaging.detect.silhouette import SilhouetteLevels
-from shearseg.imaging.detect.unclaimed import front_of_all, overlapped_starts
+from shearseg.imaging.detect.unclaimed import front_of_all, large_starts, overlapped_starts
 
 R_PX = 15.0
 FRONT_YX_PX = (40.0, 40.0)
@@ -81,3 +81,19 @@ def test_starts_keep_off_the_gap_the_border_and_the_beads():
     y, x = overlapped_starts(img, 0.5, R_PX, 35.0, np.zeros(0), np.zeros(0), APART_PX,
                              np.zeros(0), np.zeros(0), LS_PX, 6.0)
     assert y.min() >= 35.0 and y.max() <= 99 - 35.0
+
+
+def test_large_starts_only_deep_inside_a_face_no_large_bead_claims():
+    yy, xx = np.mgrid[0:120, 0:260].astype(np.float64)
+    img = np.zeros_like(yy)
+    for cx in (60.0, 180.0):
+        img = np.where(np.hypot(yy - 60.0, xx - cx) <= 30.0, 1.0, img)
+    # small discs touching in a row: gaps between them, no face 22.5 px deep
+    for cx in np.arange(100.0, 150.0, 30.0):
+        img = np.where(np.hypot(yy - 20.0, xx - cx) <= 15.0, 1.0, img)
+    y, x = large_starts(img, 0.5, 30.0, np.zeros(0), np.zeros(0), 51.0)
+    near = np.minimum(np.hypot(y - 60, x - 60), np.hypot(y - 60, x - 180))
+    assert x.size > 0 and near.max() <= 7.5
+    # a large bead found at (60, 180) claims that face
+    y, x = large_starts(img, 0.5, 30.0, np.array([180.0]), np.array([60.0]), 51.0)
+    assert x.size > 0 and np.hypot(y - 60, x - 60).max() <= 7.5

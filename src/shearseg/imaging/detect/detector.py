@@ -668,6 +668,7 @@ class Detector(FringedPath):
                     smooth = _smoothed(img)
                     large = self._border_large_on_silhouette(img, large, small, smooth)
                     large, small = self._large_on_silhouette(img, large, small, smooth)
+                    large, small = self._large_in_faces(img, large, small, smooth)
                     small = self._small_on_silhouette(img, large, small, smooth)
                     small = self._add_on_silhouette(img, large, small, faint, smooth)
                     large, small = self._centre_on_silhouette(img, large, small, smooth)
@@ -676,8 +677,8 @@ class Detector(FringedPath):
                     small = self._add_ringed(img, large, small, faint, smooth)
                     small = self._move_to_front(img, large, small, smooth)
                     small = self._add_in_holes(img, large, small, smooth)
-                    small = self._add_over_behind(img, large, small, smooth)
                     small = self._clear_small(img, large, small, smooth)
+                    small = self._add_over_behind(img, large, small, smooth)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
         # small precision 0.991 -> 1.000)

@@ -74,7 +74,7 @@ from .silhouette import (
     silhouette_levels,
 )
 from .silhouette import gap_inside as _gap_inside
-from .unclaimed import front_of_all, overlapped_starts
+from .unclaimed import LARGE_MAX_MOVE_PX, front_of_all, large_starts, overlapped_starts
 
 if TYPE_CHECKING:
     from .detector import _SizeFilter
@@ -555,6 +555,45 @@ class FringedPath:
         lobe = np.isfinite(d)
         return new_large, tuple(a[~lobe] for a in small)  # type: ignore[return-value]
 
+    def _large_in_faces(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px) with the large discs that no candidate
+        of :meth:`_large_on_silhouette` pointed to: circles fitted from
+        :func:`.unclaimed.large_starts` (``_SHIFT_PASSES``, kept within ``LARGE_MAX_MOVE_PX``
+        of their start), held to that rule's test (``_SILHOUETTE_RAYS`` rays on the gap, no gap
+        inside, whole in the frame, ``_PAIR_OVERLAP`` of ``d_L`` from every large bead found,
+        most rays first); the small detections within :meth:`_small_in_large_px` of one added
+        are its lobes and go. Scored as :meth:`_large_at_small`."""
+        read = self._small_silhouette(img, small, smooth)
+        if read is None or self._filters["L"].flat is None:
+            return large, small
+        smooth, levels = read
+        radius = _silhouette_radius(smooth, levels, large[1], large[0], 0.5 * self.d_large_px)
+        apart = (1 - _PAIR_OVERLAP) * self.d_large_px
+        sy, sx = large_starts(smooth, levels.reach, radius, large[0], large[1], apart)
+        if sy.size == 0:
+            return large, small
+        cy, cx, n_on, g = _silhouette_circle(smooth, levels, sy, sx, radius, n_pass=_SHIFT_PASSES)
+        h_px, w_px = img.shape
+        ok = ((n_on >= _SILHOUETTE_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
+              & (np.hypot(cy - sy, cx - sx) <= LARGE_MAX_MOVE_PX) & (cx >= radius)
+              & (cx <= w_px - 1 - radius) & (cy >= radius) & (cy <= h_px - 1 - radius))
+        if large[0].size:
+            ok &= ~np.isfinite(neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0])
+        cand = np.flatnonzero(ok)
+        if cand.size == 0:
+            return large, small
+        keep = cand[greedy_nms(cy[cand], cx[cand], n_on[cand].astype(np.float64), apart)]
+        iy, ix = _nearest_pixel(cy[keep], cx[keep], img.shape)
+        score = np.clip(_flat_face_ncc(img, iy, ix, *self._filters["L"].flat), 0.0, None)
+        new_large = (np.concatenate([large[0], cx[keep]]), np.concatenate([large[1], cy[keep]]),
+                     np.concatenate([large[2], score]))
+        lobe = np.isfinite(neighbours_within(small[0], small[1], cx[keep], cy[keep], 1,
+                                             self._small_in_large_px())[0][:, 0])
+        return new_large, tuple(a[~lobe] for a in small)  # type: ignore[return-value]
+
     def _border_large_on_silhouette(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
@@ -964,7 +1003,11 @@ class FringedPath:
         :func:`.unclaimed.overlapped_starts` as :meth:`_add_in_holes` fits its own, held to its
         test but for the beads found: between ``_OVERLAP_APART`` d_S and a front layer's limit of
         one or more small ones, and in front of each (:func:`.unclaimed.front_of_all`); bright
-        discs whose faces have a floor only, otherwise as given. Score 0: no face score."""
+        discs whose faces have a floor only, otherwise as given. Score 0: no face score.
+        The last rule (after :meth:`_clear_small`): a disc added here overlaps the bead found
+        behind it, and :meth:`_clear_small` pushes a small bead out of the beads it overlaps (on
+        6 frames, with this rule before it, a front disc 22 px from a disc added moved 4.8 px
+        off its centre)."""
         read = self._small_silhouette_radius(img, small, smooth)
         if read is None:
             return small

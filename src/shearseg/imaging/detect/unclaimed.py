@@ -38,12 +38,16 @@ from .silhouette import gap_inside
 if TYPE_CHECKING:
     from .silhouette import SilhouetteLevels
 
-__all__ = ["front_of_all", "overlapped_starts"]
+__all__ = ["front_of_all", "large_starts", "overlapped_starts"]
 
 #: The grid's pitch, px, as :func:`~shearseg.imaging.detect.overlap.hole_starts`'.
 _PITCH_PX = 4.0
 #: Rays of the test that no gap lies near a start (:func:`overlapped_starts`).
 _START_RAYS = 36
+#: The grid's pitch for large discs, px (:func:`large_starts`), and how far their circles may
+#: settle from a start, px.
+_LARGE_PITCH_PX = 6.0
+LARGE_MAX_MOVE_PX = 6.0
 
 
 def overlapped_starts(smooth: NDArray[np.float64], reach: float, radius_px: float,
@@ -115,6 +119,68 @@ silhouette.gap_inside`, ``_START_RAYS`` rays, inset as the circles' own test): a
         g = gap_inside(smooth, gy, gx, radius_px - max_move_px, reach, _SILHOUETTE_INSET_PX,
                        _START_RAYS)
         gy, gx = gy[g <= 0.0], gx[g <= 0.0]
+    return gy, gx
+
+
+def large_starts(smooth: NDArray[np.float64], reach: float, radius_px: float,
+                 large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
+                 apart_px: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Starts ``(y, x)`` (px) for large discs that no candidate points to: the points of a grid
+    of pitch ``_LARGE_PITCH_PX`` at least ``radius_px`` inside the frame (whole circles only),
+    from which a circle within ``LARGE_MAX_MOVE_PX`` may lie ``apart_px`` from every large
+    detection ``(large_x_px, large_y_px)``, with no gap within ``radius_px -
+    LARGE_MAX_MOVE_PX`` of them (as :func:`overlapped_starts`; 8 rays first, then
+    ``_START_RAYS``).
+
+    A large fringed disc whose lobes lie far off its centre, and whose rim casts too few
+    votes, is pointed to by no candidate of :meth:`FringedPath._large_on_silhouette
+    <shearseg.imaging.detect.fringed.FringedPath._large_on_silhouette>`. Its face holds no gap
+    within most of its radius, which few other places in a packing do (small discs touching
+    leave gaps between them): on render3d's 18 photoelastic frames 6-20 starts a frame.
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The smoothed frame.
+    reach : float
+        Grey level below which a pixel is the gap (``SilhouetteLevels.reach``).
+    radius_px : float
+        The large discs' silhouette radius, px.
+    large_x_px, large_y_px : ndarray (k,)
+        The large detections, px.
+    apart_px : float
+        Least distance of a circle from a large detection, px.
+
+    Returns
+    -------
+    y_px, x_px : ndarray (m,)
+        The starts, px.
+
+    Examples
+    --------
+    One face of radius 30 px on the gap: the starts lie within 7.5 px of its centre (their
+    gap-free circle, 30 - 6 px less the 1.5 px inset, lies in the face).
+
+    >>> yy, xx = np.mgrid[0:100, 0:120]
+    >>> img = (np.hypot(yy - 50, xx - 60) <= 30).astype(float)
+    >>> y, x = large_starts(img, 0.5, 30.0, np.zeros(0), np.zeros(0), 51.0)
+    >>> bool(x.size > 0 and np.hypot(y - 50, x - 60).max() <= 7.5)
+    True
+    """
+    h_px, w_px = smooth.shape
+    m, move = float(radius_px), LARGE_MAX_MOVE_PX
+    gy, gx = np.mgrid[m:h_px - 1 - m + 1e-9:_LARGE_PITCH_PX, m:w_px - 1 - m + 1e-9:_LARGE_PITCH_PX]
+    gy, gx = gy.ravel(), gx.ravel()
+    on_face = smooth[np.round(gy).astype(np.int64), np.round(gx).astype(np.int64)] >= reach
+    gy, gx = gy[on_face], gx[on_face]
+    if np.size(large_x_px) and gx.size:
+        d = neighbours_within(gx, gy, np.asarray(large_x_px, np.float64),
+                              np.asarray(large_y_px, np.float64), 1, apart_px - move)[0][:, 0]
+        gy, gx = gy[~np.isfinite(d)], gx[~np.isfinite(d)]
+    for n_rays in (8, _START_RAYS):
+        if gx.size:
+            g = gap_inside(smooth, gy, gx, radius_px - move, reach, _SILHOUETTE_INSET_PX, n_rays)
+            gy, gx = gy[g <= 0.0], gx[g <= 0.0]
     return gy, gx
 
 
