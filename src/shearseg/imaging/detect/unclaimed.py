@@ -1,4 +1,5 @@
-"""Front discs that a detection of a disc behind keeps from being added.
+"""Discs no bead found claims: front discs over a disc behind found first, large discs no
+candidate points to.
 
 On the fringed path (:class:`~shearseg.imaging.detect.fringed.FringedPath`) every rule that adds
 a small disc asks it to clear each bead found by a front layer's limits (``_PAIR_OVERLAP`` of
@@ -20,6 +21,11 @@ a grid over the faces no bead found claims (:func:`overlapped_starts`), held to 
 discs' test (8 rays on the gap, no gap inside) and overlapping a bead found: 16 lay on a missed
 front disc, 742 on a disc behind, 23 on no bead; in front of every bead they overlap by the
 arc's edge: 9 of the 16, 1 of the 742, none of the 23.
+
+A large disc whose fringes put its small detections far off its centre, and whose rim casts
+too few votes, is pointed to by no candidate of the large rules; its face holds no gap within
+most of its radius, which few other places in a packing do, so a sparse grid of starts there
+(:func:`large_starts`) finds it (on the 18 frames: one circle, that disc, 0.1 px off).
 
 Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
 """
