@@ -669,6 +669,7 @@ class Detector(FringedPath):
                     smooth = _smoothed(img)
                     large = self._border_large_on_silhouette(img, large, small, smooth)
                     large, small = self._large_on_silhouette(img, large, small, smooth)
+                    large, small = self._large_in_faces(img, large, small, smooth)
                     small = self._small_on_silhouette(img, large, small, smooth)
                     small = self._add_on_silhouette(img, large, small, faint, smooth)
                     large, small = self._centre_on_silhouette(img, large, small, smooth)
@@ -679,6 +680,7 @@ class Detector(FringedPath):
                     small = self._add_in_holes(img, large, small, smooth)
                     small = self._clear_small(img, large, small, smooth)
                     small = self._front_by_crescent(img, large, small, smooth)
+                    small = self._add_over_behind(img, large, small, smooth)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
         # small precision 0.991 -> 1.000)
