@@ -677,6 +677,7 @@ class Detector(FringedPath):
                     small = self._move_to_front(img, large, small, smooth)
                     small = self._add_in_holes(img, large, small, smooth)
                     small = self._clear_small(img, large, small, smooth)
+                    small = self._recentre_wide(img, large, small, smooth)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
         # small precision 0.991 -> 1.000)

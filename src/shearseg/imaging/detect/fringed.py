@@ -67,6 +67,8 @@ from .overlap import (
     front_starts,
     hole_starts,
 )
+from .recentre import BAND_PX as _WIDE_BAND_PX
+from .recentre import recentred_wide
 from .rim import clear_of_neighbours
 from .silhouette import (
     SilhouetteLevels,
@@ -985,6 +987,41 @@ class FringedPath:
             small[0], small[1], r_s, large[0], large[1], np.full(large[0].size,
                                                                 0.5 * self.d_large_px),
             refit, lambda yy, xx: _rim_seen(smooth, lev, yy, xx, r_sil), clear_inside)
+        return x, y, small[2]
+
+    def _recentre_wide(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px), each moved where its silhouette fitted within a
+        wider band puts it, where its rim is seen better there and it ends no further from
+        touching the beads found (:mod:`~shearseg.imaging.detect.recentre`); bright discs
+        whose faces have a floor only, otherwise as given."""
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0):
+            return small
+        smooth = _smoothed(img) if smooth is None else smooth
+        lev = self._levels_of_both(smooth, large, small)
+        if not lev.usable:
+            return small
+        img64, r_s = img.astype(np.float64), 0.5 * self.d_small_px
+        r_sil = _silhouette_radius(smooth, lev, small[1], small[0], r_s)
+        reach = max(1.5, _ALIGN_REACH * self.d_small_px)
+
+        def refit(y: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
+            yg, xg, _ = silhouette_centres(img64, y, x, r_s, lev, smooth=smooth, valleys=False,
+                                           band_px=_WIDE_BAND_PX, max_shift_px=reach)
+            yn, xn, _ = silhouette_centres(img64, yg, xg, r_s, lev, smooth=smooth)
+            return yn, xn
+
+        x, y, _ = recentred_wide(
+            small[0], small[1], r_s, np.concatenate([small[0], large[0]]),
+            np.concatenate([small[1], large[1]]),
+            np.concatenate([np.full(small[0].size, r_s),
+                            np.full(large[0].size, 0.5 * self.d_large_px)]),
+            refit, lambda yy, xx: _rim_seen(smooth, lev, yy, xx, r_sil),
+            lambda yy, xx: _gap_inside(smooth, yy, xx, r_sil, lev.reach,
+                                       _SILHOUETTE_INSET_PX) > _SILHOUETTE_GAP_INSIDE)
         return x, y, small[2]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
