@@ -53,6 +53,10 @@ __all__ = ["deepest_cut_px", "recentred_wide"]
 BAND_PX = 3.0
 #: Farthest move, px.
 MAX_MOVE_PX = 3.0
+#: Moves shorter than this are not looked at, px (they change no centre's error by much, and
+#: the rim of every disc would be read twice; the shortest move taken on render3d's
+#: photoelastic sets was 0.17 px).
+MIN_MOVE_PX = 0.1
 #: Rays of the rim (of 72) a move must show more than the old place (3 frames / packings with
 #: 2: 0.399 / 0.624, 0.504, 0.513, 0.502, 0.492 px, 22 moves at 3 frames against 9; the count
 #: itself varies by 1-2 rays between nearby circles of one disc).
@@ -180,8 +184,8 @@ def recentred_wide(
         return x, y, moved
     yn, xn = refit(y, x)
     yn, xn = np.asarray(yn, np.float64), np.asarray(xn, np.float64)
-    near = np.hypot(xn - x, yn - y) <= max_move_px
-    near &= (xn != x) | (yn != y)
+    move = np.hypot(xn - x, yn - y)
+    near = (move <= max_move_px) & (move >= MIN_MOVE_PX)
     idx = np.flatnonzero(near)
     if idx.size == 0:
         return x, y, moved
