@@ -48,8 +48,9 @@ from .rim import touching_overlap_px
 __all__ = ["deepest_cut_px", "recentred_wide"]
 
 #: Half-width of the band in which the wider fit seeks the gap, px (the usual fit's 2 px plus
-#: one). Render3d photoelastic small RMS at 3 frames (with the rule's tests): 2 px 0.45 (no
-#: change), 3 px 0.42, 4 px 0.42 with more beads moved onto their neighbours' edges.
+#: one). Render3d photoelastic small RMS at 3 frames, measured with the first form of the
+#: tests (2 more rays, no deeper cut): 2 px 0.45 (no change), 3 px 0.42, 4 px 0.42 with more
+#: beads moved onto their neighbours' edges (packing 10-12: 3 px 0.666, 1 disc lost).
 BAND_PX = 3.0
 #: Farthest move, px.
 MAX_MOVE_PX = 3.0
