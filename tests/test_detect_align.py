@@ -337,10 +337,11 @@ def test_a_small_shadow_that_three_large_ones_darken_is_found():
 
 
 def test_the_final_alignment_keeps_the_scale_and_the_centres(rng):
-    # the final detection keeps the residuals' robust scale after a short step
-    # (_ALIGN_FINAL_KW): clean and covered beads started up to 1 px off land within 0.01 and
-    # 0.02 px of the alignment that estimates it on every step, and the covered ones, aligned
-    # again without their covered samples as the detector does, within 0.15 px of the truth
+    # the final detection keeps the residuals' robust scale after a short step, and takes it
+    # from every other sample (_ALIGN_FINAL_KW): clean beads started up to 1 px off land within
+    # 0.01 px of the alignment that estimates it on every step from all, covered ones (the
+    # scale kept, from all samples) within 0.02 px, and the covered ones, aligned again
+    # without their covered samples as the detector does, within 0.15 px of the truth
     from shearseg.imaging.detect._common import _ALIGN_FINAL_KW, _ALIGN_KW
 
     assert _ALIGN_FINAL_KW["scale_tol_px"] > 0
@@ -357,11 +358,13 @@ def test_the_final_alignment_keeps_the_scale_and_the_centres(rng):
     img, ys, xs, ly, lx = _covered_scene(rng)
     y0, x0 = ys + rng.uniform(-1, 1, ys.size), xs + rng.uniform(-1, 1, xs.size)
     first = AK.align_centres(img, y0, x0, tab, **_ALIGN_FINAL_KW)
-    kept = AK.align_centres(img, y0, x0, tab, **{**_ALIGN_FINAL_KW, "extrapolate": False})
+    kept = AK.align_centres(img, y0, x0, tab, **{**_ALIGN_FINAL_KW, "extrapolate": False,
+                                                 "scale_stride": 1})
     every = AK.align_centres(img, y0, x0, tab, **_ALIGN_KW)
     # (a scale kept after steps of 0.3 px, or from the first step on, differs by 0.2-0.7 px;
     # the extrapolated stop ends a covered bead that does not converge in 8 steps, 1.7 px off
-    # wherever it stops, 0.19 px from where 8 steps leave it: the next alignment places it)
+    # wherever it stops, 0.19 px from where 8 steps leave it, and the scale from every other
+    # sample 0.28 px: the next alignment places it)
     assert np.hypot(kept[0] - every[0], kept[1] - every[1]).max() < 0.02
     cov = AK.align_covered(img, *first[:2], tab, R_S, ly, lx, np.full(ly.size, R_L),
                            steps=_ALIGN_KW["steps"])

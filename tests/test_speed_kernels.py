@@ -368,3 +368,37 @@ def test_neighbours_within_match_the_reference_and_ckdtree(rng):
     assert d[0].tolist() == [0.0, np.inf] and i[0].tolist() == [0, 3]  # 5.0 is not within 5
     d, i = K.neighbours_within(px, py, px, py, 2, 0.0)
     assert np.isinf(d).all() and (i == 3).all()
+
+
+def test_robust_alignment_scale_from_every_other_sample_matches_the_reference(rng):
+    # the final detection's robust scale from the residuals of every scale_stride-th sample:
+    # kernel and readable reference agree, the stride takes effect (other centres than with
+    # every sample), and the centres stay within a few hundredths of a pixel of those and of
+    # the truth, a speck over one bead's rim included
+    from shearseg.imaging.detect import _align_kernels as AK
+
+    img, ys, xs = beads(rng)
+    img[50:58, 30:36] = 0.9
+    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
+    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
+    tab = AK.align_table(template, D_S / 2)
+    y0 = ys + rng.uniform(-1.0, 1.0, ys.size)
+    x0 = xs + rng.uniform(-1.0, 1.0, xs.size)
+    args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+    every = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, 0.015, True)
+    assert np.array_equal(every[0], F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0,
+                                                            0.015, True, 1)[0])
+    for stride in (2, 4):
+        a = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, 0.015, True, stride)
+        c = AK.align_centres_robust_py(img, y0, x0, tab, 8, 0.01, 1.0, scale_tol_px=0.015,
+                                       extrapolate=True, scale_stride=stride)
+        w = AK.align_centres(img, y0, x0, tab, 8, 0.01, 1.0, robust=True, scale_tol_px=0.015,
+                             extrapolate=True, scale_stride=stride)
+        for ref in (c, w):
+            np.testing.assert_array_equal(a[2], ref[2])
+            np.testing.assert_allclose(a[0], ref[0], rtol=0, atol=1e-9)
+            np.testing.assert_allclose(a[1], ref[1], rtol=0, atol=1e-9)
+        assert a[2].all()
+        shift = np.hypot(a[0] - every[0], a[1] - every[1])
+        assert 1e-9 < shift.max() < 0.03
+        assert np.hypot(a[0] - ys, a[1] - xs).max() < 0.05

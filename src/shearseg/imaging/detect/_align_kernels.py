@@ -41,6 +41,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from ...errors import InputError
 from ._frame_kernels import (
     _MAD_WIN,
     _MED_WIN,
@@ -170,7 +171,7 @@ def align_centres_py(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArr
 def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
                   tab: AlignTable, steps: int = 6, tol_px: float = 0.01,
                   max_step_px: float = 1.0, robust: bool = False,
-                  scale_tol_px: float = 0.0, extrapolate: bool = False
+                  scale_tol_px: float = 0.0, extrapolate: bool = False, scale_stride: int = 1
                   ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Align each bead at ``(y, x)`` to the template of ``tab`` (module docstring).
 
@@ -180,7 +181,8 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     at least this length (px), kept after a shorter one (0: on every step); ``extrapolate``
     (with ``robust``): a bead also stops after a step where the distance still to go,
     extrapolated at the ratio of the last two steps' lengths, is shorter than ``tol_px``
-    (:func:`align_centres_robust_py`).
+    (:func:`align_centres_robust_py`); ``scale_stride`` (with ``robust``): the robust scale
+    from every ``scale_stride``-th sample's residual (:func:`align_centres_robust_py`).
 
     Returns
     -------
@@ -188,7 +190,14 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         Aligned centres, px (the start where ``ok`` is False).
     ok : ndarray of bool
         False where the bead's sample box leaves the frame or its gain is not positive.
+
+    Raises
+    ------
+    InputError
+        ``scale_stride`` is not a whole number of at least 1.
     """
+    if int(scale_stride) != scale_stride or scale_stride < 1:
+        raise InputError(f"scale_stride = {scale_stride!r}: must be a whole number >= 1")
     y = np.ascontiguousarray(y, np.float64)
     x = np.ascontiguousarray(x, np.float64)
     if y.size == 0:
@@ -198,7 +207,8 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         return template_align_robust(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc,
                                      float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach),
                                      int(steps), float(tol_px), float(max_step_px),
-                                     float(scale_tol_px), bool(extrapolate))
+                                     float(scale_tol_px), bool(extrapolate),
+                                     int(scale_stride))
     return template_align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy,
                           tab.gx, tab.minv, float(tab.stt), int(tab.reach), int(steps),
                           float(tol_px), float(max_step_px))
@@ -226,7 +236,8 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
                             tol_px: float = 0.01, max_step_px: float = 1.0,
                             min_inside: float | None = None,
                             keep: NDArray[np.bool_] | None = None,
-                            scale_tol_px: float = 0.0, extrapolate: bool = False
+                            scale_tol_px: float = 0.0, extrapolate: bool = False,
+                            scale_stride: int = 1
                             ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Readable reference of :func:`align_centres` with ``robust=True``.
 
@@ -250,6 +261,9 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
     two steps' lengths (Gauss-Newton converges geometrically near the solution),
     ``n_k r / (1 - r)``, is shorter than ``tol_px``: ``n_k**2 < tol_px (n_(k-1) - n_k)``. The
     plain stop takes one more step, of about ``n_k r``, there.
+
+    ``scale_stride``: the robust scale from the residuals of every ``scale_stride``-th sample
+    used (in the samples' order, which spreads them over the bead); 1: all.
     """
     rows, cols = img.shape
     y_out = np.asarray(y, float).copy()
@@ -278,7 +292,7 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
                 ok[k] = False
                 break
             if n >= scale_tol_px:
-                scale = _robust_scale_py(v - a0 * t - b0)
+                scale = _robust_scale_py((v - a0 * t - b0)[::scale_stride])
             w = _tukey_weights_py(v - a0 * t - b0, scale)
             X = np.c_[-a0 * ty, -a0 * tx, t, np.ones_like(t)]
             A = X.T @ (w[:, None] * X)

@@ -42,7 +42,19 @@ _ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
 #: 8 families (3 frames) and of the packings k10-k40 the same, no RMS worse by over 0.006 px but
 #: photoelastic small at k40 (0.615 -> 0.626 px: one detection 5.4 px off, on a fringe, moves
 #: to 6.2 px; the others within 0.07 px).
-_ALIGN_FINAL_KW: dict[str, Any] = {**_ALIGN_KW, "scale_tol_px": 0.015, "extrapolate": True}
+#: And the robust scale from the residuals of every other sample (``scale_stride``; the samples
+#: in the template's row-major order, so spread over the bead): the scale only sets the width of
+#: the Tukey weights, 200 residuals estimate it to ~10 % (400: ~8 %), and its two medians per
+#: step were half the step's time. Measured (bench_detect's frames, 10 frames x 7 in one
+#: process, the kernel alone, load 8-11): template_align_robust 1.97 -> 1.75 ms/frame; the 8
+#: families (3 frames) and the packings k10-k50: P and R the same, no RMS worse by over
+#: 0.0018 px (photoelastic small 3 frames 0.4507 -> 0.4518, k10 0.6586 -> 0.6604; better:
+#: k20 0.5260 -> 0.4819, k40 0.5187 -> 0.4468, 2 frames 0.53 -> 0.48; backlit large k40
+#: 0.1754 -> 0.1648), centres moved by 3e-4 px (median); the
+#: templates (learned with ``_ALIGN_KW``) the same. Not adopted: every 4th (1.56 ms/frame; a
+#: photoelastic small bead lost at 3 frames, R 0.9918 -> 0.9905).
+_ALIGN_FINAL_KW: dict[str, Any] = {**_ALIGN_KW, "scale_tol_px": 0.015, "extrapolate": True,
+                                   "scale_stride": 2}
 #: Furthest an alignment may move a centre from its matched-filter peak, in diameters (further,
 #: the peak stands and the ring refines it); while learning, with templates not yet right, less.
 #: Measured at the final detection: 0.15 against 0.1 finds 4 more hydrogel beads squeezed

@@ -621,6 +621,7 @@ def template_align_robust(
     max_step_px: float,
     scale_tol_px: float = 0.0,
     extrapolate: bool = False,
+    scale_stride: int = 1,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Tukey-weighted alignment of each bead at ``(y, x)`` (px) to a template given by its
     sample pixels (``t``, ``ty``, ``tx``: the template and its gradient at the samples;
@@ -628,7 +629,8 @@ def template_align_robust(
     after each step of at least ``scale_tol_px`` (px) and kept after a shorter one; with
     ``extrapolate``, a bead also stops after a step (the second or later) where the distance
     still to go, extrapolated at the ratio of the last two steps' lengths, is shorter than
-    ``tol_px`` (``n_k**2 < tol_px (n_(k-1) - n_k)``); readable
+    ``tol_px`` (``n_k**2 < tol_px (n_(k-1) - n_k)``); the robust scale from every
+    ``scale_stride``-th sample's residual (in the samples' order); readable
     reference ``_align_kernels.align_centres_robust_py``, the same arithmetic up to the order
     of the sums (module comment)."""
     rows, cols = img.shape
@@ -648,6 +650,8 @@ def template_align_robust(
     corners = np.empty((4, n_s), np.float32)
     A = np.empty((4, 4))
     rhs = np.empty(4)
+    n_sc = (n_s + scale_stride - 1) // scale_stride  # the residuals the scale is taken from
+    sub = np.empty(n_sc)
     t_mean = 0.0
     for j in range(n_s):
         t_mean += t[j]
@@ -690,18 +694,23 @@ def template_align_robust(
             for j in range(n_s):
                 res[j] = v[j] - a0 * t[j] - b0
             if n >= scale_tol_px:  # (after a shorter step, the last scale is kept)
+                rs = res
+                if scale_stride > 1:
+                    for j in range(n_sc):
+                        sub[j] = res[j * scale_stride]
+                    rs = sub
                 if first_med:  # the median lies within one standard deviation of the mean
-                    mean, std = _mean_std(res, n_s)
-                    med = _median_binned(res, n_s, mean - std, mean + std, work, counts, q,
+                    mean, std = _mean_std(rs, n_sc)
+                    med = _median_binned(rs, n_sc, mean - std, mean + std, work, counts, q,
                                          flags)
                     mad_hi = 2.0 * std
                 else:  # near the last step's: the residuals change little from step to step
-                    med = _median_binned(res, n_s, med - _MED_WIN * mad, med + _MED_WIN * mad,
+                    med = _median_binned(rs, n_sc, med - _MED_WIN * mad, med + _MED_WIN * mad,
                                          work, counts, q, flags)
                     mad_hi = _MAD_WIN * mad
-                for j in range(n_s):
-                    dev[j] = abs(res[j] - med)
-                mad = _median_binned(dev, n_s, 0.0, mad_hi, work, counts, q, flags)
+                for j in range(n_sc):
+                    dev[j] = abs(rs[j] - med)
+                mad = _median_binned(dev, n_sc, 0.0, mad_hi, work, counts, q, flags)
                 first_med = False
             scale = 1.4826 * mad + 1e-12
             _tukey_normal_equations(v, res, t, ty, tx, a0, scale, A, rhs)
