@@ -12,26 +12,34 @@ processes), optionally also as a folder of PNG files (``--sources png,tiff``), t
    movie, so the tracks are subsampled at the same ratio), on a Dask LocalCluster of 1 and of 2
    worker processes (one thread each) reached through ``scheduler=ADDRESS``. Each run goes into a
    fresh output folder. Every configuration runs the first ``--frames / 2`` and all ``--frames``
-   frames of the movie, ``--repeat`` times each, after one cold run. The cost *per frame* is
-   the marginal one, (T(n) - T(n/2)) / (n/2) from the medians, so nothing that is paid once per
-   run (connecting, the shear-predictor sample, the profile fit, the assembly's set-up) is
-   spread over the frames of a short movie; those fixed costs are reported on their own:
+   frames of the movie, ``--repeat`` rounds, after one cold run of each source; the sources and
+   the two lengths are interleaved in every round (their order reversed every other round), so
+   PNG and TIFF see the same load. The cost *per frame* is the marginal one,
+   (T(n) - T(n/2)) / (n/2) from the medians, so nothing that is paid once per run (connecting,
+   learning the appearance, the shear-predictor sample, the profile fit, the assembly's set-up)
+   is spread over the frames of a short movie; those fixed costs are reported on their own:
    starting the cluster, the extra time of the first (cold) run, and the per-run intercept
-   T(n/2) - n/2 x per-frame. The projected time for 10^6 frames is
-   fixed + 10^6 x per-frame, for 2 workers on this machine.
+   T(n/2) - n/2 x per-frame. The projected time for 10^6 frames is fixed + 10^6 x per-frame,
+   for 2 workers on this machine: **the wall time, the headline**. Beside it, so that a reader
+   can judge it on a shared machine: the projection of every round on its own (the spread), the
+   cores other processes used during the runs (``/proc/stat`` minus the CPU of the driver and
+   the workers) and the hypervisor stole, the analytic disc kernels timed in-process after every
+   run (a load gauge: code no pipeline change touches), and the CPU time the pipeline's
+   processes spent per frame (the floor the wall time would reach on 2 cores kept busy by it
+   alone).
 2. times the stages on one core in-process (read by offset and page by page, and the PNG files
    with ``--sources png``; detect with the appearance learned from the movie, as ``analyze``
    does, and with the analytic disc kernels, the detector before it, interleaved; link with
    ``trackpy`` and ``fast``; CPU ms per frame, medians), and the pipeline machinery alone
    (trivial detector and linker).
 
-Timings are medians of repeated runs; the machine may be shared (the load average and a probe of
-the parallelism it gives are printed before, between and after) -- read ratios, not absolute
-numbers, when it is busy.
+Timings are medians of repeated runs; the machine may be shared (the load average, a probe of
+the parallelism it gives, the other processes' cores and the disc-kernel gauge are printed) --
+when it is busy, the spread of the rounds and the gauge say how far to trust the wall time.
 
 Usage::
 
-    python benchmarks/bench_scale.py                   # 2000 frames, chunks of 500, 3 repeats
+    python benchmarks/bench_scale.py                   # 2000 frames, chunks of 500, 3 rounds
     python benchmarks/bench_scale.py --frames 4000 --repeat 5
     python benchmarks/bench_scale.py --sources png,tiff --linker trackpy
     python benchmarks/bench_scale.py --keep /tmp/bench   # keep (and reuse) the movie
@@ -185,14 +193,43 @@ def movie_is_there(tiff: Path, n_frames: int) -> bool:
 # --------------------------------------------------------------------------------------------
 
 
+def _machine_cpu_s() -> tuple[float, float]:
+    """CPU seconds the whole machine has been busy (user, nice, system, irq, softirq) and has
+    had stolen by the hypervisor since boot, from ``/proc/stat`` (NaN where it is missing)."""
+    try:
+        with open("/proc/stat") as fh:
+            fields = fh.readline().split()
+    except OSError:
+        return float("nan"), float("nan")
+    if not fields or fields[0] != "cpu":
+        return float("nan"), float("nan")
+    ticks = [float(v) for v in fields[1:]]
+    hz = float(os.sysconf("SC_CLK_TCK"))
+    busy = ticks[0] + ticks[1] + ticks[2] + ticks[5] + ticks[6]
+    steal = ticks[7] if len(ticks) > 7 else 0.0
+    return busy / hz, steal / hz
+
+
+def _cpu_snapshot(client: Any) -> dict[str, float]:
+    """CPU seconds so far of the driver (every thread: scheduler, nannies, assembly, profile),
+    of the worker processes, and of the whole machine."""
+    busy, steal = _machine_cpu_s()
+    workers = client.run(time.process_time)
+    return {"driver": time.process_time(), "workers": float(sum(workers.values())),
+            "machine": busy, "steal": steal}
+
+
 def run_once(source: Any, out: Path, *, scheduler: str, chunk_frames: int,
-             linker: str) -> dict[str, float]:
-    """One ``analyze`` run into a fresh ``out``: wall times of the whole call and its stages."""
+             linker: str, client: Any = None) -> dict[str, float]:
+    """One ``analyze`` run into a fresh ``out``: wall times of the whole call and its stages,
+    and (with ``client``) the CPU seconds of the pipeline's processes and of everything else
+    on the machine meanwhile."""
     from shearseg.pipeline import analyze
 
     if out.exists():
         shutil.rmtree(out)
     n = len(source)
+    before = _cpu_snapshot(client) if client is not None else None
     t0 = time.perf_counter()
     res = analyze(source, out, d_small_px=30.0, d_large_px=60.0, fps=450.0, px_per_mm=10.0,
                   chunk_frames=chunk_frames, workers=2, scheduler=scheduler, progress=False,
@@ -200,57 +237,117 @@ def run_once(source: Any, out: Path, *, scheduler: str, chunk_frames: int,
                   profile_max_rows=max(1000, int(PROFILE_ROWS_PER_FRAME * n)))
     wall = time.perf_counter() - t0
     mem = [*res.detect.peak_rss_mb.values(), *res.link.peak_rss_mb.values()]
-    return {"wall_s": wall, "detect_s": res.detect.elapsed_s, "link_s": res.link.elapsed_s,
-            "rest_s": wall - res.detect.elapsed_s - res.link.elapsed_s,
-            "peak_mb": max(mem), "features_per_frame": res.n_features / n, "frames": n}
+    r = {"wall_s": wall, "detect_s": res.detect.elapsed_s, "link_s": res.link.elapsed_s,
+         "rest_s": wall - res.detect.elapsed_s - res.link.elapsed_s,
+         "peak_mb": max(mem), "features_per_frame": res.n_features / n, "frames": n}
+    if before is not None:
+        after = _cpu_snapshot(client)
+        d = {k: after[k] - before[k] for k in after}
+        r["cpu_s"] = d["driver"] + d["workers"]
+        # what the rest of the machine ran meanwhile (other users' jobs), in cores
+        r["others_cores"] = max(d["machine"] - r["cpu_s"], 0.0) / wall
+        r["steal_cores"] = d["steal"] / wall
+    return r
 
 
 KEYS = ("wall_s", "detect_s", "link_s", "rest_s")
 
 
-def measure_config(source: Any, base: Path, workers: int, *, chunk_frames: int, linker: str,
-                   repeat: int, label: str) -> dict[str, Any]:
-    """Runs of the first half and of all of ``source`` on a fresh ``local_cluster(workers)``.
+class DiscGauge:
+    """The analytic disc kernels (code the pipeline's changes do not touch) timed in-process on
+    a few frames: CPU ms per frame, median. Measured after every pipeline run, it says how fast
+    this shared machine was at that moment."""
 
-    Returns the cluster start-up time, the cold first run, the medians per length and the
-    marginal cost per frame of each part (s/frame of the movie, all workers together).
+    def __init__(self, source: Any, n_frames: int = 12) -> None:
+        import numpy as np
+
+        from shearseg.imaging.detect import Detector
+
+        m = min(n_frames, len(source))
+        self.frames = [source[int(k)] for k in np.linspace(0, len(source) - 1, m)]
+        self.det = Detector(d_small_px=30.0, d_large_px=60.0, shape=self.frames[0].shape)
+        self.det.detect_arrays(self.frames[0], 0)
+
+    def __call__(self) -> float:
+        ts = []
+        for i, fr in enumerate(self.frames):
+            t0 = time.process_time()
+            self.det.detect_arrays(fr, i)
+            ts.append(time.process_time() - t0)
+        return 1e3 * statistics.median(ts)
+
+
+def measure_sources(sources: dict[str, Any], base: Path, workers: int, *, chunk_frames: int,
+                    linker: str, repeat: int, gauge: DiscGauge) -> dict[str, dict[str, Any]]:
+    """Runs of the first half and of all of each source on one fresh ``local_cluster(workers)``.
+
+    The sources and the two lengths are interleaved, in rounds (round ``i``: every source,
+    the order of the sources and of the lengths reversed every other round), so that each
+    source sees the same load; after every run the disc kernels are timed in-process
+    (:class:`DiscGauge`). Per source: the cluster start-up time, the cold first run, the medians
+    per length, the marginal cost per frame of each part from the medians (s/frame of the movie,
+    all workers together) and from each round on its own (its spread), the gauge, the CPU the
+    pipeline's processes used and the cores the rest of the machine used meanwhile.
     """
     from distributed import Client
 
     from shearseg.pipeline import local_cluster
 
-    n2 = len(source)
+    names = list(sources)
+    n2 = min(len(s) for s in sources.values())
     n1 = n2 // 2
-    halves = {n1: source[:n1], n2: source}
     t0 = time.perf_counter()
     cluster = local_cluster(workers)
     client = Client(cluster)
     client.run(lambda: None)  # every worker process is up and answering
     start_s = time.perf_counter() - t0
-    runs: dict[int, list[dict[str, float]]] = {n1: [], n2: []}
+    runs: dict[str, dict[int, list[dict[str, float]]]] = {s: {n1: [], n2: []} for s in names}
+    cold: dict[str, float] = {}
     try:
-        kw = dict(scheduler=cluster.scheduler_address, chunk_frames=chunk_frames, linker=linker)
-        cold = run_once(halves[n1], base / "out", **kw)  # imports, numba, first allocations
-        print(f"  {label}: cluster start {start_s:.1f} s, cold run of {n1} frames "
-              f"{cold['wall_s']:.1f} s", flush=True)
+        kw = dict(scheduler=cluster.scheduler_address, chunk_frames=chunk_frames, linker=linker,
+                  client=client)
+        for name in names:  # imports, numba, first allocations, page cache
+            cold[name] = run_once(sources[name][:n1], base / "out", **kw)["wall_s"]
+            print(f"  {name}, {workers} workers: cold run of {n1} frames {cold[name]:.1f} s "
+                  f"(cluster start {start_s:.1f} s)", flush=True)
         for i in range(repeat):
-            for n in (n1, n2):
-                r = run_once(halves[n], base / "out", **kw)
-                runs[n].append(r)
-                print(f"  {label}, run {i + 1}, {n} frames: {r['wall_s']:.1f} s (detect "
-                      f"{r['detect_s']:.1f}, link {r['link_s']:.1f}, rest {r['rest_s']:.1f}), "
-                      f"{n / r['wall_s']:.1f} f/s, peak {r['peak_mb']:.0f} MiB, load "
-                      f"{os.getloadavg()[0]:.1f}", flush=True)
+            order = names if i % 2 == 0 else names[::-1]
+            lengths = (n1, n2) if i % 2 == 0 else (n2, n1)
+            for name in order:
+                for n in lengths:
+                    r = run_once(sources[name][:n], base / "out", **kw)
+                    r["gauge_ms"] = gauge()
+                    runs[name][n].append(r)
+                    print(f"  round {i + 1}, {name}, {n} frames: {r['wall_s']:.1f} s (detect "
+                          f"{r['detect_s']:.1f}, link {r['link_s']:.1f}, rest {r['rest_s']:.1f})"
+                          f", {n / r['wall_s']:.1f} f/s, peak {r['peak_mb']:.0f} MiB; others "
+                          f"{r['others_cores']:.2f} cores, steal {r['steal_cores']:.2f}; disc "
+                          f"kernels {r['gauge_ms']:.2f} ms, load {os.getloadavg()[0]:.1f}",
+                          flush=True)
     finally:
         client.close()
         cluster.close()
-    med = {n: {k: statistics.median(r[k] for r in runs[n]) for k in KEYS} for n in runs}
-    per_frame = {k: (med[n2][k] - med[n1][k]) / (n2 - n1) for k in KEYS}
-    return {"workers": workers, "start_s": start_s, "cold_extra_s": cold["wall_s"]
-            - med[n1]["wall_s"], "intercept_s": med[n1]["wall_s"] - n1 * per_frame["wall_s"],
-            "per_frame": per_frame, "med": med, "n1": n1, "n2": n2,
-            "peak_mb": max(r["peak_mb"] for rs in runs.values() for r in rs),
-            "features_per_frame": runs[n2][0]["features_per_frame"]}
+    out: dict[str, dict[str, Any]] = {}
+    for name in names:
+        rs = runs[name]
+        med = {n: {k: statistics.median(r[k] for r in rs[n]) for k in KEYS} for n in rs}
+        per_frame = {k: (med[n2][k] - med[n1][k]) / (n2 - n1) for k in KEYS}
+        rounds = [(b["wall_s"] - a["wall_s"]) / (n2 - n1) for a, b in zip(rs[n1], rs[n2],
+                                                                           strict=True)]
+        every = rs[n1] + rs[n2]
+        cpu = (statistics.median(r["cpu_s"] for r in rs[n2])
+               - statistics.median(r["cpu_s"] for r in rs[n1])) / (n2 - n1)
+        out[name] = {
+            "workers": workers, "start_s": start_s, "cold_extra_s": cold[name] - med[n1]["wall_s"],
+            "intercept_s": med[n1]["wall_s"] - n1 * per_frame["wall_s"], "per_frame": per_frame,
+            "per_frame_rounds": rounds, "med": med, "n1": n1, "n2": n2,
+            "cpu_per_frame_s": cpu,
+            "gauge_ms": [r["gauge_ms"] for r in every],
+            "others_cores": statistics.median(r["others_cores"] for r in every),
+            "steal_cores": statistics.median(r["steal_cores"] for r in every),
+            "peak_mb": max(r["peak_mb"] for r in every),
+            "features_per_frame": rs[n2][0]["features_per_frame"]}
+    return out
 
 
 def fixed_s(res: dict[str, Any]) -> float:
@@ -414,7 +511,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="frames of the movie; the runs use the first half and all of it")
     ap.add_argument("--chunk-frames", type=int, default=500,
                     help="frames per chunk (default: analyze's, 500)")
-    ap.add_argument("--repeat", type=int, default=3, help="runs per length and configuration")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="rounds (every source at both lengths) per number of workers")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--dynamics", choices=("push", "rows"), default="push",
                     help="synthetic dynamics (push: dense packing, ~350 beads a frame)")
@@ -461,20 +559,21 @@ def main(argv: list[str] | None = None) -> int:
     probe = [machine_scaling()]
     print(f"machine: 2 processes / 1 process for a parallel pure-Python loop: x{probe[0]:.2f}",
           flush=True)
+    srcs = {name: open_frames(paths[name]) for name in names}
+    gauge = DiscGauge(srcs[names[0]])
     results: dict[str, dict[str, Any]] = {}
-    for name in names:
-        src = open_frames(paths[name])
-        for w in (int(x) for x in args.workers.split(",") if x):
-            label = f"{name}, {w} worker{'s' * (w > 1)}"
-            results[label] = measure_config(src, base, w, chunk_frames=args.chunk_frames,
-                                            linker=args.linker, repeat=args.repeat,
-                                            label=label)
-            probe.append(machine_scaling())
-            print(f"machine probe: x{probe[-1]:.2f}", flush=True)
+    for w in (int(x) for x in args.workers.split(",") if x):
+        res = measure_sources(srcs, base, w, chunk_frames=args.chunk_frames,
+                              linker=args.linker, repeat=args.repeat, gauge=gauge)
+        for name, r in res.items():
+            results[f"{name}, {w} worker{'s' * (w > 1)}"] = r
+        probe.append(machine_scaling())
+        print(f"machine probe: x{probe[-1]:.2f}", flush=True)
 
     print(f"\nlinker {args.linker}, chunks of {args.chunk_frames}, {args.frames // 2} and "
-          f"{args.frames} frames, medians of {args.repeat}; per frame: marginal cost "
-          "(T(n) - T(n/2)) / (n/2), wall ms per frame of the movie with all workers")
+          f"{args.frames} frames, {args.repeat} rounds (sources and lengths interleaved); per "
+          "frame: marginal cost (T(n) - T(n/2)) / (n/2) of the medians, wall ms per frame of the "
+          "movie with all workers")
     print(f"{'source, workers':18s} {'f/s':>6s} {'ms/frame':>8s} {'detect':>7s} {'link':>6s} "
           f"{'rest':>6s} {'start s':>8s} {'cold +s':>8s} {'run s':>6s} {'peak MiB/worker':>16s}")
     for label, r in results.items():
@@ -483,10 +582,10 @@ def main(argv: list[str] | None = None) -> int:
               f"{1e3 * pf['detect_s']:7.2f} {1e3 * pf['link_s']:6.2f} {1e3 * pf['rest_s']:6.2f} "
               f"{r['start_s']:8.1f} {r['cold_extra_s']:8.1f} {r['intercept_s']:6.1f} "
               f"{r['peak_mb']:16.0f}")
-    print("(f/s: 1 / ms per frame; rest: predictor sample, stitching, assembly, profile; start: "
-          "cluster start-up; cold +: the first run's extra time; run: the per-run fixed cost, "
-          "T(n/2) - n/2 x per frame; peak: resident memory of a worker process over all its "
-          "runs)")
+    print("(f/s: 1 / ms per frame; rest: appearance learning, predictor sample, stitching, "
+          "assembly, profile; start: cluster start-up; cold +: the first run's extra time; run: "
+          "the per-run fixed cost, T(n/2) - n/2 x per frame; peak: resident memory of a worker "
+          "process over all its runs)")
     mp_ratio = statistics.median(probe)
     print(f"machine meanwhile: x{mp_ratio:.2f} for a perfectly parallel job (median of "
           f"{len(probe)} probes: {', '.join(f'x{p:.2f}' for p in probe)}; x2.00 when idle)")
@@ -502,13 +601,25 @@ def main(argv: list[str] | None = None) -> int:
         if two:
             pf, fixed = two["per_frame"], fixed_s(two)
             total = fixed + N_PROJECT * pf["wall_s"]
+            rounds = sorted((fixed + N_PROJECT * x) / 3600 for x in two["per_frame_rounds"])
+            g = two["gauge_ms"]
             print(f"{name}: projected {N_PROJECT:.0e} frames, 2 workers, chunks of "
                   f"{args.chunk_frames}: fixed {fixed:.0f} s (cluster {two['start_s']:.1f} + cold "
                   f"{max(two['cold_extra_s'], 0.0):.1f} + run {two['intercept_s']:.1f}) + 10^6 x "
                   f"{1e3 * pf['wall_s']:.2f} ms (detect {N_PROJECT * pf['detect_s'] / 3600:.2f} h"
                   f" + link {N_PROJECT * pf['link_s'] / 3600:.2f} h + rest "
                   f"{N_PROJECT * pf['rest_s'] / 3600:.2f} h) = {total / 3600:.2f} h (goal < 2 h)")
-            print(f"{name}: detect stage {2e3 * pf['detect_s']:.2f} ms per frame and worker")
+            print(f"{name}:   the {len(rounds)} rounds on their own: "
+                  f"{', '.join(f'{h:.2f}' for h in rounds)} h (spread {rounds[-1] - rounds[0]:.2f}"
+                  f" h); meanwhile other processes used {two['others_cores']:.2f} of the "
+                  f"{os.cpu_count()} cores (median over the runs, /proc/stat), the hypervisor "
+                  f"stole {two['steal_cores']:.2f}, and the disc kernels (load gauge, in-process "
+                  f"after every run) took {statistics.median(g):.2f} ms a frame "
+                  f"({min(g):.2f}-{max(g):.2f})")
+            print(f"{name}:   detect stage {2e3 * pf['detect_s']:.2f} ms per frame and worker; "
+                  f"the pipeline's processes used {1e3 * two['cpu_per_frame_s']:.2f} CPU ms per "
+                  f"frame (marginal; 10^6 frames on 2 cores kept busy: at least "
+                  f"{N_PROJECT * two['cpu_per_frame_s'] / 2 / 3600:.2f} h)")
     if args.stage_frames:
         # after the pipeline runs: the frames it holds would count in the workers' peak memory
         sc = stage_costs({"tiff": tiff, **({"png": paths["png"]} if "png" in paths else {})},
