@@ -634,7 +634,9 @@ def main(argv: list[str] | None = None) -> int:
             if f"read {name}" in sc:
                 tot = sc[f"read {name}"] + sc["detect"] + sc[f"link {args.linker}"]
                 print(f"  read {name} + detect + link {args.linker}: {tot:5.2f} ms -> 10^6 frames"
-                      f" on 2 cores: {N_PROJECT * tot / 2e3 / 3600:.2f} h (goal 2 h = 14.4 ms)")
+                      f" on 2 cores: {N_PROJECT * tot / 2e3 / 3600:.2f} h (goal 2 h = 14.4 ms; "
+                      "the stages alone, not the link stage's windows and parts, the assembly "
+                      "and the profile: the 2-worker runs above count everything)")
         two = results.get("tiff, 2 workers")
         if two:
             per_worker = 2e3 * two["per_frame"]["detect_s"]
