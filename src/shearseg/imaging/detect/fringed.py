@@ -407,6 +407,25 @@ class FringedPath:
         levels = silhouette_levels(smooth, small[1], small[0], 0.5 * self.d_small_px)
         return (smooth, levels) if levels.usable else None
 
+    def _small_rim_read(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None,
+    ) -> tuple[NDArray[np.float64], SilhouetteLevels, float] | None:
+        """The smoothed frame, its silhouette levels on both sizes' detections
+        (:meth:`_levels_of_both`) and the small detections' silhouette radius, px, for the
+        rules that move a small disc where more of its rim is seen (:meth:`_clear_small`,
+        :meth:`_recentre_wide`); ``None`` where they do not apply: dark beads, no small
+        detection, or faces without a floor above the gap."""
+        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
+                or small[0].size == 0):
+            return None
+        smooth = _smoothed(img) if smooth is None else smooth
+        lev = self._levels_of_both(smooth, large, small)
+        if not lev.usable:
+            return None
+        return smooth, lev, _silhouette_radius(smooth, lev, small[1], small[0],
+                                               0.5 * self.d_small_px)
+
     def _small_silhouette_radius(
         self, img: NDArray[np.float32], small: tuple[NDArray, NDArray, NDArray],
         smooth: NDArray[np.float64] | None,
@@ -1044,15 +1063,11 @@ class FringedPath:
         out of them where its rim is seen better there (:mod:`~shearseg.imaging.detect.rim`),
         re-centred as :meth:`_centre_on_silhouette` does; bright discs whose faces have a
         floor only, otherwise as given."""
-        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
-                or small[0].size == 0):
+        read = self._small_rim_read(img, large, small, smooth)
+        if read is None:
             return small
-        smooth = _smoothed(img) if smooth is None else smooth
-        lev = self._levels_of_both(smooth, large, small)
-        if not lev.usable:
-            return small
+        smooth, lev, r_sil = read
         img64, r_s = img.astype(np.float64), 0.5 * self.d_small_px
-        r_sil = _silhouette_radius(smooth, lev, small[1], small[0], r_s)
 
         def refit(x: float, y: float) -> tuple[float, float]:
             yn, xn = _gap_first_centres(img64, np.array([y]), np.array([x]), r_s, lev, smooth,
@@ -1104,15 +1119,11 @@ class FringedPath:
         wider band puts it, where its rim is seen better there and it ends no further from
         touching the beads found (:mod:`~shearseg.imaging.detect.recentre`); bright discs
         whose faces have a floor only, otherwise as given."""
-        if (self._filters["L"].polarity < 0 or self._filters["S"].polarity < 0
-                or small[0].size == 0):
+        read = self._small_rim_read(img, large, small, smooth)
+        if read is None:
             return small
-        smooth = _smoothed(img) if smooth is None else smooth
-        lev = self._levels_of_both(smooth, large, small)
-        if not lev.usable:
-            return small
+        smooth, lev, r_sil = read
         img64, r_s = img.astype(np.float64), 0.5 * self.d_small_px
-        r_sil = _silhouette_radius(smooth, lev, small[1], small[0], r_s)
         reach = max(1.5, _ALIGN_REACH * self.d_small_px)
 
         def refit(y: NDArray, x: NDArray) -> tuple[NDArray, NDArray]:
