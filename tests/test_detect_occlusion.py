@@ -184,17 +184,35 @@ def test_front_disc_added_beside_a_bead_seen_behind_it():
                                 add=True) == []
 
 
-def test_no_disc_added_over_two_beads_found():
-    # a front disc 17 px from each of two detections: it would overlap a second bead found
-    # beyond a front layer's limit, so it is not added beside either (and on the first's
-    # add alone, the second detection is the one it then overlaps)
-    img, behind = _pair_apart(17.0)
-    x = np.array([behind[1], FRONT_YX_PX[1] - 17.0])
-    y = np.array([behind[0], behind[0]])
+def _three(second_grey: float) -> np.ndarray:
+    """A bright front disc at FRONT_YX_PX, a dimmer one 17 px to its right behind it, and a
+    third disc of grey ``second_grey`` 17 px to its left."""
+    yy, xx = np.mgrid[0:100, 0:130].astype(np.float64)
+    img = np.where(np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1] - 17.0) <= R_PX, 0.55, 0.0)
+    img = np.where(np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1] + 17.0) <= R_PX,
+                   second_grey, img)
+    img = np.where(np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1]) <= R_PX, 1.0, img)
+    return ndimage.gaussian_filter(img, 1.0)
+
+
+def test_no_disc_added_over_a_second_front_bead_found():
+    # a front disc 17 px from each of two detections: where the second is a front disc as
+    # bright (its crescent no dimmer), the two would overlap beyond a front layer's limit, so
+    # nothing is added beside either; where the second is dimmer, it is a disc behind the
+    # front one too, which may lie that close: the front disc is added (once)
+    x = np.array([FRONT_YX_PX[1] + 17.0, FRONT_YX_PX[1] - 17.0])
+    y = np.array([FRONT_YX_PX[0], FRONT_YX_PX[0]])
     cx, cy = np.full((2, 1), FRONT_YX_PX[1]), np.full((2, 1), FRONT_YX_PX[0])
     disc, own = np.ones((2, 1), bool), np.full((2, 1), 20)
-    assert brighter_fronts(img, LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE, NONE, 30.0,
-                           30.0, 15.0, add=True) == []
-    assert brighter_fronts(img, LEVELS, R_PX, x[:1], y[:1], cx[:1], cy[:1], disc[:1], own[:1],
-                           25.5, NONE, NONE, 30.0, 30.0, 15.0,
+    assert brighter_fronts(_three(1.0), LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE,
+                           NONE, 30.0, 30.0, 15.0, add=True) == []
+    assert brighter_fronts(_three(0.55), LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE,
+                           NONE, 30.0, 30.0, 15.0,
                            add=True) == [(0, FRONT_YX_PX[1], FRONT_YX_PX[0])]
+    # closer than half a diameter, even a disc behind blocks the add
+    x_near = np.array([x[0], FRONT_YX_PX[1] - 14.0])
+    assert brighter_fronts(_three(0.55), LEVELS, R_PX, x_near, y, cx, cy, disc, own, 25.5,
+                           NONE, NONE, 30.0, 30.0, 15.0, add=True) == []
+    # the moves keep a front layer's limit to every other detection
+    assert brighter_fronts(_three(0.55), LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE,
+                           NONE, 30.0, 30.0) == []

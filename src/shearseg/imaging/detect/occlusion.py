@@ -265,6 +265,7 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
     if xs.size == 0 or not levels.face > levels.gap:
         return moves
     h_px, w_px = smooth.shape
+    n_found = xs.size
     for j in range(np.size(x_px)):
         d = np.hypot(circles_x_px[j] - xs[j], circles_y_px[j] - ys[j])
         cand = np.flatnonzero(is_disc[j] & (own_rays[j] >= CRESCENT_OWN_RAYS)
@@ -282,8 +283,11 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
             if not (radius_px <= cx <= w_px - 1 - radius_px
                     and radius_px <= cy <= h_px - 1 - radius_px):
                 continue
-            if (n_others and np.hypot(xs[others] - cx, ys[others] - cy).min() < same_px) or (
-                    lx.size and np.hypot(lx - cx, ly - cy).min() < small_in_large_px):
+            if (lx.size and np.hypot(lx - cx, ly - cy).min() < small_in_large_px) or (
+                    n_others and not _clear_of_others(smooth, levels, radius_px, cx, cy, xs, ys,
+                                                      others, n_found if add else 0,
+                                                      min_apart_px, same_px, lx, ly,
+                                                      large_r_px)):
                 continue
             gain = (crescent_level(smooth, levels, cy, cx, ys[j], xs[j], radius_px, bx, by, br)
                     - crescent_level(smooth, levels, ys[j], xs[j], cy, cx, radius_px, bx, by,
@@ -298,6 +302,39 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
                 xs[j], ys[j] = bx_, by_
             moves.append((j, bx_, by_))
     return moves
+
+
+def _clear_of_others(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+                     cx_px: float, cy_px: float, xs_px: NDArray[np.float64],
+                     ys_px: NDArray[np.float64], others: NDArray[np.bool_], n_behind: int,
+                     apart_px: float, same_px: float, large_x_px: NDArray[np.float64],
+                     large_y_px: NDArray[np.float64], large_r_px: float) -> bool:
+    """Whether a disc circle about ``(cx_px, cy_px)`` clears the other small detections
+    (``others`` of ``xs_px, ys_px``) as a front disc may (all px).
+
+    Two front discs lie at least ``same_px`` apart. A disc behind may lie closer to a front
+    disc, down to ``apart_px``, where the circle's crescent against it is the brighter by
+    ``CRESCENT_BRIGHTER`` (:func:`crescent_level`): that one is behind the circle too, as the
+    detection the circle is added in front of. Only the first ``n_behind`` detections (those
+    found before the adds) may be such a disc behind; a disc added is a front disc.
+    """
+    dist = np.hypot(xs_px - cx_px, ys_px - cy_px)
+    close = np.flatnonzero(others & (dist < same_px))
+    for i in close:
+        if i >= n_behind or dist[i] < apart_px:
+            return False
+        rest = np.arange(xs_px.size) != i
+        bx = np.concatenate([xs_px[rest], large_x_px])
+        by = np.concatenate([ys_px[rest], large_y_px])
+        br = np.concatenate([np.full(xs_px.size - 1, radius_px),
+                             np.full(np.size(large_x_px), large_r_px)])
+        gain = (crescent_level(smooth, levels, cy_px, cx_px, ys_px[i], xs_px[i], radius_px,
+                               bx, by, br)
+                - crescent_level(smooth, levels, ys_px[i], xs_px[i], cy_px, cx_px, radius_px,
+                                 bx, by, br))
+        if not gain >= CRESCENT_BRIGHTER:
+            return False
+    return True
 
 
 def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
@@ -326,7 +363,10 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     if x.size == 0:
         return []
     starts = CRESCENT_ADD_STARTS_PX if add else CRESCENT_STARTS_PX
-    sy, sx, free = front_starts(smooth, levels.reach, x, y, *_starts_px(starts), same_px,
+    apart = CRESCENT_ADD_APART * 2.0 * radius_px if add else CRESCENT_MIN_APART_PX
+    # with add, a start may lie near a disc behind (brighter_fronts tells it from a front disc)
+    sy, sx, free = front_starts(smooth, levels.reach, x, y, *_starts_px(starts),
+                                apart if add else same_px,
                                 large_x_px, large_y_px, small_in_large_px)
     cy, cx = sy.copy(), sx.copy()
     disc = np.zeros(free.shape, bool)
@@ -345,6 +385,5 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     on = found & (np.abs(rho - radius_px) < _SILHOUETTE_TOL_PX)
     for i, (j, k) in enumerate(zip(jj, kk, strict=True)):
         own[j, k] = rays_beyond(rho[i], on[i], cy[j, k], cx[j, k], y[j], x[j], radius_px)
-    apart = CRESCENT_ADD_APART * 2.0 * radius_px if add else CRESCENT_MIN_APART_PX
     return brighter_fronts(smooth, levels, radius_px, x, y, cx, cy, disc, own, same_px,
                            large_x_px, large_y_px, large_r_px, small_in_large_px, apart, add)
