@@ -172,9 +172,14 @@ def test_front_disc_added_beside_a_bead_seen_behind_it():
                                 add=True)
     assert len(adds) == 1 and adds[0][0] == 0
     assert np.hypot(adds[0][1] - FRONT_YX_PX[1], adds[0][2] - FRONT_YX_PX[0]) < 1.0
-    # the same circle is no move: it lies beyond the moves' starts' reach and, as an add,
-    # only from half a diameter on
-    near_img, near = _pair_apart(10.0)
+    # 10 px apart the bead behind still shows 37 % of its disc: the front disc is added too
+    mid_img, mid = _pair_apart(10.0)
+    adds = crescent_front_moves(mid_img, LEVELS, R_PX, np.array([mid[1]]), np.array([mid[0]]),
+                                NONE, NONE, 30.0, 25.5, 30.0, add=True)
+    assert len(adds) == 1
+    assert np.hypot(adds[0][1] - FRONT_YX_PX[1], adds[0][2] - FRONT_YX_PX[0]) < 1.0
+    # well closer than CRESCENT_ADD_APART of a diameter (9 px) it is no add
+    near_img, near = _pair_apart(5.0)
     assert crescent_front_moves(near_img, LEVELS, R_PX, np.array([near[1]]),
                                 np.array([near[0]]), NONE, NONE, 30.0, 25.5, 30.0,
                                 add=True) == []

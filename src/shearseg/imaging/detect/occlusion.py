@@ -25,11 +25,14 @@ by the frame) onto the front disc over it, 12 from a circle 4.5-7 px off its dis
 disc (to 0.1-1.1 px); none onto a disc behind, none onto no disc. The cue does not read the
 fringes, so a bright fringe on the front disc's rim does not turn it.
 
-Where the front disc lies half a small diameter or more from the bead found, that bead shows
-at least 61 % of its disc: it is a bead seen behind, and stays; the front disc is added beside
-it (``add``: circles from 15 and 20 px, the same tests). Same frames, after the moves: 5 discs
-added, 4 front discs missed until then and 1 disc behind (listed in the truth, 3.2 px off);
-none false.
+Where the front disc lies ``CRESCENT_ADD_APART`` (0.3) of a small diameter or more from the
+bead found, that bead shows at least 37 % of its disc: it is a bead seen behind, and stays; the
+front disc is added beside it (``add``: circles from 10, 15 and 20 px, the same tests). A disc
+added may lie closer than a front layer's limit to other beads found where its crescent is the
+brighter against each of them too: they are discs behind it as well (the limit holds between
+front discs). With half a diameter and the limit to every bead found, on the frames above after
+the moves: 5 discs added, 4 front discs missed until then and 1 disc behind (listed in the
+truth, 3.2 px off); none false.
 
 Limit: the cue assumes a disc behind is seen dimmer than one in front (light reaches it past
 the front layer). A lamp behind the packing shining through the gaps would turn it round.
@@ -62,12 +65,16 @@ CRESCENT_STARTS_PX = (6.0, 9.0, 12.0)
 #: 3.5-5 px from a detection, 4 moves of a well-placed front disc by 4-5 px of 12).
 CRESCENT_MIN_APART_PX = 5.0
 #: Starts for the front discs added beside a bead found (:func:`crescent_front_moves` with
-#: ``add``), px, and the least distance of such a disc from that bead, px: from half a small
-#: diameter on, the front disc covers at most 39 % of the bead (:func:`~shearseg.imaging.detect.
-#: circles._lens_fraction`), which stays a bead seen behind it (render3d's truth lists a bead
-#: behind from 25 % seen on), so both are detections.
-CRESCENT_ADD_STARTS_PX = (15.0, 20.0)
-CRESCENT_ADD_APART = 0.5
+#: ``add``), px, and the least distance of such a disc from that bead, in small diameters: from
+#: 0.3 d_S on, the front disc covers at most 63 % of the bead (:func:`~shearseg.imaging.detect.
+#: circles._lens_fraction`), which stays a bead seen behind it (a third of its disc; render3d's
+#: truth lists a bead behind from 25 % seen on), so both are detections. With 0.5 d_S (39 %
+#: covered) and starts (15, 20) px, photoelastic small R on the packings k10-k50: 0.992 / 0.996
+#: / 0.992 / 0.993 / 0.990, 6 fr 0.996; with 0.3 d_S and starts (10, 15, 20): 0.992 / 0.999 /
+#: 0.992 / 0.993 / 0.996, 6 fr 0.998, no precision lost (the front discs missed lay 9-15 px
+#: from the detection of the disc behind).
+CRESCENT_ADD_STARTS_PX = (10.0, 15.0, 20.0)
+CRESCENT_ADD_APART = 0.3
 #: Rays (of 72) on the gap that the disc circle needs (a ringed front disc shows 8,
 #: :meth:`~shearseg.imaging.detect.fringed.FringedPath._add_ringed`) ...
 CRESCENT_RAYS = 8
