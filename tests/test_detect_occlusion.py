@@ -221,3 +221,19 @@ def test_no_disc_added_over_a_second_front_bead_found():
     # the moves keep a front layer's limit to every other detection
     assert brighter_fronts(_three(0.55), LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE,
                            NONE, 30.0, 30.0) == []
+
+
+def test_add_starts_reach_every_direction():
+    # every disc centre 10-22 px from the detection, at any angle, lies within the circles'
+    # reach of a start; the 8 directions of CRESCENT_ADD_STARTS_PX alone leave gaps
+    from shearseg.imaging.detect.circles import _starts_px
+    from shearseg.imaging.detect.overlap import _FRONT_MAX_MOVE_PX
+
+    th = np.linspace(0.0, 2 * np.pi, 361)
+    rr = np.linspace(10.0, 22.0, 25)
+    py = (rr[:, None] * np.sin(th)[None, :]).ravel()
+    px = (rr[:, None] * np.cos(th)[None, :]).ravel()
+    for (oy, ox), covered in ((occlusion._add_starts_px(), True),
+                              (_starts_px(occlusion.CRESCENT_ADD_STARTS_PX), False)):
+        far = np.hypot(py[:, None] - oy[None, :], px[:, None] - ox[None, :]).min(axis=1)
+        assert bool(far.max() <= _FRONT_MAX_MOVE_PX) is covered

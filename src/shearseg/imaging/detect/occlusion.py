@@ -72,8 +72,11 @@ CRESCENT_MIN_APART_PX = 5.0
 #: covered) and starts (15, 20) px, photoelastic small R on the packings k10-k50: 0.992 / 0.996
 #: / 0.992 / 0.993 / 0.990, 6 fr 0.996; with 0.3 d_S and starts (10, 15, 20): 0.992 / 0.999 /
 #: 0.992 / 0.993 / 0.996, 6 fr 0.998, no precision lost (the front discs missed lay 9-15 px
-#: from the detection of the disc behind).
+#: from the detection of the disc behind). ``CRESCENT_ADD_TURNED_PX``: more starts, turned
+#: 22.5 deg (:func:`_add_starts_px`): 0.995 / 0.999 / 0.993 / 0.993 / 0.996, 6 fr 0.999 (with
+#: the middle distance turned instead of added: k20 0.997).
 CRESCENT_ADD_STARTS_PX = (10.0, 15.0, 20.0)
+CRESCENT_ADD_TURNED_PX = (12.5, 17.5)
 CRESCENT_ADD_APART = 0.3
 #: Rays (of 72) on the gap that the disc circle needs (a ringed front disc shows 8,
 #: :meth:`~shearseg.imaging.detect.fringed.FringedPath._add_ringed`) ...
@@ -92,7 +95,8 @@ CRESCENT_BRIGHTER = 0.1
 CRESCENT_INSET_PX = 1.5
 CRESCENT_LEAST = 5
 
-__all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_BRIGHTER",
+__all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_ADD_TURNED_PX",
+           "CRESCENT_BRIGHTER",
            "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
            "CRESCENT_STARTS_PX", "brighter_fronts", "crescent_front_moves", "crescent_level",
            "rays_beyond"]
@@ -344,6 +348,18 @@ def _clear_of_others(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     return True
 
 
+def _add_starts_px() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Offsets ``(dy, dx)`` (px) of the adds' starts: ``CRESCENT_ADD_STARTS_PX`` in 8
+    directions each, and ``CRESCENT_ADD_TURNED_PX`` in 8 directions turned by 22.5 deg, so
+    that a disc 8-22 px off in any direction lies within ``_FRONT_MAX_MOVE_PX`` of a start
+    (5.4 px at most; the 8 directions alone leave it up to 8.3 px from the nearest, 22.5 deg
+    between two)."""
+    oy, ox = _starts_px(CRESCENT_ADD_STARTS_PX)
+    th = (np.arange(8) + 0.5) * np.pi / 4
+    return (np.concatenate([oy] + [a * np.sin(th) for a in CRESCENT_ADD_TURNED_PX]),
+            np.concatenate([ox] + [a * np.cos(th) for a in CRESCENT_ADD_TURNED_PX]))
+
+
 def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
                          radius_px: float, small_x_px: NDArray[np.float64],
                          small_y_px: NDArray[np.float64], large_x_px: NDArray[np.float64],
@@ -369,10 +385,10 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     x, y = np.asarray(small_x_px, np.float64), np.asarray(small_y_px, np.float64)
     if x.size == 0:
         return []
-    starts = CRESCENT_ADD_STARTS_PX if add else CRESCENT_STARTS_PX
+    oy, ox = _add_starts_px() if add else _starts_px(CRESCENT_STARTS_PX)
     apart = CRESCENT_ADD_APART * 2.0 * radius_px if add else CRESCENT_MIN_APART_PX
     # with add, a start may lie near a disc behind (brighter_fronts tells it from a front disc)
-    sy, sx, free = front_starts(smooth, levels.reach, x, y, *_starts_px(starts),
+    sy, sx, free = front_starts(smooth, levels.reach, x, y, oy, ox,
                                 apart if add else same_px,
                                 large_x_px, large_y_px, small_in_large_px)
     cy, cx = sy.copy(), sx.copy()
