@@ -172,9 +172,14 @@ def test_front_disc_added_beside_a_bead_seen_behind_it():
                                 add=True)
     assert len(adds) == 1 and adds[0][0] == 0
     assert np.hypot(adds[0][1] - FRONT_YX_PX[1], adds[0][2] - FRONT_YX_PX[0]) < 1.0
-    # the same circle is no move: it lies beyond the moves' starts' reach and, as an add,
-    # only from half a diameter on
-    near_img, near = _pair_apart(10.0)
+    # 10 px apart the bead behind still shows 37 % of its disc: the front disc is added too
+    mid_img, mid = _pair_apart(10.0)
+    adds = crescent_front_moves(mid_img, LEVELS, R_PX, np.array([mid[1]]), np.array([mid[0]]),
+                                NONE, NONE, 30.0, 25.5, 30.0, add=True)
+    assert len(adds) == 1
+    assert np.hypot(adds[0][1] - FRONT_YX_PX[1], adds[0][2] - FRONT_YX_PX[0]) < 1.0
+    # well closer than CRESCENT_ADD_APART of a diameter (9 px) it is no add
+    near_img, near = _pair_apart(5.0)
     assert crescent_front_moves(near_img, LEVELS, R_PX, np.array([near[1]]),
                                 np.array([near[0]]), NONE, NONE, 30.0, 25.5, 30.0,
                                 add=True) == []
@@ -184,17 +189,51 @@ def test_front_disc_added_beside_a_bead_seen_behind_it():
                                 add=True) == []
 
 
-def test_no_disc_added_over_two_beads_found():
-    # a front disc 17 px from each of two detections: it would overlap a second bead found
-    # beyond a front layer's limit, so it is not added beside either (and on the first's
-    # add alone, the second detection is the one it then overlaps)
-    img, behind = _pair_apart(17.0)
-    x = np.array([behind[1], FRONT_YX_PX[1] - 17.0])
-    y = np.array([behind[0], behind[0]])
+def _three(second_grey: float) -> np.ndarray:
+    """A bright front disc at FRONT_YX_PX, a dimmer one 17 px to its right behind it, and a
+    third disc of grey ``second_grey`` 17 px to its left."""
+    yy, xx = np.mgrid[0:100, 0:130].astype(np.float64)
+    img = np.where(np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1] - 17.0) <= R_PX, 0.55, 0.0)
+    img = np.where(np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1] + 17.0) <= R_PX,
+                   second_grey, img)
+    img = np.where(np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1]) <= R_PX, 1.0, img)
+    return ndimage.gaussian_filter(img, 1.0)
+
+
+def test_no_disc_added_over_a_second_front_bead_found():
+    # a front disc 17 px from each of two detections: where the second is a front disc as
+    # bright (its crescent no dimmer), the two would overlap beyond a front layer's limit, so
+    # nothing is added beside either; where the second is dimmer, it is a disc behind the
+    # front one too, which may lie that close: the front disc is added (once)
+    x = np.array([FRONT_YX_PX[1] + 17.0, FRONT_YX_PX[1] - 17.0])
+    y = np.array([FRONT_YX_PX[0], FRONT_YX_PX[0]])
     cx, cy = np.full((2, 1), FRONT_YX_PX[1]), np.full((2, 1), FRONT_YX_PX[0])
     disc, own = np.ones((2, 1), bool), np.full((2, 1), 20)
-    assert brighter_fronts(img, LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE, NONE, 30.0,
-                           30.0, 15.0, add=True) == []
-    assert brighter_fronts(img, LEVELS, R_PX, x[:1], y[:1], cx[:1], cy[:1], disc[:1], own[:1],
-                           25.5, NONE, NONE, 30.0, 30.0, 15.0,
+    assert brighter_fronts(_three(1.0), LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE,
+                           NONE, 30.0, 30.0, 15.0, add=True) == []
+    assert brighter_fronts(_three(0.55), LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE,
+                           NONE, 30.0, 30.0, 15.0,
                            add=True) == [(0, FRONT_YX_PX[1], FRONT_YX_PX[0])]
+    # closer than half a diameter, even a disc behind blocks the add
+    x_near = np.array([x[0], FRONT_YX_PX[1] - 14.0])
+    assert brighter_fronts(_three(0.55), LEVELS, R_PX, x_near, y, cx, cy, disc, own, 25.5,
+                           NONE, NONE, 30.0, 30.0, 15.0, add=True) == []
+    # the moves keep a front layer's limit to every other detection
+    assert brighter_fronts(_three(0.55), LEVELS, R_PX, x, y, cx, cy, disc, own, 25.5, NONE,
+                           NONE, 30.0, 30.0) == []
+
+
+def test_add_starts_reach_every_direction():
+    # every disc centre 10-22 px from the detection, at any angle, lies within the circles'
+    # reach of a start; the 8 directions of CRESCENT_ADD_STARTS_PX alone leave gaps
+    from shearseg.imaging.detect.circles import _starts_px
+    from shearseg.imaging.detect.overlap import _FRONT_MAX_MOVE_PX
+
+    th = np.linspace(0.0, 2 * np.pi, 361)
+    rr = np.linspace(10.0, 22.0, 25)
+    py = (rr[:, None] * np.sin(th)[None, :]).ravel()
+    px = (rr[:, None] * np.cos(th)[None, :]).ravel()
+    for (oy, ox), covered in ((occlusion._add_starts_px(), True),
+                              (_starts_px(occlusion.CRESCENT_ADD_STARTS_PX), False)):
+        far = np.hypot(py[:, None] - oy[None, :], px[:, None] - ox[None, :]).min(axis=1)
+        assert bool(far.max() <= _FRONT_MAX_MOVE_PX) is covered

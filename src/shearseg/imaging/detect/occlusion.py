@@ -25,11 +25,14 @@ by the frame) onto the front disc over it, 12 from a circle 4.5-7 px off its dis
 disc (to 0.1-1.1 px); none onto a disc behind, none onto no disc. The cue does not read the
 fringes, so a bright fringe on the front disc's rim does not turn it.
 
-Where the front disc lies half a small diameter or more from the bead found, that bead shows
-at least 61 % of its disc: it is a bead seen behind, and stays; the front disc is added beside
-it (``add``: circles from 15 and 20 px, the same tests). Same frames, after the moves: 5 discs
-added, 4 front discs missed until then and 1 disc behind (listed in the truth, 3.2 px off);
-none false.
+Where the front disc lies ``CRESCENT_ADD_APART`` (0.3) of a small diameter or more from the
+bead found, that bead shows at least 37 % of its disc: it is a bead seen behind, and stays; the
+front disc is added beside it (``add``: circles from 10, 15 and 20 px, the same tests). A disc
+added may lie closer than a front layer's limit to other beads found where its crescent is the
+brighter against each of them too: they are discs behind it as well (the limit holds between
+front discs). With half a diameter and the limit to every bead found, on the frames above after
+the moves: 5 discs added, 4 front discs missed until then and 1 disc behind (listed in the
+truth, 3.2 px off); none false.
 
 Limit: the cue assumes a disc behind is seen dimmer than one in front (light reaches it past
 the front layer). A lamp behind the packing shining through the gaps would turn it round.
@@ -62,12 +65,19 @@ CRESCENT_STARTS_PX = (6.0, 9.0, 12.0)
 #: 3.5-5 px from a detection, 4 moves of a well-placed front disc by 4-5 px of 12).
 CRESCENT_MIN_APART_PX = 5.0
 #: Starts for the front discs added beside a bead found (:func:`crescent_front_moves` with
-#: ``add``), px, and the least distance of such a disc from that bead, px: from half a small
-#: diameter on, the front disc covers at most 39 % of the bead (:func:`~shearseg.imaging.detect.
-#: circles._lens_fraction`), which stays a bead seen behind it (render3d's truth lists a bead
-#: behind from 25 % seen on), so both are detections.
-CRESCENT_ADD_STARTS_PX = (15.0, 20.0)
-CRESCENT_ADD_APART = 0.5
+#: ``add``), px, and the least distance of such a disc from that bead, in small diameters: from
+#: 0.3 d_S on, the front disc covers at most 63 % of the bead (:func:`~shearseg.imaging.detect.
+#: circles._lens_fraction`), which stays a bead seen behind it (a third of its disc; render3d's
+#: truth lists a bead behind from 25 % seen on), so both are detections. With 0.5 d_S (39 %
+#: covered) and starts (15, 20) px, photoelastic small R on the packings k10-k50: 0.992 / 0.996
+#: / 0.992 / 0.993 / 0.990, 6 fr 0.996; with 0.3 d_S and starts (10, 15, 20): 0.992 / 0.999 /
+#: 0.992 / 0.993 / 0.996, 6 fr 0.998, no precision lost (the front discs missed lay 9-15 px
+#: from the detection of the disc behind). ``CRESCENT_ADD_TURNED_PX``: more starts, turned
+#: 22.5 deg (:func:`_add_starts_px`): 0.995 / 0.999 / 0.993 / 0.993 / 0.996, 6 fr 0.999 (with
+#: the middle distance turned instead of added: k20 0.997).
+CRESCENT_ADD_STARTS_PX = (10.0, 15.0, 20.0)
+CRESCENT_ADD_TURNED_PX = (12.5, 17.5)
+CRESCENT_ADD_APART = 0.3
 #: Rays (of 72) on the gap that the disc circle needs (a ringed front disc shows 8,
 #: :meth:`~shearseg.imaging.detect.fringed.FringedPath._add_ringed`) ...
 CRESCENT_RAYS = 8
@@ -85,7 +95,8 @@ CRESCENT_BRIGHTER = 0.1
 CRESCENT_INSET_PX = 1.5
 CRESCENT_LEAST = 5
 
-__all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_BRIGHTER",
+__all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_ADD_TURNED_PX",
+           "CRESCENT_BRIGHTER",
            "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
            "CRESCENT_STARTS_PX", "brighter_fronts", "crescent_front_moves", "crescent_level",
            "rays_beyond"]
@@ -265,6 +276,7 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
     if xs.size == 0 or not levels.face > levels.gap:
         return moves
     h_px, w_px = smooth.shape
+    n_found = xs.size
     for j in range(np.size(x_px)):
         d = np.hypot(circles_x_px[j] - xs[j], circles_y_px[j] - ys[j])
         cand = np.flatnonzero(is_disc[j] & (own_rays[j] >= CRESCENT_OWN_RAYS)
@@ -282,8 +294,11 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
             if not (radius_px <= cx <= w_px - 1 - radius_px
                     and radius_px <= cy <= h_px - 1 - radius_px):
                 continue
-            if (n_others and np.hypot(xs[others] - cx, ys[others] - cy).min() < same_px) or (
-                    lx.size and np.hypot(lx - cx, ly - cy).min() < small_in_large_px):
+            if (lx.size and np.hypot(lx - cx, ly - cy).min() < small_in_large_px) or (
+                    n_others and not _clear_of_others(smooth, levels, radius_px, cx, cy, xs, ys,
+                                                      others, n_found if add else 0,
+                                                      min_apart_px, same_px, lx, ly,
+                                                      large_r_px)):
                 continue
             gain = (crescent_level(smooth, levels, cy, cx, ys[j], xs[j], radius_px, bx, by, br)
                     - crescent_level(smooth, levels, ys[j], xs[j], cy, cx, radius_px, bx, by,
@@ -298,6 +313,51 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
                 xs[j], ys[j] = bx_, by_
             moves.append((j, bx_, by_))
     return moves
+
+
+def _clear_of_others(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+                     cx_px: float, cy_px: float, xs_px: NDArray[np.float64],
+                     ys_px: NDArray[np.float64], others: NDArray[np.bool_], n_behind: int,
+                     apart_px: float, same_px: float, large_x_px: NDArray[np.float64],
+                     large_y_px: NDArray[np.float64], large_r_px: float) -> bool:
+    """Whether a disc circle about ``(cx_px, cy_px)`` clears the other small detections
+    (``others`` of ``xs_px, ys_px``) as a front disc may (all px).
+
+    Two front discs lie at least ``same_px`` apart. A disc behind may lie closer to a front
+    disc, down to ``apart_px``, where the circle's crescent against it is the brighter by
+    ``CRESCENT_BRIGHTER`` (:func:`crescent_level`): that one is behind the circle too, as the
+    detection the circle is added in front of. Only the first ``n_behind`` detections (those
+    found before the adds) may be such a disc behind; a disc added is a front disc.
+    """
+    dist = np.hypot(xs_px - cx_px, ys_px - cy_px)
+    close = np.flatnonzero(others & (dist < same_px))
+    for i in close:
+        if i >= n_behind or dist[i] < apart_px:
+            return False
+        rest = np.arange(xs_px.size) != i
+        bx = np.concatenate([xs_px[rest], large_x_px])
+        by = np.concatenate([ys_px[rest], large_y_px])
+        br = np.concatenate([np.full(xs_px.size - 1, radius_px),
+                             np.full(np.size(large_x_px), large_r_px)])
+        gain = (crescent_level(smooth, levels, cy_px, cx_px, ys_px[i], xs_px[i], radius_px,
+                               bx, by, br)
+                - crescent_level(smooth, levels, ys_px[i], xs_px[i], cy_px, cx_px, radius_px,
+                                 bx, by, br))
+        if not gain >= CRESCENT_BRIGHTER:
+            return False
+    return True
+
+
+def _add_starts_px() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Offsets ``(dy, dx)`` (px) of the adds' starts: ``CRESCENT_ADD_STARTS_PX`` in 8
+    directions each, and ``CRESCENT_ADD_TURNED_PX`` in 8 directions turned by 22.5 deg, so
+    that a disc 8-22 px off in any direction lies within ``_FRONT_MAX_MOVE_PX`` of a start
+    (5.4 px at most; the 8 directions alone leave it up to 8.3 px from the nearest, 22.5 deg
+    between two)."""
+    oy, ox = _starts_px(CRESCENT_ADD_STARTS_PX)
+    th = (np.arange(8) + 0.5) * np.pi / 4
+    return (np.concatenate([oy] + [a * np.sin(th) for a in CRESCENT_ADD_TURNED_PX]),
+            np.concatenate([ox] + [a * np.cos(th) for a in CRESCENT_ADD_TURNED_PX]))
 
 
 def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
@@ -325,8 +385,11 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     x, y = np.asarray(small_x_px, np.float64), np.asarray(small_y_px, np.float64)
     if x.size == 0:
         return []
-    starts = CRESCENT_ADD_STARTS_PX if add else CRESCENT_STARTS_PX
-    sy, sx, free = front_starts(smooth, levels.reach, x, y, *_starts_px(starts), same_px,
+    oy, ox = _add_starts_px() if add else _starts_px(CRESCENT_STARTS_PX)
+    apart = CRESCENT_ADD_APART * 2.0 * radius_px if add else CRESCENT_MIN_APART_PX
+    # with add, a start may lie near a disc behind (brighter_fronts tells it from a front disc)
+    sy, sx, free = front_starts(smooth, levels.reach, x, y, oy, ox,
+                                apart if add else same_px,
                                 large_x_px, large_y_px, small_in_large_px)
     cy, cx = sy.copy(), sx.copy()
     disc = np.zeros(free.shape, bool)
@@ -345,6 +408,5 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     on = found & (np.abs(rho - radius_px) < _SILHOUETTE_TOL_PX)
     for i, (j, k) in enumerate(zip(jj, kk, strict=True)):
         own[j, k] = rays_beyond(rho[i], on[i], cy[j, k], cx[j, k], y[j], x[j], radius_px)
-    apart = CRESCENT_ADD_APART * 2.0 * radius_px if add else CRESCENT_MIN_APART_PX
     return brighter_fronts(smooth, levels, radius_px, x, y, cx, cy, disc, own, same_px,
                            large_x_px, large_y_px, large_r_px, small_in_large_px, apart, add)
