@@ -11,10 +11,9 @@ disc's crescent is its own face, whole. The crescent of a disc behind is what sh
 the front disc: a face that lies deeper in the packing, behind the front layer, which less
 light reaches, so it is seen dimmer than a front face (render3d dims every hit by its depth,
 ``exp(-z / 60 px)`` for the photoelastic family; a disc behind lies 25-30 px deeper than the
-front layer's faces). And a circle fitted off its
-disc, half on the disc and half beside it, claims a crescent of the dark surround. Either way
-the circle whose crescent is brighter is the front disc (:func:`crescent_level`,
-:func:`brighter_fronts`).
+front layer's faces). And a circle fitted off its disc, half on the disc and half beside it,
+claims a crescent of the dark surround. Either way the circle whose crescent is brighter is the
+front disc (:func:`crescent_level`, :func:`brighter_fronts`).
 
 Measured on render3d's photoelastic frames (6 frames and packings 10-12 ... 50-52: 21
 frames, in the state the fringed path's last rule leaves), taking for each small detection the
