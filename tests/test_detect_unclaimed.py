@@ -97,3 +97,19 @@ def test_large_starts_only_deep_inside_a_face_no_large_bead_claims():
     # a large bead found at (60, 180) claims that face
     y, x = large_starts(img, 0.5, 30.0, np.array([180.0]), np.array([60.0]), 51.0)
     assert x.size > 0 and np.hypot(y - 60, x - 60).max() <= 7.5
+
+
+def test_beads_too_small_for_the_face_test_get_no_starts() -> None:
+    """Radii given for diameters (a small disc of 7.5 px radius, a large one of 7.5 px) leave a
+    gap-free circle under 2 px after the 6 px moves: the rules get no starts and add nothing,
+    where before the face test was asked of a 1.5 px circle and raised (the slow test of
+    photoelastic discs given radii)."""
+    img = np.zeros((100, 140))
+    img[20:80, 20:80] = 1.0
+    none = np.zeros(0)
+    y, x = overlapped_starts(img, 0.5, 7.5, 7.5, none, none, 7.0, none, none, 20.0, 6.0)
+    assert y.size == 0 and x.size == 0
+    y, x = large_starts(img, 0.5, 7.5, none, none, 13.0)
+    assert y.size == 0 and x.size == 0
+    # at 8 px (2 px free) the same face gives starts
+    assert overlapped_starts(img, 0.5, 8.0, 8.0, none, none, 7.0, none, none, 20.0, 6.0)[0].size

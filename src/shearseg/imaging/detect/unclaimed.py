@@ -54,6 +54,11 @@ _START_RAYS = 36
 #: settle from a start, px.
 _LARGE_PITCH_PX = 6.0
 LARGE_MAX_MOVE_PX = 6.0
+#: The least radius, px, of the gap-free circle about a start (the disc's radius less how far
+#: its circle may move): below it the test reads a pixel or two and says nothing of a face, so
+#: beads that small (radius under 8 px with the 6 px moves; measured only on 15 and 30 px) get
+#: no starts and the rules add nothing.
+_MIN_FREE_PX = 2.0
 
 
 def overlapped_starts(smooth: NDArray[np.float64], reach: float, radius_px: float,
@@ -96,7 +101,7 @@ silhouette.gap_inside`, ``_START_RAYS`` rays, inset as the circles' own test): a
     Returns
     -------
     y_px, x_px : ndarray (m,)
-        The starts, px.
+        The starts, px; none where the gap-free circle would be under ``_MIN_FREE_PX``.
 
     Examples
     --------
@@ -110,6 +115,8 @@ silhouette.gap_inside`, ``_START_RAYS`` rays, inset as the circles' own test): a
     >>> float(x.min()), float(x.max())
     (27.0, 71.0)
     """
+    if radius_px - max_move_px < _MIN_FREE_PX:
+        return np.zeros(0), np.zeros(0)
     h_px, w_px = smooth.shape
     m = float(border_px)
     gy, gx = np.mgrid[m:h_px - 1 - m + 1e-9:_PITCH_PX, m:w_px - 1 - m + 1e-9:_PITCH_PX]
@@ -160,7 +167,7 @@ def large_starts(smooth: NDArray[np.float64], reach: float, radius_px: float,
     Returns
     -------
     y_px, x_px : ndarray (m,)
-        The starts, px.
+        The starts, px; none where the gap-free circle would be under ``_MIN_FREE_PX``.
 
     Examples
     --------
@@ -173,8 +180,10 @@ def large_starts(smooth: NDArray[np.float64], reach: float, radius_px: float,
     >>> bool(x.size > 0 and np.hypot(y - 50, x - 60).max() <= 7.5)
     True
     """
-    h_px, w_px = smooth.shape
     m, move = float(radius_px), LARGE_MAX_MOVE_PX
+    if radius_px - move < _MIN_FREE_PX:
+        return np.zeros(0), np.zeros(0)
+    h_px, w_px = smooth.shape
     gy, gx = np.mgrid[m:h_px - 1 - m + 1e-9:_LARGE_PITCH_PX, m:w_px - 1 - m + 1e-9:_LARGE_PITCH_PX]
     gy, gx = gy.ravel(), gx.ravel()
     on_face = smooth[np.round(gy).astype(np.int64), np.round(gx).astype(np.int64)] >= reach
