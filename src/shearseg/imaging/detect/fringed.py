@@ -1100,15 +1100,18 @@ class FringedPath:
         smooth, levels, r_s = read
         same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
         x, y, sc = small[0].copy(), small[1].copy(), small[2]
-        for add in (False, True):
-            moves = crescent_front_moves(smooth, levels, r_s, x, y, large[0], large[1],
-                                         0.5 * self.d_large_px, same, lim_ls, add=add)
-            if add and moves:
-                x = np.concatenate([x, [m[1] for m in moves]])
-                y = np.concatenate([y, [m[2] for m in moves]])
-                sc = np.concatenate([sc, np.zeros(len(moves))])
-            for j, xn, yn in [] if add else moves:
-                x[j], y[j] = xn, yn
+        def found(add: bool) -> list[tuple[int, float, float]]:
+            return crescent_front_moves(smooth, levels, r_s, x, y, large[0], large[1],
+                                        0.5 * self.d_large_px, same, lim_ls, add=add)
+
+        for j, xn, yn in found(add=False):
+            x[j], y[j] = xn, yn
+        # the adds are judged against the beads where the moves left them
+        adds = found(add=True)
+        if adds:
+            x = np.concatenate([x, [m[1] for m in adds]])
+            y = np.concatenate([y, [m[2] for m in adds]])
+            sc = np.concatenate([sc, np.zeros(len(adds))])
         return x, y, sc
 
     def _recentre_wide(
