@@ -200,3 +200,25 @@ def test_the_plate_hides_beads_and_flags_the_cut_ones() -> None:
     b = truth[truth.x_px == 50.0]
     assert b.edge.iloc[0] and b.visible.iloc[0] < 1.0
     assert not truth[truth.x_px == 80.0].edge.iloc[0]
+
+
+@pytest.mark.parametrize(("odd", "threefold", "symmetric"),
+                         [(0.0, 0.0, True), (3.0, 0.0, False), (0.0, 1.5, False)])
+def test_photoelastic_fringes_are_point_symmetric_only_without_odd_terms(
+        odd: float, threefold: float, symmetric: bool) -> None:
+    # the default photoelastic face is point symmetric about the disc's centre (a diametral
+    # load); the odd and three-fold terms (photoelastic_contacts) must break that, or that
+    # family would not test a detector that leans on the symmetry
+    r, c = 20.0, 40.0
+    s = RenderSettings(look="photoelastic", background=0.0, vignetting=0.0, gradient=0.0,
+                       blur_sigma_px=0.0, noise_sigma=0.0, jpeg_quality=None, supersample=1,
+                       fog_depth_px=1e9, fringe_odd=odd, fringe_threefold=threefold)
+    resid = []
+    for seed in range(8):
+        img, _t = render(_scene([[c, c, r]], [r], ["L"], (81, 81)), s, seed=seed)
+        face = img[int(c - 0.7 * r):int(c + 0.7 * r) + 1, int(c - 0.7 * r):int(c + 0.7 * r) + 1]
+        resid.append(np.abs(face - face[::-1, ::-1]).mean() / max(face.std(), 1e-9))
+    if symmetric:
+        assert max(resid) < 1e-6
+    else:  # b and c are drawn per disc from [0, max): most discs, not all, are far from it
+        assert np.median(resid) > 0.1

@@ -19,7 +19,11 @@ ray meets is found with a z-buffer (real occlusion), and the hit is shaded by th
 * ``ring``: dark field: a bright rim (Gaussian in rho / r about ``ring_radius``) on a dark
   interior and background, dimmed with depth like ``glass``;
 * ``photoelastic``: a disc of moderate brightness carrying random fringes
-  ``0.5 + 0.5 cos(2 pi N (1 - rho^2) + a cos(2 (theta - phi)))`` with N, a, phi per sphere.
+  ``0.5 + 0.5 cos(2 pi N (1 - rho^2) + a cos(2 (theta - phi)) + b rho cos(theta - psi)
+  + c cos(3 (theta - chi)))`` with N, a, phi, psi, chi per sphere; ``b`` and ``c`` are drawn up
+  to ``fringe_odd`` and ``fringe_threefold`` (default 0). With ``b = c = 0`` the face is point
+  symmetric about the centre, as a disc under one diametral pair of forces is; the odd and
+  three-fold terms break that symmetry, as unbalanced or three-point contacts do.
 
 Clutter (optional): an opaque plate ``plate_px`` high along the bottom edge, in front of the
 window (it occludes beads, so the truth knows it), and ``marks`` specks and scratches.
@@ -75,6 +79,8 @@ class RenderSettings:
     ring_radius: float = 0.85
     ring_width: float = 0.08
     fringe_orders: tuple[float, float] = (0.5, 3.0)
+    fringe_odd: float = 0.0
+    fringe_threefold: float = 0.0
     lens_spot: float = 0.4
     plate_px: float = 0.0
     plate_level: float = 0.55
@@ -238,8 +244,14 @@ def _shade(scene: Scene, s: RenderSettings, xs: np.ndarray, ys: np.ndarray, zbuf
         amp = rng.uniform(0.0, 3.0, n)
         ph = rng.uniform(0.0, np.pi, n)
         theta = np.arctan2(ny, nx)
-        fr = 0.5 + 0.5 * np.cos(2 * np.pi * order[i] * (1 - rho * rho)
-                                + amp[i] * np.cos(2 * (theta - ph[i])))
+        phase = 2 * np.pi * order[i] * (1 - rho * rho) + amp[i] * np.cos(2 * (theta - ph[i]))
+        if s.fringe_odd > 0 or s.fringe_threefold > 0:
+            # drawn after the symmetric terms, so that the default families render as before
+            odd, psi = rng.uniform(0.0, s.fringe_odd, n), rng.uniform(0.0, 2 * np.pi, n)
+            three, chi = rng.uniform(0.0, s.fringe_threefold, n), rng.uniform(0.0, 2 * np.pi, n)
+            phase = (phase + odd[i] * rho * np.cos(theta - psi[i])
+                     + three[i] * np.cos(3 * (theta - chi[i])))
+        fr = 0.5 + 0.5 * np.cos(phase)
         diffuse = np.maximum(-nz, 0.0) ** 0.3
         val = (s.ambient + s.albedo * fr) * diffuse + 0.15
         out[iy, ix] = s.background + (val - s.background) * fog
