@@ -374,6 +374,9 @@ def neighbour_keep(y: NDArray[np.float64], x: NDArray[np.float64], dy: NDArray[n
     s_max = 0.0
     for j in range(n_s):
         s_max = max(s_max, np.sqrt(float(dy[j] * dy[j] + dx[j] * dx[j])))
+    # (the offsets as floats once, and the test below as a select: the sample loop vectorises)
+    fy = dy.astype(np.float64)
+    fx = dx.astype(np.float64)
     reach = s_max + nr.max() + margin_px
     for k in range(n):
         lo = np.searchsorted(nx, x[k] - reach)
@@ -388,11 +391,11 @@ def neighbour_keep(y: NDArray[np.float64], x: NDArray[np.float64], dy: NDArray[n
             if d2 >= (s_max + lim) ** 2:  # (no sample within reach)
                 continue
             lim2 = lim * lim
+            row = out[k]
             for j in range(n_s):
-                ey = dy[j] - oy
-                ex = dx[j] - ox
-                if ey * ey + ex * ex < lim2:
-                    out[k, j] = False
+                ey = fy[j] - oy
+                ex = fx[j] - ox
+                row[j] &= not (ey * ey + ex * ex < lim2)
     return out
 
 
