@@ -66,3 +66,32 @@ def test_face_inner_matches_the_numpy_form(rng):
         assert np.array_equal(got, R.face_inner_py(dist, idx, ss, ls, whole, deep_px))
         hits += int(got.sum())
     assert hits > 0  # (the test reaches small ones inside)
+
+
+def test_deep_pairs_match_the_numpy_form(rng):
+    from shearseg.imaging.detect._kernels import neighbours_within
+
+    hits = 0
+    for trial in range(60):
+        n_s, n_l = rng.integers(1, 80), rng.integers(0, 20)
+        px = rng.uniform(0, 300, n_s + n_l)
+        py = rng.uniform(0, 200, n_s + n_l)
+        if trial % 3 == 0:  # exact duplicates and ties of distance
+            px[: n_s // 2] = np.round(px[: n_s // 2] / 20.0) * 20.0
+            py[: n_s // 2] = np.round(py[: n_s // 2] / 20.0) * 20.0
+        pr = np.r_[np.full(n_s, 15.0), np.full(n_l, 30.0)]
+        lim = 4.5
+        k = int(min(16, px.size))
+        dist, idx = neighbours_within(px[:n_s], py[:n_s], px, py, k, 15.0 + 30.0 - lim)
+        got = R.deep_pairs(dist, idx, px, py, pr, lim)
+        want = R.deep_pairs_py(dist, idx, px, py, pr, lim)
+        assert got[0].dtype == np.int64 and got[1].dtype == np.int64
+        assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
+        assert (got[0] < got[1]).all()
+        hits += got[0].size
+    assert hits > 0  # (the test reaches overlapping pairs)
+    # no neighbours: no pairs
+    dist = np.full((3, 2), np.inf)
+    idx = np.full((3, 2), 3, np.int64)
+    z = np.zeros(3)
+    assert R.deep_pairs(dist, idx, z, z, z + 15.0, 4.5)[0].size == 0

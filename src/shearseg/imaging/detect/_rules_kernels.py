@@ -17,6 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "deep_pairs",
+    "deep_pairs_py",
     "face_inner",
     "face_inner_py",
     "median",
@@ -121,3 +123,43 @@ def face_inner_py(dist: NDArray[np.float64], idx: NDArray[np.int64], score: NDAr
     safe[idx[better]] = False
     deep = (near & (dist < deep_px) & safe[idx]).any(axis=1)
     return deep & ~better.any(axis=1) & ~(near & ~whole[idx]).any(axis=1)
+
+
+@numba.njit(cache=True, nogil=True)
+def deep_pairs(dist: NDArray[np.float64], idx: NDArray[np.int64], px: NDArray[np.float64],
+               py: NDArray[np.float64], pr: NDArray[np.float64],
+               lim_px: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The pairs of ``Detector``'s ``_not_ringed`` whose outlines overlap deeper than
+    ``lim_px``: from the neighbour lists ``dist, idx`` (``_kernels.neighbours_within``,
+    ``inf`` past the reach) of the first ``dist.shape[0]`` of the points ``(px, py)`` (px,
+    radii ``pr``), each pair ``(i, j)`` once with ``i < j`` and ``pr[i] + pr[j] -
+    hypot(py[i] - py[j], px[i] - px[j]) > lim_px``, in the lists' row-major order (one pass
+    instead of ~8 array passes over the lists)."""
+    n, k = dist.shape
+    m = 0
+    for i in range(n):
+        for c in range(k):
+            if np.isfinite(dist[i, c]) and idx[i, c] > i:
+                m += 1
+    pi = np.empty(m, np.int64)
+    pj = np.empty(m, np.int64)
+    m = 0
+    for i in range(n):
+        for c in range(k):
+            j = idx[i, c]
+            if (np.isfinite(dist[i, c]) and j > i
+                    and pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim_px):
+                pi[m] = i
+                pj[m] = j
+                m += 1
+    return pi[:m], pj[:m]
+
+
+def deep_pairs_py(dist: NDArray[np.float64], idx: NDArray[np.int64], px: NDArray[np.float64],
+                  py: NDArray[np.float64], pr: NDArray[np.float64],
+                  lim_px: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Readable reference of :func:`deep_pairs` (the code ``_not_ringed`` had)."""
+    i, col = np.nonzero(np.isfinite(dist) & (idx > np.arange(dist.shape[0])[:, None]))
+    j = idx[i, col]
+    deep = pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim_px
+    return i[deep].astype(np.int64), j[deep].astype(np.int64)

@@ -98,7 +98,7 @@ from ._kernels import (
     patch_ncc,
     refine_table_steps,
 )
-from ._rules_kernels import face_inner, median, median_mad
+from ._rules_kernels import deep_pairs, face_inner, median, median_mad
 from .cell import PackingBounds, inside_packing, packing_bounds
 from .circles import _smoothed
 from .faces import (
@@ -1234,13 +1234,11 @@ def _not_ringed(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, N
     dist, idx = neighbours_within(x, y, px, py, k, reach)
     if np.isfinite(dist[:, -1]).any():  # (more neighbours than k: all pairs, as the reference)
         return _not_ringed_py(small, large, r_small_px, r_large_px)
-    # each pair once, as (i, j) with i < j (a small detection finds itself, at distance 0)
-    i, col = np.nonzero(np.isfinite(dist) & (idx > np.arange(x.size)[:, None]))
+    # each pair once, as (i, j) with i < j (a small detection finds itself, at distance 0);
+    # compiled (deep_pairs_py is the numpy form)
+    i, j = deep_pairs(dist, idx, px, py, pr, lim)
     if i.size == 0:
         return small
-    j = idx[i, col]
-    deep = pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim
-    i, j = i[deep], j[deep]
     keep = _ringed_kept(i, j, px.size, sc)
     return x[keep], y[keep], sc[keep]
 
