@@ -95,3 +95,25 @@ def test_deep_pairs_match_the_numpy_form(rng):
     idx = np.full((3, 2), 3, np.int64)
     z = np.zeros(3)
     assert R.deep_pairs(dist, idx, z, z, z + 15.0, 4.5)[0].size == 0
+
+
+def test_compete_tests_match_the_numpy_form(rng):
+    from shearseg.imaging.detect._kernels import neighbours_within
+
+    hits = np.zeros(3, int)
+    for trial in range(60):
+        n_s, n_l = rng.integers(1, 80), rng.integers(1, 20)
+        sx, sy = rng.uniform(0, 300, n_s), rng.uniform(0, 200, n_s)
+        lx, ly = rng.uniform(0, 300, n_l), rng.uniform(0, 200, n_l)
+        ss, ls = rng.random(n_s), rng.random(n_l)
+        if trial % 3 == 0:  # ties of score
+            ss = np.round(ss, 1)
+            ls = np.round(ls, 1)
+        dist, idx = neighbours_within(lx, ly, sx, sy, int(min(8, n_s)), 24.0)
+        got = R.compete_tests(dist, idx, ss, ls, 0.1, 15.0, 0.2, 7.5)
+        want = R.compete_tests_py(dist, idx, ss, ls, 0.1, 15.0, 0.2, 7.5)
+        assert got[0].dtype == np.int64 and got[1].dtype == bool and got[2].dtype == bool
+        for a, b in zip(got, want, strict=True):
+            assert np.array_equal(a, b)
+        hits += [int((got[0] >= 2).sum()), int(got[1].sum()), int(got[2].sum())]
+    assert (hits > 0).all()  # (each test is reached)

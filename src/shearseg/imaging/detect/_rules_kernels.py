@@ -17,6 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "compete_tests",
+    "compete_tests_py",
     "deep_pairs",
     "deep_pairs_py",
     "face_inner",
@@ -163,3 +165,50 @@ def deep_pairs_py(dist: NDArray[np.float64], idx: NDArray[np.int64], px: NDArray
     j = idx[i, col]
     deep = pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim_px
     return i[deep].astype(np.int64), j[deep].astype(np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def compete_tests(dist: NDArray[np.float64], idx: NDArray[np.int64],
+                  small_score: NDArray[np.float64], large_score: NDArray[np.float64],
+                  same_margin: float, same_px: float,
+                  cluster_margin: float, cluster_px: float
+                  ) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """The per-large-detection tests at the head of ``Detector._compete``, from the lists
+    ``dist, idx`` of each large detection's nearest small ones (``_kernels.neighbours_within``,
+    ``inf`` past the reach): how many of them score better (``small_score`` against
+    ``large_score``), whether one scores better by ``same_margin`` closer than ``same_px`` (the
+    same-place rule), and whether one scores better by ``cluster_margin`` at ``cluster_px`` or
+    more (a cluster of small beads); one pass instead of ~12 array passes over the lists."""
+    n, k = dist.shape
+    n_better = np.zeros(n, np.int64)
+    same = np.zeros(n, np.bool_)
+    cluster = np.zeros(n, np.bool_)
+    for i in range(n):
+        li = large_score[i]
+        for c in range(k):
+            d = dist[i, c]
+            if not np.isfinite(d):
+                continue
+            s = small_score[idx[i, c]]
+            if s > li:
+                n_better[i] += 1
+            if s > li + same_margin and d < same_px:
+                same[i] = True
+            if s > li + cluster_margin and d >= cluster_px:
+                cluster[i] = True
+    return n_better, same, cluster
+
+
+def compete_tests_py(dist: NDArray[np.float64], idx: NDArray[np.int64],
+                     small_score: NDArray[np.float64], large_score: NDArray[np.float64],
+                     same_margin: float, same_px: float, cluster_margin: float,
+                     cluster_px: float
+                     ) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """Readable reference of :func:`compete_tests` (the code ``_compete`` had)."""
+    near = np.isfinite(dist)
+    s_score = small_score[np.where(near, idx, 0)]
+    better = near & (s_score > large_score[:, None])
+    same = (near & (s_score > large_score[:, None] + same_margin) & (dist < same_px)).any(axis=1)
+    cluster = np.any(near & (s_score > large_score[:, None] + cluster_margin)
+                     & (dist >= cluster_px), axis=1)
+    return better.sum(axis=1).astype(np.int64), same, cluster

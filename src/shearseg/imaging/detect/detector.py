@@ -98,7 +98,7 @@ from ._kernels import (
     patch_ncc,
     refine_table_steps,
 )
-from ._rules_kernels import deep_pairs, face_inner, median, median_mad
+from ._rules_kernels import compete_tests, deep_pairs, face_inner, median, median_mad
 from .cell import PackingBounds, inside_packing, packing_bounds
 from .circles import _smoothed
 from .faces import (
@@ -1009,27 +1009,27 @@ class Detector(FringedPath):
         k = min(_COMPETE_NEIGHBOURS, sx.size)
         # (compiled: cKDTree's query with this bound, without building a tree)
         dist, idx = neighbours_within(lx, ly, sx, sy, k, 0.8 * r_l)
-        near = np.isfinite(dist)
-        better = near & (ss[np.where(near, idx, 0)] > ls[:, None])
-        keep_l = better.sum(axis=1) < _PAIR_MIN
+        # (compiled: compete_tests_py is the numpy form of the three tests below)
+        n_better, same_place, cluster = compete_tests(
+            dist, idx, ss, ls, _SAME_PLACE_MARGIN, _SAME_PLACE * r_s, _CLUSTER_MARGIN, 0.5 * r_s)
+        keep_l = n_better < _PAIR_MIN
         if not self.learning:
             # ... of two beads: two small detections closer than (1 - _PAIR_OVERLAP) d_S are no
             # two beads of a front layer (their outlines would overlap by more than the issue's
             # 15 % of d) but the texture of one (the two lobes of a fringed disc: 14-24 px
             # apart for d_S = 30 px)
             for i in np.flatnonzero(~keep_l):
-                j = idx[i][better[i]]
+                near_i = np.isfinite(dist[i])
+                j = idx[i][near_i & (ss[np.where(near_i, idx[i], 0)] > ls[i])]
                 keep_l[i] = not (pdist(np.c_[sx[j], sy[j]]) >= (1 - _PAIR_OVERLAP) * 2 * r_s).any()
         # a large detection must not lose clearly (by _SAME_PLACE_MARGIN) to a small one at
         # about the same place (within the small bead's radius): one small bead with its
         # surround, seen as a large one (rendered glass: the small one scores 0.25-0.45 more).
         # A large sphere's centre can look like a small bead too (a backlit glass lens: the
         # two scores within -0.14...+0.06), so a close call keeps the large one
-        s_score = ss[np.where(near, idx, 0)]
-        cluster: NDArray[np.bool_] = np.zeros(lx.size, bool)
         if not outline:
-            keep_l &= ~(near & (s_score > ls[:, None] + _SAME_PLACE_MARGIN)
-                        & (dist < _SAME_PLACE * r_s)).any(axis=1)
+            keep_l &= ~same_place
+            cluster = np.zeros(lx.size, bool)
         else:
             # where both sizes' faces differ from bead to bead, both are scored on their
             # outline, which a small bead's surround does not imitate: a small detection at a
@@ -1040,9 +1040,7 @@ class Detector(FringedPath):
             # the large detection is a cluster of small beads (photoelastic: 0.26-0.37 better;
             # a fringed disc's own lobes at most 0.16), whatever its outer boundary looks like
             # (a cluster ringed by dark gaps has an outline all round too)
-            cluster = np.any(near & (s_score > ls[:, None] + _CLUSTER_MARGIN)
-                             & (dist >= 0.5 * r_s), axis=1)
-            keep_l &= ~cluster
+            keep_l &= ~cluster  # (s > ls + _CLUSTER_MARGIN at dist >= 0.5 r_s)
         if img is not None and not keep_l.all():
             # ... unless its outline runs all round it: then it is one large bead, and what
             # scores as small beads inside it is its texture (the lobes of a fringed disc)
