@@ -17,6 +17,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "compete_tests",
+    "compete_tests_py",
+    "deep_pairs",
+    "deep_pairs_py",
     "face_inner",
     "face_inner_py",
     "median",
@@ -121,3 +125,90 @@ def face_inner_py(dist: NDArray[np.float64], idx: NDArray[np.int64], score: NDAr
     safe[idx[better]] = False
     deep = (near & (dist < deep_px) & safe[idx]).any(axis=1)
     return deep & ~better.any(axis=1) & ~(near & ~whole[idx]).any(axis=1)
+
+
+@numba.njit(cache=True, nogil=True)
+def deep_pairs(dist: NDArray[np.float64], idx: NDArray[np.int64], px: NDArray[np.float64],
+               py: NDArray[np.float64], pr: NDArray[np.float64],
+               lim_px: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """The pairs of ``Detector``'s ``_not_ringed`` whose outlines overlap deeper than
+    ``lim_px``: from the neighbour lists ``dist, idx`` (``_kernels.neighbours_within``,
+    ``inf`` past the reach) of the first ``dist.shape[0]`` of the points ``(px, py)`` (px,
+    radii ``pr``), each pair ``(i, j)`` once with ``i < j`` and ``pr[i] + pr[j] -
+    hypot(py[i] - py[j], px[i] - px[j]) > lim_px``, in the lists' row-major order (one pass
+    instead of ~8 array passes over the lists)."""
+    n, k = dist.shape
+    m = 0
+    for i in range(n):
+        for c in range(k):
+            if np.isfinite(dist[i, c]) and idx[i, c] > i:
+                m += 1
+    pi = np.empty(m, np.int64)
+    pj = np.empty(m, np.int64)
+    m = 0
+    for i in range(n):
+        for c in range(k):
+            j = idx[i, c]
+            if (np.isfinite(dist[i, c]) and j > i
+                    and pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim_px):
+                pi[m] = i
+                pj[m] = j
+                m += 1
+    return pi[:m], pj[:m]
+
+
+def deep_pairs_py(dist: NDArray[np.float64], idx: NDArray[np.int64], px: NDArray[np.float64],
+                  py: NDArray[np.float64], pr: NDArray[np.float64],
+                  lim_px: float) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """Readable reference of :func:`deep_pairs` (the code ``_not_ringed`` had)."""
+    i, col = np.nonzero(np.isfinite(dist) & (idx > np.arange(dist.shape[0])[:, None]))
+    j = idx[i, col]
+    deep = pr[i] + pr[j] - np.hypot(py[i] - py[j], px[i] - px[j]) > lim_px
+    return i[deep].astype(np.int64), j[deep].astype(np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def compete_tests(dist: NDArray[np.float64], idx: NDArray[np.int64],
+                  small_score: NDArray[np.float64], large_score: NDArray[np.float64],
+                  same_margin: float, same_px: float,
+                  cluster_margin: float, cluster_px: float
+                  ) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """The per-large-detection tests at the head of ``Detector._compete``, from the lists
+    ``dist, idx`` of each large detection's nearest small ones (``_kernels.neighbours_within``,
+    ``inf`` past the reach): how many of them score better (``small_score`` against
+    ``large_score``), whether one scores better by ``same_margin`` closer than ``same_px`` (the
+    same-place rule), and whether one scores better by ``cluster_margin`` at ``cluster_px`` or
+    more (a cluster of small beads); one pass instead of ~12 array passes over the lists."""
+    n, k = dist.shape
+    n_better = np.zeros(n, np.int64)
+    same = np.zeros(n, np.bool_)
+    cluster = np.zeros(n, np.bool_)
+    for i in range(n):
+        li = large_score[i]
+        for c in range(k):
+            d = dist[i, c]
+            if not np.isfinite(d):
+                continue
+            s = small_score[idx[i, c]]
+            if s > li:
+                n_better[i] += 1
+            if s > li + same_margin and d < same_px:
+                same[i] = True
+            if s > li + cluster_margin and d >= cluster_px:
+                cluster[i] = True
+    return n_better, same, cluster
+
+
+def compete_tests_py(dist: NDArray[np.float64], idx: NDArray[np.int64],
+                     small_score: NDArray[np.float64], large_score: NDArray[np.float64],
+                     same_margin: float, same_px: float, cluster_margin: float,
+                     cluster_px: float
+                     ) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
+    """Readable reference of :func:`compete_tests` (the code ``_compete`` had)."""
+    near = np.isfinite(dist)
+    s_score = small_score[np.where(near, idx, 0)]
+    better = near & (s_score > large_score[:, None])
+    same = (near & (s_score > large_score[:, None] + same_margin) & (dist < same_px)).any(axis=1)
+    cluster = np.any(near & (s_score > large_score[:, None] + cluster_margin)
+                     & (dist >= cluster_px), axis=1)
+    return better.sum(axis=1).astype(np.int64), same, cluster
