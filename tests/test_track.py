@@ -377,3 +377,33 @@ def test_candidates_match_the_kdtree_reference_bit_for_bit(rng, scale_px, sr_px)
             np.testing.assert_array_equal(a, b)
         compiled += not (len(got[3]) and got[3].max() >= 4 and nd > 4)
     assert compiled > 30  # the compiled scan answered many of the levels
+
+
+@pytest.mark.parametrize("drop, jitter_px, sr_over_d, memory", [
+    (0.0, 0.0, None, 3), (0.05, 0.5, None, 2), (0.1, 1.5, 0.45, 2), (0.02, 2.0, 0.6, 0),
+    (0.3, 3.0, 0.9, 4)])
+def test_fast_linker_compiled_loop_equals_its_python_reference(drop, jitter_px, sr_over_d,
+                                                               memory):
+    """The compiled level loop of ``_link_fast`` (handing ambiguous and crowded levels to the
+    Python level code) gives the track ids of ``_link_fast_py``, element for element, on clean
+    levels, missed detections, noise, wide search ranges (the assignment, the KD-tree) and
+    memory 0-4; also with no motion predicted and on a single feature."""
+    from shearseg.imaging.track import ShearPredictor, _link_fast, _link_fast_py
+
+    exp = SyntheticExperiment(n_frames=30, shape=(200, 640), seed=5, dynamics="push")
+    f, _ = truth_features(exp, range(30), np.random.default_rng(7), drop, jitter_px)
+    pred = estimate_shear_profile(f, bin_px=exp.d_small_px, max_disp_px=exp.d_small_px)
+    n_amb = 0
+    for size, d in (("S", exp.d_small_px), ("L", exp.d_large_px)):
+        g = f[f["size"] == size].sort_values("frame", kind="mergesort")
+        frame = g["frame"].to_numpy(np.int64)
+        pos = g[["x_px", "y_px"]].to_numpy(np.float64)
+        sr = (0.25 if sr_over_d is None else sr_over_d) * d
+        for p in (pred, ShearPredictor.still()):
+            ref = _link_fast_py(frame, pos, sr, memory, p)
+            np.testing.assert_array_equal(_link_fast(frame, pos, sr, memory, p), ref)
+            n_amb += len(np.unique(ref)) != len(ref)
+    assert n_amb  # links were made
+    one = (np.array([4], np.int64), np.array([[1.0, 2.0]]))
+    assert _link_fast(*one, 3.0, 1, pred).tolist() == [0]
+    assert _link_fast(np.empty(0, np.int64), np.empty((0, 2)), 3.0, 1, pred).size == 0

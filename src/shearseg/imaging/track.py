@@ -400,6 +400,183 @@ def _link_fast(
     linked directly; what remains is solved by ``scipy.optimize.linear_sum_assignment``.
     Features that are not taken start new trajectories, numbered in order of appearance.
     The candidate links of a level come from :func:`_candidates`.
+
+    The levels whose links are all unambiguous and found by the compiled scan (nearly all)
+    run in one compiled loop (:func:`_levels_simple`); it hands a level that needs the
+    assignment or the KD-tree back to :func:`_link_level`, the per-level code of the readable
+    reference :func:`_link_fast_py`, and goes on after it. The same ids as the reference (its
+    Python loop cost about 0.2 ms a frame).
+    """
+    n = len(frame)
+    ids = np.empty(n, np.int64)
+    if n == 0:
+        return ids
+    bounds = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1], True])
+    sr = float(search_range) + 1e-7  # trackpy's bound (its KD-tree query is strict)
+    null_cost = float(search_range) ** 2
+    k_query = 4
+    state = (np.empty((0, 2)), np.empty(0), np.empty(0, np.int64), np.empty(0, np.int64), 0)
+    py = np.ascontiguousarray(pred.y_px, dtype=np.float64)
+    pu = np.ascontiguousarray(pred.u_px_fr, dtype=np.float64)
+    frame = np.ascontiguousarray(frame, dtype=np.int64)
+    pos = np.ascontiguousarray(pos, dtype=np.float64)
+    lvl, n_levels = 0, len(bounds) - 1
+    while lvl < n_levels:
+        lvl, *st = _levels_simple(frame, pos, bounds, lvl, *state, ids, py, pu, sr, k_query,
+                                  int(memory))
+        state = (st[0], st[1], st[2], st[3], int(st[4]))
+        if lvl < n_levels:  # a level that needs the assignment or the KD-tree
+            state = _link_level(frame, pos, bounds, lvl, state, ids, sr, null_cost, k_query,
+                                int(memory), pred)
+            lvl += 1
+    return ids
+
+
+def _link_level(frame: NDArray[np.int64], pos: NDArray[np.float64], bounds: NDArray[np.int64],
+                lvl: int, state: tuple[Any, ...], ids: NDArray[np.int64], sr: float,
+                null_cost: float, k_query: int, memory: int, pred: ShearPredictor
+                ) -> tuple[Any, ...]:
+    """One level of :func:`_link_fast_py`'s loop: writes the level's ids into ``ids`` and
+    returns the sources ``(s_pos, s_t, s_lvl, s_id, next_id)`` for the next level."""
+    from scipy.optimize import linear_sum_assignment
+
+    s_pos, s_t, s_lvl, s_id, next_id = state
+    a, b = int(bounds[lvl]), int(bounds[lvl + 1])
+    t = float(frame[a])
+    dest = pos[a:b]
+    nd = b - a
+    take = np.full(nd, -1, np.int64)  # source index linked to each feature
+    ns = len(s_id)
+    if ns:
+        p = s_pos.copy()
+        p[:, 0] += pred.u(p[:, 1]) * (t - s_t)
+        rows_i, rows_j, rows_d, ncand = _candidates(p, dest, sr, k_query)
+        dcount = np.bincount(rows_j, minlength=nd)
+        simple = (ncand[rows_i] == 1) & (dcount[rows_j] == 1)
+        take[rows_j[simple]] = rows_i[simple]
+        amb = ~simple
+        if amb.any():
+            ai, ainv = np.unique(rows_i[amb], return_inverse=True)
+            aj, jinv = np.unique(rows_j[amb], return_inverse=True)
+            cost = np.full((len(ai), len(aj) + len(ai)), 1e18)
+            cost[ainv, jinv] = rows_d[amb] ** 2
+            cost[np.arange(len(ai)), len(aj) + np.arange(len(ai))] = null_cost
+            r, c = linear_sum_assignment(cost)
+            linked = c < len(aj)
+            take[aj[c[linked]]] = ai[r[linked]]
+    fresh = take < 0
+    ids_here = np.empty(nd, np.int64)
+    ids_here[~fresh] = s_id[take[~fresh]]
+    ids_here[fresh] = next_id + np.arange(int(fresh.sum()))
+    next_id += int(fresh.sum())
+    ids[a:b] = ids_here
+    if ns:
+        used = np.zeros(ns, bool)
+        used[take[~fresh]] = True
+        alive = ~used & (lvl - s_lvl <= memory)
+    else:
+        alive = np.zeros(0, bool)
+    return (np.concatenate([s_pos[alive], dest]), np.concatenate([s_t[alive], np.full(nd, t)]),
+            np.concatenate([s_lvl[alive], np.full(nd, lvl, np.int64)]),
+            np.concatenate([s_id[alive], ids_here]), next_id)
+
+
+@numba.njit(cache=True, nogil=True)
+def _levels_simple(frame: NDArray[np.int64], pos: NDArray[np.float64], bounds: NDArray[np.int64],
+                   lvl0: int, s_pos: NDArray[np.float64], s_t: NDArray[np.float64],
+                   s_lvl: NDArray[np.int64], s_id: NDArray[np.int64], next_id: int,
+                   ids: NDArray[np.int64], pred_y: NDArray[np.float64],
+                   pred_u: NDArray[np.float64], sr: float, k_query: int, memory: int
+                   ) -> tuple[int, NDArray[np.float64], NDArray[np.float64], NDArray[np.int64],
+                              NDArray[np.int64], int]:
+    """:func:`_link_fast_py`'s loop from level ``lvl0`` while every link of a level is
+    unambiguous and found by :func:`_pairs_within`: writes those levels' ids into ``ids`` and
+    returns the first level it did not do (the number of levels when none is left) with the
+    sources at that level. A level it returns at is left untouched (its ids and the sources)."""
+    n_levels = bounds.shape[0] - 1
+    for lvl in range(lvl0, n_levels):
+        a, b = bounds[lvl], bounds[lvl + 1]
+        t = float(frame[a])
+        dest = pos[a:b]
+        nd = b - a
+        ns = s_id.shape[0]
+        take = np.full(nd, -1, np.int64)
+        if ns:
+            p = s_pos.copy()
+            # the same operations as pred.u (np.interp) and the reference's update
+            p[:, 0] += np.interp(p[:, 1], pred_y, pred_u) * (t - s_t)
+            ri, rj, rd, many = _pairs_within(p, dest, sr, k_query)
+            if many:
+                return lvl, s_pos, s_t, s_lvl, s_id, next_id
+            ncand = np.zeros(ns, np.int64)
+            dcount = np.zeros(nd, np.int64)
+            for k in range(ri.shape[0]):
+                ncand[ri[k]] += 1
+                dcount[rj[k]] += 1
+            for k in range(ri.shape[0]):
+                if ncand[ri[k]] != 1 or dcount[rj[k]] != 1:
+                    return lvl, s_pos, s_t, s_lvl, s_id, next_id
+            for k in range(ri.shape[0]):
+                take[rj[k]] = ri[k]
+        ids_here = np.empty(nd, np.int64)
+        used = np.zeros(ns, np.bool_)
+        for j in range(nd):
+            if take[j] >= 0:
+                ids_here[j] = s_id[take[j]]
+                used[take[j]] = True
+            else:
+                ids_here[j] = next_id
+                next_id += 1
+            ids[a + j] = ids_here[j]
+        n_alive = 0
+        for i in range(ns):
+            if not used[i] and lvl - s_lvl[i] <= memory:
+                n_alive += 1
+        m = n_alive + nd
+        q_pos = np.empty((m, 2))
+        q_t = np.empty(m)
+        q_lvl = np.empty(m, np.int64)
+        q_id = np.empty(m, np.int64)
+        k = 0
+        for i in range(ns):
+            if not used[i] and lvl - s_lvl[i] <= memory:
+                q_pos[k, 0] = s_pos[i, 0]
+                q_pos[k, 1] = s_pos[i, 1]
+                q_t[k] = s_t[i]
+                q_lvl[k] = s_lvl[i]
+                q_id[k] = s_id[i]
+                k += 1
+        for j in range(nd):
+            q_pos[k, 0] = dest[j, 0]
+            q_pos[k, 1] = dest[j, 1]
+            q_t[k] = t
+            q_lvl[k] = lvl
+            q_id[k] = ids_here[j]
+            k += 1
+        s_pos, s_t, s_lvl, s_id = q_pos, q_t, q_lvl, q_id
+    return n_levels, s_pos, s_t, s_lvl, s_id, next_id
+
+
+def _link_fast_py(
+    frame: NDArray[np.int64],
+    pos: NDArray[np.float64],
+    search_range: float,
+    memory: int,
+    pred: ShearPredictor,
+) -> NDArray[np.int64]:
+    """Readable reference of :func:`_link_fast`: every level in Python (numpy and scipy).
+
+    Track ids of the features of one size, frame by frame (``frame`` sorted, stable).
+
+    The same problem as ``trackpy.link``: at each frame (level), the candidates are the
+    trajectories seen in the last ``memory + 1`` levels, moved to this frame by ``pred``; a
+    candidate may take a feature within ``search_range`` of its prediction, each feature at
+    most one candidate, and the links minimise the sum of squared displacements with a
+    candidate left unlinked costing ``search_range**2`` (trackpy's null link). Unambiguous
+    pairs (a candidate with a single feature in range that no other candidate reaches) are
+    linked directly; what remains is solved by ``scipy.optimize.linear_sum_assignment``.
+    Features that are not taken start new trajectories, numbered in order of appearance.
+    The candidate links of a level come from :func:`_candidates`.
     """
     from scipy.optimize import linear_sum_assignment
 
