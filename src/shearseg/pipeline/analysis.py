@@ -7,6 +7,7 @@ import logging
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
@@ -363,8 +364,33 @@ def analyze(source: Any, out_dir: str | os.PathLike[str], *, d_small_px: float,
     attrs = _table_attrs(src, fps, px_per_mm, d_small_px, d_large_px)
     features_path = out / "features.parquet"
     tracks_path = out / "tracks.parquet"
-    n_feat = _assemble(((out / "features" / c.name, None) for c in chunks), features_path, attrs,
-                       _EMPTY_FEATURES)
+    # features.parquet is written by a thread while the tracks and the profile are made: nothing
+    # below reads it, Parquet reading and writing release the GIL, and the workers are idle by
+    # now, so the driver's tail runs on two cores instead of one
+    with ThreadPoolExecutor(1, thread_name_prefix="shearseg-assemble") as pool:
+        feat_job = pool.submit(_assemble, [(out / "features" / c.name, None) for c in chunks],
+                               features_path, attrs, _EMPTY_FEATURES)
+        tracks_out = _tracks_and_profile(out, chunks, attrs, tracks_path, lopts, eopts, popts,
+                                         fps, px_per_mm, d_small_px, d_large_px)
+        n_feat = feat_job.result()
+    n_tracks, n_particles, prof, profile_path = tracks_out
+    manifest.outputs = {"features.parquet": n_feat, "tracks.parquet": n_tracks}
+    manifest.save()
+    res = AnalyzeResult(out, features_path, tracks_path, profile_path, dres, lres, n_feat,
+                        n_tracks, n_particles, prof, time.perf_counter() - t0)
+    if res.reused:
+        log.info("analyze: every chunk of %s reused (no detection or linking was needed)", out)
+    return res
+
+
+def _tracks_and_profile(out: Path, chunks: Sequence[Any], attrs: Mapping[str, Any],
+                        tracks_path: Path, lopts: LinkOptions, eopts: ExecutionOptions,
+                        popts: ProfileOptions | None, fps: float | None,
+                        px_per_mm: float | None, d_small_px: float, d_large_px: float
+                        ) -> tuple[int, int, Any, Path | None]:
+    """:func:`analyze`'s tail after the features: stitch the links, write ``tracks.parquet``
+    and measure and write the profile. Returns the tracks' rows, the particles kept, the
+    profile (None without one) and its path."""
     maps, lengths = _stitch(chunks, out / "links")
     keep = lengths >= lopts.min_length
 
@@ -393,10 +419,4 @@ def analyze(source: Any, out_dir: str | os.PathLike[str], *, d_small_px: float,
                                 source=str(attrs["source"]))
         profile_path = write_text(out / "profile.json",
                                   json.dumps(prof.to_dict(), indent=2) + "\n")
-    manifest.outputs = {"features.parquet": n_feat, "tracks.parquet": n_tracks}
-    manifest.save()
-    res = AnalyzeResult(out, features_path, tracks_path, profile_path, dres, lres, n_feat,
-                        n_tracks, n_particles, prof, time.perf_counter() - t0)
-    if res.reused:
-        log.info("analyze: every chunk of %s reused (no detection or linking was needed)", out)
-    return res
+    return n_tracks, n_particles, prof, profile_path
