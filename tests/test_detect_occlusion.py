@@ -237,3 +237,24 @@ def test_add_starts_reach_every_direction():
                               (_starts_px(occlusion.CRESCENT_ADD_STARTS_PX), False)):
         far = np.hypot(py[:, None] - oy[None, :], px[:, None] - ox[None, :]).min(axis=1)
         assert bool(far.max() <= _FRONT_MAX_MOVE_PX) is covered
+
+
+def test_wide_start_reaches_a_rim_seen_on_few_rays():
+    """A disc whose rim meets the gap in two wedges of 24 deg only (touching neighbours all
+    round otherwise): from 3.5 px off, the usual fit finds no edge within its 2 px band and
+    stays; the wide passes reach the rim on both sides and the fit from there settles on it."""
+    from shearseg.imaging.detect.circles import _silhouette_circle
+    from shearseg.imaging.detect.occlusion import _wide_start
+
+    yy, xx = np.mgrid[0:80, 0:80].astype(np.float64)
+    r = np.hypot(yy - 40.0, xx - 40.0)
+    th = np.degrees(np.arctan2(yy - 40.0, xx - 40.0))
+    wedge = (np.abs(th) < 12.0) | (np.abs(np.abs(th) - 180.0) < 12.0)
+    img = ndimage.gaussian_filter(np.where((r > 15.0) & (r < 26.0) & wedge, 0.0, 1.0), 1.0)
+    lev = SilhouetteLevels(gap=0.0, floor=0.5, face=1.0)
+    y0, x0 = np.array([40.0]), np.array([43.5])
+    _, cx, _, _ = _silhouette_circle(img, lev, y0, x0, 15.0, n_pass=3)
+    assert abs(cx[0] - 40.0) > 3.0
+    wy, wx = _wide_start(img, lev, y0, x0, 15.0)
+    cy, cx, n_on, _ = _silhouette_circle(img, lev, wy, wx, 15.0, n_pass=3)
+    assert np.hypot(cy[0] - 40.0, cx[0] - 40.0) < 0.5 and n_on[0] >= 4

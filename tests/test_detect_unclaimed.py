@@ -113,3 +113,50 @@ def test_beads_too_small_for_the_face_test_get_no_starts() -> None:
     assert y.size == 0 and x.size == 0
     # at 8 px (2 px free) the same face gives starts
     assert overlapped_starts(img, 0.5, 8.0, 8.0, none, none, 7.0, none, none, 20.0, 6.0)[0].size
+
+
+def _front_with_fringe_on_its_rim() -> np.ndarray:
+    """A disc at FRONT_YX_PX in front of a dimmer one 22 px away, its face 1.0 but for a ring
+    3 px wide at its rim as grey as the disc behind: across the lens no edge marks either rim."""
+    yy, xx = np.mgrid[0:80, 0:120].astype(np.float64)
+    img = np.where(np.hypot(yy - 40.0, xx - 62.0) <= R_PX, 0.6, 0.0)
+    d = np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1])
+    img = np.where(d <= R_PX, np.where(d > R_PX - 3.0, 0.6, 1.0), img)
+    return ndimage.gaussian_filter(img, 1.0)
+
+
+def test_crescent_says_in_front_where_the_arc_edge_does_not():
+    img, behind = _front_with_fringe_on_its_rim(), (40.0, 62.0)
+
+    def take(circle, found, large_r_px):
+        return front_of_all(img, LEVELS, R_PX, np.array([circle[1]]), np.array([circle[0]]),
+                            np.array([0]), np.array([found[1]]), np.array([found[0]]),
+                            APART_PX, SAME_PX, np.zeros(0), np.zeros(0), LS_PX, large_r_px)
+
+    # the arc's edge alone takes neither disc
+    assert take(FRONT_YX_PX, behind, None) == []
+    # the front disc's crescent is the brighter: taken over the detection behind ...
+    assert take(FRONT_YX_PX, behind, 30.0) == [0]
+    # ... and the disc behind is not taken over a detection of the front one
+    assert take(behind, FRONT_YX_PX, 30.0) == []
+
+
+def test_small_circle_on_a_large_face_cut_by_the_frame_is_told_from_a_small_disc():
+    """A large disc cut by the bottom edge (centre 5 px below the frame) and a small disc near
+    that edge: a small circle fitted on the large face shows its rim on one side and the large
+    circle tangent there holds no gap; the small disc's own large circle takes in the gap."""
+    from shearseg.imaging.detect.circles import _silhouette_circle
+    from shearseg.imaging.detect.unclaimed import cut_large_faces, on_large_face
+
+    yy, xx = np.mgrid[0:100, 0:200].astype(np.float64)
+    img = np.where(np.hypot(yy - 105.0, xx - 60.0) <= 30.0, 1.0, 0.0)
+    img = np.where(np.hypot(yy - 84.0, xx - 150.0) <= R_PX, 1.0, img)
+    img = ndimage.gaussian_filter(img, 1.0)
+    cy, cx, n_on, gap = _silhouette_circle(img, LEVELS, np.array([91.0, 84.0]),
+                                           np.array([60.0, 150.0]), R_PX)
+    # both pass the ringed discs' test: 8 rays or more on the gap (7 on the large face), none inside
+    assert np.all(gap <= 0.002) and n_on[1] >= 8 and n_on[0] >= 5
+    assert on_large_face(img, LEVELS, cy, cx, R_PX, 30.0).tolist() == [True, False]
+    # only circles within the border strip are asked
+    assert cut_large_faces(img, LEVELS, cy, cx, R_PX, 30.0, 30.0).tolist() == [True, False]
+    assert cut_large_faces(img, LEVELS, cy, cx, R_PX, 30.0, 5.0).tolist() == [False, False]

@@ -77,7 +77,14 @@ from .silhouette import (
     silhouette_levels,
 )
 from .silhouette import gap_inside as _gap_inside
-from .unclaimed import LARGE_MAX_MOVE_PX, front_of_all, large_starts, overlapped_starts
+from .unclaimed import (
+    LARGE_MAX_MOVE_PX,
+    border_px,
+    cut_large_faces,
+    front_of_all,
+    large_starts,
+    overlapped_starts,
+)
 
 if TYPE_CHECKING:
     from .detector import _SizeFilter
@@ -991,34 +998,48 @@ class FringedPath:
     def _add_in_holes(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+        to_border: bool = False,
     ) -> tuple[NDArray, NDArray, NDArray]:
         """``small`` ``(x, y, score)`` (px) with the discs that no candidate pointed to:
         circles fitted from :func:`.overlap.hole_starts` (``_FRONT_PASSES``, kept within
         ``_FRONT_MAX_MOVE_PX`` of their start) held to :meth:`_add_ringed`'s test
         (``_RINGED_RAYS`` rays on the gap, no gap inside, clear of every bead found and added
         before, most rays first); bright discs whose faces have a floor only, otherwise as
-        given. Score 0: no face score."""
+        given. Score 0: no face score. ``to_border`` (the second pass, after
+        :meth:`_front_by_crescent`): starts from ``r_s`` and circles down to
+        :func:`.unclaimed.border_px` from the frame's edges, not ``_HOLE_BORDER`` d_S."""
         read = self._small_silhouette_radius(img, small, smooth)
         if read is None:
             return small
         smooth, levels, r_s = read
         same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
+        m = border_px(r_s) if to_border else max(r_s, _HOLE_BORDER * self.d_small_px)
         sy, sx = hole_starts(smooth, levels.reach, r_s, self.d_small_px, small[0], small[1],
-                             same, large[0], large[1], lim_ls)
+                             same, large[0], large[1], lim_ls, r_s if to_border else None)
         if sy.size == 0:
             return small
         cy, cx, n_on, g = _silhouette_circle(smooth, levels, sy, sx, r_s, n_pass=_FRONT_PASSES)
-        m = max(r_s, _HOLE_BORDER * self.d_small_px)
         h_px, w_px = img.shape
         ok = np.flatnonzero((n_on >= _RINGED_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
                             & (np.hypot(cy - sy, cx - sx) <= _FRONT_MAX_MOVE_PX)
                             & (cx >= m) & (cx <= w_px - 1 - m) & (cy >= m) & (cy <= h_px - 1 - m))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        if to_border:
+            ok = ok[~self._on_cut_large(smooth, levels, cy[ok], cx[ok], r_s)]
         return self._add_clear(img, smooth, large, small, cx, cy, ok, np.zeros(cx.size))
+
+    def _on_cut_large(self, smooth: NDArray[np.float64], levels: SilhouetteLevels,
+                      cy: NDArray[np.float64], cx: NDArray[np.float64], r_s: float
+                      ) -> NDArray[np.bool_]:
+        """Which circles ``(cy, cx)`` (px) within ``_HOLE_BORDER`` d_S of the frame's edges lie
+        on the face of a large disc cut by the frame (:func:`.unclaimed.cut_large_faces`)."""
+        return cut_large_faces(smooth, levels, cy, cx, r_s, 0.5 * self.d_large_px,
+                               _HOLE_BORDER * self.d_small_px)
 
     def _add_over_behind(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+        to_border: bool = False,
     ) -> tuple[NDArray, NDArray, NDArray]:
         """``small`` ``(x, y, score)`` (px) with the front discs over a disc behind found first
         (:mod:`~shearseg.imaging.detect.unclaimed`): circles fitted from
@@ -1029,13 +1050,14 @@ class FringedPath:
         The last rule (after :meth:`_clear_small`): a disc added here overlaps the bead found
         behind it, and :meth:`_clear_small` pushes a small bead out of the beads it overlaps (on
         6 frames, with this rule before it, a front disc 22 px from a disc added moved 4.8 px
-        off its centre)."""
+        off its centre). ``to_border``: as :meth:`_add_in_holes`'s."""
         read = self._small_silhouette_radius(img, small, smooth)
         if read is None:
             return small
         smooth, levels, r_s = read
         same, lim_ls = (1 - _PAIR_OVERLAP) * self.d_small_px, self._small_in_large_px()
-        apart, m = _OVERLAP_APART * self.d_small_px, max(r_s, _HOLE_BORDER * self.d_small_px)
+        apart = _OVERLAP_APART * self.d_small_px
+        m = border_px(r_s) if to_border else max(r_s, _HOLE_BORDER * self.d_small_px)
         sy, sx = overlapped_starts(smooth, levels.reach, r_s, m, small[0], small[1], apart,
                                    large[0], large[1], lim_ls, _FRONT_MAX_MOVE_PX)
         if sy.size == 0:
@@ -1046,8 +1068,10 @@ class FringedPath:
                             & (np.hypot(cy - sy, cx - sx) <= _FRONT_MAX_MOVE_PX)
                             & (cx >= m) & (cx <= w_px - 1 - m) & (cy >= m) & (cy <= h_px - 1 - m))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
+        if to_border:
+            ok = ok[~self._on_cut_large(smooth, levels, cy[ok], cx[ok], r_s)]
         taken = front_of_all(smooth, levels, r_s, cx, cy, ok, small[0], small[1], apart, same,
-                             large[0], large[1], lim_ls)
+                             large[0], large[1], lim_ls, 0.5 * self.d_large_px)
         if not taken:
             return small
         px, py = self._centre_added(img, smooth, large, small,

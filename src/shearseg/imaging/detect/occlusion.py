@@ -50,7 +50,7 @@ from scipy import ndimage
 from ...errors import InputError
 from .circles import _SILHOUETTE_GAP_INSIDE, _SILHOUETTE_TOL_PX, _silhouette_circle, _starts_px
 from .overlap import _FRONT_MAX_MOVE_PX, _FRONT_PASSES, front_starts
-from .silhouette import silhouette_edges
+from .silhouette import fit_shifts, silhouette_edges
 
 if TYPE_CHECKING:
     from .silhouette import SilhouetteLevels
@@ -93,9 +93,20 @@ CRESCENT_BRIGHTER = 0.1
 #: other bead found, on a 1 px grid; fewer than ``CRESCENT_LEAST`` samples: unread.
 CRESCENT_INSET_PX = 1.5
 CRESCENT_LEAST = 5
+#: The adds' circles are fitted twice from each start: as the moves' are, and after
+#: ``CRESCENT_WIDE_PASSES`` passes that seek the edge within ``CRESCENT_WIDE_BAND_PX`` of the
+#: circle (rather than 2 px), and :func:`brighter_fronts` takes the better. A front disc beside
+#: a bead behind shows its rim on few rays (4-12 of 72), so a circle started 3-6 px off finds
+#: its edge on a few rays at its sides only, and the fit, which weighs its own centre as 3 rays,
+#: creeps: from 3.4-3.8 px off a front disc that shows 12 rays at its true centre, the 3
+#: passes ended 3.4-3.8 px off on 4-5 rays (6 passes hardly better). The wide passes reach the
+#: rim on both sides; alone (not as a second fit) they lost a front disc at 6 frames whose
+#: usual fit was the only one to find it.
+CRESCENT_WIDE_PASSES = 2
+CRESCENT_WIDE_BAND_PX = 4.0
 
 __all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_ADD_TURNED_PX",
-           "CRESCENT_BRIGHTER",
+           "CRESCENT_BRIGHTER", "CRESCENT_WIDE_BAND_PX", "CRESCENT_WIDE_PASSES",
            "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
            "CRESCENT_STARTS_PX", "brighter_fronts", "crescent_front_moves", "crescent_level",
            "rays_beyond"]
@@ -359,6 +370,20 @@ def _add_starts_px() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
             np.concatenate([ox] + [a * np.cos(th) for a in CRESCENT_ADD_TURNED_PX]))
 
 
+def _wide_start(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: NDArray[np.float64],
+                x_px: NDArray[np.float64], radius_px: float
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Starts ``(y, x)`` (px) moved by ``CRESCENT_WIDE_PASSES`` fits to the edges sought within
+    ``CRESCENT_WIDE_BAND_PX`` of a circle of ``radius_px`` about them (px)."""
+    y, x = np.array(y_px, np.float64), np.array(x_px, np.float64)
+    for _ in range(CRESCENT_WIDE_PASSES):
+        rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach,
+                                      band_px=CRESCENT_WIDE_BAND_PX)
+        dy, dx, _ = fit_shifts(rho, found, radius_px)
+        y, x = y + dy, x + dx
+    return y, x
+
+
 def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
                          radius_px: float, small_x_px: NDArray[np.float64],
                          small_y_px: NDArray[np.float64], large_x_px: NDArray[np.float64],
@@ -390,12 +415,21 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     sy, sx, free = front_starts(smooth, levels.reach, x, y, oy, ox,
                                 apart if add else same_px,
                                 large_x_px, large_y_px, small_in_large_px)
+    if not free.any():
+        return []
+    if add:
+        # each start twice: its usual fit, and one that first seeks the edge in a wider band
+        wy, wx = sy.copy(), sx.copy()
+        wy[free], wx[free] = _wide_start(smooth, levels, sy[free], sx[free], radius_px)
+        fy, fx = np.concatenate([sy, wy], axis=1), np.concatenate([sx, wx], axis=1)
+        sy, sx = np.concatenate([sy, sy], axis=1), np.concatenate([sx, sx], axis=1)
+        free = np.concatenate([free, free], axis=1)
+    else:
+        fy, fx = sy, sx
     cy, cx = sy.copy(), sx.copy()
     disc = np.zeros(free.shape, bool)
     own = np.zeros(free.shape, np.int64)
-    if not free.any():
-        return []
-    cy[free], cx[free], n_on, g = _silhouette_circle(smooth, levels, sy[free], sx[free],
+    cy[free], cx[free], n_on, g = _silhouette_circle(smooth, levels, fy[free], fx[free],
                                                      radius_px, n_pass=_FRONT_PASSES)
     disc[free] = ((n_on >= CRESCENT_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
                   & (np.hypot(cy[free] - sy[free], cx[free] - sx[free]) <= _FRONT_MAX_MOVE_PX))

@@ -256,10 +256,12 @@ def front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px
 def hole_starts(smooth: NDArray[np.float64], reach: float, radius_px: float, d_small_px: float,
                 x_px: NDArray[np.float64], y_px: NDArray[np.float64], same_px: float,
                 large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
-                small_in_large_px: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+                small_in_large_px: float, border_px: float | None = None
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Starts ``(y, x)`` (px) for small discs that no candidate points to: the points of a grid
     of pitch ``_HOLE_PITCH_PX`` on a face (the nearest pixel at least ``reach``), at least
-    ``_HOLE_BORDER`` of ``d_small_px`` (and ``radius_px``) inside the frame, from which a circle
+    ``_HOLE_BORDER`` of ``d_small_px`` (and ``radius_px``; given, ``border_px``) inside the
+    frame, from which a circle
     within ``_FRONT_MAX_MOVE_PX`` may clear every small detection ``(x_px, y_px)`` by ``same_px``
     and every large one by ``small_in_large_px`` (px).
 
@@ -278,7 +280,8 @@ def hole_starts(smooth: NDArray[np.float64], reach: float, radius_px: float, d_s
     from ._kernels import neighbours_within
 
     h_px, w_px = smooth.shape
-    m = max(float(radius_px), _HOLE_BORDER * float(d_small_px))
+    m = max(float(radius_px), _HOLE_BORDER * float(d_small_px)) if border_px is None else float(
+        border_px)
     gy, gx = np.mgrid[m:h_px - 1 - m + 1e-9:_HOLE_PITCH_PX, m:w_px - 1 - m + 1e-9:_HOLE_PITCH_PX]
     gy, gx = gy.ravel(), gx.ravel()
     free = smooth[np.round(gy).astype(np.int64), np.round(gx).astype(np.int64)] >= reach

@@ -39,12 +39,14 @@ from numpy.typing import NDArray
 
 from ._kernels import neighbours_within
 from .circles import _SILHOUETTE_INSET_PX, _in_front
-from .silhouette import gap_inside
+from .occlusion import CRESCENT_BRIGHTER, crescent_level
+from .silhouette import gap_inside, silhouette_edges
 
 if TYPE_CHECKING:
     from .silhouette import SilhouetteLevels
 
-__all__ = ["front_of_all", "large_starts", "overlapped_starts"]
+__all__ = ["LARGE_FACE_SLACK_PX", "border_px", "cut_large_faces", "front_of_all", "large_starts",
+           "on_large_face", "overlapped_starts"]
 
 #: The grid's pitch, px, as :func:`~shearseg.imaging.detect.overlap.hole_starts`'.
 _PITCH_PX = 4.0
@@ -59,6 +61,93 @@ LARGE_MAX_MOVE_PX = 6.0
 #: beads that small (radius under 8 px with the 6 px moves; measured only on 15 and 30 px) get
 #: no starts and the rules add nothing.
 _MIN_FREE_PX = 2.0
+#: How far short of the large circle's rim :func:`on_large_face` reads its face, px.
+LARGE_FACE_SLACK_PX = 2.0
+
+
+def border_px(radius_px: float) -> float:
+    """Least distance (px) of a small disc circle's centre from the frame's edges in the second
+    pass of the hole and over-behind rules (after the crescent's moves and adds): its radius
+    less the inset that the no-gap-inside test leaves (``_SILHOUETTE_INSET_PX``), so that the
+    disc may touch the frame, its blurred rim cut, while the test still reads its whole face.
+
+    The first passes keep ``_HOLE_BORDER`` (one small diameter) because a large disc cut by the
+    frame, its centre outside and so never detected, shows a face that small circles fit
+    (:mod:`~shearseg.imaging.detect.overlap`). In the second pass the large rules have run and
+    the beads found claim most faces; on render3d's photoelastic packings 10-12 ... 60-62 and 2,
+    3 and 6 frames it added 3 front discs missed until then (14.8-18 px from the frame's edge,
+    and one 78 px in, re-judged after the crescent's moves), 2 discs listed behind or at the
+    edge, and nothing false (see docs/detection.md).
+
+    Examples
+    --------
+    >>> border_px(15.3)
+    13.8
+    """
+    return float(radius_px) - _SILHOUETTE_INSET_PX
+
+
+def on_large_face(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: NDArray[np.float64],
+                  x_px: NDArray[np.float64], radius_px: float, large_r_px: float
+                  ) -> NDArray[np.bool_]:
+    """Which small disc circles ``(y_px, x_px)`` (radius ``radius_px``) lie on the face of a
+    large disc of radius ``large_r_px`` (all px) rather than being discs of their own.
+
+    A large disc cut by the frame, its centre outside and never detected, shows a face that a
+    small circle fits with no gap inside and its rim on the gap where it meets the large disc's
+    rim, on one side only. The large circle inside which it would lie, tangent there (its centre
+    ``large_r_px - radius_px`` back from the small circle's, against the mean direction of the
+    small circle's rays on the gap), then has no gap inside either (read on its samples in the
+    frame). About a small disc of its own that large circle takes in the gap beside it.
+
+    Returns
+    -------
+    ndarray of bool (n,)
+        True where that large circle has no gap inside; False where the rays on the gap
+        (within ``_SILHOUETTE_TOL_PX``) point every way (their mean under 0.3: rim seen all
+        round) or none is found.
+    """
+    from .circles import _SILHOUETTE_GAP_INSIDE, _SILHOUETTE_TOL_PX
+
+    y, x = np.asarray(y_px, np.float64), np.asarray(x_px, np.float64)
+    out = np.zeros(y.size, bool)
+    if y.size == 0:
+        return out
+    rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach)
+    on = found & (np.abs(rho - radius_px) < _SILHOUETTE_TOL_PX)
+    th = 2.0 * np.pi * np.arange(on.shape[1]) / on.shape[1]
+    n = on.sum(axis=1)
+    uy = np.where(n > 0, (on * np.sin(th)).sum(axis=1) / np.maximum(n, 1), 0.0)
+    ux = np.where(n > 0, (on * np.cos(th)).sum(axis=1) / np.maximum(n, 1), 0.0)
+    u = np.hypot(uy, ux)
+    one_side = u >= 0.3
+    if not one_side.any():
+        return out
+    back = (large_r_px - radius_px) / u[one_side]
+    ly, lx = y[one_side] - back * uy[one_side], x[one_side] - back * ux[one_side]
+    h_px, w_px = smooth.shape
+    # (the large circle's centre may lie outside the frame: its samples are read in the frame;
+    # read LARGE_FACE_SLACK_PX short of its rim, as the centre so placed is a little off the
+    # large disc's: 2.4 px on a packing where the full radius took in its rim's blur)
+    g = gap_inside(smooth, ly, lx, large_r_px - LARGE_FACE_SLACK_PX, levels.reach,
+                   _SILHOUETTE_INSET_PX)
+    out[one_side] = g <= _SILHOUETTE_GAP_INSIDE
+    return out
+
+
+def cut_large_faces(smooth: NDArray[np.float64], levels: SilhouetteLevels,
+                    y_px: NDArray[np.float64], x_px: NDArray[np.float64], radius_px: float,
+                    large_r_px: float, border_px: float) -> NDArray[np.bool_]:
+    """Which small disc circles ``(y_px, x_px)`` lie within ``border_px`` of the frame's edges
+    and on a large face there (:func:`on_large_face`; all px): the circles that the second
+    pass of the hole and over-behind rules (:func:`border_px`) does not add."""
+    y, x = np.asarray(y_px, np.float64), np.asarray(x_px, np.float64)
+    h_px, w_px = smooth.shape
+    near = np.minimum(np.minimum(y, h_px - 1 - y), np.minimum(x, w_px - 1 - x)) < border_px
+    out = np.zeros(y.size, bool)
+    if near.any():
+        out[near] = on_large_face(smooth, levels, y[near], x[near], radius_px, large_r_px)
+    return out
 
 
 def overlapped_starts(smooth: NDArray[np.float64], reach: float, radius_px: float,
@@ -203,13 +292,15 @@ def front_of_all(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_p
                  circles_x_px: NDArray[np.float64], circles_y_px: NDArray[np.float64],
                  order: NDArray[np.intp], x_px: NDArray[np.float64], y_px: NDArray[np.float64],
                  apart_px: float, same_px: float, large_x_px: NDArray[np.float64],
-                 large_y_px: NDArray[np.float64], small_in_large_px: float) -> list[int]:
+                 large_y_px: NDArray[np.float64], small_in_large_px: float,
+                 large_r_px: float | None = None) -> list[int]:
     """The circles, taken in ``order``, that are front discs over beads found: each lies within
     ``same_px`` of at least one small detection, at least ``apart_px`` from every one and
     ``small_in_large_px`` from every large one, and is in front of every small detection within
-    ``same_px`` (:func:`~shearseg.imaging.detect.circles._in_front`, the arc's edge); each
-    clears those taken before it by ``same_px``. A circle within 0.5 px of one judged before
-    is that one's disc (nearby starts settle on one disc) and is not judged again.
+    ``same_px`` (:func:`~shearseg.imaging.detect.circles._in_front`, the arc's edge, or, given
+    ``large_r_px``, :func:`_brighter_crescent`); each clears those taken before it by
+    ``same_px``. A circle within 0.5 px of one judged before is that one's disc (nearby starts
+    settle on one disc) and is not judged again.
 
     Parameters
     ----------
@@ -232,6 +323,10 @@ def front_of_all(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_p
         The large detections, px.
     small_in_large_px : float
         A small disc lies at least this far from a large one in a front layer, px.
+    large_r_px : float, optional
+        The large discs' radius, px; given, a detection that the arc's edge does not put behind
+        the circle is behind it where the circle's crescent is the brighter
+        (:func:`_brighter_crescent`).
 
     Returns
     -------
@@ -275,6 +370,37 @@ def front_of_all(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_p
         over = np.flatnonzero(d < same_px)
         if over.size == 0 or d.min() < apart_px:
             continue
-        if all(_in_front(smooth, levels, (cy, cx), (sy[k], sx[k]), radius_px) for k in over):
+        if all(_in_front(smooth, levels, (cy, cx), (sy[k], sx[k]), radius_px)
+               or (large_r_px is not None
+                   and _brighter_crescent(smooth, levels, radius_px, cx, cy, sx, sy, int(k),
+                                          large_x_px, large_y_px, large_r_px))
+               for k in over):
             taken.append(int(j))
     return taken
+
+
+def _brighter_crescent(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+                       cx_px: float, cy_px: float, x_px: NDArray[np.float64],
+                       y_px: NDArray[np.float64], k: int, large_x_px: NDArray[np.float64],
+                       large_y_px: NDArray[np.float64], large_r_px: float) -> bool:
+    """Whether the circle about ``(cx_px, cy_px)`` is in front of small detection ``k`` of
+    ``(x_px, y_px)`` by the crescents the two leave each other (px): its own brighter by
+    ``CRESCENT_BRIGHTER`` of the faces' contrast (:func:`~shearseg.imaging.detect.occlusion.\
+crescent_level`, the other beads found left out), as a front disc's face is against what
+    shows of a disc behind it.
+
+    The arc's edge (:func:`~shearseg.imaging.detect.circles._in_front`) reads the lens, and
+    across a thin one (circles 19-25 px apart) or a bright fringe on the front rim it does not
+    say "in front"; the crescents lie outside the lens. On render3d's photoelastic packings
+    10-12 ... 60-62 and 6 frames (24 frames) this took 2 front discs that the arc's edge left
+    (19.6 and 24.3 px from the detection of the disc behind), and no other circle.
+    """
+    rest = np.arange(np.size(x_px)) != k
+    bx = np.concatenate([np.asarray(x_px, np.float64)[rest], np.asarray(large_x_px, np.float64)])
+    by = np.concatenate([np.asarray(y_px, np.float64)[rest], np.asarray(large_y_px, np.float64)])
+    br = np.concatenate([np.full(int(rest.sum()), radius_px),
+                         np.full(np.size(large_x_px), large_r_px)])
+    gain = (crescent_level(smooth, levels, cy_px, cx_px, y_px[k], x_px[k], radius_px, bx, by, br)
+            - crescent_level(smooth, levels, y_px[k], x_px[k], cy_px, cx_px, radius_px, bx, by,
+                             br))
+    return bool(gain >= CRESCENT_BRIGHTER)
