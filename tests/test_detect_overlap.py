@@ -115,3 +115,8 @@ def test_hole_starts_keep_a_small_diameter_from_the_frame_edge():
     y, x = hole_starts(img, 0.5, 14.5, 30.0, np.zeros(0), np.zeros(0), 25.5, np.array([60.0]),
                        np.array([50.0]), 30.0)
     assert np.hypot(x - 60.0, y - 50.0).min() >= 30.0 - 6.0
+    # given border_px (the second pass, out to the frame), from that far in instead
+    y, x = hole_starts(img, 0.5, 14.5, 30.0, np.zeros(0), np.zeros(0), 25.5, np.zeros(0),
+                       np.zeros(0), 30.0, border_px=14.5)
+    assert y.min() == 14.5 and x.min() == 14.5
+    assert y.max() <= 99 - 14.5 and x.max() <= 119 - 14.5
