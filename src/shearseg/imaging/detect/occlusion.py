@@ -104,9 +104,14 @@ CRESCENT_LEAST = 5
 #: usual fit was the only one to find it.
 CRESCENT_WIDE_PASSES = 2
 CRESCENT_WIDE_BAND_PX = 4.0
+#: ... only where the usual fit is no disc and has at most this fraction of gap inside (it lies
+#: on a face: the front discs so missed showed 0-0.016); the others' second fit (about 1 s CPU
+#: a frame on a loaded machine, doubling the adds' cost) found nothing the first did not.
+CRESCENT_RETRY_GAP = 0.05
 
 __all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_ADD_TURNED_PX",
-           "CRESCENT_BRIGHTER", "CRESCENT_WIDE_BAND_PX", "CRESCENT_WIDE_PASSES",
+           "CRESCENT_BRIGHTER", "CRESCENT_RETRY_GAP", "CRESCENT_WIDE_BAND_PX",
+           "CRESCENT_WIDE_PASSES",
            "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
            "CRESCENT_STARTS_PX", "brighter_fronts", "crescent_front_moves", "crescent_level",
            "rays_beyond"]
@@ -384,6 +389,26 @@ def _wide_start(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: NDA
     return y, x
 
 
+def _disc_fits(smooth: NDArray[np.float64], levels: SilhouetteLevels, sy: NDArray[np.float64],
+               sx: NDArray[np.float64], fy: NDArray[np.float64], fx: NDArray[np.float64],
+               fit: NDArray[np.bool_], radius_px: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
+                          NDArray[np.float64]]:
+    """Circles ``(cy, cx)`` fitted from ``(fy, fx)`` where ``fit`` (elsewhere the start
+    ``(sy, sx)``), which are discs (``CRESCENT_RAYS`` rays on the gap, no gap inside, within
+    ``_FRONT_MAX_MOVE_PX`` of the start ``(sy, sx)``), and their gap inside (1 where not
+    fitted); all px, arrays of the starts' shape."""
+    cy, cx = sy.copy(), sx.copy()
+    disc = np.zeros(fit.shape, bool)
+    gap = np.ones(fit.shape)
+    if fit.any():
+        cy[fit], cx[fit], n_on, gap[fit] = _silhouette_circle(smooth, levels, fy[fit], fx[fit],
+                                                              radius_px, n_pass=_FRONT_PASSES)
+        disc[fit] = ((n_on >= CRESCENT_RAYS) & (gap[fit] <= _SILHOUETTE_GAP_INSIDE)
+                     & (np.hypot(cy[fit] - sy[fit], cx[fit] - sx[fit]) <= _FRONT_MAX_MOVE_PX))
+    return cy, cx, disc, gap
+
+
 def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
                          radius_px: float, small_x_px: NDArray[np.float64],
                          small_y_px: NDArray[np.float64], large_x_px: NDArray[np.float64],
@@ -417,22 +442,18 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
                                 large_x_px, large_y_px, small_in_large_px)
     if not free.any():
         return []
+    cy, cx, disc, gap = _disc_fits(smooth, levels, sy, sx, sy, sx, free, radius_px)
     if add:
-        # each start twice: its usual fit, and one that first seeks the edge in a wider band
+        # a start whose usual fit is no disc but lies on a face (little gap inside) is fitted
+        # again after passes that seek the edge in a wider band
+        again = free & ~disc & (gap <= CRESCENT_RETRY_GAP)
         wy, wx = sy.copy(), sx.copy()
-        wy[free], wx[free] = _wide_start(smooth, levels, sy[free], sx[free], radius_px)
-        fy, fx = np.concatenate([sy, wy], axis=1), np.concatenate([sx, wx], axis=1)
-        sy, sx = np.concatenate([sy, sy], axis=1), np.concatenate([sx, sx], axis=1)
-        free = np.concatenate([free, free], axis=1)
-    else:
-        fy, fx = sy, sx
-    cy, cx = sy.copy(), sx.copy()
-    disc = np.zeros(free.shape, bool)
-    own = np.zeros(free.shape, np.int64)
-    cy[free], cx[free], n_on, g = _silhouette_circle(smooth, levels, fy[free], fx[free],
-                                                     radius_px, n_pass=_FRONT_PASSES)
-    disc[free] = ((n_on >= CRESCENT_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
-                  & (np.hypot(cy[free] - sy[free], cx[free] - sx[free]) <= _FRONT_MAX_MOVE_PX))
+        if again.any():
+            wy[again], wx[again] = _wide_start(smooth, levels, sy[again], sx[again], radius_px)
+        cy2, cx2, disc2, _ = _disc_fits(smooth, levels, sy, sx, wy, wx, again, radius_px)
+        cy, cx = np.concatenate([cy, cy2], axis=1), np.concatenate([cx, cx2], axis=1)
+        disc = np.concatenate([disc, disc2], axis=1)
+    own = np.zeros(disc.shape, np.int64)
     jj, kk = np.nonzero(disc)
     if jj.size == 0:
         return []
