@@ -75,9 +75,10 @@ def border_px(radius_px: float) -> float:
     frame, its centre outside and so never detected, shows a face that small circles fit
     (:mod:`~shearseg.imaging.detect.overlap`). In the second pass the large rules have run and
     the beads found claim most faces; on render3d's photoelastic packings 10-12 ... 60-62 and 2,
-    3 and 6 frames it added 3 front discs missed until then (14.8-18 px from the frame's edge,
-    and one 78 px in, re-judged after the crescent's moves), 2 discs listed behind or at the
-    edge, and nothing false (see docs/detection.md).
+    3 and 6 frames it added 4 front discs missed until then (3 of them 16-18 px from the
+    frame's edge, one 130 px in, re-judged after the crescent's moves), a few discs listed
+    behind or at the edge, and, with :func:`cut_large_faces`' guard, nothing false (3 false
+    circles without it; see docs/detection.md).
 
     Examples
     --------
