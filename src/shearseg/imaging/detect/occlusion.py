@@ -50,7 +50,7 @@ from scipy import ndimage
 from ...errors import InputError
 from .circles import _SILHOUETTE_GAP_INSIDE, _SILHOUETTE_TOL_PX, _silhouette_circle, _starts_px
 from .overlap import _FRONT_MAX_MOVE_PX, _FRONT_PASSES, front_starts
-from .silhouette import silhouette_edges
+from .silhouette import fit_shifts, silhouette_edges
 
 if TYPE_CHECKING:
     from .silhouette import SilhouetteLevels
@@ -93,9 +93,25 @@ CRESCENT_BRIGHTER = 0.1
 #: other bead found, on a 1 px grid; fewer than ``CRESCENT_LEAST`` samples: unread.
 CRESCENT_INSET_PX = 1.5
 CRESCENT_LEAST = 5
+#: The adds' circles are fitted twice from each start: as the moves' are, and after
+#: ``CRESCENT_WIDE_PASSES`` passes that seek the edge within ``CRESCENT_WIDE_BAND_PX`` of the
+#: circle (rather than 2 px), and :func:`brighter_fronts` takes the better. A front disc beside
+#: a bead behind shows its rim on few rays (4-12 of 72), so a circle started 3-6 px off finds
+#: its edge on a few rays at its sides only, and the fit, which weighs its own centre as 3 rays,
+#: creeps: from 3.4-3.8 px off a front disc that shows 12 rays at its true centre, the 3
+#: passes ended 3.4-3.8 px off on 4-5 rays (6 passes hardly better). The wide passes reach the
+#: rim on both sides; alone (not as a second fit) they lost a front disc at 6 frames whose
+#: usual fit was the only one to find it.
+CRESCENT_WIDE_PASSES = 2
+CRESCENT_WIDE_BAND_PX = 4.0
+#: ... only where the usual fit is no disc and has at most this fraction of gap inside (it lies
+#: on a face: the front discs so missed showed 0-0.016); the others' second fit (about 1 s CPU
+#: a frame on a loaded machine, doubling the adds' cost) found nothing the first did not.
+CRESCENT_RETRY_GAP = 0.05
 
 __all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_ADD_TURNED_PX",
-           "CRESCENT_BRIGHTER",
+           "CRESCENT_BRIGHTER", "CRESCENT_RETRY_GAP", "CRESCENT_WIDE_BAND_PX",
+           "CRESCENT_WIDE_PASSES",
            "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
            "CRESCENT_STARTS_PX", "brighter_fronts", "crescent_front_moves", "crescent_level",
            "rays_beyond"]
@@ -359,6 +375,40 @@ def _add_starts_px() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
             np.concatenate([ox] + [a * np.cos(th) for a in CRESCENT_ADD_TURNED_PX]))
 
 
+def _wide_start(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: NDArray[np.float64],
+                x_px: NDArray[np.float64], radius_px: float
+                ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Starts ``(y, x)`` (px) moved by ``CRESCENT_WIDE_PASSES`` fits to the edges sought within
+    ``CRESCENT_WIDE_BAND_PX`` of a circle of ``radius_px`` about them (px)."""
+    y, x = np.array(y_px, np.float64), np.array(x_px, np.float64)
+    for _ in range(CRESCENT_WIDE_PASSES):
+        rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach,
+                                      band_px=CRESCENT_WIDE_BAND_PX)
+        dy, dx, _ = fit_shifts(rho, found, radius_px)
+        y, x = y + dy, x + dx
+    return y, x
+
+
+def _disc_fits(smooth: NDArray[np.float64], levels: SilhouetteLevels, sy: NDArray[np.float64],
+               sx: NDArray[np.float64], fy: NDArray[np.float64], fx: NDArray[np.float64],
+               fit: NDArray[np.bool_], radius_px: float
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
+                          NDArray[np.float64]]:
+    """Circles ``(cy, cx)`` fitted from ``(fy, fx)`` where ``fit`` (elsewhere the start
+    ``(sy, sx)``), which are discs (``CRESCENT_RAYS`` rays on the gap, no gap inside, within
+    ``_FRONT_MAX_MOVE_PX`` of the start ``(sy, sx)``), and their gap inside (1 where not
+    fitted); all px, arrays of the starts' shape."""
+    cy, cx = sy.copy(), sx.copy()
+    disc = np.zeros(fit.shape, bool)
+    gap = np.ones(fit.shape)
+    if fit.any():
+        cy[fit], cx[fit], n_on, gap[fit] = _silhouette_circle(smooth, levels, fy[fit], fx[fit],
+                                                              radius_px, n_pass=_FRONT_PASSES)
+        disc[fit] = ((n_on >= CRESCENT_RAYS) & (gap[fit] <= _SILHOUETTE_GAP_INSIDE)
+                     & (np.hypot(cy[fit] - sy[fit], cx[fit] - sx[fit]) <= _FRONT_MAX_MOVE_PX))
+    return cy, cx, disc, gap
+
+
 def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
                          radius_px: float, small_x_px: NDArray[np.float64],
                          small_y_px: NDArray[np.float64], large_x_px: NDArray[np.float64],
@@ -390,15 +440,20 @@ def crescent_front_moves(smooth: NDArray[np.float64], levels: SilhouetteLevels,
     sy, sx, free = front_starts(smooth, levels.reach, x, y, oy, ox,
                                 apart if add else same_px,
                                 large_x_px, large_y_px, small_in_large_px)
-    cy, cx = sy.copy(), sx.copy()
-    disc = np.zeros(free.shape, bool)
-    own = np.zeros(free.shape, np.int64)
     if not free.any():
         return []
-    cy[free], cx[free], n_on, g = _silhouette_circle(smooth, levels, sy[free], sx[free],
-                                                     radius_px, n_pass=_FRONT_PASSES)
-    disc[free] = ((n_on >= CRESCENT_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
-                  & (np.hypot(cy[free] - sy[free], cx[free] - sx[free]) <= _FRONT_MAX_MOVE_PX))
+    cy, cx, disc, gap = _disc_fits(smooth, levels, sy, sx, sy, sx, free, radius_px)
+    if add:
+        # a start whose usual fit is no disc but lies on a face (little gap inside) is fitted
+        # again after passes that seek the edge in a wider band
+        again = free & ~disc & (gap <= CRESCENT_RETRY_GAP)
+        wy, wx = sy.copy(), sx.copy()
+        if again.any():
+            wy[again], wx[again] = _wide_start(smooth, levels, sy[again], sx[again], radius_px)
+        cy2, cx2, disc2, _ = _disc_fits(smooth, levels, sy, sx, wy, wx, again, radius_px)
+        cy, cx = np.concatenate([cy, cy2], axis=1), np.concatenate([cx, cx2], axis=1)
+        disc = np.concatenate([disc, disc2], axis=1)
+    own = np.zeros(disc.shape, np.int64)
     jj, kk = np.nonzero(disc)
     if jj.size == 0:
         return []
