@@ -77,6 +77,7 @@ from .silhouette import (
     silhouette_levels,
 )
 from .silhouette import gap_inside as _gap_inside
+from .symmetry import symmetric_centres
 from .unclaimed import LARGE_MAX_MOVE_PX, front_of_all, large_starts, overlapped_starts
 
 if TYPE_CHECKING:
@@ -1120,8 +1121,10 @@ class FringedPath:
     ) -> tuple[NDArray, NDArray, NDArray]:
         """``small`` ``(x, y, score)`` (px), each moved where its silhouette fitted within a
         wider band puts it, where its rim is seen better there and it ends no further from
-        touching the beads found (:mod:`~shearseg.imaging.detect.recentre`); bright discs
-        whose faces have a floor only, otherwise as given."""
+        touching the beads found (:mod:`~shearseg.imaging.detect.recentre`), then to the point
+        about which its face is point symmetric, where it is
+        (:mod:`~shearseg.imaging.detect.symmetry`); bright discs whose faces have a floor
+        only, otherwise as given."""
         read = self._small_rim_read(img, large, small, smooth)
         if read is None:
             return small
@@ -1143,6 +1146,8 @@ class FringedPath:
             refit, lambda yy, xx: _rim_seen(smooth, lev, yy, xx, r_sil),
             lambda yy, xx: _gap_inside(smooth, yy, xx, r_sil, lev.reach,
                                        _SILHOUETTE_INSET_PX) > _SILHOUETTE_GAP_INSIDE)
+        # then on their faces' point symmetry, which the rim's fringes do not bias
+        y, x, _ = symmetric_centres(smooth, y, x, r_s)
         return x, y, small[2]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],

@@ -1,0 +1,286 @@
+"""Centres of fringed discs from the point symmetry of their faces.
+
+Every estimate of a photoelastic disc's centre from its silhouette (:mod:`.silhouette`,
+:mod:`.recentre`) reads the rim, and the rim is biased by the fringes that reach it: a ray's
+edge moves with the rim's brightness there (render3d photoelastic, 3 frames, at the true
+centres: edges 0.14 px out of the frame's radius on the brightest rims, 0.77 px on the
+dimmest), and the gap shows on a part of the rim only (most front discs have 30-50 % of their
+rays on the gap). The fit's fixed point lies off the centre: started from the true centres the
+silhouette fit ends 0.18 px RMS from them after one pass, 0.28 after three and 0.32 after six,
+and every variant of it tried (other edge estimators, a rim-level correction learned from the
+frame, rays with a bright outside dropped, the local background's half level, opposite rays
+preferred) errs in the same direction as the others (their errors correlate at 0.84-0.89).
+
+The face carries information that the rim does not. A disc loaded at two opposite contacts
+(diametral compression), and every disc of render3d, whose fringes are a function of
+``rho^2`` and ``cos 2 (theta - phi)``, has isochromatics that are point symmetric about its
+centre: the face at ``c + v`` equals the face at ``c - v``. So the centre is the point that
+minimises the symmetry cost (:func:`symmetry_cost`)
+
+``C(c) = sum_v (I(c + v) - I(c - v))^2 / sum_v ((I(c + v) - m_+)^2 + (I(c - v) - m_-)^2)``
+
+over the offsets ``v`` of a half-disc of radius ``FACE_FRACTION r`` (``m_+-`` the means of
+the two halves): 0 for a face point symmetric about ``c``, about 1 for two halves that do not
+match. It is minimised by Gauss-Newton steps on the numerator (:func:`symmetric_centres`).
+A disc whose fringes are not point symmetric (three or more contacts of different forces,
+a face cut by a disc in front) keeps its centre: the move is taken only where the cost ends
+at most ``MAX_COST``, the move is at most ``max_move_px`` and the half-disc lies inside the
+frame. Render3d photoelastic, 3 frames, the small discs found within 2 px of their truth:
+0.316 px RMS from the silhouette, 0.037 px from the symmetry (cost 0.004-0.02 on all but
+one).
+
+Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from ...errors import InputError
+
+__all__ = ["MAX_COST", "symmetric_centres", "symmetry_cost"]
+
+#: Radius of the face read, of the disc's radius (clear of the rim, whose blur and
+#: neighbours are not the face's).
+FACE_FRACTION = 0.85
+#: The largest symmetry cost at which a disc is moved: its two halves agree on 90 % of
+#: their variance (render3d photoelastic's discs end at 0.004-0.02; halves that do not
+#: match score about 1).
+MAX_COST = 0.1
+#: Gauss-Newton steps.
+N_STEPS = 6
+#: Farthest move, px.
+MAX_MOVE_PX = 3.5
+#: Half-width of the grid searched about a disc whose steps end asymmetric, px.
+WIDE_PX = 3.0
+
+
+def _half_disc(r_px: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The offsets ``(vy, vx)`` of the pixels of a half-disc of radius ``FACE_FRACTION r_px``
+    (one of each pair ``v``, ``-v``; the centre left out), px."""
+    h = int(FACE_FRACTION * r_px)
+    dy, dx = np.mgrid[-h:h + 1, -h:h + 1]
+    m = (np.hypot(dy, dx) <= FACE_FRACTION * r_px) & ((dy > 0) | ((dy == 0) & (dx > 0)))
+    return dy[m].astype(np.float64), dx[m].astype(np.float64)
+
+
+def _sample(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64]
+            ) -> NDArray[np.float64]:
+    return ndimage.map_coordinates(img, [y, x], order=1, mode="nearest")
+
+
+def symmetry_cost(smooth: NDArray[np.floating], y_px: NDArray[np.float64],
+                  x_px: NDArray[np.float64], r_px: float) -> NDArray[np.float64]:
+    """The symmetry cost of the face about each centre (module docstring), 0 to about 2.
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The frame (smoothed as the silhouette rules read it).
+    y_px, x_px : ndarray (n,)
+        Centres, px.
+    r_px : float
+        The discs' radius, px.
+
+    Returns
+    -------
+    ndarray (n,)
+        The cost (1 where the face is flat).
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[0:60, 0:60]
+    >>> face = np.cos(0.5 * (xx - 30.0)) ** 2 + 0.1 * (yy - 30.0) ** 2 / 30
+    >>> print(np.round(symmetry_cost(face, np.array([30.0, 30.0]), np.array([30.0, 31.5]),
+    ...                              15.0), 2))
+    [0.   1.67]
+    """
+    img, y, x = _checked(smooth, y_px, x_px, r_px)
+    vy, vx = _half_disc(r_px)
+    a = _sample(img, y[:, None] + vy, x[:, None] + vx)
+    b = _sample(img, y[:, None] - vy, x[:, None] - vx)
+    return _cost(a, b)
+
+
+def _cost(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    var = (((a - a.mean(axis=1, keepdims=True)) ** 2).sum(axis=1)
+           + ((b - b.mean(axis=1, keepdims=True)) ** 2).sum(axis=1))
+    num = ((a - b) ** 2).sum(axis=1)
+    return np.where(var > 0, num / np.where(var > 0, var, 1.0), 1.0)
+
+
+def _checked(smooth: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+             r_px: float) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    img = np.asarray(smooth, np.float64)
+    y = np.atleast_1d(np.asarray(y_px, np.float64))
+    x = np.atleast_1d(np.asarray(x_px, np.float64))
+    if img.ndim != 2:
+        raise InputError(f"expected a 2-D grey-level image, got shape {img.shape}")
+    if y.shape != x.shape or y.ndim != 1:
+        raise InputError(f"y_px and x_px must be 1-D of one length, got {y.shape} and {x.shape}")
+    if not (np.isfinite(r_px) and r_px * FACE_FRACTION >= 2.0):
+        raise InputError(f"r_px = {r_px!r}: the face read must be at least 2 px in radius")
+    return img, y, x
+
+
+def symmetric_centres(
+    smooth: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+    r_px: float, max_move_px: float = MAX_MOVE_PX, max_cost: float = MAX_COST,
+    wide_px: float = WIDE_PX,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Centres of discs of radius ``r_px`` moved to the point about which their face is most
+    symmetric, where it is symmetric there (module docstring).
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The frame (smoothed as the silhouette rules read it).
+    y_px, x_px : ndarray (n,)
+        Current centres, px.
+    r_px : float
+        The discs' radius, px.
+    max_move_px : float
+        Farthest move, px.
+    max_cost : float
+        Largest symmetry cost (:func:`symmetry_cost`) at the new centre.
+    wide_px : float
+        Half-width of the 1 px grid searched about a disc whose steps end above ``max_cost``,
+        px (0: none).
+
+    Returns
+    -------
+    y_px, x_px : ndarray (n,)
+        The centres, px.
+    moved : ndarray of bool (n,)
+        Which discs moved.
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[0:60, 0:60]
+    >>> rho2 = ((yy - 30.3) ** 2 + (xx - 29.6) ** 2) / 15.0 ** 2
+    >>> th = np.arctan2(yy - 30.3, xx - 29.6)
+    >>> img = np.where(rho2 <= 1, 0.3 + 0.3 * np.cos(6 * rho2 + 2 * np.cos(2 * th)), 0.05)
+    >>> img = ndimage.gaussian_filter(img, 0.8)
+    >>> y, x, moved = symmetric_centres(img, np.array([31.0]), np.array([29.0]), 15.0)
+    >>> print(f"{y[0]:.2f} {x[0]:.2f} {moved[0]}")
+    30.30 29.60 True
+    """
+    img, y0, x0 = _checked(smooth, y_px, x_px, r_px)
+    if not (max_move_px > 0 and max_cost >= 0):
+        raise InputError(f"max_move_px = {max_move_px!r} must be > 0 (px) and max_cost = "
+                         f"{max_cost!r} >= 0")
+    moved = np.zeros(y0.size, bool)
+    if y0.size == 0:
+        return y0.copy(), x0.copy(), moved
+    vy, vx = _half_disc(r_px)
+    gy, gx = np.gradient(img)
+    y, x = _gauss_newton(img, gy, gx, y0, x0, vy, vx, N_STEPS)
+    cost = symmetry_cost(img, y, x, r_px)
+    # a disc found 2-3 px off lies outside the basin of the steps (its cost stays high):
+    # the best point of a 1 px grid about it, and the steps from there
+    far = np.flatnonzero(cost > max_cost)
+    if far.size and wide_px > 0:
+        offs = np.arange(-np.floor(wide_px), np.floor(wide_px) + 0.5)
+        oy, ox = (o.ravel() for o in np.meshgrid(offs, offs, indexing="ij"))
+        gyy, gxx = (y0[far, None] + oy).ravel(), (x0[far, None] + ox).ravel()
+        k = np.argmin(symmetry_cost(img, gyy, gxx, r_px).reshape(far.size, -1), axis=1)
+        j = np.arange(far.size) * oy.size + k
+        yw, xw = _gauss_newton(img, gy, gx, gyy[j], gxx[j], vy, vx, N_STEPS)
+        cw = symmetry_cost(img, yw, xw, r_px)
+        better = cw < cost[far]
+        y[far[better]], x[far[better]], cost[far[better]] = yw[better], xw[better], cw[better]
+    rows, cols = img.shape
+    reach = FACE_FRACTION * r_px
+    inside = (y - reach >= 0) & (y + reach <= rows - 1) & (x - reach >= 0) & (x + reach <= cols - 1)
+    take = inside & (np.hypot(y - y0, x - x0) <= max_move_px) & (cost <= max_cost)
+    moved[take] = True
+    return np.where(take, y, y0), np.where(take, x, x0), moved
+
+
+def _gauss_newton(img: NDArray[np.float64], gy: NDArray[np.float64], gx: NDArray[np.float64],
+                  y: NDArray[np.float64], x: NDArray[np.float64], vy: NDArray[np.float64],
+                  vx: NDArray[np.float64], n_steps: int
+                  ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``n_steps`` Gauss-Newton steps on ``sum_v (I(c + v) - I(c - v))^2`` from each centre
+    (steps longer than 1 px cut to 1 px), compiled: :func:`_gauss_newton_py`'s arithmetic."""
+    return _gn_kernel(np.ascontiguousarray(img), np.ascontiguousarray(gy),
+                      np.ascontiguousarray(gx), np.array(y, np.float64), np.array(x, np.float64),
+                      np.ascontiguousarray(vy), np.ascontiguousarray(vx), int(n_steps))
+
+
+@numba.njit(cache=True, nogil=True)
+def _gn_kernel(img: NDArray[np.float64], gy: NDArray[np.float64], gx: NDArray[np.float64],
+               y: NDArray[np.float64], x: NDArray[np.float64], vy: NDArray[np.float64],
+               vx: NDArray[np.float64], n_steps: int
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    rows, cols = img.shape
+    out = np.empty((2, 3))
+    for i in range(y.size):
+        for _ in range(n_steps):
+            a00, a01, a11, b0, b1 = 0.0, 0.0, 0.0, 0.0, 0.0
+            for k in range(vy.size):
+                for s in range(2):
+                    sg = 1.0 if s == 0 else -1.0
+                    yy = min(max(y[i] + sg * vy[k], 0.0), rows - 1.0)
+                    xx = min(max(x[i] + sg * vx[k], 0.0), cols - 1.0)
+                    y0 = min(int(yy), rows - 2) if rows > 1 else 0
+                    x0 = min(int(xx), cols - 2) if cols > 1 else 0
+                    y1, x1 = min(y0 + 1, rows - 1), min(x0 + 1, cols - 1)
+                    fy, fx = yy - y0, xx - x0
+                    w00, w01 = (1 - fy) * (1 - fx), (1 - fy) * fx
+                    w10, w11 = fy * (1 - fx), fy * fx
+                    out[s, 0] = (img[y0, x0] * w00 + img[y0, x1] * w01 + img[y1, x0] * w10
+                                 + img[y1, x1] * w11)
+                    out[s, 1] = (gy[y0, x0] * w00 + gy[y0, x1] * w01 + gy[y1, x0] * w10
+                                 + gy[y1, x1] * w11)
+                    out[s, 2] = (gx[y0, x0] * w00 + gx[y0, x1] * w01 + gx[y1, x0] * w10
+                                 + gx[y1, x1] * w11)
+                res = out[0, 0] - out[1, 0]
+                jy = out[0, 1] - out[1, 1]
+                jx = out[0, 2] - out[1, 2]
+                a00 += jy * jy
+                a01 += jy * jx
+                a11 += jx * jx
+                b0 += jy * res
+                b1 += jx * res
+            det = a00 * a11 - a01 * a01
+            if not det > 1e-12 * max(a00 * a11, 1e-300):
+                break
+            dy = -(a11 * b0 - a01 * b1) / det
+            dx = -(a00 * b1 - a01 * b0) / det
+            step = np.hypot(dy, dx)
+            if step > 1.0:
+                dy, dx = dy / step, dx / step
+            y[i] += dy
+            x[i] += dx
+    return y, x
+
+
+def _gauss_newton_py(img: NDArray[np.float64], gy: NDArray[np.float64], gx: NDArray[np.float64],
+                     y: NDArray[np.float64], x: NDArray[np.float64], vy: NDArray[np.float64],
+                     vx: NDArray[np.float64], n_steps: int
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The readable reference of :func:`_gn_kernel`, all discs at once (scipy's bilinear
+    sampling)."""
+    y, x = np.array(y, np.float64), np.array(x, np.float64)
+    live = np.ones(y.size, bool)
+    for _ in range(n_steps):
+        py, px, my, mx = y[:, None] + vy, x[:, None] + vx, y[:, None] - vy, x[:, None] - vx
+        res = _sample(img, py, px) - _sample(img, my, mx)
+        # d res / d c: the gradient at c + v less the gradient at c - v
+        jy = _sample(gy, py, px) - _sample(gy, my, mx)
+        jx = _sample(gx, py, px) - _sample(gx, my, mx)
+        a00, a01, a11 = (jy * jy).sum(1), (jy * jx).sum(1), (jx * jx).sum(1)
+        b0, b1 = (jy * res).sum(1), (jx * res).sum(1)
+        det = a00 * a11 - a01 * a01
+        live &= det > 1e-12 * np.maximum(a00 * a11, 1e-300)
+        sdet = np.where(live, det, 1.0)
+        dy = np.where(live, -(a11 * b0 - a01 * b1) / sdet, 0.0)
+        dx = np.where(live, -(a00 * b1 - a01 * b0) / sdet, 0.0)
+        # (a step of more than a pixel leaves the region where the linearisation holds)
+        scale = np.minimum(1.0, 1.0 / np.maximum(np.hypot(dy, dx), 1e-12))
+        y, x = y + dy * scale, x + dx * scale
+    return y, x

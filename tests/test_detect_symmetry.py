@@ -1,0 +1,65 @@
+"""Centres of fringed discs from the point symmetry of their faces (detect/symmetry.py)."""
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from shearseg.errors import InputError
+from shearseg.imaging.detect import symmetry as sym
+
+
+def _fringed(cy: float, cx: float, r: float = 15.0, shape=(80, 90), seed: int = 0,
+             symmetric: bool = True) -> np.ndarray:
+    """A disc whose fringes are point symmetric about ``(cy, cx)`` (or not), blurred."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(float)
+    rho2 = ((yy - cy) ** 2 + (xx - cx) ** 2) / r**2
+    th = np.arctan2(yy - cy, xx - cx)
+    ang = 2 * np.cos(2 * th) if symmetric else 2 * np.cos(th)
+    img = np.where(rho2 <= 1, 0.3 + 0.25 * np.cos(2 * np.pi * 1.5 * rho2 + ang), 0.04)
+    return ndimage.gaussian_filter(img, 0.8) + rng.normal(0, 0.005, shape)
+
+
+@pytest.mark.parametrize(("dy", "dx"), [(0.7, -0.6), (-1.2, 0.3), (2.4, 1.8)])
+def test_symmetric_disc_found_from_off_centre(dy: float, dx: float) -> None:
+    cy, cx = 40.3, 44.6
+    img = _fringed(cy, cx)
+    y, x, moved = sym.symmetric_centres(img, np.array([cy + dy]), np.array([cx + dx]), 15.0)
+    assert moved[0]
+    assert np.hypot(y[0] - cy, x[0] - cx) < 0.05
+
+
+def test_asymmetric_face_keeps_its_centre() -> None:
+    img = _fringed(40.3, 44.6, symmetric=False)
+    y0, x0 = np.array([41.0]), np.array([44.0])
+    assert sym.symmetry_cost(img, y0, x0, 15.0)[0] > sym.MAX_COST
+    y, x, moved = sym.symmetric_centres(img, y0, x0, 15.0)
+    assert not moved[0] and y[0] == y0[0] and x[0] == x0[0]
+
+
+def test_face_cut_by_the_frame_is_not_moved() -> None:
+    img = _fringed(12.0, 44.6)
+    y, x, moved = sym.symmetric_centres(img, np.array([12.5]), np.array([44.0]), 15.0)
+    assert not moved[0] and y[0] == 12.5
+
+
+def test_kernel_matches_reference() -> None:
+    img = _fringed(40.3, 44.6, seed=3)
+    gy, gx = np.gradient(img)
+    vy, vx = sym._half_disc(15.0)
+    y0 = np.array([41.0, 39.2, 5.0, 40.3])
+    x0 = np.array([44.0, 46.1, 3.0, 44.6])
+    yk, xk = sym._gauss_newton(img, gy, gx, y0, x0, vy, vx, 6)
+    yr, xr = sym._gauss_newton_py(img, gy, gx, y0, x0, vy, vx, 6)
+    np.testing.assert_allclose(yk, yr, atol=1e-9)
+    np.testing.assert_allclose(xk, xr, atol=1e-9)
+
+
+def test_bad_input() -> None:
+    img = np.zeros((40, 40))
+    with pytest.raises(InputError):
+        sym.symmetric_centres(img, np.zeros(2), np.zeros(3), 15.0)
+    with pytest.raises(InputError):
+        sym.symmetric_centres(img, np.zeros(1), np.zeros(1), 1.0)
+    with pytest.raises(InputError):
+        sym.symmetric_centres(img, np.zeros(1), np.zeros(1), 15.0, max_move_px=0.0)
