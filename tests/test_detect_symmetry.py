@@ -63,3 +63,25 @@ def test_bad_input() -> None:
         sym.symmetric_centres(img, np.zeros(1), np.zeros(1), 1.0)
     with pytest.raises(InputError):
         sym.symmetric_centres(img, np.zeros(1), np.zeros(1), 15.0, max_move_px=0.0)
+
+
+def test_cost_kernel_matches_reference() -> None:
+    img = _fringed(40.3, 44.6, seed=5)
+    vy, vx = sym._half_disc(15.0)
+    rng = np.random.default_rng(1)
+    y = np.r_[rng.uniform(0, 80, 20), 40.3]
+    x = np.r_[rng.uniform(0, 90, 20), 44.6]
+    np.testing.assert_allclose(sym._cost_kernel(img, y, x, vy, vx),
+                               sym._symmetry_cost_py(img, y, x, vy, vx), rtol=1e-9, atol=1e-12)
+    assert sym.symmetry_cost(img, np.array([40.3]), np.array([44.6]), 15.0)[0] < 0.01
+
+
+def test_nearby_moves_an_asymmetric_detection_to_the_face_beside_it() -> None:
+    img = _fringed(40.3, 44.6)
+    y0, x0 = np.array([46.5]), np.array([39.0])  # 8 px off: outside the steps' basin
+    y, x, moved = sym.symmetric_nearby(img, y0, x0, 15.0, 25.5, np.zeros(0), np.zeros(0), 40.0)
+    assert moved[0] and np.hypot(y[0] - 40.3, x[0] - 44.6) < 0.05
+    # not where a bead found lies already
+    y, x, moved = sym.symmetric_nearby(img, y0, x0, 15.0, 25.5, np.array([40.0]),
+                                       np.array([45.0]), 40.0)
+    assert not moved[0] and y[0] == y0[0]

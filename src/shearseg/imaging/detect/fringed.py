@@ -77,7 +77,7 @@ from .silhouette import (
     silhouette_levels,
 )
 from .silhouette import gap_inside as _gap_inside
-from .symmetry import symmetric_centres
+from .symmetry import symmetric_centres, symmetric_nearby
 from .unclaimed import LARGE_MAX_MOVE_PX, front_of_all, large_starts, overlapped_starts
 
 if TYPE_CHECKING:
@@ -1122,7 +1122,8 @@ class FringedPath:
         """``small`` ``(x, y, score)`` (px), each moved where its silhouette fitted within a
         wider band puts it, where its rim is seen better there and it ends no further from
         touching the beads found (:mod:`~shearseg.imaging.detect.recentre`), then to the point
-        about which its face is point symmetric, where it is
+        about which its face is point symmetric, where it is, or, where it is not, to one
+        within 0.3 d_S clear of the beads found about which a whole face is
         (:mod:`~shearseg.imaging.detect.symmetry`); bright discs whose faces have a floor
         only, otherwise as given."""
         read = self._small_rim_read(img, large, small, smooth)
@@ -1146,8 +1147,11 @@ class FringedPath:
             refit, lambda yy, xx: _rim_seen(smooth, lev, yy, xx, r_sil),
             lambda yy, xx: _gap_inside(smooth, yy, xx, r_sil, lev.reach,
                                        _SILHOUETTE_INSET_PX) > _SILHOUETTE_GAP_INSIDE)
-        # then on their faces' point symmetry, which the rim's fringes do not bias
+        # then on their faces' point symmetry, which the rim's fringes do not bias; those
+        # whose face is cut by a front disc's outline to the front disc beside them
         y, x, _ = symmetric_centres(smooth, y, x, r_s)
+        y, x, _ = symmetric_nearby(smooth, y, x, r_s, (1 - _PAIR_OVERLAP) * self.d_small_px,
+                                   large[1], large[0], self._small_in_large_px())
         return x, y, small[2]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],

@@ -41,7 +41,7 @@ from scipy import ndimage
 
 from ...errors import InputError
 
-__all__ = ["MAX_COST", "symmetric_centres", "symmetry_cost"]
+__all__ = ["MAX_COST", "symmetric_centres", "symmetric_nearby", "symmetry_cost"]
 
 #: Radius of the face read, of the disc's radius (clear of the rim, whose blur and
 #: neighbours are not the face's).
@@ -56,6 +56,10 @@ N_STEPS = 6
 MAX_MOVE_PX = 3.5
 #: Half-width of the grid searched about a disc whose steps end asymmetric, px.
 WIDE_PX = 3.0
+#: Half-width of the grid searched by :func:`symmetric_nearby`, of the disc's diameter (a
+#: detection on a disc behind, beside the front disc hiding part of it, lies 4-9 px from the
+#: front disc's centre at d = 30 px).
+NEARBY_FRACTION = 0.3
 
 
 def _half_disc(r_px: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -65,6 +69,13 @@ def _half_disc(r_px: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     dy, dx = np.mgrid[-h:h + 1, -h:h + 1]
     m = (np.hypot(dy, dx) <= FACE_FRACTION * r_px) & ((dy > 0) | ((dy == 0) & (dx > 0)))
     return dy[m].astype(np.float64), dx[m].astype(np.float64)
+
+
+def _face_inside(y: NDArray[np.float64], x: NDArray[np.float64], reach: float,
+                 shape: tuple[int, ...]) -> NDArray[np.bool_]:
+    """Whether the face read about each centre (radius ``reach``, px) lies in the frame."""
+    rows, cols = shape
+    return (y - reach >= 0) & (y + reach <= rows - 1) & (x - reach >= 0) & (x + reach <= cols - 1)
 
 
 def _sample(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64]
@@ -100,9 +111,55 @@ def symmetry_cost(smooth: NDArray[np.floating], y_px: NDArray[np.float64],
     """
     img, y, x = _checked(smooth, y_px, x_px, r_px)
     vy, vx = _half_disc(r_px)
+    return _cost_kernel(np.ascontiguousarray(img), y, x, vy, vx)
+
+
+def _symmetry_cost_py(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
+                      vy: NDArray[np.float64], vx: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The readable reference of :func:`_cost_kernel` (scipy's bilinear sampling)."""
     a = _sample(img, y[:, None] + vy, x[:, None] + vx)
     b = _sample(img, y[:, None] - vy, x[:, None] - vx)
     return _cost(a, b)
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _bilinear(img: NDArray[np.float64], yy: float, xx: float) -> float:
+    """``img`` at ``(yy, xx)``, bilinear, the coordinate clamped to the frame (as scipy's
+    ``map_coordinates``, order 1, ``mode="nearest"``, to rounding)."""
+    rows, cols = img.shape
+    yy = min(max(yy, 0.0), rows - 1.0)
+    xx = min(max(xx, 0.0), cols - 1.0)
+    y0 = min(int(yy), rows - 2) if rows > 1 else 0
+    x0 = min(int(xx), cols - 2) if cols > 1 else 0
+    y1, x1 = min(y0 + 1, rows - 1), min(x0 + 1, cols - 1)
+    fy, fx = yy - y0, xx - x0
+    return ((img[y0, x0] * (1 - fx) + img[y0, x1] * fx) * (1 - fy)
+            + (img[y1, x0] * (1 - fx) + img[y1, x1] * fx) * fy)
+
+
+@numba.njit(cache=True, nogil=True)
+def _cost_kernel(img: NDArray[np.float64], y: NDArray[np.float64], x: NDArray[np.float64],
+                 vy: NDArray[np.float64], vx: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`_symmetry_cost_py` centre by centre, compiled (two passes: the halves' means,
+    then the sums about them)."""
+    out = np.empty(y.size)
+    a = np.empty(vy.size)
+    b = np.empty(vy.size)
+    for i in range(y.size):
+        ma, mb = 0.0, 0.0
+        for k in range(vy.size):
+            a[k] = _bilinear(img, y[i] + vy[k], x[i] + vx[k])
+            b[k] = _bilinear(img, y[i] - vy[k], x[i] - vx[k])
+            ma += a[k]
+            mb += b[k]
+        ma /= vy.size
+        mb /= vy.size
+        num, var = 0.0, 0.0
+        for k in range(vy.size):
+            num += (a[k] - b[k]) ** 2
+            var += (a[k] - ma) ** 2 + (b[k] - mb) ** 2
+        out[i] = num / var if var > 0 else 1.0
+    return out
 
 
 def _cost(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -181,7 +238,9 @@ def symmetric_centres(
     cost = symmetry_cost(img, y, x, r_px)
     # a disc found 2-3 px off lies outside the basin of the steps (its cost stays high):
     # the best point of a 1 px grid about it, and the steps from there
-    far = np.flatnonzero(cost > max_cost)
+    reach = FACE_FRACTION * r_px
+    inside = _face_inside(y0, x0, reach, img.shape)
+    far = np.flatnonzero((cost > max_cost) & inside)
     if far.size and wide_px > 0:
         offs = np.arange(-np.floor(wide_px), np.floor(wide_px) + 0.5)
         oy, ox = (o.ravel() for o in np.meshgrid(offs, offs, indexing="ij"))
@@ -192,12 +251,105 @@ def symmetric_centres(
         cw = symmetry_cost(img, yw, xw, r_px)
         better = cw < cost[far]
         y[far[better]], x[far[better]], cost[far[better]] = yw[better], xw[better], cw[better]
-    rows, cols = img.shape
-    reach = FACE_FRACTION * r_px
-    inside = (y - reach >= 0) & (y + reach <= rows - 1) & (x - reach >= 0) & (x + reach <= cols - 1)
+    inside = _face_inside(y, x, reach, img.shape)
     take = inside & (np.hypot(y - y0, x - x0) <= max_move_px) & (cost <= max_cost)
     moved[take] = True
     return np.where(take, y, y0), np.where(take, x, x0), moved
+
+
+
+def symmetric_nearby(
+    smooth: NDArray[np.floating], y_px: NDArray[np.float64], x_px: NDArray[np.float64],
+    r_px: float, apart_px: float, ny_px: NDArray[np.float64], nx_px: NDArray[np.float64],
+    n_apart_px: float, max_cost: float = MAX_COST, search_px: float | None = None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Discs of radius ``r_px`` whose face is not point symmetric about their centre moved
+    to a point nearby about which a whole face is, where no bead found lies there.
+
+    A detection on a disc behind, beside the front disc that hides part of it, or between the
+    two, sees a face cut by the front disc's outline: no point near it is a centre of
+    symmetry (render3d photoelastic: costs 0.4-1.5), while the front disc's centre, a few px
+    away, is (0.003-0.011). Such a detection moves to the best point of a 1 px grid within
+    ``search_px`` refined by :func:`symmetric_centres`'s steps, where the cost there is at
+    most ``max_cost``, the face lies in the frame, and it ends at least ``apart_px`` from the
+    other discs (as they stand, the moves before it included) and ``n_apart_px`` from the
+    beads ``(ny_px, nx_px)`` (another size): a disc found already is not found twice.
+
+    Parameters
+    ----------
+    smooth : ndarray (rows, cols)
+        The frame (smoothed as the silhouette rules read it).
+    y_px, x_px : ndarray (n,)
+        The discs' centres, px.
+    r_px : float
+        Their radius, px.
+    apart_px : float
+        Least distance of a moved disc from the other discs, px.
+    ny_px, nx_px : ndarray (m,)
+        Centres of beads of another size, px.
+    n_apart_px : float
+        Least distance of a moved disc from them, px.
+    max_cost : float
+        Largest symmetry cost at the old place (else it is not moved) and at the new one.
+    search_px : float, optional
+        Half-width of the grid, px (default ``NEARBY_FRACTION`` of the diameter).
+
+    Returns
+    -------
+    y_px, x_px : ndarray (n,)
+        The centres, px.
+    moved : ndarray of bool (n,)
+        Which discs moved.
+
+    Examples
+    --------
+    >>> yy, xx = np.mgrid[0:60, 0:60]
+    >>> rho2 = ((yy - 30.3) ** 2 + (xx - 29.6) ** 2) / 15.0 ** 2
+    >>> th = np.arctan2(yy - 30.3, xx - 29.6)
+    >>> img = np.where(rho2 <= 1, 0.3 + 0.3 * np.cos(6 * rho2 + 2 * np.cos(2 * th)), 0.05)
+    >>> img = ndimage.gaussian_filter(img, 0.8)
+    >>> y, x, moved = symmetric_nearby(img, np.array([36.0]), np.array([25.0]), 15.0, 25.5,
+    ...                                np.zeros(0), np.zeros(0), 40.0)
+    >>> print(f"{y[0]:.2f} {x[0]:.2f} {moved[0]}")
+    30.30 29.60 True
+    """
+    img, y0, x0 = _checked(smooth, y_px, x_px, r_px)
+    ny, nx = np.asarray(ny_px, np.float64), np.asarray(nx_px, np.float64)
+    if ny.shape != nx.shape or ny.ndim != 1:
+        raise InputError("symmetric_nearby: ny_px and nx_px must be 1-D of one length")
+    if not (apart_px >= 0 and n_apart_px >= 0 and max_cost >= 0):
+        raise InputError("symmetric_nearby: apart_px, n_apart_px and max_cost must be >= 0")
+    half = NEARBY_FRACTION * 2 * r_px if search_px is None else float(search_px)
+    y, x = y0.copy(), x0.copy()
+    moved = np.zeros(y.size, bool)
+    reach = FACE_FRACTION * r_px
+    # (a face cut by the frame is not read: no disc whose face it is can be moved)
+    inside = _face_inside(y0, x0, reach, img.shape)
+    bad = np.flatnonzero(inside & (symmetry_cost(img, y0, x0, r_px) > max_cost)) if y.size else []
+    if len(bad) == 0 or half < 1:
+        return y, x, moved
+    offs = np.arange(-np.floor(half), np.floor(half) + 0.5)
+    oy, ox = (o.ravel() for o in np.meshgrid(offs, offs, indexing="ij"))
+    keep = np.hypot(oy, ox) <= half
+    oy, ox = oy[keep], ox[keep]
+    gyy, gxx = (y0[bad, None] + oy).ravel(), (x0[bad, None] + ox).ravel()
+    k = np.argmin(symmetry_cost(img, gyy, gxx, r_px).reshape(len(bad), -1), axis=1)
+    j = np.arange(len(bad)) * oy.size + k
+    gy, gx = np.gradient(img)
+    vy, vx = _half_disc(r_px)
+    yn, xn = _gauss_newton(img, gy, gx, gyy[j], gxx[j], vy, vx, N_STEPS)
+    cost = symmetry_cost(img, yn, xn, r_px)
+    for q in np.argsort(cost, kind="stable"):
+        i = bad[q]
+        if not (cost[q] <= max_cost and np.hypot(yn[q] - y0[i], xn[q] - x0[i]) <= half + 1
+                and _face_inside(yn[q:q + 1], xn[q:q + 1], reach, img.shape)[0]):
+            continue
+        d = np.hypot(y - yn[q], x - xn[q])
+        d[i] = np.inf
+        if d.min() < apart_px or (ny.size and np.hypot(ny - yn[q], nx - xn[q]).min() < n_apart_px):
+            continue
+        y[i], x[i], moved[i] = yn[q], xn[q], True
+    return y, x, moved
 
 
 def _gauss_newton(img: NDArray[np.float64], gy: NDArray[np.float64], gx: NDArray[np.float64],
