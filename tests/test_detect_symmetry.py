@@ -85,3 +85,12 @@ def test_nearby_moves_an_asymmetric_detection_to_the_face_beside_it() -> None:
     y, x, moved = sym.symmetric_nearby(img, y0, x0, 15.0, 25.5, np.array([40.0]),
                                        np.array([45.0]), 40.0)
     assert not moved[0] and y[0] == y0[0]
+
+
+def test_nearby_not_blocked_by_a_bead_whose_face_is_cut() -> None:
+    img = _fringed(40.3, 44.6)
+    # a bead 15 px off the disc: its face is not symmetric (the disc's outline cuts it)
+    y, x, moved = sym.symmetric_nearby(img, np.array([46.5, 40.3]), np.array([39.0, 59.6]),
+                                       15.0, 25.5, np.zeros(0), np.zeros(0), 40.0)
+    assert moved[0] and np.hypot(y[0] - 40.3, x[0] - 44.6) < 0.05
+    assert x[1] == 59.6 or np.hypot(y[1] - 40.3, x[1] - 44.6) > 25

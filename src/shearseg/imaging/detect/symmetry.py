@@ -272,8 +272,11 @@ def symmetric_nearby(
     away, is (0.003-0.011). Such a detection moves to the best point of a 1 px grid within
     ``search_px`` refined by :func:`symmetric_centres`'s steps, where the cost there is at
     most ``max_cost``, the face lies in the frame, and it ends at least ``apart_px`` from the
-    other discs (as they stand, the moves before it included) and ``n_apart_px`` from the
-    beads ``(ny_px, nx_px)`` (another size): a disc found already is not found twice.
+    other discs that stand for a whole face (their own cost at most ``max_cost``, or their
+    face cut by the frame; the moves before it included) and ``n_apart_px`` from the beads
+    ``(ny_px, nx_px)`` (another size): a disc found already is not found twice, while a
+    disc whose face is cut where it stands is one behind (a front disc 15 px from one found
+    on the disc behind it: render3d photoelastic packing 10-12).
 
     Parameters
     ----------
@@ -325,7 +328,10 @@ def symmetric_nearby(
     reach = FACE_FRACTION * r_px
     # (a face cut by the frame is not read: no disc whose face it is can be moved)
     inside = _face_inside(y0, x0, reach, img.shape)
-    bad = np.flatnonzero(inside & (symmetry_cost(img, y0, x0, r_px) > max_cost)) if y.size else []
+    cost0 = symmetry_cost(img, y0, x0, r_px) if y.size else np.zeros(0)
+    bad = np.flatnonzero(inside & (cost0 > max_cost))
+    # the discs that stand for a whole face where they are (those cut by the frame counted)
+    whole = ~inside | (cost0 <= max_cost)
     if len(bad) == 0 or half < 1:
         return y, x, moved
     offs = np.arange(-np.floor(half), np.floor(half) + 0.5)
@@ -346,9 +352,9 @@ def symmetric_nearby(
             continue
         d = np.hypot(y - yn[q], x - xn[q])
         d[i] = np.inf
-        if d.min() < apart_px or (ny.size and np.hypot(ny - yn[q], nx - xn[q]).min() < n_apart_px):
+        if (d < apart_px)[whole].any() or (ny.size and np.hypot(ny - yn[q], nx - xn[q]).min() < n_apart_px):
             continue
-        y[i], x[i], moved[i] = yn[q], xn[q], True
+        y[i], x[i], moved[i], whole[i] = yn[q], xn[q], True, True
     return y, x, moved
 
 
