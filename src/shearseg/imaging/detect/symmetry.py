@@ -352,7 +352,8 @@ def symmetric_nearby(
             continue
         d = np.hypot(y - yn[q], x - xn[q])
         d[i] = np.inf
-        if (d < apart_px)[whole].any() or (ny.size and np.hypot(ny - yn[q], nx - xn[q]).min() < n_apart_px):
+        near_other = ny.size > 0 and np.hypot(ny - yn[q], nx - xn[q]).min() < n_apart_px
+        if (d < apart_px)[whole].any() or near_other:
             continue
         y[i], x[i], moved[i], whole[i] = yn[q], xn[q], True, True
     return y, x, moved
