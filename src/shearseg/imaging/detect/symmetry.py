@@ -272,11 +272,12 @@ def symmetric_nearby(
     away, is (0.003-0.011). Such a detection moves to the best point of a 1 px grid within
     ``search_px`` refined by :func:`symmetric_centres`'s steps, where the cost there is at
     most ``max_cost``, the face lies in the frame, and it ends at least ``apart_px`` from the
-    other discs that stand for a whole face (their own cost at most ``max_cost``, or their
-    face cut by the frame; the moves before it included) and ``n_apart_px`` from the beads
-    ``(ny_px, nx_px)`` (another size): a disc found already is not found twice, while a
-    disc whose face is cut where it stands is one behind (a front disc 15 px from one found
-    on the disc behind it: render3d photoelastic packing 10-12).
+    other discs whose face is as symmetric where they stand as the new one's or more (or cut
+    by the frame; the moves before it included) and ``n_apart_px`` from the beads
+    ``(ny_px, nx_px)`` (another size): a disc found already is not found twice, while of two
+    discs closer than a front layer allows the less symmetric is behind (render3d
+    photoelastic: a front disc 15 px from the bead found on the disc behind it, packing
+    10-12; one 24 px from a disc behind seen 87 %, cost 0.099 against 0.007, packing 60-62).
 
     Parameters
     ----------
@@ -330,8 +331,9 @@ def symmetric_nearby(
     inside = _face_inside(y0, x0, reach, img.shape)
     cost0 = symmetry_cost(img, y0, x0, r_px) if y.size else np.zeros(0)
     bad = np.flatnonzero(inside & (cost0 > max_cost))
-    # the discs that stand for a whole face where they are (those cut by the frame counted)
-    whole = ~inside | (cost0 <= max_cost)
+    # what each disc's face says of it where it stands (those cut by the frame: that it is
+    # whole); of two discs closer than a front layer allows, the more symmetric is in front
+    own = np.where(inside, cost0, -np.inf)
     if len(bad) == 0 or half < 1:
         return y, x, moved
     offs = np.arange(-np.floor(half), np.floor(half) + 0.5)
@@ -353,9 +355,9 @@ def symmetric_nearby(
         d = np.hypot(y - yn[q], x - xn[q])
         d[i] = np.inf
         near_other = ny.size > 0 and np.hypot(ny - yn[q], nx - xn[q]).min() < n_apart_px
-        if (d < apart_px)[whole].any() or near_other:
+        if ((d < apart_px) & (own <= max(cost[q], 0.0))).any() or near_other:
             continue
-        y[i], x[i], moved[i], whole[i] = yn[q], xn[q], True, True
+        y[i], x[i], moved[i], own[i] = yn[q], xn[q], True, cost[q]
     return y, x, moved
 
 
