@@ -94,3 +94,11 @@ def test_nearby_not_blocked_by_a_bead_whose_face_is_cut() -> None:
                                        15.0, 25.5, np.zeros(0), np.zeros(0), 40.0)
     assert moved[0] and np.hypot(y[0] - 40.3, x[0] - 44.6) < 0.05
     assert x[1] == 59.6 or np.hypot(y[1] - 40.3, x[1] - 44.6) > 25
+
+
+def test_nearby_does_not_find_a_disc_found_twice() -> None:
+    img = _fringed(40.3, 44.6)
+    # the disc found at its centre, and a second detection 8 px off it
+    y, x, moved = sym.symmetric_nearby(img, np.array([40.3, 46.5]), np.array([44.6, 39.0]),
+                                       15.0, 25.5, np.zeros(0), np.zeros(0), 40.0)
+    assert not moved.any()

@@ -56,6 +56,8 @@ N_STEPS = 6
 MAX_MOVE_PX = 3.5
 #: Half-width of the grid searched about a disc whose steps end asymmetric, px.
 WIDE_PX = 3.0
+#: A bead closer than this to where a disc would move (of the radius) is that disc, found.
+SAME_DISC_FRACTION = 0.5
 #: Half-width of the grid searched by :func:`symmetric_nearby`, of the disc's diameter (a
 #: detection on a disc behind, beside the front disc hiding part of it, lies 4-9 px from the
 #: front disc's centre at d = 30 px).
@@ -274,7 +276,8 @@ def symmetric_nearby(
     most ``max_cost``, the face lies in the frame, and it ends at least ``apart_px`` from the
     other discs whose face is as symmetric where they stand as the new one's or more (or cut
     by the frame; the moves before it included) and ``n_apart_px`` from the beads
-    ``(ny_px, nx_px)`` (another size): a disc found already is not found twice, while of two
+    ``(ny_px, nx_px)`` (another size), and more than ``SAME_DISC_FRACTION r_px`` from every
+    other disc: a disc found already is not found twice, while of two
     discs closer than a front layer allows the less symmetric is behind (render3d
     photoelastic: a front disc 15 px from the bead found on the disc behind it, packing
     10-12; one 24 px from a disc behind seen 87 %, cost 0.099 against 0.007, packing 60-62).
@@ -355,7 +358,9 @@ def symmetric_nearby(
         d = np.hypot(y - yn[q], x - xn[q])
         d[i] = np.inf
         near_other = ny.size > 0 and np.hypot(ny - yn[q], nx - xn[q]).min() < n_apart_px
-        if ((d < apart_px) & (own <= max(cost[q], 0.0))).any() or near_other:
+        # (a bead within half a radius is the same disc, however its cost rounds)
+        blocked = (d < apart_px) & ((own <= max(cost[q], 0.0)) | (d < SAME_DISC_FRACTION * r_px))
+        if blocked.any() or near_other:
             continue
         y[i], x[i], moved[i], own[i] = yn[q], xn[q], True, cost[q]
     return y, x, moved
