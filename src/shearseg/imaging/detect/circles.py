@@ -254,9 +254,15 @@ def _gap_first_centres(img: NDArray[np.float64], y_px: NDArray[np.float64],
     each pass's circle and the circle moves with them). So each bead is fitted on the gap
     alone first; where that moves it more than ``_VALLEY_BAND_PX``, it is fitted with the
     valleys from there, and otherwise as before, from where it was. Each fit keeps a bead
-    whose centre it would move further than ``max_shift_px`` where it started."""
+    whose centre it would move further than ``max_shift_px`` where it started.
+
+    The gap-alone fit takes ``_SHIFT_PASSES`` passes: each moves the centre by at most what
+    the rays within the band on one side say, and after the default 3 a large disc's
+    template peak 4.9 px off had moved only 1.8 px, under the band, so the valleys held it
+    where it was (photoelastic_contacts, 3 frames: large RMS 0.438 -> 0.228 px)."""
     kw = {"smooth": smooth, "max_shift_px": max_shift_px, "band_px": _VALLEY_BAND_PX}
-    yg, xg, _ = silhouette_centres(img, y_px, x_px, r_px, levels, valleys=False, **kw)
+    yg, xg, _ = silhouette_centres(img, y_px, x_px, r_px, levels, valleys=False,
+                                   n_pass=_SHIFT_PASSES, **kw)
     far = np.hypot(yg - y_px, xg - x_px) > _VALLEY_BAND_PX
     y0, x0 = np.where(far, yg, y_px), np.where(far, xg, x_px)
     yn, xn, _ = silhouette_centres(img, y0, x0, r_px, levels, **kw)
