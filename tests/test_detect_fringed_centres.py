@@ -81,3 +81,20 @@ def test_gap_first_leaves_discs_near_their_centre_as_the_valleys_fit() -> None:
     assert near.all()
     np.testing.assert_array_equal(y2, y1)
     np.testing.assert_array_equal(x2, x1)
+
+
+def test_gap_first_fit_runs_until_the_gap_alone_has_brought_the_disc_in() -> None:
+    """Large discs ringed by 10 touching neighbours (little gap shows), started 6 px off:
+    in the default 3 passes the gap alone moves some of them less than the valleys' 2 px
+    band, where the valleys would then hold them 4-5 px off; the gap-first fit takes the
+    gap alone to convergence (``_SHIFT_PASSES``) and all come back within 0.2 px."""
+    img, large, small = _ringed_large_discs(n_ring=10)
+    smooth, levels = _levels_and_smooth(img, large, small)
+    th = np.arange(len(large)) * 1.1
+    y0, x0 = large[:, 0] + 6 * np.sin(th), large[:, 1] + 6 * np.cos(th)
+    y1, x1, _ = silhouette_centres(img, y0, x0, R_LARGE_PX, levels, smooth=smooth,
+                                   valleys=False, band_px=2.0, max_shift_px=9.0, n_pass=3)
+    # (the scene is one where 3 passes of the gap alone stop short of the band)
+    assert np.hypot(y1 - y0, x1 - x0).min() < 2.0
+    y2, x2 = _gap_first_centres(img, y0, x0, R_LARGE_PX, levels, smooth, 9.0)
+    assert np.hypot(y2 - large[:, 0], x2 - large[:, 1]).max() < 0.2
