@@ -256,13 +256,19 @@ def _gap_first_centres(img: NDArray[np.float64], y_px: NDArray[np.float64],
     valleys from there, and otherwise as before, from where it was. Each fit keeps a bead
     whose centre it would move further than ``max_shift_px`` where it started.
 
-    The gap-alone fit takes ``_SHIFT_PASSES`` passes: each moves the centre by at most what
-    the rays within the band on one side say, and after the default 3 a large disc's
-    template peak 4.9 px off had moved only 1.8 px, under the band, so the valleys held it
-    where it was (photoelastic_contacts, 3 frames: large RMS 0.438 -> 0.228 px)."""
+    The gap-alone fit of a bead whose reach is over 3 bands (a large disc) takes
+    ``_SHIFT_PASSES`` passes: each moves the centre by at most what the rays within the band
+    on one side say, and after the default 3 a large disc's template peak 4.9 px off had
+    moved only 1.8 px, under the band, so the valleys held it where it was
+    (photoelastic_contacts, 3 frames: large RMS 0.438 -> 0.228 px)."""
     kw = {"smooth": smooth, "max_shift_px": max_shift_px, "band_px": _VALLEY_BAND_PX}
+    # (passes enough for the gap alone to cover the reach, each moving at most about the
+    # band: the default 3 for a small disc's 4.5 px; a large disc's 9 px takes _SHIFT_PASSES.
+    # Run to convergence on small discs too, it let some whose gap shows on one side only
+    # drift 1-4 px: photoelastic packings 20-22 small R 0.9986 -> 0.9972, RMS 0.393 -> 0.423)
+    n_pass = 3 if max_shift_px <= 3 * _VALLEY_BAND_PX else _SHIFT_PASSES
     yg, xg, _ = silhouette_centres(img, y_px, x_px, r_px, levels, valleys=False,
-                                   n_pass=_SHIFT_PASSES, **kw)
+                                   n_pass=n_pass, **kw)
     far = np.hypot(yg - y_px, xg - x_px) > _VALLEY_BAND_PX
     y0, x0 = np.where(far, yg, y_px), np.where(far, xg, x_px)
     yn, xn, _ = silhouette_centres(img, y0, x0, r_px, levels, **kw)
