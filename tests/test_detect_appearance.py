@@ -888,7 +888,7 @@ def test_the_gap_that_beads_ring_is_no_bead():
     # between dark rims looks like a small lens and scored 0.62-0.80, as the beads round it
     # (0.65-0.83); its outline overlaps theirs by 30-38 % of d_S, while beads of a front layer
     # overlap by at most 9 % (the render3d truths)
-    from shearseg.imaging.detect.detector import _not_ringed
+    from shearseg.imaging.detect.screening import _not_ringed
 
     r_s, r_l = 15.0, 30.0
     # three small beads touching (centres 2 r_s apart) round a gap at the origin, 17.3 px
@@ -921,7 +921,7 @@ def test_the_gap_that_beads_ring_is_no_bead():
 def test_not_ringed_is_its_readable_reference(rng):
     # the compiled neighbours' pairs give the cKDTree's: random packings, dense enough that
     # gaps are ringed, and one so dense that a detection has more neighbours than it looks at
-    from shearseg.imaging.detect.detector import _RING_NEIGHBOURS, _not_ringed, _not_ringed_py
+    from shearseg.imaging.detect.screening import _RING_NEIGHBOURS, _not_ringed, _not_ringed_py
 
     r_s, r_l = 15.0, 30.0
     for trial in range(60):
