@@ -64,7 +64,7 @@ FAMILIES: dict[str, Family] = {
         description="discs with random internal fringes, dark background"),
     "photoelastic_contacts": Family(
         RenderSettings(look="photoelastic", background=0.04, albedo=0.6, blur_sigma_px=0.8,
-                       fog_depth_px=60.0, fringe_odd=3.0, fringe_threefold=1.5), seed=421,
+                       fog_depth_px=60.0, fringe_odd=3.0, fringe_threefold=1.5), seed=501,
         depth_dl=1.0,
         description="photoelastic discs whose fringes have no point symmetry (unbalanced and "
                     "three-point contacts)"),
