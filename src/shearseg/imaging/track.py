@@ -470,6 +470,8 @@ def _link_level(frame: NDArray[np.int64], pos: NDArray[np.float64], bounds: NDAr
     ids_here[fresh] = next_id + np.arange(int(fresh.sum()))
     next_id += int(fresh.sum())
     ids[a:b] = ids_here
+    # sources for the next level: this level's features plus the unlinked ones still in
+    # memory (trackpy: a trajectory last seen at level L is a candidate up to L + 1 + memory)
     if ns:
         used = np.zeros(ns, bool)
         used[take[~fresh]] = True
@@ -578,8 +580,6 @@ def _link_fast_py(
     Features that are not taken start new trajectories, numbered in order of appearance.
     The candidate links of a level come from :func:`_candidates`.
     """
-    from scipy.optimize import linear_sum_assignment
-
     n = len(frame)
     ids = np.empty(n, np.int64)
     if n == 0:
@@ -589,53 +589,11 @@ def _link_fast_py(
     null_cost = float(search_range) ** 2
     k_query = 4
     # live trajectories (the sources): last position, last frame, last level, id
-    s_pos = np.empty((0, 2))
-    s_t = np.empty(0)
-    s_lvl = np.empty(0, np.int64)
-    s_id = np.empty(0, np.int64)
-    next_id = 0
+    state: tuple[Any, ...] = (np.empty((0, 2)), np.empty(0), np.empty(0, np.int64),
+                              np.empty(0, np.int64), 0)
     for lvl in range(len(bounds) - 1):
-        a, b = int(bounds[lvl]), int(bounds[lvl + 1])
-        t = float(frame[a])
-        dest = pos[a:b]
-        nd = b - a
-        take = np.full(nd, -1, np.int64)  # source index linked to each feature
-        ns = len(s_id)
-        if ns:
-            p = s_pos.copy()
-            p[:, 0] += pred.u(p[:, 1]) * (t - s_t)
-            rows_i, rows_j, rows_d, ncand = _candidates(p, dest, sr, k_query)
-            dcount = np.bincount(rows_j, minlength=nd)
-            simple = (ncand[rows_i] == 1) & (dcount[rows_j] == 1)
-            take[rows_j[simple]] = rows_i[simple]
-            amb = ~simple
-            if amb.any():
-                ai, ainv = np.unique(rows_i[amb], return_inverse=True)
-                aj, jinv = np.unique(rows_j[amb], return_inverse=True)
-                cost = np.full((len(ai), len(aj) + len(ai)), 1e18)
-                cost[ainv, jinv] = rows_d[amb] ** 2
-                cost[np.arange(len(ai)), len(aj) + np.arange(len(ai))] = null_cost
-                r, c = linear_sum_assignment(cost)
-                linked = c < len(aj)
-                take[aj[c[linked]]] = ai[r[linked]]
-        fresh = take < 0
-        ids_here = np.empty(nd, np.int64)
-        ids_here[~fresh] = s_id[take[~fresh]]
-        ids_here[fresh] = next_id + np.arange(int(fresh.sum()))
-        next_id += int(fresh.sum())
-        ids[a:b] = ids_here
-        # sources for the next level: this level's features plus the unlinked ones still in
-        # memory (trackpy: a trajectory last seen at level L is a candidate up to L + 1 + memory)
-        if ns:
-            used = np.zeros(ns, bool)
-            used[take[~fresh]] = True
-            alive = ~used & (lvl - s_lvl <= memory)
-        else:
-            alive = np.zeros(0, bool)
-        s_pos = np.concatenate([s_pos[alive], dest])
-        s_t = np.concatenate([s_t[alive], np.full(nd, t)])
-        s_lvl = np.concatenate([s_lvl[alive], np.full(nd, lvl, np.int64)])
-        s_id = np.concatenate([s_id[alive], ids_here])
+        state = _link_level(frame, pos, bounds, lvl, state, ids, sr, null_cost, k_query,
+                            int(memory), pred)
     return ids
 
 
