@@ -407,15 +407,7 @@ def _link_fast(
     reference :func:`_link_fast_py`, and goes on after it. The same ids as the reference (its
     Python loop cost about 0.2 ms a frame).
     """
-    n = len(frame)
-    ids = np.empty(n, np.int64)
-    if n == 0:
-        return ids
-    bounds = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1], True])
-    sr = float(search_range) + 1e-7  # trackpy's bound (its KD-tree query is strict)
-    null_cost = float(search_range) ** 2
-    k_query = 4
-    state = (np.empty((0, 2)), np.empty(0), np.empty(0, np.int64), np.empty(0, np.int64), 0)
+    ids, bounds, sr, null_cost, k_query, state = _link_start(frame, search_range)
     py = np.ascontiguousarray(pred.y_px, dtype=np.float64)
     pu = np.ascontiguousarray(pred.u_px_fr, dtype=np.float64)
     frame = np.ascontiguousarray(frame, dtype=np.int64)
@@ -430,6 +422,24 @@ def _link_fast(
                                 int(memory), pred)
             lvl += 1
     return ids
+
+
+def _link_start(frame: NDArray[np.int64], search_range: float
+                ) -> tuple[NDArray[np.int64], NDArray[np.int64], float, float, int,
+                           tuple[Any, ...]]:
+    """What :func:`_link_fast` and its reference :func:`_link_fast_py` start from: the ids
+    to fill, the levels' bounds in ``frame``, the search bound, the null link's cost, the
+    candidates per query and the empty sources ``(s_pos, s_t, s_lvl, s_id, next_id)``."""
+    ids = np.empty(len(frame), np.int64)
+    # (no features: no level)
+    bounds = (np.flatnonzero(np.r_[True, frame[1:] != frame[:-1], True]) if len(frame)
+              else np.zeros(1, np.int64))
+    sr = float(search_range) + 1e-7  # trackpy's bound (its KD-tree query is strict)
+    null_cost = float(search_range) ** 2
+    # live trajectories (the sources): last position, last frame, last level, id
+    state: tuple[Any, ...] = (np.empty((0, 2)), np.empty(0), np.empty(0, np.int64),
+                              np.empty(0, np.int64), 0)
+    return ids, bounds, sr, null_cost, 4, state
 
 
 def _link_level(frame: NDArray[np.int64], pos: NDArray[np.float64], bounds: NDArray[np.int64],
@@ -566,31 +576,10 @@ def _link_fast_py(
     memory: int,
     pred: ShearPredictor,
 ) -> NDArray[np.int64]:
-    """Readable reference of :func:`_link_fast`: every level in Python (numpy and scipy).
-
-    Track ids of the features of one size, frame by frame (``frame`` sorted, stable).
-
-    The same problem as ``trackpy.link``: at each frame (level), the candidates are the
-    trajectories seen in the last ``memory + 1`` levels, moved to this frame by ``pred``; a
-    candidate may take a feature within ``search_range`` of its prediction, each feature at
-    most one candidate, and the links minimise the sum of squared displacements with a
-    candidate left unlinked costing ``search_range**2`` (trackpy's null link). Unambiguous
-    pairs (a candidate with a single feature in range that no other candidate reaches) are
-    linked directly; what remains is solved by ``scipy.optimize.linear_sum_assignment``.
-    Features that are not taken start new trajectories, numbered in order of appearance.
-    The candidate links of a level come from :func:`_candidates`.
-    """
-    n = len(frame)
-    ids = np.empty(n, np.int64)
-    if n == 0:
-        return ids
-    bounds = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1], True])
-    sr = float(search_range) + 1e-7  # trackpy's bound (its KD-tree query is strict)
-    null_cost = float(search_range) ** 2
-    k_query = 4
-    # live trajectories (the sources): last position, last frame, last level, id
-    state: tuple[Any, ...] = (np.empty((0, 2)), np.empty(0), np.empty(0, np.int64),
-                              np.empty(0, np.int64), 0)
+    """Readable reference of :func:`_link_fast`: every level in Python (numpy and scipy),
+    by :func:`_link_level`. Track ids of the features of one size, frame by frame (``frame``
+    sorted, stable); the problem is stated in :func:`_link_fast`."""
+    ids, bounds, sr, null_cost, k_query, state = _link_start(frame, search_range)
     for lvl in range(len(bounds) - 1):
         state = _link_level(frame, pos, bounds, lvl, state, ids, sr, null_cost, k_query,
                             int(memory), pred)
