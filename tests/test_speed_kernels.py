@@ -29,6 +29,22 @@ def beads(rng, shape=(200, 320), n=12, r=D_S / 2, blur_px=0.8):
     return img.astype(np.float32), ys, xs
 
 
+def rim_table():
+    """The alignment table of a bead template like ``beads``' discs (radius ``D_S / 2``, an
+    erfc rim), 45 x 45 px."""
+    from shearseg.imaging.detect import _align_kernels as AK
+
+    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
+    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
+    return AK.align_table(template, D_S / 2)
+
+
+def robust_args(tab):
+    """The table's arrays in the order the compiled robust alignment
+    (``_frame_kernels.template_align_robust``) takes them after the starts."""
+    return (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+
+
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_local_maxima_of_a_strided_response_match_the_reference(rng, dtype):
     # the detector's responses are cropped from padded transforms: not contiguous; plateaus
@@ -199,12 +215,10 @@ def test_robust_template_alignment_matches_the_references(rng):
 
     img, ys, xs = beads(rng)
     img[50:58, 30:36] = 0.9  # a speck on the rim of the first bead
-    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
-    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
-    tab = AK.align_table(template, D_S / 2)
+    tab = rim_table()
     y0 = np.r_[ys + rng.uniform(-1.0, 1.0, ys.size), 4.0]
     x0 = np.r_[xs + rng.uniform(-1.0, 1.0, xs.size), 150.0]
-    args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+    args = robust_args(tab)
     for steps, tol in ((8, 0.01), (3, 0.01), (12, 0.0)):
         a = F.template_align_robust(img, y0, x0, *args, steps, tol, 1.0)
         c = AK.align_centres_robust_py(img, y0, x0, tab, steps, tol, 1.0)
@@ -224,12 +238,10 @@ def test_robust_alignment_with_the_scale_kept_matches_the_reference(rng):
 
     img, ys, xs = beads(rng)
     img[50:58, 30:36] = 0.9
-    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
-    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
-    tab = AK.align_table(template, D_S / 2)
+    tab = rim_table()
     y0 = ys + rng.uniform(-1.0, 1.0, ys.size)
     x0 = xs + rng.uniform(-1.0, 1.0, xs.size)
-    args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+    args = robust_args(tab)
     every = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0)
     for scale_tol_px in (0.03, 0.3, np.inf):
         a = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, scale_tol_px)
@@ -255,12 +267,10 @@ def test_robust_alignment_extrapolated_stop_matches_the_reference(rng):
     from shearseg.imaging.detect import _align_kernels as AK
 
     img, ys, xs = beads(rng)
-    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
-    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
-    tab = AK.align_table(template, D_S / 2)
+    tab = rim_table()
     y0 = ys + rng.uniform(-1.0, 1.0, ys.size)
     x0 = xs + rng.uniform(-1.0, 1.0, xs.size)
-    args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+    args = robust_args(tab)
     plain = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, 0.015)
     a = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, 0.015, True)
     c = AK.align_centres_robust_py(img, y0, x0, tab, 8, 0.01, 1.0, scale_tol_px=0.015,
@@ -282,9 +292,7 @@ def test_plain_template_alignment_matches_the_align_kernels_reference(rng):
     from shearseg.imaging.detect import _align_kernels as AK
 
     img, ys, xs = beads(rng)
-    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
-    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
-    tab = AK.align_table(template, D_S / 2)
+    tab = rim_table()
     y0 = ys + rng.uniform(-1.0, 1.0, ys.size)
     x0 = xs + rng.uniform(-1.0, 1.0, xs.size)
     a = F.template_align(img, y0, x0, tab.dy, tab.dx, tab.tc, tab.gy, tab.gx, tab.minv,
@@ -299,9 +307,7 @@ def test_robust_alignment_of_beads_cut_by_the_frame_matches_the_references(rng):
     from shearseg.imaging.detect import _align_kernels as AK
 
     img, ys, xs = beads(rng)
-    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
-    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
-    tab = AK.align_table(template, D_S / 2)
+    tab = rim_table()
     # beads moved to the frame's edges: cut by the top, the left, a corner; one mostly outside
     y0 = np.r_[8.3, 60.2, 6.0, -12.0, ys[:3]] + rng.uniform(-0.5, 0.5, 7)
     x0 = np.r_[100.4, 7.7, 9.1, 60.0, xs[:3]] + rng.uniform(-0.5, 0.5, 7)
@@ -379,12 +385,10 @@ def test_robust_alignment_scale_from_every_other_sample_matches_the_reference(rn
 
     img, ys, xs = beads(rng)
     img[50:58, 30:36] = 0.9
-    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
-    template = 0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
-    tab = AK.align_table(template, D_S / 2)
+    tab = rim_table()
     y0 = ys + rng.uniform(-1.0, 1.0, ys.size)
     x0 = xs + rng.uniform(-1.0, 1.0, xs.size)
-    args = (tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach))
+    args = robust_args(tab)
     every = F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0, 0.015, True)
     assert np.array_equal(every[0], F.template_align_robust(img, y0, x0, *args, 8, 0.01, 1.0,
                                                             0.015, True, 1)[0])
