@@ -66,3 +66,25 @@ def test_a_few_beads_on_a_plain_background_have_no_plate():
 
     img = render_frame([40.0, 110.0], [40.0, 50.0], [15.0, 30.0], (100, 160), noise=0.0)
     assert packing_bounds(img, 30.0) == PackingBounds()
+
+
+@pytest.mark.parametrize(("k", "sigma"), [(6, 0.75), (2, 0.5), (3, 1.3), (5, 2.7)])
+def test_the_compiled_smoothed_gradient_is_the_scipy_one_bit_for_bit(frame, k, sigma):
+    from shearseg.imaging.detect._cell_kernels import (
+        gaussian_weights,
+        smoothed_gradient,
+        smoothed_gradient_py,
+    )
+
+    exp, img = frame
+    rng = np.random.default_rng(5)
+    for a in (img, rng.random((53, 61)).astype(np.float32), img[7:300, 3:401]):
+        g, g_t, finite = smoothed_gradient(a, k, gaussian_weights(sigma))
+        ref = smoothed_gradient_py(a, k, sigma)
+        assert finite and g.dtype == ref.dtype == np.float32
+        np.testing.assert_array_equal(g, ref)
+        np.testing.assert_array_equal(g_t, ref.T)
+    bad = img.copy()
+    bad[0, 0] = np.nan  # a subsampled pixel: the reference takes over
+    assert not smoothed_gradient(bad, k, gaussian_weights(sigma))[2]
+    assert packing_bounds(bad, exp.d_small_px) == PackingBounds()

@@ -65,6 +65,24 @@ def test_local_maxima_of_a_strided_response_match_the_reference(rng, dtype):
     np.testing.assert_array_equal(a[1], b[1])
 
 
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_local_maxima_at_a_threshold_that_the_dtype_cannot_hold(dtype):
+    # a peak just above or at a threshold of no exact float32: the compiled kernel compares
+    # against the threshold rounded down to the dtype, the reference in float64
+    for threshold in (0.2, -0.1, 0.30000001, 1.0 / 3.0):
+        for peak in (np.nextafter(dtype(threshold), dtype(-1.0)), dtype(threshold),
+                     np.nextafter(dtype(threshold), dtype(2.0))):
+            resp = np.full((7, 9), -5.0, dtype)
+            resp[3, 4] = peak
+            resp[2, 6] = peak  # a plateau of two: the strict / non-strict rule keeps one
+            resp[2, 7] = peak
+            a = K.local_maxima(resp, threshold, 1)
+            b = K.local_maxima_py(resp, threshold, 1)
+            np.testing.assert_array_equal(a[0], b[0])
+            np.testing.assert_array_equal(a[1], b[1])
+            assert a[0].size == (2 if float(peak) > threshold else 0)
+
+
 def test_patch_ncc_over_row_runs_of_a_disc_matches_the_reference(rng):
     # a full disc (one run per row) and the same taps shuffled (one run per tap)
     img, ys, xs = beads(rng)

@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy import ndimage
+
+from ._cell_kernels import gaussian_weights, smoothed_gradient, smoothed_gradient_py
 
 __all__ = ["PackingBounds", "inside_packing", "packing_bounds"]
 
@@ -99,17 +100,18 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
     a = np.asarray(img, np.float32)
     k = max(2, int(round(d_small_px / _STEP_PER_D)))
     # every k-th pixel, then smoothed: the bands are wider than beads, and this is the cheap
-    # way there (0.35 ms a 1280 x 400 px frame for d_S = 30 px; a k x k mean alone takes 2 ms)
-    sub = np.ascontiguousarray(a[::k, ::k])  # the filter runs 2x faster on a contiguous copy
-    if min(sub.shape) < 8:
+    # way there (a k x k mean alone takes 2 ms a 1280 x 400 px frame)
+    if min(-(-a.shape[0] // k), -(-a.shape[1] // k)) < 8:
         return PackingBounds()
     sigma = max(0.15 * d_small_px / k, 0.5)
-    sm = ndimage.gaussian_filter(sub, sigma, mode="nearest")
-    g = np.abs(sm[2:, 1:-1] - sm[:-2, 1:-1])
-    g += np.abs(sm[1:-1, 2:] - sm[1:-1, :-2])
-    g = np.pad(g, 1, mode="edge")
+    # compiled, bit-for-bit the numpy/scipy steps of smoothed_gradient_py (their overheads
+    # on the 67 x 214 px subsample of a 1280 x 400 px frame, d_S = 30 px, were most of the time)
+    g, g_t, finite = smoothed_gradient(a, k, gaussian_weights(sigma))
+    if not finite:
+        g = smoothed_gradient_py(a, k, sigma)
+        g_t = g.T
     row = np.partition(g, g.shape[1] // 2, axis=1)[:, g.shape[1] // 2]
-    col = np.partition(g, g.shape[0] // 2, axis=0)[g.shape[0] // 2]
+    col = np.partition(g_t, g.shape[0] // 2, axis=1)[:, g.shape[0] // 2]
     min_len = max(1, int(np.ceil(_MIN_WIDTH * d_small_px / k)))
     # an outline's gradient reaches this far into the band (the smoothing, the differences)
     reach = (sigma + 1.0) * k
@@ -120,8 +122,8 @@ def packing_bounds(img: NDArray[np.floating], d_small_px: float) -> PackingBound
         edge = n * k  # where the smoothed gradient crosses the level
         return edge + reach if start else size - 1 - edge - reach
 
-    last_row = (sub.shape[0] - 1) * k
-    last_col = (sub.shape[1] - 1) * k
+    last_row = (row.size - 1) * k
+    last_col = (col.size - 1) * k
     rl, cl = _level(row), _level(col)
     return PackingBounds(
         top=line(_band(row, rl, min_len), 0, True),
