@@ -177,6 +177,12 @@ def test_bin_mean_is_the_block_mean(rng, b, shape):
         np.testing.assert_array_equal(out, F.bin_mean_py(img, b, rows, cols))
         np.testing.assert_array_equal(F.bin_mean(img[:, ::-1], b, rows, cols),
                                       F.bin_mean_py(img[:, ::-1], b, rows, cols))
+        # written into the left part of a wider buffer (the detector's padded transform
+        # input), the rest untouched
+        wide = np.full((rows, cols + 9), -7.0, np.float32)
+        F.bin_mean_into(img, b, wide[:, :cols])
+        np.testing.assert_array_equal(wide[:, :cols], F.bin_mean_py(img, b, rows, cols))
+        assert (wide[:, cols:] == -7.0).all()
 
 
 def test_peak_subpixel_matches_the_reference_and_is_exact_on_a_gaussian(rng):
@@ -193,6 +199,25 @@ def test_peak_subpixel_matches_the_reference_and_is_exact_on_a_gaussian(rng):
     g = np.exp(-((yy - 12.3) ** 2 + (xx - 20.8) ** 2) / (2 * 2.5**2))
     y, x = F.peak_subpixel(g.astype(np.float64), np.array([12]), np.array([21]))
     assert abs(y[0] - 12.3) < 1e-9 and abs(x[0] - 20.8) < 1e-9
+
+
+@pytest.mark.parametrize(("b", "shape"), [(2, (100, 140)), (2, (99, 139)), (3, (150, 212))])
+def test_grid_peaks_are_the_numpy_steps_bit_for_bit(rng, b, shape):
+    from shearseg.imaging.detect._common import _grid_peaks_px, _grid_peaks_px_py
+
+    resp = rng.normal(0.2, 0.5, (50, 70)).astype(np.float32)
+    iy = np.r_[rng.integers(0, 50, 300), 0, 49, 49].astype(np.int64)  # the last row and
+    ix = np.r_[rng.integers(0, 70, 300), 0, 69, 0].astype(np.int64)  # column clip (99 x 139)
+    yy, xx = np.mgrid[0:50, 0:70]
+    ramp = (1.0 + 3.0 * yy + 2.0 * xx).astype(np.float32)  # the offsets clip to +1 px: the
+    # peaks on the last row and column land on the frame's last pixel, or past it
+    for r in (resp, np.pad(resp, ((0, 3), (0, 9)))[:50, :70], ramp):  # (strided, as cropped)
+        got = _grid_peaks_px(r, iy, ix, b, shape)
+        ref = _grid_peaks_px_py(r, iy, ix, b, shape)
+        for g, e in zip(got, ref, strict=True):
+            assert g.dtype == e.dtype
+            np.testing.assert_array_equal(g, e)
+    assert got[2].max() <= shape[0] - 1 and got[3].max() <= shape[1] - 1
 
 
 def test_median_binned_is_numpys_median_for_any_window(rng):

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ._frame_kernels import peak_subpixel
+from ._frame_kernels import grid_peaks, peak_subpixel
 
 __all__: list[str] = []
 
@@ -79,6 +79,15 @@ def _grid_peaks_px(resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray
     """Peaks ``(iy, ix)`` of a response on the search grid of ``b x b`` px blocks: their
     sub-pixel positions in frame px (:func:`_refine`) and the nearest frame pixels,
     ``(y, x, iy, ix)``."""
+    # compiled: the numpy steps' overheads were half of their 0.15 ms a call (421 peaks)
+    return grid_peaks(resp, iy, ix, b, shape[0], shape[1])
+
+
+def _grid_peaks_px_py(resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
+                      b: int, shape: tuple[int, ...]
+                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64],
+                                 NDArray[np.int64]]:
+    """Readable reference of :func:`_grid_peaks_px` (numpy)."""
     y, x = _refine(resp, iy, ix)
     y, x = b * y + 0.5 * (b - 1), b * x + 0.5 * (b - 1)
     return (y, x, *_nearest_pixel(y, x, shape))

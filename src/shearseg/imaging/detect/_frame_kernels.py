@@ -15,7 +15,9 @@ from numpy.typing import NDArray
 
 __all__ = [
     "bin_mean",
+    "bin_mean_into",
     "bin_mean_py",
+    "grid_peaks",
     "peak_subpixel",
     "peak_subpixel_py",
     "template_align",
@@ -184,6 +186,16 @@ def bin_mean(
     """Mean over blocks of ``b x b`` px of the first ``rows * b`` rows and ``cols * b`` columns,
     float32: bit-for-bit :func:`bin_mean_py` (the same float32 sums in the same order)."""
     out = np.empty((rows, cols), np.float32)
+    bin_mean_into(img, b, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def bin_mean_into(img: NDArray[np.floating], b: int, out: NDArray[np.float32]) -> None:
+    """:func:`bin_mean` written into ``out`` (float32, ``rows x cols``, may be a view: the
+    left part of the detector's zero-padded transform input, so that the block means need no
+    array and no copy of their own)."""
+    rows, cols = out.shape
     scale = np.float32(1.0 / (b * b))
     if b == 2:  # the default: one pass over each row pair, which vectorises
         for i in range(rows):
@@ -195,7 +207,7 @@ def bin_mean(
                 s = _acc32(s, r1[2 * j])
                 s = _acc32(s, r1[2 * j + 1])
                 o[j] = s * scale
-        return out
+        return
     for i in range(rows):
         for j in range(cols):
             s = np.float32(img[i * b, j * b])
@@ -204,7 +216,6 @@ def bin_mean(
                     if di or dj:
                         s = _acc32(s, img[i * b + di, j * b + dj])
             out[i, j] = s * scale
-    return out
 
 
 def bin_mean_py(
@@ -258,6 +269,28 @@ def peak_subpixel(
         y[k] = i + _peak_offset(np.float64(resp[i - 1, j]), c, np.float64(resp[i + 1, j]))
         x[k] = j + _peak_offset(np.float64(resp[i, j - 1]), c, np.float64(resp[i, j + 1]))
     return y, x
+
+
+@numba.njit(cache=True, nogil=True)
+def grid_peaks(
+    resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64], b: int,
+    rows: int, cols: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64], NDArray[np.int64]]:
+    """:func:`peak_subpixel` on a search grid of ``b x b`` px blocks, in frame px: ``(y, x,
+    iy, ix)``, the sub-pixel peaks ``b p + (b - 1) / 2`` and the frame pixels nearest them
+    (clipped to a frame of ``rows x cols`` px). One compiled pass instead of the numpy steps
+    after the fit (bit-for-bit ``_common._grid_peaks_px_py``)."""
+    y, x = peak_subpixel(resp, iy, ix)
+    n = y.shape[0]
+    py = np.empty(n, np.int64)
+    px = np.empty(n, np.int64)
+    half = 0.5 * (b - 1)
+    for k in range(n):
+        y[k] = b * y[k] + half
+        x[k] = b * x[k] + half
+        py[k] = np.int64(min(max(np.floor(y[k] + 0.5), 0.0), rows - 1))
+        px[k] = np.int64(min(max(np.floor(x[k] + 0.5), 0.0), cols - 1))
+    return y, x, py, px
 
 
 def peak_subpixel_py(

@@ -47,8 +47,8 @@ def local_maxima(
     Pixels closer than ``border`` to the edge are ignored (``border >= 1``). Row-major order.
     """
     rows, cols = resp.shape
-    # a response cropped from a padded transform is strided: one copy (~0.02 ms a frame) makes
-    # the rows contiguous, so the passes below vectorise
+    # contiguous rows, so that the passes below vectorise (the detector's responses are; a
+    # strided one is copied here, element by element: ~0.15 ms for 640 x 200 px)
     r = np.ascontiguousarray(resp)
     b = max(border, 1)
     n = 0

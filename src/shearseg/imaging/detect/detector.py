@@ -84,7 +84,7 @@ from ._common import (
     _grid_peaks_px,
     _refine,
 )
-from ._frame_kernels import bin_mean
+from ._frame_kernels import bin_mean, bin_mean_into
 from ._kernels import (
     WeightTable,
     compact_weight_table,
@@ -682,8 +682,14 @@ class Detector(Screening, FringedPath):
     def _responses(self, img: NDArray[np.float32]) -> dict[str, NDArray[np.float32]]:
         b = self.binning
         rows, cols = self.search_shape
+        P, Q = self._fft_shape
+        # the transforms' input: the grid's values less ``fill``, then a zero margin
+        wide = np.empty((rows, Q), np.float32)
         if b > 1:
-            img = _bin(img, b, rows, cols)
+            # (the block means written into it, then less ``fill`` in place: no array of
+            # their own)
+            frame, img = img, wide[:, :cols]
+            bin_mean_into(frame, b, img)
         # outside the frame: the gap level, so beads touching the frame edge keep a rim
         if self._dark:
             # dark beads: the median of the frame's border, what the frame continues with
@@ -697,18 +703,18 @@ class Detector(Screening, FringedPath):
         # the kernels have zero sum, so subtracting ``fill`` changes no response and makes the
         # margin zero: the 2-D transforms skip its rows (the margin after the frame wraps
         # around to before it, so one kernel radius of margin serves both sides)
-        P, Q = self._fft_shape
         # (the difference written into the zero-padded rows themselves: rfft's n=Q would pad
         # a copy of it, one frame-sized temporary and copy more)
-        wide = np.empty((img.shape[0], Q), np.float32)
-        np.subtract(img, fill, out=wide[:, :img.shape[1]])
-        wide[:, img.shape[1]:] = 0.0
+        np.subtract(img, fill, out=wide[:, :cols])
+        wide[:, cols:] = 0.0
         spec = sfft.fft(sfft.rfft(wide, axis=1, workers=1), n=P, axis=0, workers=1,
                         overwrite_x=True)
         out = {}
         for label, f in self._filters.items():
             y = sfft.ifft(spec * f.spectrum, axis=0, workers=1, overwrite_x=True)[:rows]
-            out[label] = sfft.irfft(y, n=Q, axis=1, workers=1)[:, :cols]
+            # contiguous (numpy's copy, 0.04 ms): the compiled kernels that scan it would copy
+            # a strided crop element by element (local_maxima: 0.15 ms a call)
+            out[label] = np.ascontiguousarray(sfft.irfft(y, n=Q, axis=1, workers=1)[:, :cols])
         return out
 
     def _find(
