@@ -258,3 +258,41 @@ def test_wide_start_reaches_a_rim_seen_on_few_rays():
     wy, wx = _wide_start(img, lev, y0, x0, 15.0)
     cy, cx, n_on, _ = _silhouette_circle(img, lev, wy, wx, 15.0, n_pass=3)
     assert np.hypot(cy[0] - 40.0, cx[0] - 40.0) < 0.5 and n_on[0] >= 4
+
+
+def _ringed_front(inner: float = 0.3, band: float = 1.0, behind_grey: float = 0.6) -> np.ndarray:
+    """A front disc at FRONT_YX_PX whose face is dark inside a bright fringe along its rim (3 px
+    wide), over a disc behind at BEHIND_YX_PX: the two crescents' mean levels about equal (the
+    fringes' doing), while the front disc's outline runs across the lens as an edge."""
+    yy, xx = np.mgrid[0:100, 0:120].astype(np.float64)
+    rho_f = np.hypot(yy - FRONT_YX_PX[0], xx - FRONT_YX_PX[1])
+    img = np.where(np.hypot(yy - BEHIND_YX_PX[0], xx - BEHIND_YX_PX[1]) <= R_PX, behind_grey, 0.0)
+    img = np.where(rho_f <= R_PX, np.where(rho_f > R_PX - 3.0, band, inner), img)
+    return ndimage.gaussian_filter(img, 1.0)
+
+
+def test_front_disc_told_by_its_outline_where_the_crescents_are_alike():
+    img = _ringed_front()
+    gain = (crescent_level(img, LEVELS, *FRONT_YX_PX, *BEHIND_YX_PX, R_PX, NONE, NONE, NONE)
+            - crescent_level(img, LEVELS, *BEHIND_YX_PX, *FRONT_YX_PX, R_PX, NONE, NONE, NONE))
+    # the brightness says neither (the rule's own threshold), the outline says front
+    assert abs(gain) < occlusion.CRESCENT_BRIGHTER
+    assert _moves(img, BEHIND_YX_PX, FRONT_YX_PX) == [(0, FRONT_YX_PX[1], FRONT_YX_PX[0])]
+    assert _moves(img, FRONT_YX_PX, BEHIND_YX_PX) == []
+
+
+def test_brighter_crescent_not_taken_over_a_detection_whose_outline_is_the_edge():
+    """A dim front disc (no rim fringe) over a brighter disc behind: the crescent of the disc
+    behind is the brighter by more than CRESCENT_BRIGHTER, but less than CRESCENT_OFF_DISC, and
+    the front disc's arc is the edge across the lens: the detection of the front disc stays."""
+    img = _pair(front_grey=0.6, behind_grey=0.75, rim_fringe=False)
+    gain = (crescent_level(img, LEVELS, *BEHIND_YX_PX, *FRONT_YX_PX, R_PX, NONE, NONE, NONE)
+            - crescent_level(img, LEVELS, *FRONT_YX_PX, *BEHIND_YX_PX, R_PX, NONE, NONE, NONE))
+    assert occlusion.CRESCENT_BRIGHTER <= gain < occlusion.CRESCENT_OFF_DISC
+    assert _moves(img, FRONT_YX_PX, BEHIND_YX_PX) == []
+    # the cue on its own (the veto off) would have moved it
+    off = {"CRESCENT_OFF_DISC": -1.0}
+    with pytest.MonkeyPatch.context() as mp:
+        for k, v in off.items():
+            mp.setattr(occlusion, k, v)
+        assert _moves(img, FRONT_YX_PX, BEHIND_YX_PX) == [(0, BEHIND_YX_PX[1], BEHIND_YX_PX[0])]

@@ -160,3 +160,32 @@ def test_small_circle_on_a_large_face_cut_by_the_frame_is_told_from_a_small_disc
     # only circles within the border strip are asked
     assert cut_large_faces(img, LEVELS, cy, cx, R_PX, 30.0, 30.0).tolist() == [True, False]
     assert cut_large_faces(img, LEVELS, cy, cx, R_PX, 30.0, 5.0).tolist() == [False, False]
+
+
+def test_lobes_of_a_large_disc_cut_by_the_frame_are_dropped():
+    """A large disc (radius 30 px) whose centre lies 7 px inside the bottom edge, with two small
+    detections on its face (its fringes' lobes), and a small disc of its own near that edge: the
+    large circle tangent inside each lobe's rim fits the large disc (its rim on the gap, no gap
+    inside, cut by the frame), so both lobes go; the small disc stays. A large detection there
+    already claims the disc (the large rules' own), and a large circle that the frame does not
+    cut is theirs too: nothing goes."""
+    from shearseg.imaging.detect.unclaimed import cut_large_lobes
+
+    def frame(cy: float) -> np.ndarray:
+        yy, xx = np.mgrid[0:100, 0:200].astype(np.float64)
+        img = np.where(np.hypot(yy - cy, xx - 60.0) <= 30.0, 1.0, 0.0)
+        img = np.where(np.hypot(yy - 84.0, xx - 150.0) <= R_PX, 1.0, img)
+        return ndimage.gaussian_filter(img, 1.0)
+
+    x, y = np.array([50.7, 69.3, 150.0]), np.array([79.0, 79.0, 84.0])
+    none = np.zeros(0)
+    img = frame(92.0)
+    drop = cut_large_lobes(img, LEVELS, x, y, R_PX, 30.0, none, none, 51.0, LS_PX)
+    assert drop.tolist() == [True, True, False]
+    claimed = cut_large_lobes(img, LEVELS, x, y, R_PX, 30.0, np.array([60.0]), np.array([92.0]),
+                              51.0, LS_PX)
+    assert not claimed.any()
+    # the same disc whole in the frame (centre 32 px inside the edge): the lobes stay here
+    whole = frame(67.0)
+    assert not cut_large_lobes(whole, LEVELS, x, y - 25.0, R_PX, 30.0, none, none, 51.0,
+                               LS_PX).any()

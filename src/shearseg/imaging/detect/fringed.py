@@ -82,6 +82,7 @@ from .unclaimed import (
     LARGE_MAX_MOVE_PX,
     border_px,
     cut_large_faces,
+    cut_large_lobes,
     front_of_all,
     large_starts,
     overlapped_starts,
@@ -1138,6 +1139,22 @@ class FringedPath:
             y = np.concatenate([y, [m[2] for m in adds]])
             sc = np.concatenate([sc, np.zeros(len(adds))])
         return x, y, sc
+
+    def _drop_cut_large_lobes(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px) less the lobes of large discs that the frame cuts
+        (:func:`.unclaimed.cut_large_lobes`); bright discs whose faces have a floor only,
+        otherwise as given."""
+        read = self._small_silhouette_radius(img, small, smooth)
+        if read is None:
+            return small
+        smooth, levels, r_s = read
+        radius = _silhouette_radius(smooth, levels, large[1], large[0], 0.5 * self.d_large_px)
+        drop = cut_large_lobes(smooth, levels, small[0], small[1], r_s, radius, large[0], large[1],
+                               (1 - _PAIR_OVERLAP) * self.d_large_px, self._small_in_large_px())
+        return tuple(a[~drop] for a in small)  # type: ignore[return-value]
 
     def _recentre_wide(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],

@@ -48,7 +48,14 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from ...errors import InputError
-from .circles import _SILHOUETTE_GAP_INSIDE, _SILHOUETTE_TOL_PX, _silhouette_circle, _starts_px
+from .circles import (
+    _ARC_MARGIN,
+    _SILHOUETTE_GAP_INSIDE,
+    _SILHOUETTE_TOL_PX,
+    _arc_edge,
+    _silhouette_circle,
+    _starts_px,
+)
 from .overlap import _FRONT_MAX_MOVE_PX, _FRONT_PASSES, front_starts
 from .silhouette import fit_shifts, silhouette_edges
 
@@ -108,13 +115,38 @@ CRESCENT_WIDE_BAND_PX = 4.0
 #: on a face: the front discs so missed showed 0-0.016); the others' second fit (about 1 s CPU
 #: a frame on a loaded machine, doubling the adds' cost) found nothing the first did not.
 CRESCENT_RETRY_GAP = 0.05
+#: The crescents' brightness is a cue the fringes bias: a face's fringes need not be point
+#: symmetric (photoelastic_contacts' odd and three-fold terms crowd them on one side), so a
+#: front disc's crescent may be the dimmer, or a well placed detection's the darker. The
+#: outline is read as well (:func:`~shearseg.imaging.detect.circles._arc_edge`, in units of the
+#: faces' contrast): of two overlapping discs the front one's arc runs on across the lens as the
+#: edge between the two faces. A disc circle brighter by ``CRESCENT_BRIGHTER`` is not taken
+#: where the detection's arc is the edge by ``_ARC_MARGIN`` more than the circle's, unless the
+#: crescent's gain is ``CRESCENT_OFF_DISC`` or more (the detection's crescent is then mostly
+#: gap: it lies off its disc, and its arc there is the disc's outline against the gap). On
+#: render3d's photoelastic_contacts (2 frames and packings 20-60, 17 frames) the veto took back
+#: 4 of the 22 moves and adds (a front detection moved 6 px off onto no disc, another 5.5 px
+#: off, two circles on no disc) and none onto a front disc; the one move with the arcs against
+#: it that was right (a detection 6.6 px off its disc) had a gain of 0.92.
+CRESCENT_OFF_DISC = 0.5
+#: ... and a disc circle whose crescent is neither brighter nor dimmer by ``CRESCENT_BRIGHTER``
+#: is taken where its arc is the edge by ``CRESCENT_ARC_FRONT`` more than the detection's (less
+#: the gain where it is negative: a crescent a little dimmer counts against the arc), while the
+#: detection's own arc across the lens is at most ``CRESCENT_ARC_NONE`` of the contrast (no
+#: outline of its own there: it is not the front disc). Of the 1407 circles the rule weighed on
+#: those 17 frames, 13 have an arc 0.08 or more over the detection's, the detection's own arc at
+#: most 0.08 and a gain within 0.1: all lie on front discs where the detection was on a disc
+#: behind or on none (without the limit on the detection's arc 3 more, front detections that
+#: would move onto no disc). Replayed, 6 front discs missed until then found (and the default
+#: photoelastic family's packing 30-32: one, the disc beside a false detection at the top edge).
+CRESCENT_ARC_FRONT = 0.08
+CRESCENT_ARC_NONE = 0.08
 
 __all__ = ["CRESCENT_ADD_APART", "CRESCENT_ADD_STARTS_PX", "CRESCENT_ADD_TURNED_PX",
-           "CRESCENT_BRIGHTER", "CRESCENT_RETRY_GAP", "CRESCENT_WIDE_BAND_PX",
-           "CRESCENT_WIDE_PASSES",
-           "CRESCENT_MIN_APART_PX", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS",
-           "CRESCENT_STARTS_PX", "brighter_fronts", "crescent_front_moves", "crescent_level",
-           "rays_beyond"]
+           "CRESCENT_ARC_FRONT", "CRESCENT_ARC_NONE", "CRESCENT_BRIGHTER", "CRESCENT_MIN_APART_PX",
+           "CRESCENT_OFF_DISC", "CRESCENT_OWN_RAYS", "CRESCENT_RAYS", "CRESCENT_RETRY_GAP",
+           "CRESCENT_STARTS_PX", "CRESCENT_WIDE_BAND_PX", "CRESCENT_WIDE_PASSES",
+           "brighter_fronts", "crescent_front_moves", "crescent_level", "rays_beyond"]
 
 
 def crescent_level(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: float,
@@ -303,7 +335,7 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
         by = np.concatenate([ys[others], ly])
         br = np.concatenate([np.full(xs.size - 1, radius_px), np.full(lx.size, large_r_px)])
         n_others = xs.size - 1
-        best, best_gain = -1, CRESCENT_BRIGHTER
+        best, best_key = -1, (-1, -np.inf)
         for k in cand:
             cx, cy = float(circles_x_px[j, k]), float(circles_y_px[j, k])
             if not (radius_px <= cx <= w_px - 1 - radius_px
@@ -318,8 +350,11 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
             gain = (crescent_level(smooth, levels, cy, cx, ys[j], xs[j], radius_px, bx, by, br)
                     - crescent_level(smooth, levels, ys[j], xs[j], cy, cx, radius_px, bx, by,
                                      br))
-            if gain >= best_gain:
-                best, best_gain = int(k), gain
+            if not gain >= -CRESCENT_BRIGHTER:
+                continue
+            key = _front_key(smooth, levels, radius_px, cx, cy, xs[j], ys[j], gain)
+            if key is not None and key > best_key:
+                best, best_key = int(k), key
         if best >= 0:
             bx_, by_ = float(circles_x_px[j, best]), float(circles_y_px[j, best])
             if add:
@@ -328,6 +363,29 @@ def brighter_fronts(smooth: NDArray[np.float64], levels: SilhouetteLevels, radiu
                 xs[j], ys[j] = bx_, by_
             moves.append((j, bx_, by_))
     return moves
+
+
+def _front_key(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+               cx_px: float, cy_px: float, x_px: float, y_px: float, gain: float
+               ) -> tuple[int, float] | None:
+    """How a disc circle about ``(cx_px, cy_px)`` ranks as the front disc over the detection at
+    ``(x_px, y_px)`` (all px) whose crescent it outshines by ``gain``: ``(1, gain)`` where the
+    crescent is brighter by ``CRESCENT_BRIGHTER`` and the arcs do not say the detection is in
+    front (``CRESCENT_OFF_DISC``), ``(0, arc)`` where the brightness says neither and the
+    circle's arc across the lens is the edge (``CRESCENT_ARC_FRONT``, ``CRESCENT_ARC_NONE``);
+    ``None``: not the front disc. Larger is better."""
+    contrast = float(levels.face - levels.gap)
+    e_to = _arc_edge(smooth, cy_px, cx_px, y_px, x_px, radius_px) / contrast
+    e_from = _arc_edge(smooth, y_px, x_px, cy_px, cx_px, radius_px) / contrast
+    arc = e_to - e_from  # NaN (an arc too short to read) says nothing either way
+    if gain >= CRESCENT_BRIGHTER:
+        if gain < CRESCENT_OFF_DISC and arc <= -_ARC_MARGIN:
+            return None
+        return (1, gain)
+    # (a crescent a little dimmer counts against the arc)
+    if arc + min(gain, 0.0) >= CRESCENT_ARC_FRONT and e_from <= CRESCENT_ARC_NONE:
+        return (0, arc)
+    return None
 
 
 def _clear_of_others(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,

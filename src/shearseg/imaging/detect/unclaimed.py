@@ -45,8 +45,9 @@ from .silhouette import gap_inside, silhouette_edges
 if TYPE_CHECKING:
     from .silhouette import SilhouetteLevels
 
-__all__ = ["LARGE_FACE_SLACK_PX", "border_px", "cut_large_faces", "front_of_all", "large_starts",
-           "on_large_face", "overlapped_starts"]
+__all__ = ["LARGE_CUT_RAYS", "LARGE_FACE_SLACK_PX", "border_px", "cut_large_faces",
+           "cut_large_lobes", "front_of_all", "large_starts", "on_large_face",
+           "overlapped_starts"]
 
 #: The grid's pitch, px, as :func:`~shearseg.imaging.detect.overlap.hole_starts`'.
 _PITCH_PX = 4.0
@@ -63,6 +64,9 @@ LARGE_MAX_MOVE_PX = 6.0
 _MIN_FREE_PX = 2.0
 #: How far short of the large circle's rim :func:`on_large_face` reads its face, px.
 LARGE_FACE_SLACK_PX = 2.0
+#: Rays (of 72) on the gap that a large circle cut by the frame needs (:func:`cut_large_lobes`);
+#: a whole one needs ``_SILHOUETTE_RAYS`` (14), and the frame hides part of its rim.
+LARGE_CUT_RAYS = 10
 
 
 def border_px(radius_px: float) -> float:
@@ -108,12 +112,34 @@ def on_large_face(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: N
         (within ``_SILHOUETTE_TOL_PX``) point every way (their mean under 0.3: rim seen all
         round) or none is found.
     """
-    from .circles import _SILHOUETTE_GAP_INSIDE, _SILHOUETTE_TOL_PX
+    from .circles import _SILHOUETTE_GAP_INSIDE
 
     y, x = np.asarray(y_px, np.float64), np.asarray(x_px, np.float64)
     out = np.zeros(y.size, bool)
-    if y.size == 0:
+    one_side, ly, lx = _tangent_large(smooth, levels, y, x, radius_px, large_r_px)
+    if not one_side.any():
         return out
+    # (the large circle's centre may lie outside the frame: its samples are read in the frame;
+    # read LARGE_FACE_SLACK_PX short of its rim, as the centre so placed is a little off the
+    # large disc's: 2.4 px on a packing where the full radius took in its rim's blur)
+    g = gap_inside(smooth, ly, lx, large_r_px - LARGE_FACE_SLACK_PX, levels.reach,
+                   _SILHOUETTE_INSET_PX)
+    out[one_side] = g <= _SILHOUETTE_GAP_INSIDE
+    return out
+
+
+def _tangent_large(smooth: NDArray[np.float64], levels: SilhouetteLevels,
+                   y: NDArray[np.float64], x: NDArray[np.float64], radius_px: float,
+                   large_r_px: float
+                   ) -> tuple[NDArray[np.bool_], NDArray[np.float64], NDArray[np.float64]]:
+    """For small circles ``(y, x)`` of ``radius_px``: which see their rim on the gap on one
+    side (the mean direction of their rays on the gap, within ``_SILHOUETTE_TOL_PX``, 0.3 or
+    more), and for those the centre ``(y, x)`` of the circle of ``large_r_px`` tangent inside
+    there (``large_r_px - radius_px`` back against that direction); all px."""
+    from .circles import _SILHOUETTE_TOL_PX
+
+    if y.size == 0:
+        return np.zeros(0, bool), np.zeros(0), np.zeros(0)
     rho, found = silhouette_edges(smooth, y, x, radius_px, levels.gap, levels.reach)
     on = found & (np.abs(rho - radius_px) < _SILHOUETTE_TOL_PX)
     th = 2.0 * np.pi * np.arange(on.shape[1]) / on.shape[1]
@@ -122,18 +148,55 @@ def on_large_face(smooth: NDArray[np.float64], levels: SilhouetteLevels, y_px: N
     ux = np.where(n > 0, (on * np.cos(th)).sum(axis=1) / np.maximum(n, 1), 0.0)
     u = np.hypot(uy, ux)
     one_side = u >= 0.3
-    if not one_side.any():
-        return out
     back = (large_r_px - radius_px) / u[one_side]
-    ly, lx = y[one_side] - back * uy[one_side], x[one_side] - back * ux[one_side]
+    return one_side, y[one_side] - back * uy[one_side], x[one_side] - back * ux[one_side]
+
+
+def cut_large_lobes(smooth: NDArray[np.float64], levels: SilhouetteLevels,
+                    x_px: NDArray[np.float64], y_px: NDArray[np.float64], radius_px: float,
+                    large_r_px: float, large_x_px: NDArray[np.float64],
+                    large_y_px: NDArray[np.float64], apart_px: float,
+                    small_in_large_px: float) -> NDArray[np.bool_]:
+    """Which small detections ``(x_px, y_px)`` (radius ``radius_px``) are the lobes of a large
+    disc (radius ``large_r_px``) that the frame cuts (all px): to drop.
+
+    The large rules (:meth:`~shearseg.imaging.detect.fringed.FringedPath._large_on_silhouette`,
+    :meth:`~shearseg.imaging.detect.fringed.FringedPath._large_in_faces`) take a large circle
+    whole in the frame only, so a large disc the frame's edge cuts by a few px keeps the small
+    detections its fringes made (render3d's photoelastic_contacts, packings 20-60 and 2
+    frames: 11 such beyond the scorer's edge margin, its large truth listed as at the edge).
+    From each small detection within ``2 large_r_px`` of the frame's edges that sees its rim on
+    the gap on one side, the large circle tangent inside there (:func:`on_large_face`'s) is
+    fitted on the silhouette (``_SHIFT_PASSES``); it is a large disc cut by the frame where its
+    centre lies within ``large_r_px`` of an edge, ``LARGE_CUT_RAYS`` of its rays are on the
+    gap, it has no gap inside (``_SILHOUETTE_GAP_INSIDE``, read in the frame) and it lies
+    ``apart_px`` or more from every large detection ``(large_x_px, large_y_px)``. The small
+    detections within ``small_in_large_px`` of its centre are its lobes. On those frames the
+    circles of the 11 lobes had 10-19 rays on the gap, those of the 4 front discs and 5 discs
+    at the edge that :func:`on_large_face` also flags 1-7.
+    """
+    from .circles import _SHIFT_PASSES, _SILHOUETTE_GAP_INSIDE, _silhouette_circle
+
+    x, y = np.asarray(x_px, np.float64), np.asarray(y_px, np.float64)
+    drop = np.zeros(x.size, bool)
     h_px, w_px = smooth.shape
-    # (the large circle's centre may lie outside the frame: its samples are read in the frame;
-    # read LARGE_FACE_SLACK_PX short of its rim, as the centre so placed is a little off the
-    # large disc's: 2.4 px on a packing where the full radius took in its rim's blur)
-    g = gap_inside(smooth, ly, lx, large_r_px - LARGE_FACE_SLACK_PX, levels.reach,
-                   _SILHOUETTE_INSET_PX)
-    out[one_side] = g <= _SILHOUETTE_GAP_INSIDE
-    return out
+    edge = np.minimum(np.minimum(x, w_px - 1 - x), np.minimum(y, h_px - 1 - y))
+    near = np.flatnonzero(edge < 2.0 * large_r_px)
+    if near.size == 0:
+        return drop
+    one_side, ly, lx = _tangent_large(smooth, levels, y[near], x[near], radius_px, large_r_px)
+    if ly.size == 0:
+        return drop
+    cy, cx, n_on, g = _silhouette_circle(smooth, levels, ly, lx, large_r_px,
+                                         n_pass=_SHIFT_PASSES)
+    cut = np.minimum(np.minimum(cx, w_px - 1 - cx), np.minimum(cy, h_px - 1 - cy)) < large_r_px
+    ok = cut & (n_on >= LARGE_CUT_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
+    lxa, lya = np.asarray(large_x_px, np.float64), np.asarray(large_y_px, np.float64)
+    if lxa.size and ok.any():
+        ok &= ~np.isfinite(neighbours_within(cx, cy, lxa, lya, 1, apart_px)[0][:, 0])
+    for i in np.flatnonzero(ok):
+        drop |= np.hypot(x - cx[i], y - cy[i]) < small_in_large_px
+    return drop
 
 
 def cut_large_faces(smooth: NDArray[np.float64], levels: SilhouetteLevels,
