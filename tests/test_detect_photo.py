@@ -938,3 +938,40 @@ def test_front_disc_ringed_by_its_neighbours_is_added(monkeypatch: pytest.Monkey
     np.testing.assert_allclose([x[-1], y[-1]], [300.0, 100.0], atol=0.6)
     monkeypatch.setattr(fringed_module, "_RINGED_RAYS", 73)
     assert det._add_ringed(img, none, found, faint)[0].size == found[0].size
+
+
+def test_large_disc_ringed_by_touching_discs_found_by_its_two_lobes() -> None:
+    """A fringed large disc ringed by 12 touching small discs shows 12 rays on the gap, fewer
+    than the large rules ask (``_SILHOUETTE_RAYS``): neither ``_large_on_silhouette`` nor
+    ``_large_in_faces`` finds it. Its two bright lobes were found as small beads, 12 px either
+    side of its centre: ``_large_of_lobes`` (``unclaimed.LOBED_LARGE_RAYS`` rays where two
+    small detections or more lie inside) finds it and drops them; with one lobe found, not."""
+    det = Detector(D_S, D_L, SHAPE, appearance=_appearance())
+    rows, cols = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(float)
+    img = np.full(SHAPE, 0.05)
+    inside = np.hypot(rows - 100.0, cols - 200.0) <= 0.5 * D_L
+    img[inside] = 0.35 + 0.1 * np.cos(2 * np.pi * np.abs(cols[inside] - 200.0) / 24.0 + np.pi)
+    ang = np.deg2rad(np.arange(0.0, 360.0, 30.0))
+    ring = [(100.0 + 44.5 * np.sin(a), 200.0 + 44.5 * np.cos(a)) for a in ang]
+    row = [(170.0, x) for x in np.arange(40.0, 640.0, 70.0)]
+    for y, x in ring + row:
+        img[np.hypot(rows - y, cols - x) <= 0.5 * D_S] = 0.4
+    img = ndimage.gaussian_filter(img, 0.8).astype(np.float32)
+    none = (np.zeros(0), np.zeros(0), np.zeros(0))
+
+    def found(lobes: list[tuple[float, float]]):
+        pts = lobes + ring + row
+        small = (np.array([p[1] for p in pts]), np.array([p[0] for p in pts]),
+                 np.full(len(pts), 0.8))
+        large, small = det._large_on_silhouette(img, none, small)
+        large, small = det._large_in_faces(img, large, small)
+        assert large[0].size == 0 and small[0].size == len(pts)
+        return det._large_of_lobes(img, large, small)
+
+    large, small = found([(100.0, 188.0), (100.0, 212.0)])
+    assert large[0].size == 1
+    np.testing.assert_allclose([large[0][0], large[1][0]], [200.0, 100.0], atol=0.3)
+    assert small[0].size == len(ring) + len(row)
+    assert 188.0 not in small[0] and 212.0 not in small[0]
+    large, small = found([(100.0, 188.0)])
+    assert large[0].size == 0 and small[0].size == 1 + len(ring) + len(row)

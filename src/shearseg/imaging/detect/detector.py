@@ -635,6 +635,7 @@ class Detector(Screening, FringedPath):
                     small = self._add_in_holes(img, large, small, smooth, to_border=True)
                     small = self._add_over_behind(img, large, small, smooth, to_border=True)
                     small = self._drop_cut_large_lobes(img, large, small, smooth)
+                    large, small = self._large_of_lobes(img, large, small, smooth)
                     small = self._recentre_wide(img, large, small, smooth)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:

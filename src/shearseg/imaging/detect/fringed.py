@@ -80,11 +80,14 @@ from .silhouette import gap_inside as _gap_inside
 from .symmetry import symmetric_centres, symmetric_nearby
 from .unclaimed import (
     LARGE_MAX_MOVE_PX,
+    LOBED_LARGE_LOBES,
+    LOBED_LARGE_RAYS,
     border_px,
     cut_large_faces,
     cut_large_lobes,
     front_of_all,
     large_starts,
+    lobes_within,
     overlapped_starts,
 )
 
@@ -589,6 +592,7 @@ class FringedPath:
     def _large_in_faces(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
         small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+        rays: int = _SILHOUETTE_RAYS, lobes: int = 0,
     ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
         """``large`` and ``small`` ``(x, y, score)`` (px) with the large discs that no candidate
         of :meth:`_large_on_silhouette` pointed to: circles fitted from
@@ -596,7 +600,9 @@ class FringedPath:
         of their start), held to that rule's test (``_SILHOUETTE_RAYS`` rays on the gap, no gap
         inside, whole in the frame, ``_PAIR_OVERLAP`` of ``d_L`` from every large bead found,
         most rays first); the small detections within :meth:`_small_in_large_px` of one added
-        are its lobes and go. Scored as :meth:`_large_at_small`."""
+        are its lobes and go. Scored as :meth:`_large_at_small`. ``rays`` and ``lobes``: the
+        rays on the gap a circle needs, and the small detections it must hold as lobes
+        (:data:`.unclaimed.LOBED_LARGE_RAYS`)."""
         read = self._small_silhouette(img, small, smooth)
         if read is None or self._filters["L"].flat is None:
             return large, small
@@ -608,11 +614,13 @@ class FringedPath:
             return large, small
         cy, cx, n_on, g = _silhouette_circle(smooth, levels, sy, sx, radius, n_pass=_SHIFT_PASSES)
         h_px, w_px = img.shape
-        ok = ((n_on >= _SILHOUETTE_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
+        ok = ((n_on >= rays) & (g <= _SILHOUETTE_GAP_INSIDE)
               & (np.hypot(cy - sy, cx - sx) <= LARGE_MAX_MOVE_PX) & (cx >= radius)
               & (cx <= w_px - 1 - radius) & (cy >= radius) & (cy <= h_px - 1 - radius))
         if large[0].size:
             ok &= ~np.isfinite(neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0])
+        if lobes and ok.any():
+            ok &= lobes_within(cx, cy, small[0], small[1], self._small_in_large_px()) >= lobes
         cand = np.flatnonzero(ok)
         if cand.size == 0:
             return large, small
@@ -1155,6 +1163,17 @@ class FringedPath:
         drop = cut_large_lobes(smooth, levels, small[0], small[1], r_s, radius, large[0], large[1],
                                (1 - _PAIR_OVERLAP) * self.d_large_px, self._small_in_large_px())
         return tuple(a[~drop] for a in small)  # type: ignore[return-value]
+
+    def _large_of_lobes(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """:meth:`_large_in_faces` again, after the small rules, for large discs that show
+        ``LOBED_LARGE_RAYS`` rays on the gap (not ``_SILHOUETTE_RAYS``) and hold
+        ``LOBED_LARGE_LOBES`` small detections or more as their lobes
+        (:data:`.unclaimed.LOBED_LARGE_RAYS`)."""
+        return self._large_in_faces(img, large, small, smooth, rays=LOBED_LARGE_RAYS,
+                                    lobes=LOBED_LARGE_LOBES)
 
     def _recentre_wide(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],

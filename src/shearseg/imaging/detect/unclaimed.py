@@ -45,9 +45,9 @@ from .silhouette import gap_inside, silhouette_edges
 if TYPE_CHECKING:
     from .silhouette import SilhouetteLevels
 
-__all__ = ["LARGE_CUT_RAYS", "LARGE_FACE_SLACK_PX", "border_px", "cut_large_faces",
-           "cut_large_lobes", "front_of_all", "large_starts", "on_large_face",
-           "overlapped_starts"]
+__all__ = ["LARGE_CUT_RAYS", "LARGE_FACE_SLACK_PX", "LOBED_LARGE_LOBES", "LOBED_LARGE_RAYS",
+           "border_px", "cut_large_faces", "cut_large_lobes", "front_of_all", "large_starts",
+           "lobes_within", "on_large_face", "overlapped_starts"]
 
 #: The grid's pitch, px, as :func:`~shearseg.imaging.detect.overlap.hole_starts`'.
 _PITCH_PX = 4.0
@@ -67,6 +67,36 @@ LARGE_FACE_SLACK_PX = 2.0
 #: Rays (of 72) on the gap that a large circle cut by the frame needs (:func:`cut_large_lobes`);
 #: a whole one needs ``_SILHOUETTE_RAYS`` (14), and the frame hides part of its rim.
 LARGE_CUT_RAYS = 10
+#: Rays (of 72) on the gap that a large circle whole in the frame needs where it holds two or
+#: more small detections as its lobes (:func:`lobes_within`; the last pass of
+#: :meth:`~shearseg.imaging.detect.fringed.FringedPath._large_in_faces`). A large disc ringed
+#: by touching neighbours shows little of its rim on the gap: render3d's
+#: photoelastic_contacts packings 20-22 and 30-32 each hold one with 13 rays there (fitted
+#: from its true centre; the large rules' 14 missed it), read as two small beads (two bright
+#: lobes). On the 7 sets of 3 frames (contacts 20-60 and 2 frames, photoelastic 30-32), the
+#: pairs of small detections found hold no other large circle of 6 rays or more with no gap
+#: inside, whole in the frame and clear of the large beads found.
+LOBED_LARGE_RAYS = 10
+LOBED_LARGE_LOBES = 2
+
+
+def lobes_within(cx_px: NDArray[np.float64], cy_px: NDArray[np.float64],
+                 x_px: NDArray[np.float64], y_px: NDArray[np.float64], within_px: float
+                 ) -> NDArray[np.int64]:
+    """How many of the small detections ``(x_px, y_px)`` lie within ``within_px`` of each
+    large circle's centre ``(cx_px, cy_px)`` (all px): its lobes, were it a large disc.
+
+    Examples
+    --------
+    >>> lobes_within(np.array([0.0, 50.0]), np.array([0.0, 0.0]), np.array([5.0, -5.0, 30.0]),
+    ...              np.zeros(3), 20.0).tolist()
+    [2, 0]
+    """
+    cx, cy = np.asarray(cx_px, np.float64), np.asarray(cy_px, np.float64)
+    x, y = np.asarray(x_px, np.float64), np.asarray(y_px, np.float64)
+    if cx.size == 0 or x.size == 0:
+        return np.zeros(cx.size, np.int64)
+    return (np.hypot(cx[:, None] - x, cy[:, None] - y) < within_px).sum(axis=1).astype(np.int64)
 
 
 def border_px(radius_px: float) -> float:
