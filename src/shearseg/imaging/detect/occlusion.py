@@ -34,7 +34,12 @@ the moves: 5 discs added, 4 front discs missed until then and 1 disc behind (lis
 truth, 3.2 px off); none false.
 
 Limit: the cue assumes a disc behind is seen dimmer than one in front (light reaches it past
-the front layer). A lamp behind the packing shining through the gaps would turn it round.
+the front layer). A lamp behind the packing shining through the gaps would turn it round. And
+fringes bias it: where a face's fringes are not point symmetric (render3d's
+photoelastic_contacts) a front disc's crescent may be the dimmer. So the outline is read as well
+(:func:`_front_key`): the front disc's arc runs across the lens as the edge between the two
+faces; a brighter crescent is not taken against it, and a crescent no brighter nor dimmer is
+taken where the outline says so (``CRESCENT_OFF_DISC``, ``CRESCENT_ARC_FRONT``).
 
 Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
 """

@@ -25,7 +25,11 @@ arc's edge: 9 of the 16, 1 of the 742, none of the 23.
 A large disc whose fringes put its small detections far off its centre, and whose rim casts
 too few votes, is pointed to by no candidate of the large rules; its face holds no gap within
 most of its radius, which few other places in a packing do, so a sparse grid of starts there
-(:func:`large_starts`) finds it (on the 18 frames: one circle, that disc, 0.1 px off).
+(:func:`large_starts`) finds it (on the 18 frames: one circle, that disc, 0.1 px off). Where
+touching neighbours ring it, its rim shows on the gap on fewer rays than the large rules ask; it
+is still found where two small detections, its lobes, lie inside (:func:`lobes_within`,
+``LOBED_LARGE_RAYS``). A large disc that the frame cuts by a few px is no whole circle for the
+large rules; the small detections its fringes made go (:func:`cut_large_lobes`).
 
 Units: pixels; the centre of the top-left pixel is ``(0, 0)``, ``y`` along rows.
 """
