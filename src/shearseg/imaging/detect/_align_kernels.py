@@ -42,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import InputError
+from ._align_robust32 import template_align_robust32, tukey_normal_equations32
 from ._frame_kernels import (
     _MAD_WIN,
     _MED_WIN,
@@ -172,8 +173,8 @@ def align_centres_py(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArr
 def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[np.float64],
                   tab: AlignTable, steps: int = 6, tol_px: float = 0.01,
                   max_step_px: float = 1.0, robust: bool = False,
-                  scale_tol_px: float = 0.0, extrapolate: bool = False, scale_stride: int = 1
-                  ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+                  scale_tol_px: float = 0.0, extrapolate: bool = False, scale_stride: int = 1,
+                  float32: bool = False) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Align each bead at ``(y, x)`` to the template of ``tab`` (module docstring).
 
     ``robust``: Tukey-weighted steps (:func:`align_centres_robust_py`), so that what lies
@@ -183,7 +184,9 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     (with ``robust``): a bead also stops after a step where the distance still to go,
     extrapolated at the ratio of the last two steps' lengths, is shorter than ``tol_px``
     (:func:`align_centres_robust_py`); ``scale_stride`` (with ``robust``): the robust scale
-    from every ``scale_stride``-th sample's residual (:func:`align_centres_robust_py`).
+    from every ``scale_stride``-th sample's residual (:func:`align_centres_robust_py`);
+    ``float32`` (with ``robust``): each step's normal equations in single precision, on the
+    residuals (:mod:`~shearseg.imaging.detect._align_robust32`; centres within ~1e-5 px).
 
     Returns
     -------
@@ -205,11 +208,11 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         return y.copy(), x.copy(), np.ones(0, bool)
     # the steps of align_centres_robust_py / align_centres_py, compiled (_frame_kernels)
     if robust:
-        return template_align_robust(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc,
-                                     float(tab.stt), tab.t, tab.ty, tab.tx, int(tab.reach),
-                                     int(steps), float(tol_px), float(max_step_px),
-                                     float(scale_tol_px), bool(extrapolate),
-                                     int(scale_stride))
+        kernel = template_align_robust32 if float32 else template_align_robust
+        return kernel(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, float(tab.stt),
+                      tab.t, tab.ty, tab.tx, int(tab.reach), int(steps), float(tol_px),
+                      float(max_step_px), float(scale_tol_px), bool(extrapolate),
+                      int(scale_stride))
     return template_align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy,
                           tab.gx, tab.minv, float(tab.stt), int(tab.reach), int(steps),
                           float(tol_px), float(max_step_px))
@@ -318,12 +321,14 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
 def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
                       x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
                       tol_px: float = 0.01, max_step_px: float = 1.0, min_inside: float = 0.6,
-                      extrapolate: bool = False
+                      extrapolate: bool = False, scale_tol_px: float = 0.0,
+                      scale_stride: int = 1, float32: bool = False
                       ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """:func:`align_centres` (robust) for beads cut by the frame: aligned on the template's
     samples that fall inside it, where at least ``min_inside`` of them do
     (:func:`align_centres_robust_py` with ``min_inside`` is the readable reference);
-    ``extrapolate`` as :func:`align_centres`.
+    ``extrapolate``, ``scale_tol_px``, ``scale_stride`` and ``float32`` as
+    :func:`align_centres`.
 
     Why: a bead at the frame's edge refined another way (the ring) would carry that method's
     bias, and a bead crossing into the edge band would jump by the difference, a velocity
@@ -336,7 +341,8 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
     # the steps of align_centres_robust_py(min_inside=...), compiled (_frame_kernels)
     return template_align_robust_edge(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.t,
                                       tab.ty, tab.tx, int(steps), float(tol_px),
-                                      float(max_step_px), float(min_inside), bool(extrapolate))
+                                      float(max_step_px), float(min_inside), bool(extrapolate),
+                                      float(scale_tol_px), int(scale_stride), bool(float32))
 
 
 # --- beads that a neighbour covers in part -----------------------------------------------------
@@ -458,6 +464,9 @@ def template_align_robust_kept(
     min_inside: float,
     min_offset: float,
     extrapolate: bool = False,
+    scale_tol_px: float = 0.0,
+    scale_stride: int = 1,
+    float32: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """Tukey-weighted alignment of each bead ``k`` on its samples ``keep[k]`` that lie inside
     the frame, where at least ``min_inside`` of them (and 12) do: the steps of
@@ -469,7 +478,11 @@ def template_align_robust_kept(
     :func:`covered_offset_py`, from the same regression and medians; NaN where the first step
     fails, or where no sample is covered or one leaves the frame): where ``min_offset > 0``,
     a bead whose ``|z|`` is not at least ``min_offset`` keeps its start (``ok`` True).
-    ``extrapolate``: the stop of :func:`align_centres_robust_py` with ``extrapolate``.
+    ``extrapolate``: the stop of :func:`align_centres_robust_py` with ``extrapolate``;
+    ``scale_tol_px``, ``scale_stride``: the robust scale as there (estimated again only after a
+    step of at least ``scale_tol_px``, from every ``scale_stride``-th sample used; the first
+    step's ``z`` from the same residuals); ``float32``: each step's normal equations in single
+    precision, on the residuals (:mod:`~shearseg.imaging.detect._align_robust32`).
     """
     rows, cols = img.shape
     flat = img.ravel()
@@ -483,6 +496,10 @@ def template_align_robust_kept(
     dev = np.empty(n_s)
     work = np.empty(n_s)
     tq = np.empty(n_s)
+    tq32 = np.empty(n_s, np.float32)
+    tyq32 = np.empty(n_s, np.float32)
+    txq32 = np.empty(n_s, np.float32)
+    res32 = np.empty(n_s, np.float32)
     tyq = np.empty(n_s)
     txq = np.empty(n_s)
     counts = np.empty((4, _MEDIAN_BINS), np.int32)
@@ -491,6 +508,7 @@ def template_align_robust_kept(
     corners = np.empty((4, n_s), np.float32)
     A = np.empty((4, 4))
     rhs = np.empty(4)
+    sub = np.empty(n_s)
     for k in range(y.shape[0]):
         cy = y[k]
         cx = x[k]
@@ -526,6 +544,9 @@ def template_align_robust_kept(
                         tq[m] = t[j]
                         tyq[m] = ty[j]
                         txq[m] = tx[j]
+                        tq32[m] = t[j]
+                        tyq32[m] = ty[j]
+                        txq32[m] = tx[j]
                         m += 1
             if (m < n_s and m < min_inside * n_s) or m < 12:
                 good = False
@@ -552,17 +573,27 @@ def template_align_robust_kept(
                 break
             for q in range(m):
                 res[q] = v[q] - a0 * tq[q] - b0
-            if first_med:
-                mean, std = _mean_std(res, m)
-                med = _median_binned(res, m, mean - std, mean + std, work, counts, q32, flags)
-                mad_hi = 2.0 * std
-            else:
-                med = _median_binned(res, m, med - _MED_WIN * mad, med + _MED_WIN * mad,
-                                     work, counts, q32, flags)
-                mad_hi = _MAD_WIN * mad
-            for q in range(m):
-                dev[q] = abs(res[q] - med)
-            mad = _median_binned(dev, m, 0.0, mad_hi, work, counts, q32, flags)
+                res32[q] = np.float32(res[q])
+            if n >= scale_tol_px:  # (after a shorter step, the last scale is kept)
+                rs = res
+                m_sc = m
+                if scale_stride > 1:
+                    m_sc = (m + scale_stride - 1) // scale_stride
+                    for q in range(m_sc):
+                        sub[q] = res[q * scale_stride]
+                    rs = sub
+                if first_med:
+                    mean, std = _mean_std(rs, m_sc)
+                    med = _median_binned(rs, m_sc, mean - std, mean + std, work, counts, q32,
+                                         flags)
+                    mad_hi = 2.0 * std
+                else:
+                    med = _median_binned(rs, m_sc, med - _MED_WIN * mad, med + _MED_WIN * mad,
+                                         work, counts, q32, flags)
+                    mad_hi = _MAD_WIN * mad
+                for q in range(m_sc):
+                    dev[q] = abs(rs[q] - med)
+                mad = _median_binned(dev, m_sc, 0.0, mad_hi, work, counts, q32, flags)
             if first_med:
                 # the covered samples at the start: their median residual (dev as scratch)
                 fy = cy - iy
@@ -588,15 +619,19 @@ def template_align_robust_kept(
                     moved = False
                     break
             first_med = False
-            _tukey_normal_equations(v[:m], res[:m], tq[:m], tyq[:m], txq[:m], a0,
-                                    1.4826 * mad + 1e-12, A, rhs)
+            if float32:  # (the solution is then the change of the gain and offset)
+                tukey_normal_equations32(res32[:m], tq32[:m], tyq32[:m], txq32[:m], a0,
+                                         1.4826 * mad + 1e-12, A, rhs)
+            else:
+                _tukey_normal_equations(v[:m], res[:m], tq[:m], tyq[:m], txq[:m], a0,
+                                        1.4826 * mad + 1e-12, A, rhs)
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
                 break
             n_last = n
             d0, d1, n = _capped_step(rhs, max_step_px)
-            a0 = rhs[2]
-            b0 = rhs[3]
+            a0 = a0 + rhs[2] if float32 else rhs[2]
+            b0 = b0 + rhs[3] if float32 else rhs[3]
             cy += d0
             cx += d1
             if _step_stops(n, n_last, tol_px, extrapolate):
@@ -623,15 +658,20 @@ def template_align_robust_edge(
     max_step_px: float,
     min_inside: float,
     extrapolate: bool = False,
+    scale_tol_px: float = 0.0,
+    scale_stride: int = 1,
+    float32: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """:func:`_frame_kernels.template_align_robust` for beads cut by the frame: each step uses
     the samples whose bilinear stencil lies inside the frame, where at least ``min_inside`` of
     them (and 12) do (:func:`template_align_robust_kept` with every sample kept); readable
-    reference :func:`align_centres_robust_py` with ``min_inside`` (and ``extrapolate``)."""
+    reference :func:`align_centres_robust_py` with ``min_inside`` (and ``extrapolate``,
+    ``scale_tol_px``, ``scale_stride``; with ``float32`` to ~1e-5 px)."""
     keep = np.ones((y.shape[0], dy.shape[0]), np.bool_)
     ya, xa, ok, _z = template_align_robust_kept(img, y, x, dy, dx, t, ty, tx, keep, steps,
                                                 tol_px, max_step_px, min_inside, 0.0,
-                                                extrapolate)
+                                                extrapolate, scale_tol_px, scale_stride,
+                                                float32)
     return ya, xa, ok
 
 
@@ -649,8 +689,8 @@ def align_covered(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
                   nx: NDArray[np.float64], nr: NDArray[np.float64], margin_px: float = 0.0,
                   steps: int = 8, tol_px: float = 0.01, max_step_px: float = 1.0,
                   min_kept: float = 0.5, min_covered: int = 12,
-                  min_offset: float = COVERED_MIN_OFFSET, uncovered: bool = True
-                  ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+                  min_offset: float = COVERED_MIN_OFFSET, uncovered: bool = True,
+                  float32: bool = False) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """:func:`align_centres` (robust), a bead that neighbours cover in part on the samples
     they do not cover (section comment above).
 
@@ -684,6 +724,9 @@ def align_covered(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     uncovered : bool
         Whether the other beads are aligned (on all their samples: :func:`align_centres`,
         the same numbers); False: they keep their start, ``ok`` True.
+    float32 : bool
+        Each step's normal equations in single precision, on the residuals
+        (:mod:`~shearseg.imaging.detect._align_robust32`; centres within ~1e-5 px).
 
     Returns
     -------
@@ -717,10 +760,11 @@ def align_covered(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         ya[c], xa[c], ok[c], z = template_align_robust_kept(
             np.ascontiguousarray(img, np.float32), y[c], x[c], tab.dy, tab.dx, tab.t, tab.ty,
             tab.tx, np.ascontiguousarray(keep[c]), int(steps), float(tol_px),
-            float(max_step_px), float(min_kept), float(min_offset))
+            float(max_step_px), float(min_kept), float(min_offset), False, 0.0, 1,
+            bool(float32))
         covered[c] = (min_offset <= 0) | (np.abs(z) >= min_offset)  # (others: their start)
     if uncovered:
         rest = ~covered
         ya[rest], xa[rest], ok[rest] = align_centres(img, y[rest], x[rest], tab, steps, tol_px,
-                                                     max_step_px, robust=True)
+                                                     max_step_px, robust=True, float32=float32)
     return ya, xa, ok

@@ -54,7 +54,12 @@ _ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
 #: templates (learned with ``_ALIGN_KW``) the same. Not adopted: every 4th (1.56 ms/frame; a
 #: photoelastic small bead lost at 3 frames, R 0.9918 -> 0.9905).
 _ALIGN_FINAL_KW: dict[str, Any] = {**_ALIGN_KW, "scale_tol_px": 0.015, "extrapolate": True,
-                                   "scale_stride": 2}
+                                   "scale_stride": 2, "float32": True}
+#: The final detection's alignment of the beads cut by the frame (``align_centres_cut``): the
+#: stop and the robust scale of ``_ALIGN_FINAL_KW`` (while learning: every step's scale, from
+#: every sample, the plain stop).
+_ALIGN_CUT_FINAL_KW: dict[str, Any] = {
+    k: _ALIGN_FINAL_KW[k] for k in ("extrapolate", "scale_tol_px", "scale_stride", "float32")}
 #: Furthest an alignment may move a centre from its matched-filter peak, in diameters (further,
 #: the peak stands and the ring refines it); while learning, with templates not yet right, less.
 #: Measured at the final detection: 0.15 against 0.1 finds 4 more hydrogel beads squeezed

@@ -77,6 +77,7 @@ from ._align_kernels import (
     align_table,
 )
 from ._common import (
+    _ALIGN_CUT_FINAL_KW,
     _ALIGN_FINAL_KW,
     _ALIGN_KW,
     _ALIGN_REACH,
@@ -826,7 +827,7 @@ class Detector(Screening, FringedPath):
             if cut.any():
                 ya[cut], xa[cut], ok[cut] = align_centres_cut(
                     img, y[cut], x[cut], f.align, steps=_ALIGN_KW["steps"],
-                    extrapolate=not self.learning and _ALIGN_FINAL_KW["extrapolate"])
+                    **({} if self.learning else _ALIGN_CUT_FINAL_KW))
             # a wild step keeps the peak estimate (and goes to the ring)
             # (with the final templates a bead's peak may be off by up to _ALIGN_REACH d and the
             # alignment is trusted that far: a bead squeezed against a wall, 3-4 px at d = 29 px)
@@ -878,7 +879,8 @@ class Detector(Screening, FringedPath):
             return beads
         ya, xa, ok = align_covered(img, y, x, f.align, 0.5 * f.d_px, others[1], others[0],
                                    np.full(others[0].size, 0.5 * d_other_px),
-                                   steps=_ALIGN_KW["steps"], uncovered=False)
+                                   steps=_ALIGN_KW["steps"], uncovered=False,
+                                   float32=_ALIGN_FINAL_KW["float32"])
         ok &= np.hypot(ya - y, xa - x) <= max(1.5, _ALIGN_REACH * f.d_px)
         return np.where(ok, xa, x), np.where(ok, ya, y), s
 
