@@ -14,7 +14,7 @@ same equations: ``X^T W v = X^T W res + X^T W X (0, 0, a0, b0)``.
 
 Readable references: :func:`tukey_normal_equations32_py` (the sums, numpy in ``float32``) and
 ``_align_kernels.align_centres_robust_py`` (the alignment, in double precision; the compiled
-:func:`template_align_robust32` agrees with it to ~1e-5 px, ``tests/test_speed_kernels.py``).
+:func:`template_align_robust32` agrees with it to 1e-6 px, ``tests/test_final_speed.py``).
 Units: px; arrays ``[row, col]`` = ``[y, x]``.
 """
 
