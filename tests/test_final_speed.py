@@ -1,6 +1,6 @@
 """The final detection's faster paths against their readable references: the robust
-alignment's single-precision normal equations (``_align_robust32``), the options of the
-alignment of beads cut by the frame, and the face screening's taps (every other row)."""
+alignment's single-precision normal equations (``_align_robust32``) and the options of the
+alignment of beads cut by the frame."""
 
 from __future__ import annotations
 
@@ -153,33 +153,3 @@ def test_robust_alignment_of_cut_beads_with_the_scale_kept_matches_the_reference
         assert 1e-9 < shift.max() < 0.03
     # the beads inside the frame (started up to 0.5 px off) land on the truth
     assert np.hypot(a[0][4:] - ys, a[1][4:] - xs).max() < 0.05
-
-
-def test_face_screen_taps_are_every_other_row_of_the_face(rng):
-    # the face screening's taps: the face's rows with even offsets, whole (each row one run),
-    # values less their mean, computed once per face; on beads like the template (on the
-    # pixel, 1 px off) the correlation is the whole face's to within 0.01, 5 px off both fail
-    from shearseg.imaging.detect._kernels import patch_ncc
-    from shearseg.imaging.detect.faces import _face_taps
-    from shearseg.imaging.detect.screening import _face_rows
-
-    yy, xx = np.mgrid[-22:23, -22:23].astype(float)
-    template = (0.1 + 0.35 * special.erfc(np.clip((np.hypot(yy, xx) - D_S / 2) / 1.13, -8, 8))
-                + 0.05 * np.cos(xx / 3.0))  # (a face with some pattern)
-    face = _face_taps(template, D_S / 2)
-    rows = _face_rows(face)
-    assert _face_rows(face) is rows
-    dy, dx, val = face
-    keep = dy % 2 == 0
-    np.testing.assert_array_equal(rows[0], dy[keep])
-    np.testing.assert_array_equal(rows[1], dx[keep])
-    np.testing.assert_allclose(rows[2], val[keep] - val[keep].mean(), rtol=0, atol=1e-15)
-    assert abs(rows[2].mean()) < 1e-12 and 0.4 < rows[0].size / dy.size < 0.6
-    img = np.zeros((90, 90))
-    img[22:67, 22:67] = template
-    img = (img + 0.01 * rng.standard_normal(img.shape)).astype(np.float32)
-    iy, ix = np.array([44, 44, 47]), np.array([44, 45, 49])
-    full = patch_ncc(img, iy, ix, *face)
-    half = patch_ncc(img, iy, ix, *rows)
-    np.testing.assert_allclose(half[:2], full[:2], rtol=0, atol=0.01)
-    assert half[0] > 0.95 and half[2] < 0.5 and full[2] < 0.5  # (5 px off: no match in either)

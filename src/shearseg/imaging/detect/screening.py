@@ -76,27 +76,6 @@ _ON_FACE_NEIGHBOURS = 16
 #: Nearest small detections of a large one that :meth:`Detector._compete`'s rules look at.
 _COMPETE_NEIGHBOURS = 8
 
-#: The face screening correlates every ``_FACE_ROW_STRIDE``-th row of the template's face
-#: (whole rows: the correlation reads each row as one run): half the taps, half the time
-#: (0.7 ms a frame on bench_detect's frames, load 5); the screen compares each detection's
-#: correlation with those of the frame's other detections, which change alike (SPEED5).
-_FACE_ROW_STRIDE = 2
-_FACE_ROWS_CACHE: dict[int, tuple[object, tuple[NDArray, NDArray, NDArray]]] = {}
-
-
-def _face_rows(face: tuple[NDArray, NDArray, NDArray]) -> tuple[NDArray, NDArray, NDArray]:
-    """The taps ``(dy, dx, val)`` of ``face`` on every ``_FACE_ROW_STRIDE``-th row (``dy``
-    even for 2), their values less their mean; computed once per face."""
-    hit = _FACE_ROWS_CACHE.get(id(face))
-    if hit is not None and hit[0] is face:
-        return hit[1]
-    dy, dx, val = face
-    m = dy % _FACE_ROW_STRIDE == 0
-    out = (dy[m], dx[m], val[m] - val[m].mean())
-    _FACE_ROWS_CACHE[id(face)] = (face, out)
-    return out
-
-
 class Screening:
     """The screening rules of :class:`~shearseg.imaging.detect.detector.Detector` (a mixin:
     it reads the detector's diameters, filters, shape, appearance and settings)."""
@@ -325,7 +304,7 @@ class Screening:
             if f.face is None or x.size == 0:
                 continue
             iy, ix = _nearest_pixel(y, x, img.shape)
-            corr[s] = c = patch_ncc(img, iy, ix, *_face_rows(f.face))
+            corr[s] = c = patch_ncc(img, iy, ix, *f.face)
             if f.learned and c.size >= _FACE_MIN_BEADS:
                 med, mad = median_mad(c)
                 if med >= _FACE_SIGNATURE:
