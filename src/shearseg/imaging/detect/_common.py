@@ -77,6 +77,15 @@ def _nearest_pixel(y: NDArray[np.float64], x: NDArray[np.float64], shape: tuple[
             np.clip(np.floor(x + 0.5), 0, shape[1] - 1).astype(np.int64))
 
 
+def _in_frame(x: NDArray[np.float64], y: NDArray[np.float64], margin_px: float,
+              shape: tuple[int, ...]) -> NDArray[np.bool_]:
+    """Whether each point ``(x, y)`` (px) lies at least ``margin_px`` inside a frame of
+    ``shape`` (rows, columns): a circle of that radius about it is whole in the frame."""
+    h_px, w_px = shape[0], shape[1]
+    return ((x >= margin_px) & (x <= w_px - 1 - margin_px)
+            & (y >= margin_px) & (y <= h_px - 1 - margin_px))
+
+
 def _grid_peaks_px(resp: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
                    b: int, shape: tuple[int, ...]
                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64],

@@ -28,7 +28,14 @@ from numpy.typing import NDArray
 from ._align_kernels import (
     align_centres,
 )
-from ._common import _ALIGN_KW, _ALIGN_REACH, _PAIR_OVERLAP, _grid_peaks_px, _nearest_pixel
+from ._common import (
+    _ALIGN_KW,
+    _ALIGN_REACH,
+    _PAIR_OVERLAP,
+    _grid_peaks_px,
+    _in_frame,
+    _nearest_pixel,
+)
 from ._kernels import (
     greedy_nms,
     local_maxima,
@@ -390,10 +397,8 @@ class FringedPath:
         x, y = small[0], small[1]
         f = self._filters["L"]
         r = 0.5 * self.d_large_px
-        h_px, w_px = img.shape
         # (the outline test samples up to 1.2 r)
-        m = 1.2 * r
-        whole = (x >= m) & (x <= w_px - 1 - m) & (y >= m) & (y <= h_px - 1 - m)
+        whole = _in_frame(x, y, 1.2 * r, img.shape)
         if f.flat is None or not whole.any():
             return np.empty(0), np.empty(0), np.empty(0)
         iy, ix = _nearest_pixel(y[whole], x[whole], img.shape)
@@ -500,10 +505,8 @@ class FringedPath:
             return None
         cy, cx, order = _disc_circles(smooth, levels, fy, fx, radius, min_rays)
         if whole_only:
-            h_px, w_px = img.shape
             # (a stable sort: those left keep their order)
-            order = order[(cx[order] >= radius) & (cx[order] <= w_px - 1 - radius)
-                          & (cy[order] >= radius) & (cy[order] <= h_px - 1 - radius)]
+            order = order[_in_frame(cx[order], cy[order], radius, img.shape)]
         return smooth, levels, radius, cx, cy, fs, order
 
     def _large_on_silhouette(
@@ -544,9 +547,7 @@ class FringedPath:
             # a large detection whose circle, fitted from it and whole in the frame, has gap
             # inside is no disc: small beads about the gaps between them
             _, _, _, gap_in = _silhouette_circle(smooth, levels, large[1], large[0], radius)
-            h_px, w_px = img.shape
-            whole = ((large[0] >= radius) & (large[0] <= w_px - 1 - radius)
-                     & (large[1] >= radius) & (large[1] <= h_px - 1 - radius))
+            whole = _in_frame(large[0], large[1], radius, img.shape)
             keep = ~whole | (gap_in <= _SILHOUETTE_GAP_INSIDE)
             large = tuple(a[keep] for a in large)  # type: ignore[assignment]
         sx, sy = small[0], small[1]
@@ -570,24 +571,15 @@ class FringedPath:
             return large, small
         cy, cx, n_on, gap_in = _silhouette_circle(smooth, levels, cy, cx, radius)
         ok = (n_on >= _SILHOUETTE_RAYS) & (gap_in <= _SILHOUETTE_GAP_INSIDE)
-        h_px, w_px = img.shape
         # (a circle from a lobe's starts says a face throughout only where all of it is seen)
-        ok &= ~lobe_start | ((cx >= radius) & (cx <= w_px - 1 - radius) & (cy >= radius)
-                             & (cy <= h_px - 1 - radius))
+        ok &= ~lobe_start | _in_frame(cx, cy, radius, img.shape)
         if large[0].size:
             d = neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0]
             ok &= ~np.isfinite(d)
         cand = np.flatnonzero(ok)
         if cand.size == 0:
             return large, small
-        keep = cand[greedy_nms(cy[cand], cx[cand], n_on[cand].astype(np.float64), apart)]
-        iy, ix = _nearest_pixel(cy[keep], cx[keep], img.shape)
-        score = np.clip(_flat_face_ncc(img, iy, ix, *self._filters["L"].flat), 0.0, None)
-        lx, ly = np.concatenate([large[0], cx[keep]]), np.concatenate([large[1], cy[keep]])
-        new_large = (lx, ly, np.concatenate([large[2], score]))
-        d = neighbours_within(sx, sy, cx[keep], cy[keep], 1, self._small_in_large_px())[0][:, 0]
-        lobe = np.isfinite(d)
-        return new_large, tuple(a[~lobe] for a in small)  # type: ignore[return-value]
+        return self._add_large_circles(img, large, small, cx, cy, n_on, cand, apart)
 
     def _large_in_faces(
         self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
@@ -613,10 +605,9 @@ class FringedPath:
         if sy.size == 0:
             return large, small
         cy, cx, n_on, g = _silhouette_circle(smooth, levels, sy, sx, radius, n_pass=_SHIFT_PASSES)
-        h_px, w_px = img.shape
         ok = ((n_on >= rays) & (g <= _SILHOUETTE_GAP_INSIDE)
-              & (np.hypot(cy - sy, cx - sx) <= LARGE_MAX_MOVE_PX) & (cx >= radius)
-              & (cx <= w_px - 1 - radius) & (cy >= radius) & (cy <= h_px - 1 - radius))
+              & (np.hypot(cy - sy, cx - sx) <= LARGE_MAX_MOVE_PX)
+              & _in_frame(cx, cy, radius, img.shape))
         if large[0].size:
             ok &= ~np.isfinite(neighbours_within(cx, cy, large[0], large[1], 1, apart)[0][:, 0])
         if lobes and ok.any():
@@ -624,6 +615,18 @@ class FringedPath:
         cand = np.flatnonzero(ok)
         if cand.size == 0:
             return large, small
+        return self._add_large_circles(img, large, small, cx, cy, n_on, cand, apart)
+
+    def _add_large_circles(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], cx: NDArray[np.float64],
+        cy: NDArray[np.float64], n_on: NDArray, cand: NDArray[np.int64], apart: float,
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large`` and ``small`` ``(x, y, score)`` (px) with the circles ``(cx, cy)`` (px) of
+        indices ``cand`` added as large discs (most rays on the gap, ``n_on``, first, none within
+        ``apart`` px of one taken), each scored as :meth:`_large_at_small`, and the small
+        detections within :meth:`_small_in_large_px` of one added gone: its lobes. The one end
+        of :meth:`_large_on_silhouette` and :meth:`_large_in_faces`."""
         keep = cand[greedy_nms(cy[cand], cx[cand], n_on[cand].astype(np.float64), apart)]
         iy, ix = _nearest_pixel(cy[keep], cx[keep], img.shape)
         score = np.clip(_flat_face_ncc(img, iy, ix, *self._filters["L"].flat), 0.0, None)
@@ -652,9 +655,7 @@ class FringedPath:
             return large
         smooth, levels = read
         radius = _silhouette_radius(smooth, levels, large[1], large[0], 0.5 * self.d_large_px)
-        h_px, w_px = img.shape
-        cut = np.flatnonzero((large[0] < radius) | (large[0] > w_px - 1 - radius)
-                             | (large[1] < radius) | (large[1] > h_px - 1 - radius))
+        cut = np.flatnonzero(~_in_frame(large[0], large[1], radius, img.shape))
         if cut.size == 0:
             return large
         _, _, _, gap_in = _silhouette_circle(smooth, levels, large[1][cut], large[0][cut], radius)
@@ -1029,10 +1030,9 @@ class FringedPath:
         if sy.size == 0:
             return small
         cy, cx, n_on, g = _silhouette_circle(smooth, levels, sy, sx, r_s, n_pass=_FRONT_PASSES)
-        h_px, w_px = img.shape
         ok = np.flatnonzero((n_on >= _RINGED_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
                             & (np.hypot(cy - sy, cx - sx) <= _FRONT_MAX_MOVE_PX)
-                            & (cx >= m) & (cx <= w_px - 1 - m) & (cy >= m) & (cy <= h_px - 1 - m))
+                            & _in_frame(cx, cy, m, img.shape))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
         if to_border:
             ok = ok[~self._on_cut_large(smooth, levels, cy[ok], cx[ok], r_s)]
@@ -1073,10 +1073,9 @@ class FringedPath:
         if sy.size == 0:
             return small
         cy, cx, n_on, g = _silhouette_circle(smooth, levels, sy, sx, r_s, n_pass=_FRONT_PASSES)
-        h_px, w_px = img.shape
         ok = np.flatnonzero((n_on >= _RINGED_RAYS) & (g <= _SILHOUETTE_GAP_INSIDE)
                             & (np.hypot(cy - sy, cx - sx) <= _FRONT_MAX_MOVE_PX)
-                            & (cx >= m) & (cx <= w_px - 1 - m) & (cy >= m) & (cy <= h_px - 1 - m))
+                            & _in_frame(cx, cy, m, img.shape))
         ok = ok[np.argsort(-n_on[ok], kind="mergesort")]
         if to_border:
             ok = ok[~self._on_cut_large(smooth, levels, cy[ok], cx[ok], r_s)]
