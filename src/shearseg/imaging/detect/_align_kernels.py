@@ -42,7 +42,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import InputError
-from ._align_robust32 import template_align_robust32, tukey_normal_equations32
 from ._frame_kernels import (
     _MAD_WIN,
     _MED_WIN,
@@ -56,6 +55,7 @@ from ._frame_kernels import (
     _tukey_normal_equations,
     template_align,
     template_align_robust,
+    tukey_normal_equations32,
 )
 from ._rules_kernels import row_counts
 
@@ -186,7 +186,7 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     (:func:`align_centres_robust_py`); ``scale_stride`` (with ``robust``): the robust scale
     from every ``scale_stride``-th sample's residual (:func:`align_centres_robust_py`);
     ``float32`` (with ``robust``): each step's normal equations in single precision, on the
-    residuals (:mod:`~shearseg.imaging.detect._align_robust32`; centres within ~1e-5 px).
+    residuals (:func:`._frame_kernels.tukey_normal_equations32`; centres within ~1e-5 px).
 
     Returns
     -------
@@ -208,11 +208,10 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         return y.copy(), x.copy(), np.ones(0, bool)
     # the steps of align_centres_robust_py / align_centres_py, compiled (_frame_kernels)
     if robust:
-        kernel = template_align_robust32 if float32 else template_align_robust
-        return kernel(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, float(tab.stt),
-                      tab.t, tab.ty, tab.tx, int(tab.reach), int(steps), float(tol_px),
-                      float(max_step_px), float(scale_tol_px), bool(extrapolate),
-                      int(scale_stride))
+        return template_align_robust(
+            np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t,
+            tab.ty, tab.tx, int(tab.reach), int(steps), float(tol_px), float(max_step_px),
+            float(scale_tol_px), bool(extrapolate), int(scale_stride), bool(float32))
     return template_align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy,
                           tab.gx, tab.minv, float(tab.stt), int(tab.reach), int(steps),
                           float(tol_px), float(max_step_px))
@@ -482,7 +481,7 @@ def template_align_robust_kept(
     ``scale_tol_px``, ``scale_stride``: the robust scale as there (estimated again only after a
     step of at least ``scale_tol_px``, from every ``scale_stride``-th sample used; the first
     step's ``z`` from the same residuals); ``float32``: each step's normal equations in single
-    precision, on the residuals (:mod:`~shearseg.imaging.detect._align_robust32`).
+    precision, on the residuals (:func:`._frame_kernels.tukey_normal_equations32`).
     """
     rows, cols = img.shape
     flat = img.ravel()
@@ -726,7 +725,7 @@ def align_covered(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         the same numbers); False: they keep their start, ``ok`` True.
     float32 : bool
         Each step's normal equations in single precision, on the residuals
-        (:mod:`~shearseg.imaging.detect._align_robust32`; centres within ~1e-5 px).
+        (:func:`._frame_kernels.tukey_normal_equations32`; centres within ~1e-5 px).
 
     Returns
     -------
