@@ -43,12 +43,11 @@ from numpy.typing import NDArray
 
 from ...errors import InputError
 from ._frame_kernels import (
-    _MAD_WIN,
-    _MED_WIN,
     _MEDIAN_BINS,
     _capped_step,
     _mean_std,
     _median_binned,
+    _robust_scale,
     _sample_corners,
     _solve4,
     _step_stops,
@@ -574,25 +573,8 @@ def template_align_robust_kept(
                 res[q] = v[q] - a0 * tq[q] - b0
                 res32[q] = np.float32(res[q])
             if n >= scale_tol_px:  # (after a shorter step, the last scale is kept)
-                rs = res
-                m_sc = m
-                if scale_stride > 1:
-                    m_sc = (m + scale_stride - 1) // scale_stride
-                    for q in range(m_sc):
-                        sub[q] = res[q * scale_stride]
-                    rs = sub
-                if first_med:
-                    mean, std = _mean_std(rs, m_sc)
-                    med = _median_binned(rs, m_sc, mean - std, mean + std, work, counts, q32,
-                                         flags)
-                    mad_hi = 2.0 * std
-                else:
-                    med = _median_binned(rs, m_sc, med - _MED_WIN * mad, med + _MED_WIN * mad,
+                med, mad = _robust_scale(res, m, scale_stride, sub, first_med, med, mad, dev,
                                          work, counts, q32, flags)
-                    mad_hi = _MAD_WIN * mad
-                for q in range(m_sc):
-                    dev[q] = abs(rs[q] - med)
-                mad = _median_binned(dev, m_sc, 0.0, mad_hi, work, counts, q32, flags)
             if first_med:
                 # the covered samples at the start: their median residual (dev as scratch)
                 fy = cy - iy

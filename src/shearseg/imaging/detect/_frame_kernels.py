@@ -721,6 +721,35 @@ def _step_stops(n: float, n_last: float, tol_px: float, extrapolate: bool) -> bo
                           and n * n < tol_px * (n_last - n))
 
 
+@numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"}, inline="always")
+def _robust_scale(res, n, scale_stride, sub, first, med, mad, dev, work, counts, q, flags):
+    """The median and MAD of the step's residuals ``res[:n]`` (of every ``scale_stride``-th,
+    gathered into ``sub``): at the first step searched within one standard deviation of the
+    mean, after it near the last step's (``_MED_WIN``, ``_MAD_WIN``: the residuals change little
+    from step to step); ``dev``, ``work``, ``counts``, ``q``, ``flags`` are scratch. The one
+    robust scale of the robust alignments (:func:`template_align_robust`,
+    ``_align_kernels.template_align_robust_kept``)."""
+    rs = res
+    n_sc = n
+    if scale_stride > 1:
+        n_sc = (n + scale_stride - 1) // scale_stride
+        for j in range(n_sc):
+            sub[j] = res[j * scale_stride]
+        rs = sub
+    if first:  # the median lies within one standard deviation of the mean
+        mean, std = _mean_std(rs, n_sc)
+        med = _median_binned(rs, n_sc, mean - std, mean + std, work, counts, q, flags)
+        mad_hi = 2.0 * std
+    else:  # near the last step's: the residuals change little from step to step
+        med = _median_binned(rs, n_sc, med - _MED_WIN * mad, med + _MED_WIN * mad, work, counts,
+                             q, flags)
+        mad_hi = _MAD_WIN * mad
+    for j in range(n_sc):
+        dev[j] = abs(rs[j] - med)
+    mad = _median_binned(dev, n_sc, 0.0, mad_hi, work, counts, q, flags)
+    return med, mad
+
+
 @numba.njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def template_align_robust(
     img: NDArray[np.float32],
@@ -821,23 +850,8 @@ def template_align_robust(
                 if float32:
                     res32[j] = np.float32(r)
             if n >= scale_tol_px:  # (after a shorter step, the last scale is kept)
-                rs = res
-                if scale_stride > 1:
-                    for j in range(n_sc):
-                        sub[j] = res[j * scale_stride]
-                    rs = sub
-                if first_med:  # the median lies within one standard deviation of the mean
-                    mean, std = _mean_std(rs, n_sc)
-                    med = _median_binned(rs, n_sc, mean - std, mean + std, work, counts, q,
-                                         flags)
-                    mad_hi = 2.0 * std
-                else:  # near the last step's: the residuals change little from step to step
-                    med = _median_binned(rs, n_sc, med - _MED_WIN * mad, med + _MED_WIN * mad,
+                med, mad = _robust_scale(res, n_s, scale_stride, sub, first_med, med, mad, dev,
                                          work, counts, q, flags)
-                    mad_hi = _MAD_WIN * mad
-                for j in range(n_sc):
-                    dev[j] = abs(rs[j] - med)
-                mad = _median_binned(dev, n_sc, 0.0, mad_hi, work, counts, q, flags)
                 first_med = False
             scale = 1.4826 * mad + 1e-12
             if float32:
