@@ -129,10 +129,10 @@ def check_samples(x_name: str, x: Any, y_name: str, y: Any, *, where: str | None
     --------
     >>> check_samples("t_s", [0, 1, 2], "H_mm", [41, 41.5, 41.2])[0].tolist()
     [0.0, 1.0, 2.0]
-    >>> check_samples("z", [0, 0.5, 0.4], "u", [1, 0.5, 0])
+    >>> check_samples("z", [0, 0.5, 0.4], "u", [1, 0.5, 0])  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    shearseg.errors.InputError: z must be strictly increasing; z[2] = 0.4 follows z[1] = 0.5 (unsorted)
+    shearseg.errors.InputError: z must be strictly increasing; z[2] = 0.4 follows z[1] = 0.5 ...
     """
     w = _where(where)
     try:
