@@ -519,6 +519,36 @@ def test_local_cluster_listens_on_localhost_only():
         ex.close()
 
 
+def test_local_cluster_runs_without_dasks_background_sampling():
+    """Without a dashboard no server profiles tasks or polls the system every 0.5 s (on 2 busy
+    cores that took 0.85-3.9 CPU ms a frame from each worker); with one, Dask's defaults."""
+    import dask
+    from distributed import Client
+
+    from shearseg.pipeline import CLUSTER_CONFIG, local_cluster
+
+    def settings(dask_worker):
+        return ("profile" in dask_worker.periodic_callbacks,
+                dask.config.get("distributed.worker.profile.enabled"),
+                dask_worker.periodic_callbacks["monitor"].callback_time)
+
+    driver_default = dask.config.get("distributed.worker.profile.enabled")
+    for dashboard in (False, True):
+        with local_cluster(1, dashboard=dashboard) as cluster, Client(cluster) as client:
+            (profiled, enabled, monitor_ms), = client.run(settings).values()
+            nanny_ms = [n.periodic_callbacks["monitor"].callback_time
+                        for n in cluster.workers.values()]
+            sched_ms = cluster.scheduler.periodic_callbacks["monitor"].callback_time
+        if dashboard:
+            assert profiled and enabled and monitor_ms == sched_ms == 500
+        else:
+            assert not profiled and enabled is False
+            assert monitor_ms == sched_ms == 5000 and nanny_ms == [5000]
+            assert CLUSTER_CONFIG["distributed.worker.profile.enabled"] is False
+    # the settings are the cluster's: this process's own config is left as it was
+    assert dask.config.get("distributed.worker.profile.enabled") == driver_default
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
 def test_killed_dask_run_resumes_to_identical_result(tmp_path, reference, sig):

@@ -41,7 +41,7 @@ from __future__ import annotations
 from ..profile import ProfileOptions
 from .analysis import ANALYZE_LINKER, AnalyzeResult, analyze
 from .chunks import FEATURE_SORT, Chunk, plan_chunks, sort_features
-from .executors import WORKER_ENVIRON, local_cluster
+from .executors import CLUSTER_CONFIG, WORKER_ENVIRON, local_cluster
 from .manifest import MANIFEST_NAME, Manifest
 from .options import PROFILE_MAX_ROWS, ExecutionOptions, LinkOptions
 from .stages import ChunkError, ChunkFailure, StageResult, detect_chunked, link_chunks, run_chunks
@@ -62,6 +62,7 @@ __all__ = [
     "link_chunks",
     "local_cluster",
     "WORKER_ENVIRON",
+    "CLUSTER_CONFIG",
     "analyze",
     "ProfileOptions",
     "LinkOptions",

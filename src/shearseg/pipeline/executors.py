@@ -12,7 +12,7 @@ from typing import Any
 
 from ..errors import InputError, ShearsegError, check_int
 
-__all__ = ["WORKER_ENVIRON", "local_cluster", "LazyExecutor"]
+__all__ = ["WORKER_ENVIRON", "CLUSTER_CONFIG", "local_cluster", "LazyExecutor"]
 
 log = logging.getLogger("shearseg.pipeline")
 
@@ -58,6 +58,24 @@ class _InProcess:
 #: process on this machine. It is left out.
 WORKER_ENVIRON = {"OMP_NUM_THREADS": 1, "MKL_NUM_THREADS": 1, "OPENBLAS_NUM_THREADS": 1}
 
+#: Dask settings of the servers of :func:`local_cluster` (scheduler, nannies, workers) when no
+#: dashboard is served: nothing reads what these produce then. Dask's defaults sample the stack
+#: of a worker's running task every 10 ms (the statistical profiler: a callback on the worker's
+#: event loop, which takes the GIL from the task thread every time), read the process's
+#: CPU, memory, disk and network counters every 0.5 s in every server, the workers' memory
+#: every 0.1 s (in the worker and its nanny) and time the event loop every 20 ms. On the 2-core
+#: machine of the benchmarks an idle worker used 3.4-4.5 % of a core and the driver's scheduler
+#: and nannies 4.3-6.8 %, with these settings 0.35-0.44 % and 0.9-1.0 %; while a worker
+#: detected, its threads other than the task's used 0.85-3.9 CPU ms a frame, with these
+#: settings 0.14-0.41 (load 3-5, docs/pipeline.md). The memory limits are still enforced (each
+#: second), and a dashboard (``dashboard=True``) gets Dask's defaults.
+CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.tick.interval": "1s",
+}
+
 #: Times a task that the cluster cancelled (lost) is submitted before its chunk is reported as
 #: failed.
 LOST_TASK_ATTEMPTS = 3
@@ -68,8 +86,10 @@ def local_cluster(n_workers: int, *, dashboard: bool = False) -> Any:
 
     ``n_workers`` processes with one thread each, every server (scheduler, its HTTP server,
     nannies, workers) bound to 127.0.0.1 on a free port, the dashboard only when asked for
-    (127.0.0.1 as well; needs bokeh), workers started with :data:`WORKER_ENVIRON`. Use it to
-    keep one cluster for several runs (``analyze(..., scheduler=cluster.scheduler_address)``).
+    (127.0.0.1 as well; needs bokeh), workers started with :data:`WORKER_ENVIRON` and, without
+    a dashboard, every server with :data:`CLUSTER_CONFIG` (no task profiling, slower system
+    monitors). Use it to keep one cluster for several runs
+    (``analyze(..., scheduler=cluster.scheduler_address)``).
 
     Parameters
     ----------
@@ -86,9 +106,12 @@ def local_cluster(n_workers: int, *, dashboard: bool = False) -> Any:
     from distributed import LocalCluster
 
     n_workers = check_int("n_workers", n_workers, minimum=1)
-    # the nannies read this when they are created (and reuse it when a worker is restarted)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(WORKER_ENVIRON)}), \
-            _sigint_ignored_in_children():
+    # the servers read these when they are created; a nanny hands its copy of the config to its
+    # worker process (again when the worker is restarted)
+    config: dict[str, Any] = {"distributed.nanny.pre-spawn-environ": dict(WORKER_ENVIRON)}
+    if not dashboard:
+        config.update(CLUSTER_CONFIG)
+    with dask.config.set(config), _sigint_ignored_in_children():
         return LocalCluster(n_workers=int(n_workers), threads_per_worker=1, processes=True,
                             host="127.0.0.1", dashboard_address="127.0.0.1:0",
                             scheduler_kwargs={"dashboard": bool(dashboard)},
