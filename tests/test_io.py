@@ -806,3 +806,49 @@ def test_synth_json_gives_fps_and_scale_unless_given(tmp_path):
     (tmp_path / "synth.json").write_text("[1, 2]")
     with pytest.raises(InputError, match="synth.json: expected a JSON object"):
         open_frames(tmp_path)
+
+
+def test_a_folder_read_in_order_has_the_next_files_read_ahead(tmp_path, monkeypatch):
+    """Frames read one after another ask the kernel for the next READ_AHEAD_FILES files, each
+    once; a jump (random access, a worker's next chunk) asks for nothing; the frames are the
+    same; a pickled source starts afresh."""
+    import os
+
+    from shearseg.imaging.io import folder
+
+    for i in range(10):
+        _write_png(tmp_path / f"frame_{i:06d}.png", 10 * i)
+    plain = [open_frames(tmp_path)[k] for k in range(10)]
+    asked: list[str] = []
+    real = os.posix_fadvise
+
+    def spy(fd, offset, length, advice):
+        if advice == os.POSIX_FADV_WILLNEED:
+            asked.append(os.path.basename(os.readlink(f"/proc/self/fd/{fd}")))
+        return real(fd, offset, length, advice)
+
+    monkeypatch.setattr(folder.os, "posix_fadvise", spy)
+    monkeypatch.setattr(folder, "READ_AHEAD_FILES", 3)
+    src = open_frames(tmp_path)
+    got = [src[k] for k in (0, 1, 2, 3)]
+    assert asked == [f"frame_{j:06d}.png" for j in (2, 3, 4, 5, 6)]  # 1 -> 2..4, 2 -> 5, 3 -> 6
+    asked.clear()
+    got.append(src[7])  # a jump: nothing asked for
+    assert asked == []
+    got += [src[8], src[9]]  # in order again: up to the last file, never past it
+    assert asked == ["frame_000009.png"]
+    for a, b in zip(got, [plain[k] for k in (0, 1, 2, 3, 7, 8, 9)], strict=True):
+        np.testing.assert_array_equal(a, b)
+    fresh = open_frames(tmp_path)
+    _ = [fresh[k] for k in range(4)]
+    asked.clear()
+    again = pickle.loads(pickle.dumps(fresh))
+    again[4]  # a worker's copy starts afresh (its first read is not "in order")
+    assert asked == []
+    fresh[4]  # the original goes on in order
+    assert asked == ["frame_000007.png"]
+    asked.clear()
+    monkeypatch.setattr(folder, "READ_AHEAD_FILES", 0)
+    off = open_frames(tmp_path)
+    _ = [off[k] for k in range(4)]
+    assert asked == []

@@ -83,6 +83,29 @@ def synth_description(folder: str | os.PathLike[str]) -> dict[str, Any]:
 
 
 
+#: Files a sequential reader of a folder asks the kernel to read ahead (``posix_fadvise``
+#: ``WILLNEED``): a file's first read waits for the disk, since the kernel's read-ahead never
+#: crosses into the next file. On the benchmarks' machine a 340 kB PNG frame not in the page
+#: cache took 5.2 ms (median; mean 8.3) to read against 0.3 from the cache: more than its
+#: decoding, on every frame of a movie too large to stay cached. 0 switches it off.
+READ_AHEAD_FILES = 4
+
+
+def _advise_willneed(path: Path) -> None:
+    """Ask the kernel to read ``path`` into the page cache in the background (returns at once;
+    errors are left to the read of the file)."""
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.posix_fadvise(fd, 0, 0, os.POSIX_FADV_WILLNEED)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
 class ImageFolderSource(FrameSource):
     """Frames stored one per file (PNG, TIFF, JPEG, BMP), in natural order of the file names.
 
@@ -103,7 +126,9 @@ class ImageFolderSource(FrameSource):
     every name has one and they are distinct; otherwise the position. Numbers missing from the
     sequence (a file lost between ``frame_2`` and ``frame_4``) are listed by
     :attr:`missing_frames` and logged as a warning when the folder is opened. The shape is read
-    from the first file's header; each frame is checked against it when read.
+    from the first file's header; each frame is checked against it when read. Frames read one
+    after another (positions ``k``, ``k + 1``, ...) have the next :data:`READ_AHEAD_FILES`
+    files read ahead in the background by the kernel, while the current frame is processed.
     """
 
     def __init__(
@@ -212,8 +237,28 @@ class ImageFolderSource(FrameSource):
     def _where(self, k: int) -> str:
         return str(self.files[k])
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the read-ahead's position is this process's: a worker starts its own
+        state = self.__dict__.copy()
+        state.pop("_last_read", None)
+        state.pop("_ahead", None)
+        return state
+
+    def _read_ahead(self, k: int) -> None:
+        """After position ``k`` directly follows the last one read: files up to ``k +``
+        :data:`READ_AHEAD_FILES` are asked for (each once)."""
+        last, self._last_read = getattr(self, "_last_read", -2), k
+        if k != last + 1 or READ_AHEAD_FILES <= 0 or not hasattr(os, "posix_fadvise"):
+            self._ahead = k + 1
+            return
+        stop = min(k + 1 + READ_AHEAD_FILES, len(self.files))
+        for j in range(max(k + 1, getattr(self, "_ahead", 0)), stop):
+            _advise_willneed(self.files[j])
+        self._ahead = max(stop, getattr(self, "_ahead", 0))
+
     def _read(self, k: int) -> Any:
         f = self.files[k]
+        self._read_ahead(k)
         if f.suffix.lower() in (".tif", ".tiff"):
             import tifffile
 
