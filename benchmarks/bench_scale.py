@@ -360,13 +360,18 @@ def fixed_s(res: dict[str, Any]) -> float:
 # --------------------------------------------------------------------------------------------
 
 
-def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
-    """CPU ms per frame of each stage on one core, in-process (medians over frames; linking:
-    the whole ``n`` frames, the shear predictor estimated beforehand, velocities included).
+def stage_costs(sources: dict[str, Path], n: int) -> dict[str, Any]:
+    """CPU ms per frame of each stage on one core, in-process (medians over frames, and under
+    ``"means"`` the means; linking: the whole ``n`` frames, the shear predictor estimated
+    beforehand, velocities included).
 
-    Detection is timed as ``detect_frames`` runs it in the pipeline: ``Detector.detect_arrays``
-    per frame (median), plus the share of a frame in building the features table of all the
-    frames at once.
+    The ``n`` consecutive frames are taken from the second half of the movie, the frames whose
+    cost the pipeline runs' marginal cost measures. Detection is timed as ``detect_frames``
+    runs it in the pipeline: ``Detector.detect_arrays`` per frame, plus the share of a frame in
+    building the features table of all the frames at once. The pipeline pays the mean (a frame
+    that takes longer is not made up by one that is quick), and on this machine the mean of
+    the detection was 0.2-1.9 ms above its median (interruptions and hard frames): a median
+    compared with the pipeline's marginal cost counts that as pipeline overhead.
 
     Each frame is read, detected and dropped, as in the pipeline (holding every frame would
     add the page faults of fresh memory to the reading time).
@@ -376,7 +381,8 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
     from shearseg.imaging.io import open_frames
     from shearseg.imaging.track import estimate_shear_profile, link_tracks
 
-    out: dict[str, float] = {}
+    out: dict[str, Any] = {}
+    means: dict[str, float] = {}
     readers = {name: open_frames(path) for name, path in sources.items()}
     if "tiff" in readers:
         paged = open_frames(sources["tiff"])
@@ -384,6 +390,7 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
         readers["tiff page by page"] = paged
     first = next(iter(readers.values()))
     m = min(n, len(first))
+    base = min(len(first) // 2, len(first) - m)  # the marginal half of the pipeline runs
     # the detector analyze runs (the appearance learned from the movie, once), and the one
     # with the analytic disc kernels (the detector before the learned appearance)
     t0 = time.process_time()
@@ -394,7 +401,7 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
             "detect, disc kernels": Detector(d_small_px=30.0, d_large_px=60.0,
                                              shape=first.shape)}
     for det in dets.values():
-        det.detect(first[0], frame_number=0)
+        det.detect(first[base], frame_number=base)
     digests: dict[str, list[str]] = {}
     t_read: dict[str, list[float]] = {name: [] for name in readers}
     t_det: dict[str, list[float]] = {name: [] for name in dets}
@@ -402,7 +409,7 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
     for i in range(m):
         for name, src in readers.items():
             t0 = time.process_time()
-            fr = src[i]
+            fr = src[base + i]
             t_read[name].append(time.process_time() - t0)
             digests.setdefault(name, []).append(hashlib.sha1(fr.tobytes()).hexdigest())
         for name, det in dets.items():  # interleaved: the same load
@@ -410,7 +417,7 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
             # is built below); Detector.detect's table per frame would add 0.4-1.2 ms of
             # pandas that the pipeline never pays
             t0 = time.process_time()
-            f = det.detect_arrays(fr, i)
+            f = det.detect_arrays(fr, base + i)
             t_det[name].append(time.process_time() - t0)
             found[name].append(f)
         del fr
@@ -418,24 +425,27 @@ def stage_costs(sources: dict[str, Path], n: int) -> dict[str, float]:
     assert all(d == ref for d in digests.values()), "the sources hold different frames"
     for name in readers:
         out[f"read {name}"] = 1e3 * statistics.median(t_read[name])
+        means[f"read {name}"] = 1e3 * statistics.fmean(t_read[name])
     tables = {}
     for name in dets:
         t0 = time.process_time()
         tables[name] = _arrays_to_frame(found[name])  # the chunk's table, as detect_frames
         per_frame = (time.process_time() - t0) / m
         out[name] = 1e3 * (statistics.median(t_det[name]) + per_frame)
+        means[name] = 1e3 * (statistics.fmean(t_det[name]) + per_frame)
     features = tables["detect"]
     features.attrs["shearseg"] = {"d_small_px": 30.0, "d_large_px": 60.0}
     pred = estimate_shear_profile(features, bin_px=30.0, max_disp_px=30.0)
     for linker in ("trackpy", "fast"):
-        link_tracks(features[features["frame"] < 20], predictor=pred, linker=linker)
+        link_tracks(features[features["frame"] < base + 20], predictor=pred, linker=linker)
         ts = []
         for _ in range(3):
             t0 = time.process_time()
             link_tracks(features, predictor=pred, linker=linker, min_length=1)
             ts.append(time.process_time() - t0)
-        out[f"link {linker}"] = 1e3 * statistics.median(ts) / m
+        out[f"link {linker}"] = means[f"link {linker}"] = 1e3 * statistics.median(ts) / m
     out["features/frame"] = len(features) / m
+    out["means"] = means
     for src in readers.values():
         close = getattr(src, "close", None)
         if close is not None:
@@ -625,26 +635,31 @@ def main(argv: list[str] | None = None) -> int:
         sc = stage_costs({"tiff": tiff, **({"png": paths["png"]} if "png" in paths else {})},
                          args.stage_frames)
         learn_s = sc.pop("learn appearance s")
-        print(f"\none core, in-process, CPU ms per frame (medians; {sc.pop('features/frame'):.0f} "
-              f"features per frame; detect: the learned appearance, learned once in "
-              f"{learn_s:.1f} s CPU):")
+        means = sc.pop("means")
+        print(f"\none core, in-process, CPU ms per frame ({args.stage_frames} frames of the second "
+              f"half; {sc.pop('features/frame'):.0f} features per frame; detect: the learned "
+              f"appearance, learned once in {learn_s:.1f} s CPU):")
+        print(f"  {'':22s} {'median':>6s} {'mean':>6s}")
         for k, v in sc.items():
-            print(f"  {k:22s} {v:6.2f}")
+            print(f"  {k:22s} {v:6.2f} {means[k]:6.2f}")
         for name in ("tiff", "png"):
             if f"read {name}" in sc:
-                tot = sc[f"read {name}"] + sc["detect"] + sc[f"link {args.linker}"]
-                print(f"  read {name} + detect + link {args.linker}: {tot:5.2f} ms -> 10^6 frames"
-                      f" on 2 cores: {N_PROJECT * tot / 2e3 / 3600:.2f} h (goal 2 h = 14.4 ms; "
-                      "the stages alone, not the link stage's windows and parts, the assembly "
+                tot = means[f"read {name}"] + means["detect"] + means[f"link {args.linker}"]
+                print(f"  read {name} + detect + link {args.linker} (means): {tot:5.2f} ms -> 10^6 "
+                      f"frames on 2 cores: {N_PROJECT * tot / 2e3 / 3600:.2f} h (goal 2 h = 14.4 "
+                      "ms; the stages alone, not the link stage's windows and parts, the assembly "
                       "and the profile: the 2-worker runs above count everything)")
-        two = results.get("tiff, 2 workers")
-        if two:
-            per_worker = 2e3 * two["per_frame"]["detect_s"]
-            alone = sc["read tiff"] + sc["detect"]
-            print(f"  pipeline detect stage on 2 workers: {per_worker:.2f} ms per frame and "
-                  f"worker, against {alone:.2f} ms for read + detect alone: "
-                  f"{per_worker - alone:+.2f} ms (parts, sorting, Parquet, scheduling, and "
-                  "whatever else holds the cores)")
+        for name in ("tiff", "png"):
+            two = results.get(f"{name}, 2 workers")
+            if two and f"read {name}" in means:
+                per_worker = 2e3 * two["per_frame"]["detect_s"]
+                alone = means[f"read {name}"] + means["detect"]
+                drift = statistics.median(two["gauge_ms"]) / sc["detect, disc kernels"]
+                print(f"  {name}: pipeline detect stage on 2 workers: {per_worker:.2f} ms per "
+                      f"frame and worker, against {alone:.2f} ms for read + detect alone (means): "
+                      f"{per_worker - alone:+.2f} ms (parts, sorting, Parquet, scheduling, and "
+                      f"whatever else holds the cores); the disc kernels ran x{drift:.2f} as long "
+                      "after the runs (the gauge's median) as here")
         sys.stdout.flush()
     if args.machinery_frames:
         machinery(base, args.machinery_frames, args.chunk_frames, args.repeat)
