@@ -61,6 +61,7 @@ from .circles import (
     _smoothed,
     _starts_px,
 )
+from .contacts import touching_centres
 from .faces import (
     _flat_face_ncc,
 )
@@ -1211,6 +1212,22 @@ class FringedPath:
         y, x, _ = symmetric_centres(smooth, y, x, r_s)
         y, x, _ = symmetric_nearby(smooth, y, x, r_s, (1 - _PAIR_OVERLAP) * self.d_small_px,
                                    large[1], large[0], self._small_in_large_px())
+        return x, y, small[2]
+
+    def _to_contacts(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """``small`` ``(x, y, score)`` (px), each that cuts into a bead found moved to the place
+        beside it that touches three or more beads found, where its face is more nearly point
+        symmetric (:func:`.contacts.touching_centres`); bright discs whose faces have a floor
+        only, otherwise as given."""
+        read = self._small_rim_read(img, large, small, smooth)
+        if read is None:
+            return small
+        smooth, lev, r_sil = read
+        x, y, _ = touching_centres(smooth, lev, r_sil, 0.5 * self.d_small_px, small[0], small[1],
+                                   large[0], large[1], 0.5 * self.d_large_px)
         return x, y, small[2]
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
