@@ -8,7 +8,7 @@ from scipy import ndimage
 
 from shearseg.errors import InputError
 from shearseg.imaging.detect import contacts
-from shearseg.imaging.detect.contacts import touching_centres, touching_places
+from shearseg.imaging.detect.contacts import rim_seen_centres, touching_centres, touching_places
 from shearseg.imaging.detect.silhouette import SilhouetteLevels
 
 R_PX = 15.0
@@ -128,3 +128,40 @@ def test_touching_centres_checks_its_input() -> None:
     x, y, moved = touching_centres(img, LEVELS, R_PX, R_PX, np.zeros(0), np.zeros(0),
                                    np.zeros(0), np.zeros(0), 30.0)
     assert x.size == y.size == moved.size == 0
+
+
+def _alone() -> np.ndarray:
+    """One disc about CENTRE, fringes about it, on the gap, blurred as the smoothed frame."""
+    yy, xx = np.mgrid[0:110, 0:100].astype(np.float64)
+    img = np.full(yy.shape, GAP)
+    inside = np.hypot(yy - CENTRE[1], xx - CENTRE[0]) <= R_PX
+    img[inside] = _face(yy, xx, *CENTRE)[inside]
+    return ndimage.gaussian_filter(img, 0.8)
+
+
+def _far(img: np.ndarray, x: np.ndarray, y: np.ndarray):
+    return rim_seen_centres(img, LEVELS, R_PX, R_PX, x, y, np.zeros(0), np.zeros(0), 30.0)
+
+
+def test_a_detection_that_sees_no_rim_moves_to_the_circle_that_does(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    det = (CENTRE[0] + 6.0, CENTRE[1] - 2.0)
+    img = _alone()
+    x, y, moved = _far(img, np.array([det[0]]), np.array([det[1]]))
+    assert moved[0]
+    assert np.hypot(x[0] - CENTRE[0], y[0] - CENTRE[1]) < 0.3
+    # one that sees its rim is not looked at
+    x, y, moved = _far(img, np.array([CENTRE[0] + 0.5]), np.array([CENTRE[1]]))
+    assert not moved.any() and x[0] == CENTRE[0] + 0.5
+    # a circle that would cut into a bead found is not taken
+    nb = (CENTRE[0] - 26.0, CENTRE[1])
+    assert not _far(img, np.array([det[0], nb[0]]), np.array([det[1], nb[1]]))[2][0]
+    # nor one whose face is not the more symmetric by FAR_SYMMETRY_GAIN
+    monkeypatch.setattr(contacts, "FAR_SYMMETRY_GAIN", 5.0)
+    assert not _far(img, np.array([det[0]]), np.array([det[1]]))[2].any()
+
+
+def test_rim_seen_centres_checks_its_input() -> None:
+    with pytest.raises(InputError, match="1-D"):
+        _far(_alone(), np.zeros(3), np.zeros(2))
+    assert _far(_alone(), np.zeros(0), np.zeros(0))[0].size == 0

@@ -29,13 +29,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ...errors import InputError
-from .circles import _SILHOUETTE_GAP_INSIDE, _silhouette_circle
+from .circles import _SILHOUETTE_GAP_INSIDE, _silhouette_circle, _starts_px
 from .rim import touching_overlap_px
 from .silhouette import SilhouetteLevels
 from .symmetry import symmetry_cost
 
-__all__ = ["CUT_PX", "MIN_RIM_RAYS", "MIN_TOUCHING", "SYMMETRY_GAIN", "touching_centres",
-           "touching_places"]
+__all__ = ["CUT_PX", "MIN_RIM_RAYS", "MIN_TOUCHING", "SYMMETRY_GAIN", "rim_seen_centres",
+           "touching_centres", "touching_places"]
 
 #: A small detection is looked at where it cuts into a bead found by more than this beyond
 #: touching, px (well-placed discs, 0.3 px off, cut less than 0.6 px into a front neighbour).
@@ -58,6 +58,18 @@ SYMMETRY_GAIN = 0.0
 #: many of 72 rays: a place whose outline meets the gap nowhere is no disc's (offline, the two
 #: moves of well-placed discs 2.3 and 2.9 px off showed 0 and 1; the moves onto front discs 2-23).
 MIN_RIM_RAYS = 2
+#: :func:`rim_seen_centres`: a detection whose rim meets the gap on at most this many rays of 72
+#: ...
+FEW_RIM_RAYS = 4
+#: ... moves to the circle fitted from these starts about it (px, 8 directions each) ...
+FAR_STARTS_PX = (3.0, 6.0, 9.0)
+#: ... that shows its rim on the gap on at least this many rays ...
+MANY_RIM_RAYS = 13
+#: ... where that circle's face is more nearly point symmetric by at least this (offline on the
+#: 9 sets after :func:`touching_centres`, every circle that passed the other tests with a gain of
+#: 0.3 or more lay on its detection's disc: 0.45-0.93; the others, 0.15 and less or a rise, on
+#: false detections at the frame's edge or beside discs behind).
+FAR_SYMMETRY_GAIN = 0.3
 #: Beads whose touching distance lies within this of the detection's are its neighbours, px.
 NEAR_PX = 12.0
 
@@ -201,4 +213,57 @@ def touching_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
         cost = symmetry_cost(smooth, np.array([y[j], py]), np.array([x[j], px]), r_px)
         if cost[1] < cost[0] - SYMMETRY_GAIN:
             x[j], y[j], moved[j] = px, py, True
+    return x, y, moved
+
+
+def rim_seen_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radius_px: float,
+                     r_px: float, x_px: NDArray[np.float64], y_px: NDArray[np.float64],
+                     large_x_px: NDArray[np.float64], large_y_px: NDArray[np.float64],
+                     large_r_px: float
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+    """Small discs that see almost none of their rim moved to the circle beside them that sees
+    much of it, clears every bead found and whose face is much more nearly point symmetric.
+
+    A detection of a front disc merged with the patch of a disc behind can sit 4-7 px off with
+    its circle's rim on the gap on 0-4 rays, while the circle fitted from a start beside it
+    meets the gap on 13-20 (a disc whose neighbours do not all touch it, or one at the frame's
+    edge). Parameters and returns as :func:`touching_centres`.
+
+    Notes
+    -----
+    Each detection in turn, against the others where they are by then: where its circle (of
+    ``radius_px``, refitted once) shows ``FEW_RIM_RAYS`` or fewer rays on the gap, circles are
+    fitted from ``FAR_STARTS_PX`` about it (3 passes); of those ``MOVE_MIN_PX`` to
+    ``MOVE_MAX_PX`` from it with no gap inside, cutting no bead found by more than
+    ``CLEAR_PX`` beyond touching and showing ``MANY_RIM_RAYS`` rays or more, the one that shows
+    most is taken where its symmetry cost is lower by ``FAR_SYMMETRY_GAIN`` or more.
+    """
+    x, y = np.array(x_px, np.float64), np.array(y_px, np.float64)
+    lx, ly = np.asarray(large_x_px, np.float64), np.asarray(large_y_px, np.float64)
+    if x.shape != y.shape or x.ndim != 1 or lx.shape != ly.shape:
+        raise InputError("rim_seen_centres: centres must be 1-D of one length each")
+    moved = np.zeros(x.size, bool)
+    if x.size == 0 or not levels.face > levels.gap:
+        return x, y, moved
+    n = x.size
+    nr = np.concatenate([np.full(n - 1, float(r_px)), np.full(lx.size, float(large_r_px))])
+    nd = r_px + nr - touching_overlap_px(r_px, nr)
+    _, _, n_own, _ = _silhouette_circle(smooth, levels, y, x, radius_px, n_pass=0)
+    oy, ox = _starts_px(FAR_STARTS_PX)
+    for j in np.flatnonzero(n_own <= FEW_RIM_RAYS):
+        cy, cx, n_on, gap = _silhouette_circle(smooth, levels, y[j] + oy, x[j] + ox, radius_px,
+                                               n_pass=3)
+        keep = np.arange(n) != j
+        nx, ny = np.concatenate([x[keep], lx]), np.concatenate([y[keep], ly])
+        cut = np.max(nd[None, :] - np.hypot(nx[None, :] - cx[:, None], ny[None, :] - cy[:, None]),
+                     axis=1) if nx.size else np.full(cx.size, -np.inf)
+        move = np.hypot(cx - x[j], cy - y[j])
+        ok = ((gap <= _SILHOUETTE_GAP_INSIDE) & (move >= MOVE_MIN_PX) & (move <= MOVE_MAX_PX)
+              & (cut <= CLEAR_PX) & (n_on >= MANY_RIM_RAYS))
+        if not ok.any():
+            continue
+        best = np.flatnonzero(ok)[np.argmax(n_on[ok])]
+        cost = symmetry_cost(smooth, np.array([y[j], cy[best]]), np.array([x[j], cx[best]]), r_px)
+        if cost[1] <= cost[0] - FAR_SYMMETRY_GAIN:
+            x[j], y[j], moved[j] = cx[best], cy[best], True
     return x, y, moved

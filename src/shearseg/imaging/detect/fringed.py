@@ -61,7 +61,7 @@ from .circles import (
     _smoothed,
     _starts_px,
 )
-from .contacts import touching_centres
+from .contacts import rim_seen_centres, touching_centres
 from .faces import (
     _flat_face_ncc,
 )
@@ -1220,13 +1220,16 @@ class FringedPath:
     ) -> tuple[NDArray, NDArray, NDArray]:
         """``small`` ``(x, y, score)`` (px), each that cuts into a bead found moved to the place
         beside it that touches three or more beads found, where its face is more nearly point
-        symmetric (:func:`.contacts.touching_centres`); bright discs whose faces have a floor
-        only, otherwise as given."""
+        symmetric (:func:`.contacts.touching_centres`), then each that sees almost none of its
+        rim to the circle beside it that sees much of it (:func:`.contacts.rim_seen_centres`);
+        bright discs whose faces have a floor only, otherwise as given."""
         read = self._small_rim_read(img, large, small, smooth)
         if read is None:
             return small
         smooth, lev, r_sil = read
         x, y, _ = touching_centres(smooth, lev, r_sil, 0.5 * self.d_small_px, small[0], small[1],
+                                   large[0], large[1], 0.5 * self.d_large_px)
+        x, y, _ = rim_seen_centres(smooth, lev, r_sil, 0.5 * self.d_small_px, x, y,
                                    large[0], large[1], 0.5 * self.d_large_px)
         return x, y, small[2]
 
