@@ -16,6 +16,12 @@ its face must be more nearly point symmetric than the detection's (the fringes o
 are not point symmetric, but about their own centre less asymmetric than about a point beside
 it; :func:`~shearseg.imaging.detect.symmetry.symmetry_cost`).
 
+Where the merged front disc touches fewer than three beads found, or sits at the frame's edge,
+its detection often sees almost none of its rim (0-4 rays of 72 on the gap) while a circle
+fitted from a start beside it sees much of it (13-20): :func:`rim_seen_centres` moves it
+there where that circle clears every bead found and its face is much more nearly point
+symmetric.
+
 Measured on the final detections of c28ae2a (render3d photoelastic_contacts, 2, 3 and 6
 frames and packings 10-60 of 3 frames each): docs/detection.md, "Front discs by their
 contacts".
