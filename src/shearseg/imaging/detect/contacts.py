@@ -17,7 +17,7 @@ are not point symmetric, but about their own centre less asymmetric than about a
 it; :func:`~shearseg.imaging.detect.symmetry.symmetry_cost`).
 
 Where the merged front disc touches fewer than three beads found, or sits at the frame's edge,
-its detection often sees almost none of its rim (0-4 rays of 72 on the gap) while a circle
+its detection often sees little of its rim (0-8 rays of 72 on the gap) while a circle
 fitted from a start beside it sees much of it (13-20): :func:`rim_seen_centres` moves it
 there where that circle clears every bead found and its face is much more nearly point
 symmetric.
@@ -65,8 +65,9 @@ SYMMETRY_GAIN = 0.0
 #: moves of well-placed discs 2.3 and 2.9 px off showed 0 and 1; the moves onto front discs 2-23).
 MIN_RIM_RAYS = 2
 #: :func:`rim_seen_centres`: a detection whose rim meets the gap on at most this many rays of 72
-#: ...
-FEW_RIM_RAYS = 4
+#: ... (replayed on the 9 sets: 4 and 8 the same but for packing 60-62, 0.441 px with 4, 0.405
+#: with 8 and 10; with 12 a front disc of packing 10-12 was lost, recall 1.000 -> 0.9987) ...
+FEW_RIM_RAYS = 8
 #: ... moves to the circle fitted from these starts about it (px, 8 directions each) ...
 FAR_STARTS_PX = (3.0, 6.0, 9.0)
 #: ... that shows its rim on the gap on at least this many rays ...
@@ -231,7 +232,7 @@ def rim_seen_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     much of it, clears every bead found and whose face is much more nearly point symmetric.
 
     A detection of a front disc merged with the patch of a disc behind can sit 4-7 px off with
-    its circle's rim on the gap on 0-4 rays, while the circle fitted from a start beside it
+    its circle's rim on the gap on 0-8 rays, while the circle fitted from a start beside it
     meets the gap on 13-20 (a disc whose neighbours do not all touch it, or one at the frame's
     edge). Parameters and returns as :func:`touching_centres`.
 
