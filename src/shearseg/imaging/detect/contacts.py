@@ -73,9 +73,10 @@ FAR_STARTS_PX = (3.0, 6.0, 9.0)
 #: ... that shows its rim on the gap on at least this many rays ...
 MANY_RIM_RAYS = 13
 #: ... where that circle's face is more nearly point symmetric by at least this (offline on the
-#: 9 sets after :func:`touching_centres`, every circle that passed the other tests with a gain of
-#: 0.3 or more lay on its detection's disc: 0.45-0.93; the others, 0.15 and less or a rise, on
-#: false detections at the frame's edge or beside discs behind).
+#: 9 sets after :func:`touching_centres`, with 4 rays as ``FEW_RIM_RAYS``, every circle that
+#: passed the other tests with a gain of 0.3 or more lay on its detection's disc: 0.45-0.93; the
+#: others, 0.15 and less or a rise, on false detections at the frame's edge or beside discs
+#: behind; with 8, one detection of a disc listed behind moved 4.4 px off it, gain 0.81).
 FAR_SYMMETRY_GAIN = 0.3
 #: Beads whose touching distance lies within this of the detection's are its neighbours, px.
 NEAR_PX = 12.0
