@@ -638,6 +638,7 @@ class Detector(Screening, FringedPath):
                     small = self._drop_cut_large_lobes(img, large, small, smooth)
                     large, small = self._large_of_lobes(img, large, small, smooth)
                     small = self._recentre_wide(img, large, small, smooth)
+                    large, small = self._on_contacts(img, large, small, smooth)
         # the plate, a wall, the world beyond the cell: a sphere behind the plate shows only a
         # cap above it, which looks like a small bead (cell.packing_bounds; glass with a plate:
         # small precision 0.991 -> 1.000)

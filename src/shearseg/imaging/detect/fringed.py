@@ -75,6 +75,7 @@ from .overlap import (
     front_starts,
     hole_starts,
 )
+from .contacts import contact_centres, rim_information
 from .recentre import BAND_PX as _WIDE_BAND_PX
 from .recentre import recentred_wide
 from .rim import clear_of_neighbours
@@ -84,7 +85,8 @@ from .silhouette import (
     silhouette_levels,
 )
 from .silhouette import gap_inside as _gap_inside
-from .symmetry import symmetric_centres, symmetric_nearby
+from .symmetry import MAX_COST as _SYMMETRIC_COST
+from .symmetry import symmetric_centres, symmetric_nearby, symmetry_cost
 from .unclaimed import (
     LARGE_MAX_MOVE_PX,
     LOBED_LARGE_LOBES,
@@ -1212,6 +1214,30 @@ class FringedPath:
         y, x, _ = symmetric_nearby(smooth, y, x, r_s, (1 - _PAIR_OVERLAP) * self.d_small_px,
                                    large[1], large[0], self._small_in_large_px())
         return x, y, small[2]
+
+    def _on_contacts(
+        self, img: NDArray[np.float32], large: tuple[NDArray, NDArray, NDArray],
+        small: tuple[NDArray, NDArray, NDArray], smooth: NDArray[np.float64] | None = None,
+    ) -> tuple[tuple[NDArray, NDArray, NDArray], tuple[NDArray, NDArray, NDArray]]:
+        """``large``, ``small`` ``(x, y, score)`` (px) fitted jointly to their own rims and to
+        their contacts (:mod:`~shearseg.imaging.detect.contacts`): touching front discs are
+        ``r_i + r_j`` apart whatever their fringes. Small discs whose face is point symmetric
+        (:func:`.symmetry.symmetry_cost` at most its ``MAX_COST``) are held; bright discs whose
+        faces have a floor only, otherwise as given."""
+        read = self._small_rim_read(img, large, small, smooth)
+        if read is None:
+            return large, small
+        smooth, lev, _ = read
+        r_s, r_l, n = 0.5 * self.d_small_px, 0.5 * self.d_large_px, small[0].size
+        info = np.concatenate([rim_information(smooth, small[1], small[0], r_s, lev),
+                               rim_information(smooth, large[1], large[0], r_l, lev)])
+        held = np.concatenate([symmetry_cost(smooth, small[1], small[0], r_s) <= _SYMMETRIC_COST,
+                               np.zeros(large[0].size, bool)])
+        x, y, _ = contact_centres(np.concatenate([small[0], large[0]]),
+                                  np.concatenate([small[1], large[1]]),
+                                  np.concatenate([np.full(n, r_s), np.full(large[0].size, r_l)]),
+                                  info, held)
+        return (x[n:], y[n:], large[2]), (x[:n], y[:n], small[2])
 
     def _align_outline(self, img: NDArray[np.float32], beads: tuple[NDArray, NDArray, NDArray],
                        f: _SizeFilter) -> tuple[NDArray, NDArray, NDArray]:
