@@ -61,6 +61,7 @@ from .circles import (
     _smoothed,
     _starts_px,
 )
+from .contacts import contact_centres, rim_information
 from .faces import (
     _flat_face_ncc,
 )
@@ -75,7 +76,6 @@ from .overlap import (
     front_starts,
     hole_starts,
 )
-from .contacts import contact_centres, rim_information
 from .recentre import BAND_PX as _WIDE_BAND_PX
 from .recentre import recentred_wide
 from .rim import clear_of_neighbours
