@@ -404,6 +404,30 @@ def test_detector_pickles_and_gives_identical_results(small_stack):
     pd.testing.assert_frame_equal(det.detect(stack[0]), det2.detect(stack[0]))
 
 
+def test_chunks_reuse_the_detectors_they_check_and_run_with(small_stack, monkeypatch):
+    # a chunked run calls detect_frames once per chunk: neither the settings check nor the
+    # detection may build its detector (spectra and tables, ~30-50 ms) again
+    from shearseg.imaging.detect import batch
+
+    _, stack = small_stack
+    kw = {"min_score": 0.31, "appearance": "disc", "progress": False}
+    first = detect_frames(stack[:2], 15, 30, **kw)
+    built = []
+    init = Detector.__init__
+
+    def counting(self, *a, **k):
+        built.append(k)
+        init(self, *a, **k)
+
+    monkeypatch.setattr(Detector, "__init__", counting)
+    again = detect_frames(stack[:2], 15, 30, **kw)
+    assert built == []
+    pd.testing.assert_frame_equal(again.features, first.features)
+    batch._detector.cache_clear()
+    detect_frames(stack[:2], 15, 30, **kw)
+    assert len(built) == 1  # the check's detector is the run's (the disc appearance)
+
+
 @pytest.mark.parametrize("suffix", [".parquet", ".csv"])
 def test_streamed_file_equals_in_memory_result(tmp_path, small_stack, suffix):
     _, stack = small_stack

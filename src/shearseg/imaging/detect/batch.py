@@ -296,16 +296,14 @@ def _prepare(
     positions = parse_frames(frames, n)
     if shape is None:
         shape = np.asarray(source[positions[0]]).shape
-    # the settings are checked once, before any learning
-    Detector(d_small_px, d_large_px, (int(shape[0]), int(shape[1])), **detector_kw)
+    shape = (int(shape[0]), int(shape[1]))
+    # the settings are checked once, before any learning (by the disc detector of the same
+    # settings, cached too: a chunked run would build it again for every chunk, 30 ms each)
+    _cached_detector(d_small_px, d_large_px, shape, {**detector_kw, "appearance": None})
     app, warns = resolve_appearance(appearance, source, d_small_px, d_large_px, positions,
                                     learn_frames, **detector_kw)
     detector_kw = {**detector_kw, "appearance": app}
-    try:
-        det = _detector(d_small_px, d_large_px, tuple(shape),
-                        tuple(sorted(detector_kw.items())))
-    except TypeError:  # an unhashable setting: built without the cache (or the error again)
-        det = Detector(d_small_px, d_large_px, shape, **detector_kw)
+    det = _cached_detector(d_small_px, d_large_px, shape, detector_kw)
     attrs = {
         "frame_shape": [int(shape[0]), int(shape[1])],
         "fps": getattr(source, "fps", None),
@@ -319,6 +317,16 @@ def _prepare(
         "appearance": {"method": "disc"} if app is None else app.to_dict(),
     }
     return det, positions, attrs, app, warns
+
+
+def _cached_detector(d_small_px: float, d_large_px: float, shape: tuple[int, int],
+                     detector_kw: dict[str, Any]) -> Detector:
+    """The :class:`Detector` of these settings, from :func:`_detector`'s cache where every
+    setting is hashable."""
+    try:
+        return _detector(d_small_px, d_large_px, shape, tuple(sorted(detector_kw.items())))
+    except TypeError:  # an unhashable setting: built without the cache (or the error again)
+        return Detector(d_small_px, d_large_px, shape, **detector_kw)
 
 
 @functools.lru_cache(maxsize=8)
