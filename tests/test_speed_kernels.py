@@ -553,3 +553,44 @@ def test_robust_alignment_of_cut_beads_with_the_scale_kept_matches_the_reference
         assert 1e-9 < shift.max() < 0.03
     # the beads inside the frame (started up to 0.5 px off) land on the truth
     assert np.hypot(a[0][4:] - ys, a[1][4:] - xs).max() < 0.05
+
+
+def test_alignment_with_a_plain_first_step_matches_the_reference(rng):
+    # the final detection's first step unweighted (no robust scale at the start, where the
+    # residuals of a start up to 1 px off inflate it) and never the last: the compiled kernels
+    # (inside the frame, cut by it; double and single precision) against the readable
+    # reference; it takes effect (other centres than a robust first step) and the centres stay
+    # within a tenth of a pixel of those and of the truth, the speck does not pull (these sharp
+    # rims, 10 seeds, starts up to 1 px off: the extrapolated stop after the first robust step
+    # leaves up to 0.079 px, a robust first step 0.065; cut beads 0.036 against 0.072)
+    img, ys, xs = _speckled(rng)
+    tab = rim_table()
+    y0 = np.r_[ys + rng.uniform(-1.0, 1.0, ys.size), 4.0]
+    x0 = np.r_[xs + rng.uniform(-1.0, 1.0, xs.size), 150.0]
+    for f32, atol in ((False, 1e-9), (True, 1e-6)):
+        kw = {"scale_tol_px": 0.015, "extrapolate": True, "scale_stride": 2}
+        a = AK.align_centres(img, y0, x0, tab, 8, 0.01, 1.0, robust=True, float32=f32,
+                             plain_first=True, **kw)
+        c = AK.align_centres_robust_py(img, y0, x0, tab, 8, 0.01, 1.0, plain_first=True, **kw)
+        robust = AK.align_centres(img, y0, x0, tab, 8, 0.01, 1.0, robust=True, float32=f32,
+                                  **kw)
+        np.testing.assert_array_equal(a[2], c[2])
+        np.testing.assert_allclose(a[0], c[0], rtol=0, atol=atol)
+        np.testing.assert_allclose(a[1], c[1], rtol=0, atol=atol)
+        assert a[2][:-1].all() and not a[2][-1]
+        shift = np.hypot(a[0] - robust[0], a[1] - robust[1])[a[2]]
+        assert 1e-6 < shift.max() < 0.1
+        assert np.hypot(a[0][:-1] - ys, a[1][:-1] - xs).max() < 0.1
+        # cut by the frame (top, left, a corner; one mostly outside)
+        yc = np.r_[8.3, 60.2, 6.0, -12.0, ys] + rng.uniform(-0.5, 0.5, 4 + ys.size)
+        xc = np.r_[100.4, 7.7, 9.1, 60.0, xs] + rng.uniform(-0.5, 0.5, 4 + xs.size)
+        e = AK.align_centres_cut(img, yc, xc, tab, 8, 0.01, 1.0, 0.6, float32=f32,
+                                 plain_first=True, **kw)
+        r = AK.align_centres_robust_py(img, yc, xc, tab, 8, 0.01, 1.0, min_inside=0.6,
+                                       plain_first=True, **kw)
+        np.testing.assert_array_equal(e[2], r[2])
+        np.testing.assert_allclose(e[0], r[0], rtol=0, atol=atol)
+        np.testing.assert_allclose(e[1], r[1], rtol=0, atol=atol)
+        assert not e[2][3] and e[2][4:].all()
+        assert np.hypot(e[0][4:] - ys, e[1][4:] - xs).max() < 0.1
+
