@@ -594,27 +594,3 @@ def test_alignment_with_a_plain_first_step_matches_the_reference(rng):
         assert not e[2][3] and e[2][4:].all()
         assert np.hypot(e[0][4:] - ys, e[1][4:] - xs).max() < 0.1
 
-
-@pytest.mark.parametrize("n", [10, 11, 36, 59])
-def test_median_below_from_the_first_half_is_the_median_of_all(rng, n):
-    # the face test's early decision (screening._median_below): the same answer as the median
-    # of every correlation, at thresholds where the first half decides (all on one side) and
-    # where it does not (thresholds among the values, the median itself)
-    from shearseg.imaging.detect.screening import _median_below, _median_below_py
-    img, _ys, _xs = beads(rng)
-    yy, xx = np.mgrid[-10:11, -10:11]
-    m = np.hypot(yy, xx) < 10
-    face = (yy[m].astype(np.int64), xx[m].astype(np.int64), np.cos(0.2 * yy[m]) - 0.5)
-    iy = rng.integers(12, img.shape[0] - 12, n)
-    ix = rng.integers(12, img.shape[1] - 12, n)
-    c = K.patch_ncc(img, iy, ix, *face)
-    lo, hi = c.min(), c.max()
-    s = np.sort(c)
-    mids = 0.5 * (s[1:] + s[:-1])[n // 2 - 2:n // 2 + 1]  # (between the middle values)
-    # in their order, and sorted either way: the first half then all on one side of a
-    # threshold beside the median, which it does not decide
-    for o in (np.arange(n), np.argsort(c), np.argsort(-c)):
-        for thr in (lo - 0.1, hi + 0.1, np.median(c), np.nextafter(np.median(c), 2.0),
-                    *s[n // 2 - 1:n // 2 + 2], *mids, *rng.uniform(lo, hi, 5)):
-            assert _median_below(img, iy[o], ix[o], face, float(thr)) == _median_below_py(
-                img, iy[o], ix[o], face, float(thr))

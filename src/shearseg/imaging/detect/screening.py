@@ -288,8 +288,8 @@ class Screening:
         # a median of _FACE_SAMPLE of them, evenly spread, decides as well (every look's
         # median is 0.15 or more from the threshold) at a fraction of the cost
         step = -(-iy.size // _FACE_SAMPLE)
-        sy, sx = iy[::step], ix[::step]
-        return _median_below(img, sy, sx, f.face, _FACE_SIGNATURE)
+        c = patch_ncc(img, iy[::step], ix[::step], *f.face)
+        return median(c) < _FACE_SIGNATURE
 
     def _screen_faces(self, img: NDArray[np.float32],
                       found: dict[str, tuple[NDArray, NDArray, NDArray]]
@@ -337,31 +337,6 @@ class Screening:
         bright = _bright_sectors(img, iy, ix, (f.disc_dy, f.disc_dx, f.disc_val),
                                  _face_radius(r, blur), r)
         return bright >= _GAP_SECTOR
-
-
-def _median_below(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
-                  taps: tuple[NDArray, NDArray, NDArray], threshold: float) -> bool:
-    """Whether the median of the correlations ``patch_ncc(img, iy, ix, *taps)`` is below
-    ``threshold``, exactly (:func:`_median_below_py`), from as few of them as decide it: the
-    first ``n // 2 + 1`` (of ``n``) decide where all lie on one side (both middle values are
-    then on that side); the others only where they do not (on bench_detect's frames the first
-    half always decides: medians 0.976-0.990 against 0.8)."""
-    n = iy.size
-    h = n // 2 + 1
-    head = patch_ncc(img, iy[:h], ix[:h], *taps)
-    below = int((head < threshold).sum())
-    if below == h:
-        return True
-    if below == 0:
-        return False
-    c = np.concatenate([head, patch_ncc(img, iy[h:], ix[h:], *taps)])
-    return bool(median(c) < threshold)
-
-
-def _median_below_py(img: NDArray[np.float32], iy: NDArray[np.int64], ix: NDArray[np.int64],
-                     taps: tuple[NDArray, NDArray, NDArray], threshold: float) -> bool:
-    """Readable reference of :func:`_median_below`: every correlation, their median."""
-    return bool(np.median(patch_ncc(img, iy, ix, *taps)) < threshold)
 
 
 def _not_ringed(small: tuple[NDArray, NDArray, NDArray], large: tuple[NDArray, NDArray, NDArray],
