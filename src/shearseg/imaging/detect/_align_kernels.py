@@ -44,6 +44,7 @@ from numpy.typing import NDArray
 from ...errors import InputError
 from ._frame_kernels import (
     _MEDIAN_BINS,
+    TUKEY_C,
     _capped_step,
     _mean_std,
     _median_binned,
@@ -218,10 +219,6 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     return template_align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy,
                           tab.gx, tab.minv, float(tab.stt), int(tab.reach), int(steps),
                           float(tol_px), float(max_step_px))
-
-
-#: Tukey's biweight constant, in robust standard deviations of the residuals.
-TUKEY_C = 4.685
 
 
 def _robust_scale_py(res: NDArray[np.float64]) -> float:

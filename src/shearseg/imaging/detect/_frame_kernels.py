@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "TUKEY_C",
     "bin_mean",
     "bin_mean_into",
     "bin_mean_py",
@@ -335,8 +336,9 @@ def peak_subpixel_py(
 # (branch-free: a weight of 0 adds nothing) solved by Gaussian elimination with partial pivoting
 # (what LAPACK's gesv does for 4 x 4), no allocation per step.
 
-#: Tukey's biweight constant, in robust standard deviations (``_align_kernels.TUKEY_C``).
-_TUKEY_C = 4.685
+#: Tukey's biweight constant, in robust standard deviations of the residuals (the compiled
+#: kernels here and the readable references in ``_align_kernels`` share it).
+TUKEY_C = 4.685
 #: The window of a step's median of the residuals: the last step's median +- this many of its
 #: median absolute deviations (the median moves by at most ~0.6 of them from step to step) ...
 _MED_WIN = 1.5
@@ -576,7 +578,7 @@ def _tukey_normal_equations(
     """The Tukey-weighted normal equations of the step (module comment) into ``A``, ``rhs``."""
     s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = 0.0
     r0 = r1 = r2 = r3 = 0.0
-    inv = 1.0 / (_TUKEY_C * scale)
+    inv = 1.0 / (TUKEY_C * scale)
     for j in range(v.shape[0]):
         u = res[j] * inv
         wj = (1.0 - u * u) ** 2 if abs(u) < 1.0 else 0.0
@@ -641,7 +643,7 @@ def tukey_normal_equations32_py(res: NDArray[np.floating], t: NDArray[np.floatin
     ``(delta_y, delta_x, a, b)``), in ``float32``."""
     f = np.float32
     r, t, ty, tx = (np.asarray(a, f) for a in (res, t, ty, tx))
-    u = r * f(1.0 / (_TUKEY_C * scale))
+    u = r * f(1.0 / (TUKEY_C * scale))
     w = np.where(np.abs(u) < 1, (f(1) - u * u) ** 2, f(0)).astype(f)
     X = np.stack([f(-a0) * ty, f(-a0) * tx, t, np.ones_like(t)], axis=1)
     return (X.T @ (w[:, None] * X)).astype(f), (X.T @ (w * r)).astype(f)
@@ -656,7 +658,7 @@ def tukey_normal_equations32(
     """:func:`tukey_normal_equations32_py` compiled, into ``A`` and ``rhs`` (float64)."""
     one = np.float32(1.0)
     zero = np.float32(0.0)
-    inv = np.float32(1.0 / (_TUKEY_C * scale))
+    inv = np.float32(1.0 / (TUKEY_C * scale))
     ma = np.float32(-a0)
     s00 = s01 = s02 = s03 = s11 = s12 = s13 = s22 = s23 = s33 = zero
     r0 = r1 = r2 = r3 = zero
