@@ -358,12 +358,8 @@ def test_the_final_alignment_keeps_the_scale_and_the_centres(rng):
     img, ys, xs, ly, lx = _covered_scene(rng)
     y0, x0 = ys + rng.uniform(-1, 1, ys.size), xs + rng.uniform(-1, 1, xs.size)
     first = AK.align_centres(img, y0, x0, tab, **_ALIGN_FINAL_KW)
-    # (the scale kept against every step's: with a robust first step, as the learning's; the
-    # plain first step of _ALIGN_FINAL_KW takes these covered beads elsewhere, up to 1.6 px,
-    # but 2.6-2.9 px from the truth either way, and the covered re-alignment below places them
-    # within 0.07-0.09 px either way, 6 seeds)
     kept = AK.align_centres(img, y0, x0, tab, **{**_ALIGN_FINAL_KW, "extrapolate": False,
-                                                 "scale_stride": 1, "plain_first": False})
+                                                 "scale_stride": 1})
     every = AK.align_centres(img, y0, x0, tab, **_ALIGN_KW)
     # (a scale kept after steps of 0.3 px, or from the first step on, differs by 0.2-0.7 px;
     # the extrapolated stop ends a covered bead that does not converge in 8 steps, 1.7 px off

@@ -174,8 +174,7 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
                   tab: AlignTable, steps: int = 6, tol_px: float = 0.01,
                   max_step_px: float = 1.0, robust: bool = False,
                   scale_tol_px: float = 0.0, extrapolate: bool = False, scale_stride: int = 1,
-                  float32: bool = False, plain_first: bool = False
-                  ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
+                  float32: bool = False) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Align each bead at ``(y, x)`` to the template of ``tab`` (module docstring).
 
     ``robust``: Tukey-weighted steps (:func:`align_centres_robust_py`), so that what lies
@@ -187,9 +186,7 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
     (:func:`align_centres_robust_py`); ``scale_stride`` (with ``robust``): the robust scale
     from every ``scale_stride``-th sample's residual (:func:`align_centres_robust_py`);
     ``float32`` (with ``robust``): each step's normal equations in single precision, on the
-    residuals (:func:`._frame_kernels.tukey_normal_equations32`; centres within ~1e-5 px);
-    ``plain_first`` (with ``robust``): the first step unweighted, and never the last
-    (:func:`align_centres_robust_py`).
+    residuals (:func:`._frame_kernels.tukey_normal_equations32`; centres within ~1e-5 px).
 
     Returns
     -------
@@ -214,8 +211,7 @@ def align_centres(img: NDArray[np.floating], y: NDArray[np.float64], x: NDArray[
         return template_align_robust(
             np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, float(tab.stt), tab.t,
             tab.ty, tab.tx, int(tab.reach), int(steps), float(tol_px), float(max_step_px),
-            float(scale_tol_px), bool(extrapolate), int(scale_stride), bool(float32),
-            bool(plain_first))
+            float(scale_tol_px), bool(extrapolate), int(scale_stride), bool(float32))
     return template_align(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.tc, tab.gy,
                           tab.gx, tab.minv, float(tab.stt), int(tab.reach), int(steps),
                           float(tol_px), float(max_step_px))
@@ -240,7 +236,7 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
                             min_inside: float | None = None,
                             keep: NDArray[np.bool_] | None = None,
                             scale_tol_px: float = 0.0, extrapolate: bool = False,
-                            scale_stride: int = 1, plain_first: bool = False
+                            scale_stride: int = 1
                             ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """Readable reference of :func:`align_centres` with ``robust=True``.
 
@@ -267,11 +263,6 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
 
     ``scale_stride``: the robust scale from the residuals of every ``scale_stride``-th sample
     used (in the samples' order, which spreads them over the bead); 1: all.
-
-    ``plain_first``: the first step unweighted (plain least squares, no robust scale: the
-    residuals at the start, up to a pixel off, give an inflated scale whose weights are nearly
-    all 1 anyway), and never the last: the robust scale is first estimated after it, where the
-    residuals are the bead's.
     """
     rows, cols = img.shape
     y_out = np.asarray(y, float).copy()
@@ -281,8 +272,7 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
         cy, cx = y_out[k], x_out[k]
         a0, b0 = np.nan, 0.0
         scale, n, n_last = np.nan, np.inf, np.inf
-        for i in range(steps):
-            plain = plain_first and i == 0
+        for _ in range(steps):
             iy, ix = int(np.floor(cy)), int(np.floor(cx))
             r, c = iy + tab.dy, ix + tab.dx
             inside = (r >= 0) & (c >= 0) & (r + 1 < rows) & (c + 1 < cols)
@@ -300,12 +290,9 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
             if not a0 > 0:
                 ok[k] = False
                 break
-            if plain:
-                w = np.ones_like(v)
-            else:
-                if n >= scale_tol_px or np.isnan(scale):
-                    scale = _robust_scale_py((v - a0 * t - b0)[::scale_stride])
-                w = _tukey_weights_py(v - a0 * t - b0, scale)
+            if n >= scale_tol_px:
+                scale = _robust_scale_py((v - a0 * t - b0)[::scale_stride])
+            w = _tukey_weights_py(v - a0 * t - b0, scale)
             X = np.c_[-a0 * ty, -a0 * tx, t, np.ones_like(t)]
             A = X.T @ (w[:, None] * X)
             rhs = X.T @ (w * v)
@@ -318,8 +305,8 @@ def align_centres_robust_py(img: NDArray[np.floating], y: NDArray[np.float64],
             d, n = _capped_py(p[:2], max_step_px)
             a0, b0 = float(p[2]), float(p[3])
             cy, cx = cy + d[0], cx + d[1]
-            if not plain and (n < tol_px or (extrapolate and n < n_last < np.inf
-                                             and n * n < tol_px * (n_last - n))):
+            if n < tol_px or (extrapolate and n < n_last < np.inf
+                              and n * n < tol_px * (n_last - n)):
                 break
         if ok[k]:
             y_out[k], x_out[k] = cy, cx
@@ -330,12 +317,12 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
                       x: NDArray[np.float64], tab: AlignTable, steps: int = 8,
                       tol_px: float = 0.01, max_step_px: float = 1.0, min_inside: float = 0.6,
                       extrapolate: bool = False, scale_tol_px: float = 0.0,
-                      scale_stride: int = 1, float32: bool = False, plain_first: bool = False
+                      scale_stride: int = 1, float32: bool = False
                       ) -> tuple[NDArray, NDArray, NDArray[np.bool_]]:
     """:func:`align_centres` (robust) for beads cut by the frame: aligned on the template's
     samples that fall inside it, where at least ``min_inside`` of them do
     (:func:`align_centres_robust_py` with ``min_inside`` is the readable reference);
-    ``extrapolate``, ``scale_tol_px``, ``scale_stride``, ``float32`` and ``plain_first`` as
+    ``extrapolate``, ``scale_tol_px``, ``scale_stride`` and ``float32`` as
     :func:`align_centres`.
 
     Why: a bead at the frame's edge refined another way (the ring) would carry that method's
@@ -350,8 +337,7 @@ def align_centres_cut(img: NDArray[np.floating], y: NDArray[np.float64],
     return template_align_robust_edge(np.ascontiguousarray(img), y, x, tab.dy, tab.dx, tab.t,
                                       tab.ty, tab.tx, int(steps), float(tol_px),
                                       float(max_step_px), float(min_inside), bool(extrapolate),
-                                      float(scale_tol_px), int(scale_stride), bool(float32),
-                                      bool(plain_first))
+                                      float(scale_tol_px), int(scale_stride), bool(float32))
 
 
 # --- beads that a neighbour covers in part -----------------------------------------------------
@@ -476,7 +462,6 @@ def template_align_robust_kept(
     scale_tol_px: float = 0.0,
     scale_stride: int = 1,
     float32: bool = False,
-    plain_first: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
     """Tukey-weighted alignment of each bead ``k`` on its samples ``keep[k]`` that lie inside
     the frame, where at least ``min_inside`` of them (and 12) do: the steps of
@@ -492,10 +477,7 @@ def template_align_robust_kept(
     ``scale_tol_px``, ``scale_stride``: the robust scale as there (estimated again only after a
     step of at least ``scale_tol_px``, from every ``scale_stride``-th sample used; the first
     step's ``z`` from the same residuals); ``float32``: each step's normal equations in single
-    precision, on the residuals (:func:`._frame_kernels.tukey_normal_equations32`);
-    ``plain_first``: the first step unweighted and never the last
-    (:func:`align_centres_robust_py`'s ``plain_first``), and no ``z`` (NaN; for
-    ``min_offset = 0`` only: :func:`template_align_robust_edge`).
+    precision, on the residuals (:func:`._frame_kernels.tukey_normal_equations32`).
     """
     rows, cols = img.shape
     flat = img.ravel()
@@ -538,8 +520,7 @@ def template_align_robust_kept(
         m = 0
         n = np.inf  # the last step's length
         n_last = np.inf  # the one before
-        for i_step in range(steps):
-            plain = plain_first and i_step == 0
+        for _ in range(steps):
             iy = int(np.floor(cy))
             ix = int(np.floor(cx))
             if iy != at_y or ix != at_x:  # a new pixel: the kept samples inside the frame
@@ -588,14 +569,10 @@ def template_align_robust_kept(
             for q in range(m):
                 res[q] = v[q] - a0 * tq[q] - b0
                 res32[q] = np.float32(res[q])
-            if plain:  # (unweighted: a scale of inf gives every sample a weight of 1)
-                scale = np.inf
-            else:
-                if first_med or n >= scale_tol_px:  # (after a shorter step, the last is kept)
-                    med, mad = _robust_scale(res, m, scale_stride, sub, first_med, med, mad,
-                                             dev, work, counts, q32, flags)
-                scale = 1.4826 * mad + 1e-12
-            if first_med and not plain_first:
+            if n >= scale_tol_px:  # (after a shorter step, the last scale is kept)
+                med, mad = _robust_scale(res, m, scale_stride, sub, first_med, med, mad, dev,
+                                         work, counts, q32, flags)
+            if first_med:
                 # the covered samples at the start: their median residual (dev as scratch)
                 fy = cy - iy
                 fx = cx - ix
@@ -619,14 +596,13 @@ def template_align_robust_kept(
                 if min_offset > 0.0 and not abs(z_out[k]) >= min_offset:  # (NaN too)
                     moved = False
                     break
-            if not plain:
-                first_med = False
+            first_med = False
             if float32:  # (the solution is then the change of the gain and offset)
-                tukey_normal_equations32(res32[:m], tq32[:m], tyq32[:m], txq32[:m], a0, scale,
-                                         A, rhs)
+                tukey_normal_equations32(res32[:m], tq32[:m], tyq32[:m], txq32[:m], a0,
+                                         1.4826 * mad + 1e-12, A, rhs)
             else:
-                _tukey_normal_equations(v[:m], res[:m], tq[:m], tyq[:m], txq[:m], a0, scale, A,
-                                        rhs)
+                _tukey_normal_equations(v[:m], res[:m], tq[:m], tyq[:m], txq[:m], a0,
+                                        1.4826 * mad + 1e-12, A, rhs)
             if abs(_solve4(A, rhs)) < 1e-300:
                 good = False
                 break
@@ -636,7 +612,7 @@ def template_align_robust_kept(
             b0 = b0 + rhs[3] if float32 else rhs[3]
             cy += d0
             cx += d1
-            if not plain and _step_stops(n, n_last, tol_px, extrapolate):
+            if _step_stops(n, n_last, tol_px, extrapolate):
                 break
         ok[k] = good
         if good and moved:
@@ -663,18 +639,17 @@ def template_align_robust_edge(
     scale_tol_px: float = 0.0,
     scale_stride: int = 1,
     float32: bool = False,
-    plain_first: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """:func:`_frame_kernels.template_align_robust` for beads cut by the frame: each step uses
     the samples whose bilinear stencil lies inside the frame, where at least ``min_inside`` of
     them (and 12) do (:func:`template_align_robust_kept` with every sample kept); readable
     reference :func:`align_centres_robust_py` with ``min_inside`` (and ``extrapolate``,
-    ``scale_tol_px``, ``scale_stride``, ``plain_first``; with ``float32`` to ~1e-5 px)."""
+    ``scale_tol_px``, ``scale_stride``; with ``float32`` to ~1e-5 px)."""
     keep = np.ones((y.shape[0], dy.shape[0]), np.bool_)
     ya, xa, ok, _z = template_align_robust_kept(img, y, x, dy, dx, t, ty, tx, keep, steps,
                                                 tol_px, max_step_px, min_inside, 0.0,
                                                 extrapolate, scale_tol_px, scale_stride,
-                                                float32, plain_first)
+                                                float32)
     return ya, xa, ok
 
 

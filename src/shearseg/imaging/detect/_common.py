@@ -53,27 +53,13 @@ _ALIGN_KW: dict[str, Any] = {"robust": True, "steps": 8}
 #: 0.1754 -> 0.1648), centres moved by 3e-4 px (median); the
 #: templates (learned with ``_ALIGN_KW``) the same. Not adopted: every 4th (1.56 ms/frame; a
 #: photoelastic small bead lost at 3 frames, R 0.9918 -> 0.9905).
-#: And the first step unweighted (``plain_first``; also for the beads cut by the frame): at the
-#: start, 0.6 px off (median; the binned search's peak), the residuals are the misalignment's
-#: and their scale, inflated, gives weights near 1 anyway, so the first robust scale (two
-#: medians) is taken after a plain least-squares step, in closed form from the template's
-#: gradient made orthogonal to 1 and T (the normal equations are the bead's own only through
-#: two sums); the extrapolated stop may end the first robust step, as it ended the second.
-#: Measured (SPEED6; 20 bench frames recorded, 9 interleaved rounds, load ~6): the interior
-#: kernel 4.24 -> 3.09 ms/frame, the cut beads' 1.51 -> 1.30; centres within 0.021 px (median
-#: 0.003; cut beads 0.043). The 7 render3d families, photoelastic_contacts and hydrogel at 3
-#: frames against c28ae2a: P and R the same but backlit_glass small (R 0.9986 -> 0.9972: a
-#: partly hidden bead behind moves 0.25 px and _not_ringed then keeps it and drops the front
-#: bead it overlaps), RMS within 0.002 px either way (backlit small 0.164 -> 0.162, large
-#: 0.176 -> 0.178). Not adopted: the extrapolated stop on robust steps only (no gain: 1.00x).
 _ALIGN_FINAL_KW: dict[str, Any] = {**_ALIGN_KW, "scale_tol_px": 0.015, "extrapolate": True,
-                                   "scale_stride": 2, "float32": True, "plain_first": True}
+                                   "scale_stride": 2, "float32": True}
 #: The final detection's alignment of the beads cut by the frame (``align_centres_cut``): the
 #: stop and the robust scale of ``_ALIGN_FINAL_KW`` (while learning: every step's scale, from
 #: every sample, the plain stop).
 _ALIGN_CUT_FINAL_KW: dict[str, Any] = {
-    k: _ALIGN_FINAL_KW[k]
-    for k in ("extrapolate", "scale_tol_px", "scale_stride", "float32", "plain_first")}
+    k: _ALIGN_FINAL_KW[k] for k in ("extrapolate", "scale_tol_px", "scale_stride", "float32")}
 #: Furthest an alignment may move a centre from its matched-filter peak, in diameters (further,
 #: the peak stands and the ring refines it); while learning, with templates not yet right, less.
 #: Measured at the final detection: 0.15 against 0.1 finds 4 more hydrogel beads squeezed

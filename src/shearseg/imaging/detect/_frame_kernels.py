@@ -772,7 +772,6 @@ def template_align_robust(
     extrapolate: bool = False,
     scale_stride: int = 1,
     float32: bool = False,
-    plain_first: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
     """Tukey-weighted alignment of each bead at ``(y, x)`` (px) to a template given by its
     sample pixels (``t``, ``ty``, ``tx``: the template and its gradient at the samples;
@@ -784,9 +783,7 @@ def template_align_robust(
     ``scale_stride``-th sample's residual (in the samples' order); readable
     reference ``_align_kernels.align_centres_robust_py``, the same arithmetic up to the order
     of the sums (module comment); with ``float32``, each step's normal equations in single
-    precision on the residuals (:func:`tukey_normal_equations32`), to ~1e-6 px; with
-    ``plain_first``, the first step unweighted and never the last (the reference's
-    ``plain_first``: one robust scale fewer per bead)."""
+    precision on the residuals (:func:`tukey_normal_equations32`), to ~1e-6 px."""
     rows, cols = img.shape
     flat = img.ravel()
     n_s = dy.shape[0]
@@ -814,35 +811,6 @@ def template_align_robust(
     for j in range(n_s):
         t_mean += t[j]
     t_mean /= n_s
-    # the plain first step's normal equations do not depend on the bead: the template's gradient
-    # made orthogonal to 1 and T (``ty = gpy + al_y tc + be_y``), the inverse of sum G G^T, and
-    # from those the shift and the joint least squares' gain and offset in closed form
-    gpy = np.empty(n_s)
-    gpx = np.empty(n_s)
-    al_y = al_x = be_y = be_x = 0.0
-    mi00 = mi01 = mi11 = 0.0
-    if plain_first:
-        for j in range(n_s):
-            be_y += ty[j]
-            be_x += tx[j]
-            al_y += ty[j] * tc[j]
-            al_x += tx[j] * tc[j]
-        be_y /= n_s
-        be_x /= n_s
-        al_y /= stt
-        al_x /= stt
-        m00 = m01 = m11 = 0.0
-        for j in range(n_s):
-            gpy[j] = ty[j] - be_y - al_y * tc[j]
-            gpx[j] = tx[j] - be_x - al_x * tc[j]
-            m00 += gpy[j] * gpy[j]
-            m01 += gpy[j] * gpx[j]
-            m11 += gpx[j] * gpx[j]
-        det_m = m00 * m11 - m01 * m01
-        if det_m > 0.0:
-            mi00 = m11 / det_m
-            mi01 = -m01 / det_m
-            mi11 = m00 / det_m
     for k in range(y.shape[0]):
         cy = y[k]
         cx = x[k]
@@ -856,8 +824,7 @@ def template_align_robust(
         at = -1  # the pixel whose corners are gathered (none yet)
         n = np.inf  # the last step's length
         n_last = np.inf  # the one before
-        for i_step in range(steps):
-            plain = plain_first and i_step == 0
+        for _ in range(steps):
             iy = int(np.floor(cy))
             ix = int(np.floor(cx))
             if iy - reach < 0 or ix - reach < 0 or iy + reach >= rows or ix + reach >= cols:
@@ -879,35 +846,14 @@ def template_align_robust(
             if not a0 > 0:
                 good = False
                 break
-            if plain:
-                # the unweighted least squares: the shift from the orthogonal gradient (the
-                # gain and offset drop out), the gain and offset from it (ty and tx less gpy
-                # and gpx are affine in t)
-                s_y = 0.0
-                s_x = 0.0
-                for j in range(n_s):
-                    s_y += gpy[j] * v[j]
-                    s_x += gpx[j] * v[j]
-                e0 = -(mi00 * s_y + mi01 * s_x) / a0
-                e1 = -(mi01 * s_y + mi11 * s_x) / a0
-                da = a0 * (e0 * al_y + e1 * al_x)
-                b0 += a0 * (e0 * be_y + e1 * be_x) - da * t_mean
-                a0 += da
-                n = np.hypot(e0, e1)
-                if n > max_step_px:
-                    e0 *= max_step_px / n
-                    e1 *= max_step_px / n
-                cy += e0
-                cx += e1
-                continue  # (never the last step)
             for j in range(n_s):
                 r = v[j] - a0 * t[j] - b0
                 res[j] = r
                 if float32:
                     res32[j] = np.float32(r)
-            if first_med or n >= scale_tol_px:  # (after a shorter step, the last is kept)
-                med, mad = _robust_scale(res, n_s, scale_stride, sub, first_med, med, mad,
-                                         dev, work, counts, q, flags)
+            if n >= scale_tol_px:  # (after a shorter step, the last scale is kept)
+                med, mad = _robust_scale(res, n_s, scale_stride, sub, first_med, med, mad, dev,
+                                         work, counts, q, flags)
                 first_med = False
             scale = 1.4826 * mad + 1e-12
             if float32:
