@@ -82,6 +82,17 @@ FAR_SYMMETRY_GAIN = 0.3
 NEAR_PX = 12.0
 
 
+
+def _centres(name: str, x_px: NDArray, y_px: NDArray, large_x_px: NDArray, large_y_px: NDArray
+             ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                        NDArray[np.float64]]:
+    """The small centres (copies, to move) and the large ones, checked for ``name``."""
+    x, y = np.array(x_px, np.float64), np.array(y_px, np.float64)
+    lx, ly = np.asarray(large_x_px, np.float64), np.asarray(large_y_px, np.float64)
+    if x.shape != y.shape or x.ndim != 1 or lx.shape != ly.shape:
+        raise InputError(f"{name}: centres must be 1-D of one length each")
+    return x, y, lx, ly
+
 def touching_places(x_px: float, y_px: float, nx_px: NDArray[np.float64],
                     ny_px: NDArray[np.float64], nd_px: NDArray[np.float64],
                     min_px: float = MOVE_MIN_PX, max_px: float = MOVE_MAX_PX
@@ -176,10 +187,7 @@ def touching_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     detection's) has a symmetry cost lower by more than ``SYMMETRY_GAIN``, and its rim meets
     the gap on ``MIN_RIM_RAYS`` rays or more.
     """
-    x, y = np.array(x_px, np.float64), np.array(y_px, np.float64)
-    lx, ly = np.asarray(large_x_px, np.float64), np.asarray(large_y_px, np.float64)
-    if x.shape != y.shape or x.ndim != 1 or lx.shape != ly.shape:
-        raise InputError("touching_centres: centres must be 1-D of one length each")
+    x, y, lx, ly = _centres("touching_centres", x_px, y_px, large_x_px, large_y_px)
     moved = np.zeros(x.size, bool)
     if x.size == 0 or not levels.face > levels.gap:
         return x, y, moved
@@ -246,10 +254,7 @@ def rim_seen_centres(smooth: NDArray[np.float64], levels: SilhouetteLevels, radi
     ``CLEAR_PX`` beyond touching and showing ``MANY_RIM_RAYS`` rays or more, the one that shows
     most is taken where its symmetry cost is lower by ``FAR_SYMMETRY_GAIN`` or more.
     """
-    x, y = np.array(x_px, np.float64), np.array(y_px, np.float64)
-    lx, ly = np.asarray(large_x_px, np.float64), np.asarray(large_y_px, np.float64)
-    if x.shape != y.shape or x.ndim != 1 or lx.shape != ly.shape:
-        raise InputError("rim_seen_centres: centres must be 1-D of one length each")
+    x, y, lx, ly = _centres("rim_seen_centres", x_px, y_px, large_x_px, large_y_px)
     moved = np.zeros(x.size, bool)
     if x.size == 0 or not levels.face > levels.gap:
         return x, y, moved
